@@ -1,0 +1,237 @@
+//! Multiple Model Adaptive Estimator: a bank of discrete-time Kalman filters
+//! with a log-domain posterior over the hypotheses, (14)-(16) of the paper as
+//! corrected in ESTIMATOR.md section 3.
+
+use nalgebra::{SMatrix, SVector};
+
+use super::discretize::{Discrete, IntervalCache, zoh};
+
+/// ln(2 pi).
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// One hypothesis theta_i: its continuous-time A_i and B2_i.
+#[derive(Clone, Debug)]
+pub struct Hypothesis<const N: usize, const M: usize> {
+    /// A_i.
+    pub a: SMatrix<f64, N, N>,
+    /// B2_i.
+    pub b2: SMatrix<f64, N, M>,
+}
+
+/// What the filters share: output matrix, noise intensities, floor.
+#[derive(Clone, Debug)]
+pub struct MmaeConfig<const N: usize, const P: usize> {
+    /// C, the measurement matrix.
+    pub c: SMatrix<f64, P, N>,
+    /// B1 W B1', the process-noise intensity seen by the state.
+    pub bwb: SMatrix<f64, N, N>,
+    /// V, the measurement-noise covariance.
+    pub v: SMatrix<f64, P, P>,
+    /// Lower bound applied to every probability after each update.
+    pub probability_floor: f64,
+}
+
+/// One Kalman filter of the bank.
+#[derive(Clone, Debug)]
+pub struct Filter<const N: usize> {
+    /// Posterior mean.
+    pub x: SVector<f64, N>,
+    /// Posterior covariance.
+    pub p: SMatrix<f64, N, N>,
+}
+
+/// An observation with some outputs possibly missing: `values[i]` is used
+/// only where bit i of `mask` is set.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<const P: usize> {
+    /// The measurement, zero where missing.
+    pub values: SVector<f64, P>,
+    /// Bit i set when output i is observed.
+    pub mask: u64,
+}
+
+impl<const P: usize> Observation<P> {
+    /// Number of observed outputs.
+    pub fn count(&self) -> u32 {
+        self.mask.count_ones()
+    }
+}
+
+/// The bank of filters and its posterior probabilities.
+#[derive(Clone, Debug)]
+pub struct Mmae<const N: usize, const M: usize, const P: usize> {
+    hypotheses: Vec<Hypothesis<N, M>>,
+    config: MmaeConfig<N, P>,
+    filters: Vec<Filter<N>>,
+    log_p: Vec<f64>,
+    probabilities: Vec<f64>,
+    cache: IntervalCache<Vec<Discrete<N, M>>>,
+    mean: SVector<f64, N>,
+    cov: SMatrix<f64, N, N>,
+}
+
+impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
+    /// A bank with uniform prior probabilities, every filter at (x0, P0).
+    pub fn new(
+        hypotheses: Vec<Hypothesis<N, M>>,
+        config: MmaeConfig<N, P>,
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, N, N>,
+    ) -> Self {
+        let k = hypotheses.len();
+        let uniform = 1.0 / k as f64;
+        let filters = vec![Filter { x: x0, p: p0 }; k];
+        let mut bank = Self {
+            hypotheses,
+            config,
+            filters,
+            log_p: vec![uniform.ln(); k],
+            probabilities: vec![uniform; k],
+            cache: IntervalCache::new(8),
+            mean: x0,
+            cov: p0,
+        };
+        bank.mix();
+        bank
+    }
+
+    /// Posterior probabilities p_i, summing to 1.
+    pub fn probabilities(&self) -> &[f64] {
+        &self.probabilities
+    }
+
+    /// The filters, in hypothesis order.
+    pub fn filters(&self) -> &[Filter<N>] {
+        &self.filters
+    }
+
+    /// Mixture mean sum p_i xhat_i.
+    pub fn mean(&self) -> &SVector<f64, N> {
+        &self.mean
+    }
+
+    /// Mixture covariance sum p_i (P_i + (xhat_i - xhat)(xhat_i - xhat)').
+    pub fn covariance(&self) -> &SMatrix<f64, N, N> {
+        &self.cov
+    }
+
+    /// Index of the most probable hypothesis.
+    pub fn most_probable(&self) -> usize {
+        let mut best = 0;
+        for (i, p) in self.probabilities.iter().enumerate() {
+            if *p > self.probabilities[best] {
+                best = i;
+            }
+        }
+        best
+    }
+
+    /// One sample: predict over `dt` with the held control `u`, then (if any
+    /// output is observed) update every filter and the posterior.
+    pub fn step(&mut self, dt: f64, u: &SVector<f64, M>, obs: Option<&Observation<P>>) {
+        if dt > 0.0 {
+            let hyps = &self.hypotheses;
+            let bwb = &self.config.bwb;
+            let disc = self
+                .cache
+                .get_or_insert_with(dt, || hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)).collect());
+            for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
+                f.x = d.phi * f.x + d.gamma * u;
+                f.p = d.phi * f.p * d.phi.transpose() + d.qd;
+                f.p = (f.p + f.p.transpose()) * 0.5;
+            }
+        }
+        if let Some(obs) = obs.filter(|o| o.count() > 0) {
+            self.update(obs);
+            self.mix();
+        } else if dt > 0.0 {
+            self.mix();
+        }
+    }
+
+    /// Kalman update of every filter (Joseph form) and the log-domain posterior.
+    fn update(&mut self, obs: &Observation<P>) {
+        // Missing outputs: zero rows of C, unit variance decoupled from the rest,
+        // zero residual. The missing block then contributes nothing to
+        // r'S^-1 r, log det S or the gain.
+        let mut c = self.config.c;
+        let mut v = self.config.v;
+        for i in 0..P {
+            if obs.mask & (1 << i) == 0 {
+                c.row_mut(i).fill(0.0);
+                v.row_mut(i).fill(0.0);
+                v.column_mut(i).fill(0.0);
+                v[(i, i)] = 1.0;
+            }
+        }
+        let observed = obs.count() as f64;
+        let eye = SMatrix::<f64, N, N>::identity();
+        for (f, log_p) in self.filters.iter_mut().zip(self.log_p.iter_mut()) {
+            let mut r = obs.values - c * f.x;
+            for i in 0..P {
+                if obs.mask & (1 << i) == 0 {
+                    r[i] = 0.0;
+                }
+            }
+            let pct = f.p * c.transpose();
+            let s = c * pct + v;
+            let Some(chol) = s.cholesky() else {
+                // A singular innovation covariance cannot score this hypothesis.
+                *log_p = f64::NEG_INFINITY;
+                continue;
+            };
+            let s_inv_r = chol.solve(&r);
+            let log_det: f64 = 2.0 * chol.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
+            *log_p -= 0.5 * r.dot(&s_inv_r) + 0.5 * (log_det + observed * LN_2PI);
+            let gain = chol.solve(&pct.transpose()).transpose();
+            f.x += gain * r;
+            let ikc = eye - gain * c;
+            f.p = ikc * f.p * ikc.transpose() + gain * v * gain.transpose();
+            f.p = (f.p + f.p.transpose()) * 0.5;
+        }
+        self.normalise();
+    }
+
+    /// Log-sum-exp normalisation, then the probability floor and a second normalisation.
+    fn normalise(&mut self) {
+        let max = self.log_p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !max.is_finite() {
+            // Every hypothesis failed: fall back to uniform rather than NaN.
+            let u = 1.0 / self.log_p.len() as f64;
+            self.probabilities.fill(u);
+        } else {
+            let mut sum = 0.0;
+            for (p, lp) in self.probabilities.iter_mut().zip(&self.log_p) {
+                *p = (lp - max).exp();
+                sum += *p;
+            }
+            let floor = self.config.probability_floor;
+            let mut sum2 = 0.0;
+            for p in self.probabilities.iter_mut() {
+                *p = (*p / sum).max(floor);
+                sum2 += *p;
+            }
+            for p in self.probabilities.iter_mut() {
+                *p /= sum2;
+            }
+        }
+        for (lp, p) in self.log_p.iter_mut().zip(&self.probabilities) {
+            *lp = p.ln();
+        }
+    }
+
+    /// Mixture mean and covariance.
+    fn mix(&mut self) {
+        let mut mean = SVector::<f64, N>::zeros();
+        for (f, p) in self.filters.iter().zip(&self.probabilities) {
+            mean += f.x * *p;
+        }
+        let mut cov = SMatrix::<f64, N, N>::zeros();
+        for (f, p) in self.filters.iter().zip(&self.probabilities) {
+            let e = f.x - mean;
+            cov += (f.p + e * e.transpose()) * *p;
+        }
+        self.mean = mean;
+        self.cov = (cov + cov.transpose()) * 0.5;
+    }
+}

@@ -1,0 +1,21 @@
+//! The estimator core: pure computation, no I/O, no async, no serde.
+//!
+//! - [`sve`]: the set-valued state estimator (ESTIMATOR.md section 2).
+//! - [`mmae`], [`discretize`]: the Kalman filter bank (section 3).
+//! - [`identification`]: the MMAE feeding the SVE's bounds (section 4).
+//! - [`hts`], [`simulation`]: the Human Transport System and its simulator (section 5).
+//! - [`model`]: validated models; [`estimator`]: one sample through the pipeline.
+//! - [`ellipsoid`]: derived outputs of the set (semi-axes, volume).
+
+pub mod discretize;
+pub mod ellipsoid;
+pub mod estimator;
+pub mod hts;
+pub mod identification;
+pub mod mmae;
+pub mod model;
+pub mod simulation;
+pub mod sve;
+
+pub use estimator::{Estimator, Measurement, StepError};
+pub use model::{HtsModel, IdentificationConfig, LinearSystem, Model};

@@ -1,0 +1,8 @@
+//! sved: set-valued state estimation with online model identification.
+//!
+//! [`core`] is the estimator (pure computation); [`wire`] is the JSON format
+//! shared by the command line and the server.
+
+pub mod core;
+pub mod wire;
+pub mod cli;

@@ -1,0 +1,141 @@
+//! The Estimate wire format: one object per processed sample (ESTIMATOR.md
+//! section 6). Numbers the estimator cannot give are null, never NaN.
+
+use serde::{Deserialize, Serialize};
+
+use crate::core::Estimator;
+use crate::core::ellipsoid;
+
+/// A matrix as a list of rows.
+pub type Rows = Vec<Vec<f64>>;
+
+/// The estimate after one sample.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct Estimate {
+    /// Sample time.
+    pub t: f64,
+    /// xhat, the centre of the set (13).
+    pub centre: Option<Vec<f64>>,
+    /// P.
+    pub p: Option<Rows>,
+    /// rho.
+    pub rho: Option<f64>,
+    /// E = (d + rho) P: X = {x : (x - xhat)' E^-1 (x - xhat) <= 1}.
+    pub shape: Option<Rows>,
+    /// xhat_i -+ sqrt(max(d + rho, 0) P_ii) per state.
+    pub bounds: Option<Vec<[f64; 2]>>,
+    /// Semi-axes of the ellipsoid, largest first.
+    #[serde(default)]
+    pub semi_axes: Option<Vec<f64>>,
+    /// Unit directions of the semi-axes, one per row.
+    #[serde(default)]
+    pub axes: Option<Rows>,
+    /// Volume of the set (area for n = 2).
+    #[serde(default)]
+    pub volume: Option<f64>,
+    /// d + rho >= 0: the data do not invalidate the model.
+    pub realizable: bool,
+    /// P finite and positive definite: the set is bounded.
+    pub verifiable: bool,
+    /// MMAE identification outputs, where identification is on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identification: Option<IdentificationOut>,
+    /// True state (simulator sessions only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth: Option<Vec<f64>>,
+}
+
+/// Identification outputs of one sample.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+pub struct IdentificationOut {
+    /// Posterior probability of each mass of the grid.
+    pub probabilities: Vec<f64>,
+    /// mu.
+    pub mass_mean: f64,
+    /// sigma.
+    pub mass_std: f64,
+    /// Identified interval of masses.
+    pub mass_interval: [f64; 2],
+    /// Nominal alpha set for the next interval.
+    pub alpha: f64,
+    /// Nominal beta.
+    pub beta: f64,
+    /// k_alpha.
+    pub k_alpha: f64,
+    /// k_beta.
+    pub k_beta: f64,
+    /// MMAE mixture mean.
+    pub mmae_centre: Vec<f64>,
+    /// MMAE mixture covariance.
+    pub mmae_p: Rows,
+}
+
+fn rows(n: usize, col_major: &[f64]) -> Rows {
+    (0..n).map(|i| (0..n).map(|j| col_major[i + j * n]).collect()).collect()
+}
+
+fn finite_or_none(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+impl Estimate {
+    /// The estimate of the estimator's current state.
+    pub fn of(est: &Estimator) -> Self {
+        let sve = est.sve_view();
+        let n = sve.centre.len();
+        let identification = est.identification().map(|id| IdentificationOut {
+            probabilities: id.probabilities.to_vec(),
+            mass_mean: id.state.interval.mean,
+            mass_std: id.state.interval.std,
+            mass_interval: [id.state.interval.interval.0, id.state.interval.interval.1],
+            alpha: id.state.bounds.alpha,
+            beta: id.state.bounds.beta,
+            k_alpha: id.state.bounds.k_alpha,
+            k_beta: id.state.bounds.k_beta,
+            mmae_centre: id.mmae_centre.to_vec(),
+            mmae_p: rows(n, id.mmae_p),
+        });
+        if !sve.verifiable {
+            return Self {
+                t: est.t(),
+                centre: None,
+                p: None,
+                rho: None,
+                shape: None,
+                bounds: None,
+                semi_axes: None,
+                axes: None,
+                volume: None,
+                realizable: false,
+                verifiable: false,
+                identification,
+                truth: None,
+            };
+        }
+        let scale = sve.d + sve.rho;
+        let shape: Vec<f64> = sve.p.iter().map(|v| v * scale).collect();
+        let half = scale.max(0.0);
+        let bounds = (0..n)
+            .map(|i| {
+                let w = (half * sve.p[i * n + i]).sqrt();
+                [sve.centre[i] - w, sve.centre[i] + w]
+            })
+            .collect();
+        let (semi, dirs, volume) = ellipsoid::axes(n, &shape);
+        Self {
+            t: est.t(),
+            centre: Some(sve.centre.to_vec()),
+            p: Some(rows(n, sve.p)),
+            rho: finite_or_none(sve.rho),
+            shape: Some(rows(n, &shape)),
+            bounds: Some(bounds),
+            semi_axes: Some(semi),
+            axes: Some(dirs),
+            volume: finite_or_none(volume),
+            realizable: sve.realizable(),
+            verifiable: true,
+            identification,
+            truth: None,
+        }
+    }
+}
