@@ -3,6 +3,6 @@
 //! [`core`] is the estimator (pure computation); [`wire`] is the JSON format
 //! shared by the command line and the server.
 
+pub mod cli;
 pub mod core;
 pub mod wire;
-pub mod cli;

@@ -1,8 +1,9 @@
 //! `sved replay`: one Estimate per Sample, JSON lines in and out.
 
-use std::io::{BufRead, BufWriter, Write};
+use std::io::{BufRead, BufReader, BufWriter, Read, Write};
 
 use anyhow::{Context, Result, bail};
+use clap::Args;
 
 use crate::core::Estimator;
 use crate::wire::{Estimate, ModelSpec, Sample};
@@ -38,4 +39,39 @@ pub fn replay(model: &crate::core::Model, input: impl BufRead, output: impl Writ
     }
     out.flush()?;
     Ok(count)
+}
+
+/// Arguments of `sved replay`.
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// Model JSON file.
+    #[arg(long)]
+    pub model: String,
+    /// Samples, JSON lines (`-` = stdin).
+    #[arg(long, default_value = "-")]
+    pub samples: String,
+    /// Estimates, JSON lines (`-` = stdout).
+    #[arg(long, default_value = "-")]
+    pub output: String,
+}
+
+/// Runs `sved replay`.
+pub fn command(a: ReplayArgs) -> Result<()> {
+    let model = read_model(&a.model)?;
+    let input: Box<dyn Read> = if a.samples == "-" {
+        Box::new(std::io::stdin().lock())
+    } else {
+        Box::new(
+            std::fs::File::open(&a.samples).map_err(|e| anyhow::anyhow!("{}: {e}", a.samples))?,
+        )
+    };
+    let output: Box<dyn Write> = if a.output == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(
+            std::fs::File::create(&a.output).map_err(|e| anyhow::anyhow!("{}: {e}", a.output))?,
+        )
+    };
+    replay(&model, BufReader::with_capacity(1 << 16, input), output)?;
+    Ok(())
 }

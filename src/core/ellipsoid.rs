@@ -13,7 +13,12 @@ pub fn axes(n: usize, e: &[f64]) -> (Vec<f64>, Vec<Vec<f64>>, f64) {
         let m = DMatrix::from_column_slice(n, n, e);
         let eig = m.symmetric_eigen();
         let pairs = (0..n)
-            .map(|i| (eig.eigenvalues[i], eig.eigenvectors.column(i).iter().copied().collect()))
+            .map(|i| {
+                (
+                    eig.eigenvalues[i],
+                    eig.eigenvectors.column(i).iter().copied().collect(),
+                )
+            })
             .collect();
         (pairs, unit_ball_volume(n))
     };

@@ -417,12 +417,11 @@ pub struct LinearEstimator {
 impl LinearEstimator {
     /// Builds the estimator at t0 with u = 0.
     pub fn new(m: &LinearSystem) -> Self {
-        let q_inv = m
-            .q
-            .clone()
-            .cholesky()
-            .map(|c| c.inverse())
-            .unwrap_or_else(|| DMatrix::zeros(m.q.nrows(), m.q.ncols()));
+        let q_inv =
+            m.q.clone()
+                .cholesky()
+                .map(|c| c.inverse())
+                .unwrap_or_else(|| DMatrix::zeros(m.q.nrows(), m.q.ncols()));
         let s = &m.b1 * q_inv * m.b1.transpose();
         let t = m.k.transpose() * &m.k;
         Self {
@@ -494,4 +493,3 @@ impl LinearEstimator {
         Ok(())
     }
 }
-

@@ -49,7 +49,8 @@ impl HtsPlant {
 
     /// theta'' of the nonlinear plant (17) for rider mass `m2` and force `u`.
     pub fn acceleration(&self, m2: f64, theta: f64, theta_dot: f64, u: f64) -> f64 {
-        (u - (m2 + self.m1) * self.g * theta.tan() + m2 * self.l2 * theta.sin() * theta_dot * theta_dot)
+        (u - (m2 + self.m1) * self.g * theta.tan()
+            + m2 * self.l2 * theta.sin() * theta_dot * theta_dot)
             / self.m(m2, theta)
     }
 
@@ -100,9 +101,8 @@ impl ParameterTable {
         let mass = |i: usize| lo + (hi - lo) * i as f64 / (n - 1) as f64;
         let alpha: Vec<f64> = (0..n).map(|i| plant.alpha(mass(i))).collect();
         let beta: Vec<f64> = (0..n).map(|i| plant.beta(mass(i))).collect();
-        let monotone = |v: &[f64]| {
-            v.windows(2).all(|w| w[1] >= w[0]) || v.windows(2).all(|w| w[1] <= w[0])
-        };
+        let monotone =
+            |v: &[f64]| v.windows(2).all(|w| w[1] >= w[0]) || v.windows(2).all(|w| w[1] <= w[0]);
         Self {
             plant,
             lo,

@@ -44,7 +44,11 @@ impl IntervalRule {
     /// The identified interval for probabilities `p` over `masses`.
     pub fn interval(&self, masses: &[f64], p: &[f64]) -> MassInterval {
         let mean: f64 = masses.iter().zip(p).map(|(m, p)| m * p).sum();
-        let var: f64 = masses.iter().zip(p).map(|(m, p)| p * (m - mean) * (m - mean)).sum();
+        let var: f64 = masses
+            .iter()
+            .zip(p)
+            .map(|(m, p)| p * (m - mean) * (m - mean))
+            .sum();
         let std = var.max(0.0).sqrt();
         let half = (self.confidence * std).max(self.min_half_width);
         let (lo, hi) = self.range;

@@ -132,9 +132,9 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         if dt > 0.0 {
             let hyps = &self.hypotheses;
             let bwb = &self.config.bwb;
-            let disc = self
-                .cache
-                .get_or_insert_with(dt, || hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)).collect());
+            let disc = self.cache.get_or_insert_with(dt, || {
+                hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)).collect()
+            });
             for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
                 f.x = d.phi * f.x + d.gamma * u;
                 f.p = d.phi * f.p * d.phi.transpose() + d.qd;

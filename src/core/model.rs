@@ -94,10 +94,7 @@ impl IdentificationConfig {
 
 /// Half the largest spacing of the grid (for a uniform grid, half the spacing).
 pub fn default_min_half_width(masses: &[f64]) -> f64 {
-    0.5 * masses
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .fold(0.0, f64::max)
+    0.5 * masses.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max)
 }
 
 /// The HTS as an uncertain system (20)-(23), with optional identification.

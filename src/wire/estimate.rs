@@ -71,7 +71,9 @@ pub struct IdentificationOut {
 }
 
 fn rows(n: usize, col_major: &[f64]) -> Rows {
-    (0..n).map(|i| (0..n).map(|j| col_major[i + j * n]).collect()).collect()
+    (0..n)
+        .map(|i| (0..n).map(|j| col_major[i + j * n]).collect())
+        .collect()
 }
 
 fn finite_or_none(v: f64) -> Option<f64> {

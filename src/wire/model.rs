@@ -192,15 +192,24 @@ fn matrix(
     ncols: Option<usize>,
 ) -> Result<DMatrix<f64>, ModelError> {
     if rows.len() > MAX_DIMENSION {
-        return err(field, format!("has {} rows, at most {MAX_DIMENSION} allowed", rows.len()));
+        return err(
+            field,
+            format!("has {} rows, at most {MAX_DIMENSION} allowed", rows.len()),
+        );
     }
     let cols = rows.first().map(|r| r.len()).or(ncols).unwrap_or(0);
     if cols > MAX_DIMENSION {
-        return err(field, format!("has {cols} columns, at most {MAX_DIMENSION} allowed"));
+        return err(
+            field,
+            format!("has {cols} columns, at most {MAX_DIMENSION} allowed"),
+        );
     }
     for (i, r) in rows.iter().enumerate() {
         if r.len() != cols {
-            return err(field, format!("row {i} has {} entries, row 0 has {cols}", r.len()));
+            return err(
+                field,
+                format!("row {i} has {} entries, row 0 has {cols}", r.len()),
+            );
         }
         for (j, v) in r.iter().enumerate() {
             if !v.is_finite() {
@@ -219,7 +228,11 @@ fn matrix(
     {
         return err(field, format!("must have {n} columns, has {cols}"));
     }
-    Ok(DMatrix::from_fn(rows.len(), ncols.unwrap_or(cols), |i, j| rows[i][j]))
+    Ok(DMatrix::from_fn(
+        rows.len(),
+        ncols.unwrap_or(cols),
+        |i, j| rows[i][j],
+    ))
 }
 
 fn vector(field: &str, v: &[f64], n: usize) -> Result<DVector<f64>, ModelError> {
@@ -255,7 +268,10 @@ fn positive_semidefinite(field: &str, m: DMatrix<f64>) -> Result<DMatrix<f64>, M
     if m.nrows() > 0 {
         let min = m.clone().symmetric_eigen().eigenvalues.min();
         if min < -1e-12 * m.amax().max(1e-300) {
-            return err(field, format!("must be positive semi-definite (an eigenvalue is {min})"));
+            return err(
+                field,
+                format!("must be positive semi-definite (an eigenvalue is {min})"),
+            );
         }
     }
     Ok(m)
@@ -273,7 +289,10 @@ fn initial_p(
         (Some(p), None) => positive_definite("p0", matrix("p0", p, Some(n), Some(n))?),
         (None, Some(ni)) => {
             let ni = positive_definite("p0_inv", matrix("p0_inv", ni, Some(n), Some(n))?)?;
-            let mut p = ni.cholesky().map(|c| c.inverse()).expect("checked positive definite");
+            let mut p = ni
+                .cholesky()
+                .map(|c| c.inverse())
+                .expect("checked positive definite");
             p = (&p + p.transpose()) * 0.5;
             Ok(p)
         }
@@ -290,7 +309,10 @@ fn integrator(spec: &Option<IntegratorSpec>) -> Result<Integrator, ModelError> {
         if let Some(f) = s.step_factor {
             i.step_factor = positive("integrator.step_factor", f)?;
             if f > 1.0 {
-                return err("integrator.step_factor", "must be at most 1 (RK4 stability)");
+                return err(
+                    "integrator.step_factor",
+                    "must be at most 1 (RK4 stability)",
+                );
             }
         }
     }
@@ -310,7 +332,10 @@ impl HtsSpec {
             None => paper.mass_range,
         };
         if lo > hi {
-            return err("mass_range", format!("lower end {lo} is above upper end {hi}"));
+            return err(
+                "mass_range",
+                format!("lower end {lo} is above upper end {hi}"),
+            );
         }
         let dp = HtsPlant::default();
         let plant = match &self.plant {
@@ -330,10 +355,18 @@ impl HtsSpec {
             let m = lo + (hi - lo) * i as f64 / 64.0;
             let m0 = plant.m0(m);
             if !(m0.is_finite() && m0 < 0.0) {
-                return err("plant", format!("m0(M2) = {m0} at M2 = {m} kg; it must stay negative over mass_range"));
+                return err(
+                    "plant",
+                    format!("m0(M2) = {m0} at M2 = {m} kg; it must stay negative over mass_range"),
+                );
             }
         }
-        let p0 = initial_p(&self.p0, &self.p0_inv, 2, Some(DMatrix::from_column_slice(2, 2, paper.p0.as_slice())))?;
+        let p0 = initial_p(
+            &self.p0,
+            &self.p0_inv,
+            2,
+            Some(DMatrix::from_column_slice(2, 2, paper.p0.as_slice())),
+        )?;
         let x0 = match &self.x0 {
             Some(v) => vector("x0", v, 2)?,
             None => DVector::from_column_slice(paper.x0.as_slice()),
@@ -344,7 +377,10 @@ impl HtsSpec {
             None => paper.q,
         };
         let r = match &self.r {
-            Some(r) => to_matrix2(&positive_semidefinite("r", matrix("r", r, Some(2), Some(2))?)?),
+            Some(r) => to_matrix2(&positive_semidefinite(
+                "r",
+                matrix("r", r, Some(2), Some(2))?,
+            )?),
             None => paper.r,
         };
         let t0 = finite("t0", self.t0.unwrap_or(0.0))?;
@@ -374,15 +410,27 @@ impl IdentificationSpec {
         if let Some(m) = &self.masses {
             let f = "identification.masses";
             if m.len() < 2 || m.len() > MAX_MASSES {
-                return err(f, format!("needs 2 to {MAX_MASSES} masses, has {}", m.len()));
+                return err(
+                    f,
+                    format!("needs 2 to {MAX_MASSES} masses, has {}", m.len()),
+                );
             }
             for (i, v) in m.iter().enumerate() {
                 finite(f, *v)?;
                 if *v < range.0 || *v > range.1 {
-                    return err(f, format!("mass [{i}] = {v} is outside mass_range [{}, {}]", range.0, range.1));
+                    return err(
+                        f,
+                        format!(
+                            "mass [{i}] = {v} is outside mass_range [{}, {}]",
+                            range.0, range.1
+                        ),
+                    );
                 }
                 if i > 0 && *v <= m[i - 1] {
-                    return err(f, format!("must be strictly increasing (entry [{i}] = {v})"));
+                    return err(
+                        f,
+                        format!("must be strictly increasing (entry [{i}] = {v})"),
+                    );
                 }
             }
             cfg.masses = m.clone();
@@ -403,13 +451,17 @@ impl IdentificationSpec {
         }
         if let Some(v) = &self.measurement_noise {
             let f = "identification.measurement_noise";
-            cfg.measurement_noise = to_matrix2(&positive_definite(f, matrix(f, v, Some(2), Some(2))?)?);
+            cfg.measurement_noise =
+                to_matrix2(&positive_definite(f, matrix(f, v, Some(2), Some(2))?)?);
         }
         if let Some(p) = self.probability_floor {
             let f = "identification.probability_floor";
             finite(f, p)?;
             if !(0.0..(1.0 / cfg.masses.len() as f64)).contains(&p) {
-                return err(f, format!("must be in [0, 1/{}), got {p}", cfg.masses.len()));
+                return err(
+                    f,
+                    format!("must be in [0, 1/{}), got {p}", cfg.masses.len()),
+                );
             }
             cfg.probability_floor = p;
         }
@@ -423,7 +475,10 @@ impl LinearSpec {
         let a = matrix("a", &self.a, None, None)?;
         let n = a.nrows();
         if n == 0 || a.ncols() != n {
-            return err("a", format!("must be square and non-empty, is {}x{}", n, a.ncols()));
+            return err(
+                "a",
+                format!("must be square and non-empty, is {}x{}", n, a.ncols()),
+            );
         }
         let b1 = matrix("b1", &self.b1, Some(n), None)?;
         let r_in = b1.ncols();
