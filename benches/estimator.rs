@@ -1,1 +1,73 @@
-fn main() {}
+//! Per-sample cost of the estimator on the HTS (ESTIMATOR.md sections 2-4).
+//!
+//! `cargo bench --bench estimator`: each iteration runs a fresh estimator
+//! over the same 10,000 simulated samples (100 s at T = 0.01 s); the
+//! reported throughput is samples per second, its inverse the cost of one sample.
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use std::hint::black_box;
+use sved::core::estimator::{Estimator, Measurement};
+use sved::core::model::{HtsModel, Model};
+use sved::core::simulation::{Simulation, SimulationConfig};
+use sved::wire::Estimate;
+
+fn samples() -> Vec<(f64, [Option<f64>; 2], [f64; 1])> {
+    Simulation::new(SimulationConfig {
+        duration: 100.0,
+        ..SimulationConfig::default()
+    })
+    .map(|s| (s.t, [Some(s.y[0]), Some(s.y[1])], [s.u]))
+    .collect()
+}
+
+fn run(model: &Model, data: &[(f64, [Option<f64>; 2], [f64; 1])]) -> f64 {
+    let mut est = Estimator::new(model);
+    for (t, y, u) in data {
+        est.step(&Measurement {
+            t: *t,
+            y,
+            u: Some(u),
+        })
+        .unwrap();
+    }
+    est.sve_view().rho
+}
+
+fn bench(c: &mut Criterion) {
+    let data = samples();
+    let mut g = c.benchmark_group("hts_sample");
+    g.throughput(Throughput::Elements(data.len() as u64));
+    let plain = Model::Hts(HtsModel::paper());
+    let ident = Model::Hts(HtsModel::paper_with_identification());
+    g.bench_function("sve_constant_bounds", |b| {
+        b.iter(|| run(black_box(&plain), black_box(&data)))
+    });
+    g.bench_function("sve_mmae_identification", |b| {
+        b.iter(|| run(black_box(&ident), black_box(&data)))
+    });
+    g.bench_function("identification_plus_estimate_json", |b| {
+        b.iter(|| {
+            let mut est = Estimator::new(&ident);
+            let mut buf = Vec::with_capacity(1 << 10);
+            for (t, y, u) in &data {
+                est.step(&Measurement {
+                    t: *t,
+                    y,
+                    u: Some(u),
+                })
+                .unwrap();
+                buf.clear();
+                serde_json::to_writer(&mut buf, &Estimate::of(&est)).unwrap();
+            }
+            buf.len()
+        })
+    });
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(4));
+    targets = bench
+}
+criterion_main!(benches);

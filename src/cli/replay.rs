@@ -14,31 +14,84 @@ pub fn read_model(path: &str) -> Result<crate::core::Model> {
     ModelSpec::from_json(&text).map_err(|e| anyhow::anyhow!("model {path}: {e}"))
 }
 
+/// Estimates per batch handed from the estimating thread to the writer.
+const BATCH: usize = 512;
+
 /// Streams samples from `input` through a fresh estimator into `output`.
-/// A bad line stops the run with its line number and the reason.
-pub fn replay(model: &crate::core::Model, input: impl BufRead, output: impl Write) -> Result<u64> {
+/// A bad line stops the run with its line number and the reason, after the
+/// estimates of the lines before it have been written. Parsing and estimation
+/// run on the calling thread, serialisation on a second one.
+pub fn replay(
+    model: &crate::core::Model,
+    input: impl BufRead,
+    output: impl Write + Send,
+) -> Result<u64> {
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Estimate>>(8);
+    std::thread::scope(|scope| {
+        let writer = scope.spawn(move || -> Result<()> {
+            let mut out = BufWriter::with_capacity(1 << 16, output);
+            for batch in rx {
+                for e in &batch {
+                    serde_json::to_writer(&mut out, e)?;
+                    out.write_all(b"\n")?;
+                }
+            }
+            out.flush()?;
+            Ok(())
+        });
+        let result = estimate_lines(model, input, |batch| tx.send(batch).is_ok());
+        drop(tx);
+        let written = writer.join().expect("writer thread panicked");
+        let count = result?;
+        written.context("writing estimates")?;
+        Ok(count)
+    })
+}
+
+/// Parses and estimates every line, handing batches of estimates to `sink`
+/// (which returns false when the consumer has gone).
+fn estimate_lines(
+    model: &crate::core::Model,
+    input: impl BufRead,
+    mut sink: impl FnMut(Vec<Estimate>) -> bool,
+) -> Result<u64> {
     let mut est = Estimator::new(model);
-    let mut out = BufWriter::with_capacity(1 << 16, output);
+    let mut batch = Vec::with_capacity(BATCH);
     let mut count = 0u64;
+    let mut outcome = Ok(());
     for (i, line) in input.lines().enumerate() {
         let lineno = i + 1;
-        let line = line.with_context(|| format!("line {lineno}: reading input"))?;
+        let line = match line {
+            Ok(l) => l,
+            Err(e) => {
+                outcome = Err(anyhow::anyhow!("line {lineno}: reading input: {e}"));
+                break;
+            }
+        };
         if line.trim().is_empty() {
             continue;
         }
         let sample: Sample = match serde_json::from_str(&line) {
             Ok(s) => s,
-            Err(e) => bail!("line {lineno}: invalid sample: {e}"),
+            Err(e) => {
+                outcome = Err(anyhow::anyhow!("line {lineno}: invalid sample: {e}"));
+                break;
+            }
         };
         if let Err(e) = est.step(&sample.measurement()) {
-            bail!("line {lineno}: {e}");
+            outcome = Err(anyhow::anyhow!("line {lineno}: {e}"));
+            break;
         }
-        serde_json::to_writer(&mut out, &Estimate::of(&est))?;
-        out.write_all(b"\n")?;
+        batch.push(Estimate::of(&est));
         count += 1;
+        if batch.len() == BATCH && !sink(std::mem::replace(&mut batch, Vec::with_capacity(BATCH))) {
+            bail!("output closed");
+        }
     }
-    out.flush()?;
-    Ok(count)
+    if !batch.is_empty() {
+        sink(batch);
+    }
+    outcome.map(|_| count)
 }
 
 /// Arguments of `sved replay`.
@@ -65,8 +118,8 @@ pub fn command(a: ReplayArgs) -> Result<()> {
             std::fs::File::open(&a.samples).map_err(|e| anyhow::anyhow!("{}: {e}", a.samples))?,
         )
     };
-    let output: Box<dyn Write> = if a.output == "-" {
-        Box::new(std::io::stdout().lock())
+    let output: Box<dyn Write + Send> = if a.output == "-" {
+        Box::new(std::io::stdout())
     } else {
         Box::new(
             std::fs::File::create(&a.output).map_err(|e| anyhow::anyhow!("{}: {e}", a.output))?,

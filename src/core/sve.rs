@@ -88,8 +88,8 @@ pub struct Integrator {
 impl Default for Integrator {
     fn default() -> Self {
         Self {
-            max_step: 0.005,
-            step_factor: 0.1,
+            max_step: 0.01,
+            step_factor: 0.2,
             max_steps_per_interval: 200_000,
         }
     }
