@@ -11,7 +11,10 @@ use sved::core::model::{HtsModel, Model};
 use sved::core::simulation::{Simulation, SimulationConfig};
 use sved::wire::Estimate;
 
-fn samples() -> Vec<(f64, [Option<f64>; 2], [f64; 1])> {
+/// (t, y, u) of one simulated sample.
+type Row = (f64, [Option<f64>; 2], [f64; 1]);
+
+fn samples() -> Vec<Row> {
     Simulation::new(SimulationConfig {
         duration: 100.0,
         ..SimulationConfig::default()
@@ -20,7 +23,7 @@ fn samples() -> Vec<(f64, [Option<f64>; 2], [f64; 1])> {
     .collect()
 }
 
-fn run(model: &Model, data: &[(f64, [Option<f64>; 2], [f64; 1])]) -> f64 {
+fn run(model: &Model, data: &[Row]) -> f64 {
     let mut est = Estimator::new(model);
     for (t, y, u) in data {
         est.step(&Measurement {

@@ -103,7 +103,7 @@ fn each_filter_matches_a_textbook_kalman_filter_and_bayes_rule() {
             p: Matrix2::new(3.6, 0.0, 0.0, 370.0),
         })
         .collect();
-    let mut prob = vec![1.0 / 3.0; 3];
+    let mut prob = [1.0 / 3.0; 3];
     let sim = Simulation::new(SimulationConfig {
         mass: 75.0,
         duration: 1.0,

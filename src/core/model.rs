@@ -148,8 +148,10 @@ impl HtsModel {
     }
 }
 
-/// A validated model of either kind.
+/// A validated model of either kind. Built once per session, so the size
+/// difference of the variants does not matter.
 #[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum Model {
     /// The HTS preset.
     Hts(HtsModel),
