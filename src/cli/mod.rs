@@ -1,4 +1,5 @@
 //! The command line: `replay`, `simulate`, `serve`, `load`.
 
+pub mod plots;
 pub mod replay;
 pub mod simulate;

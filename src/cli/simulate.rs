@@ -1,13 +1,18 @@
-//! `sved simulate`: runs the HTS simulator through the estimator and writes
-//! samples.jsonl, truth.jsonl and estimates.jsonl.
+//! `sved simulate`: simulates the HTS once and replays the same samples
+//! through the estimator twice, with constant norm bounds and with online
+//! identification. Writes samples.jsonl, truth.jsonl and estimates.jsonl
+//! (the mode asked for), the other mode's estimates, and the paper's
+//! figures 4-13 as PNG (see [`super::plots`]).
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use super::plots::{self, FigureInput, RunRef};
 use crate::core::Estimator;
 use crate::core::model::{HtsModel, IdentificationConfig};
 use crate::core::simulation::{Simulation, SimulationConfig, Sinusoid};
@@ -15,62 +20,135 @@ use crate::wire::{Control, Estimate, Sample, Truth};
 
 /// One simulated run: the samples, the truth and the estimates.
 pub struct Run {
+    /// What the estimator got, one per sample.
     pub samples: Vec<Sample>,
+    /// The true state at each sample.
     pub truth: Vec<Truth>,
+    /// The estimate after each sample, with `truth` set.
     pub estimates: Vec<Estimate>,
 }
 
-/// Simulates `config` and estimates with `model`.
-pub fn run(config: &SimulationConfig, model: &HtsModel, progress: impl Fn(u64)) -> Run {
-    let mut est = Estimator::new(&crate::core::Model::Hts(model.clone()));
-    let mut run = Run {
-        samples: Vec::new(),
-        truth: Vec::new(),
-        estimates: Vec::new(),
-    };
+/// Simulates `config`: the samples an estimator gets and the true states.
+/// Shorter than `config.samples()` when the plant fell.
+pub fn simulate(config: &SimulationConfig) -> (Vec<Sample>, Vec<Truth>) {
+    simulate_with(config, |_| {})
+}
+
+/// [`simulate`], calling `progress` with the index of each sample made.
+pub fn simulate_with(
+    config: &SimulationConfig,
+    mut progress: impl FnMut(u64),
+) -> (Vec<Sample>, Vec<Truth>) {
+    let n = config.samples().min(1 << 24) as usize;
+    let (mut samples, mut truth) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for step in Simulation::new(config.clone()) {
-        let sample = Sample {
+        samples.push(Sample {
             t: step.t,
             y: Some(vec![Some(step.y[0]), Some(step.y[1])]),
             u: Some(Control(vec![step.u])),
-        };
-        est.step(&sample.measurement())
-            .expect("simulated samples are valid");
-        let mut e = Estimate::of(&est);
-        e.truth = Some(step.x.to_vec());
-        run.estimates.push(e);
-        run.truth.push(Truth {
+        });
+        truth.push(Truth {
             t: step.t,
             x: step.x.to_vec(),
         });
-        run.samples.push(sample);
         progress(step.index);
     }
-    run
+    (samples, truth)
+}
+
+/// Replays `samples` through a fresh estimator of `model`; each estimate
+/// gets the matching entry of `truth` (by position) as its `truth`.
+pub fn estimate(model: &HtsModel, samples: &[Sample], truth: &[Truth]) -> Vec<Estimate> {
+    estimate_with(model, samples, truth, |_| {})
+}
+
+/// [`estimate`], calling `progress` with the (1-based) index of each sample done.
+pub fn estimate_with(
+    model: &HtsModel,
+    samples: &[Sample],
+    truth: &[Truth],
+    mut progress: impl FnMut(u64),
+) -> Vec<Estimate> {
+    let mut est = Estimator::new(&crate::core::Model::Hts(model.clone()));
+    let mut out = Vec::with_capacity(samples.len());
+    for (i, sample) in samples.iter().enumerate() {
+        est.step(&sample.measurement())
+            .expect("simulated samples are valid");
+        let mut e = Estimate::of(&est);
+        e.truth = truth.get(i).map(|x| x.x.clone());
+        out.push(e);
+        progress(i as u64 + 1);
+    }
+    out
+}
+
+/// Simulates `config` and estimates with `model`; `progress` gets the index
+/// of each sample estimated.
+pub fn run(config: &SimulationConfig, model: &HtsModel, progress: impl Fn(u64)) -> Run {
+    let (samples, truth) = simulate(config);
+    let estimates = estimate_with(model, &samples, &truth, progress);
+    Run {
+        samples,
+        truth,
+        estimates,
+    }
+}
+
+/// The two estimators of `sved simulate`: the paper's model with constant
+/// bounds, and the same with identification whose MMAE measurement noise
+/// matches `config` (ESTIMATOR.md section 5).
+pub fn models(config: &SimulationConfig) -> (HtsModel, HtsModel) {
+    let constant = HtsModel::paper();
+    let mut identified = constant.clone();
+    let mut id = IdentificationConfig::defaults_for(identified.mass_range);
+    let v = config.matched_measurement_noise();
+    id.measurement_noise = nalgebra::Matrix2::new(v[0], 0.0, 0.0, v[1]);
+    identified.identification = Some(id);
+    (constant, identified)
 }
 
 fn write_jsonl<T: serde::Serialize>(path: &Path, items: &[T]) -> Result<()> {
+    write_lines(path, items, |w, it| Ok(serde_json::to_writer(w, it)?))
+}
+
+/// Writes estimates as JSON lines without their `truth` (that is in truth.jsonl).
+fn write_estimates(path: &Path, estimates: &[Estimate]) -> Result<()> {
+    write_lines(path, estimates, |w, e| {
+        let truth_free = Estimate {
+            truth: None,
+            ..e.clone()
+        };
+        Ok(serde_json::to_writer(w, &truth_free)?)
+    })
+}
+
+fn write_lines<T>(
+    path: &Path,
+    items: &[T],
+    mut one: impl FnMut(&mut BufWriter<File>, &T) -> Result<()>,
+) -> Result<()> {
     let f = File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = BufWriter::new(f);
     for it in items {
-        serde_json::to_writer(&mut w, it)?;
+        one(&mut w, it)?;
         w.write_all(b"\n")?;
     }
-    w.flush()?;
+    w.flush()
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
 /// Writes the three JSON-lines files of a run into `dir`.
 pub fn write_run(dir: &Path, run: &Run) -> Result<()> {
+    write_files(dir, &run.samples, &run.truth, &run.estimates)
+}
+
+/// samples.jsonl, truth.jsonl and estimates.jsonl (without `truth`) in `dir`.
+fn write_files(dir: &Path, samples: &[Sample], truth: &[Truth], es: &[Estimate]) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    write_jsonl(&dir.join("samples.jsonl"), &run.samples)?;
-    write_jsonl(&dir.join("truth.jsonl"), &run.truth)?;
-    let mut est = run.estimates.clone();
-    for e in &mut est {
-        e.truth = None;
-    }
-    write_jsonl(&dir.join("estimates.jsonl"), &est)?;
-    Ok(())
+    write_jsonl(&dir.join("samples.jsonl"), samples)?;
+    write_jsonl(&dir.join("truth.jsonl"), truth)?;
+    write_estimates(&dir.join("estimates.jsonl"), es)
 }
 
 /// Arguments of `sved simulate`.
@@ -85,7 +163,9 @@ pub struct SimulateArgs {
     /// Seed of the noise generator.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Narrow the SVE's bounds online with the MMAE.
+    /// Put the estimates with online identification (the MMAE narrowing the
+    /// SVE's bounds) in estimates.jsonl, not those with constant bounds;
+    /// both are always computed.
     #[arg(long)]
     pub identification: bool,
     /// Sinusoidal disturbance on theta: AMPLITUDE,FREQUENCY (rad, Hz).
@@ -97,10 +177,13 @@ pub struct SimulateArgs {
     /// True initial state: THETA,RATE (rad, rad/s); default 0,0.
     #[arg(long, value_parser = parse_state)]
     pub initial: Option<(f64, f64)>,
-    /// Output directory.
+    /// Output directory: samples.jsonl, truth.jsonl, estimates.jsonl (the
+    /// mode asked for), estimates_constant.jsonl or
+    /// estimates_identification.jsonl (the other mode, same samples) and
+    /// fig04_theta.png ... fig13_ellipses.png.
     #[arg(long)]
     pub out: PathBuf,
-    /// Skip the PNG figures.
+    /// Skip the PNG figures (and the extra 50 and 100 kg runs they need).
     #[arg(long)]
     pub no_figures: bool,
 }
@@ -127,41 +210,158 @@ fn parse_state(s: &str) -> Result<(f64, f64), String> {
     Ok((a, b))
 }
 
+/// Sample count from which a run shows a progress bar (on a terminal).
+pub const LONG_RUN_SAMPLES: u64 = 10_000;
+
+fn progress_bar(samples: u64, passes: u64) -> ProgressBar {
+    if samples < LONG_RUN_SAMPLES || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::with_draw_target(Some(samples * passes), ProgressDrawTarget::stderr());
+    if let Ok(style) = ProgressStyle::with_template("{msg:32} [{bar:40}] {percent:>3}% (eta {eta})")
+    {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar
+}
+
+impl SimulateArgs {
+    /// The simulation the arguments describe (after [`Self::check`]).
+    pub fn config(&self) -> SimulationConfig {
+        let mut config = SimulationConfig {
+            mass: self.mass,
+            duration: self.duration,
+            seed: self.seed,
+            ..SimulationConfig::default()
+        };
+        if let Some((amp, freq)) = self.disturbance {
+            config.disturbance[0] = Sinusoid {
+                amplitude: amp,
+                frequency: freq,
+            };
+        }
+        if let Some((th, rate)) = self.initial {
+            config.initial_state = [th, rate];
+        }
+        if let Some((s1, s2)) = self.noise {
+            config.noise_sd = [s1, s2];
+        }
+        config
+    }
+
+    /// Rejects a mass or duration out of range.
+    pub fn check(&self) -> Result<()> {
+        if !(self.mass.is_finite() && self.mass > 0.0) {
+            bail!("--mass must be a positive number");
+        }
+        if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 86_400.0) {
+            bail!("--duration must be in (0, 86400] s");
+        }
+        Ok(())
+    }
+}
+
 /// Runs `sved simulate`.
 pub fn command(a: SimulateArgs) -> Result<()> {
-    if !(a.mass.is_finite() && a.mass > 0.0) {
-        bail!("--mass must be a positive number");
+    a.check()?;
+    let config = a.config();
+    let (constant_model, id_model) = models(&config);
+    let passes = if a.no_figures { 3 } else { 7 };
+    let bar = progress_bar(config.samples(), passes);
+    let tick = |_| bar.inc(1);
+
+    bar.set_message("simulating");
+    let (samples, truth) = simulate_with(&config, tick);
+    if (samples.len() as u64) < config.samples() {
+        let t = samples.last().map_or(0.0, |s| s.t);
+        bar.suspend(|| eprintln!("warning: the plant fell after t = {t} s; the run stops there"));
     }
-    if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 86_400.0) {
-        bail!("--duration must be in (0, 86400] s");
-    }
-    let mut config = SimulationConfig {
-        mass: a.mass,
-        duration: a.duration,
-        seed: a.seed,
-        ..SimulationConfig::default()
+    bar.set_message("estimating, constant bounds");
+    let constant = estimate_with(&constant_model, &samples, &truth, tick);
+    bar.set_message("estimating, identification");
+    let identified = estimate_with(&id_model, &samples, &truth, tick);
+
+    let (asked, other, other_name) = if a.identification {
+        (&identified, &constant, "estimates_constant.jsonl")
+    } else {
+        (&constant, &identified, "estimates_identification.jsonl")
     };
-    if let Some((amp, freq)) = a.disturbance {
-        config.disturbance[0] = Sinusoid {
-            amplitude: amp,
-            frequency: freq,
+    write_files(&a.out, &samples, &truth, asked)?;
+    write_estimates(&a.out.join(other_name), other)?;
+    drop((samples, truth));
+    let masses = id_model
+        .identification
+        .as_ref()
+        .map_or(Vec::new(), |id| id.masses.clone());
+    let summary = summary(&constant, &identified, &masses);
+
+    if !a.no_figures {
+        let constant = plots::thin(constant, plots::MAX_POINTS);
+        let identified = plots::thin(identified, plots::MAX_POINTS);
+        let extra = |mass: f64| {
+            bar.set_message(format!("simulating, {mass} kg"));
+            let cfg = SimulationConfig {
+                mass,
+                ..config.clone()
+            };
+            let (s, t) = simulate_with(&cfg, tick);
+            let es = estimate_with(&id_model, &s, &t, tick);
+            plots::thin(es, plots::MAX_POINTS)
         };
+        let (lo, hi) = id_model.mass_range;
+        let light = extra(lo);
+        let heavy = extra(hi);
+        bar.set_message("drawing figures");
+        let run = |mass, estimates| RunRef { mass, estimates };
+        plots::write_figures(
+            &a.out,
+            &FigureInput {
+                constant: run(config.mass, &constant),
+                identification: run(config.mass, &identified),
+                light: run(lo, &light),
+                heavy: run(hi, &heavy),
+                masses: &masses,
+            },
+        )?;
     }
-    if let Some((th, rate)) = a.initial {
-        config.initial_state = [th, rate];
-    }
-    if let Some((s1, s2)) = a.noise {
-        config.noise_sd = [s1, s2];
-    }
-    let mut model = HtsModel::paper();
-    if a.identification {
-        let mut id = IdentificationConfig::defaults_for(model.mass_range);
-        let v = config.matched_measurement_noise();
-        id.measurement_noise = nalgebra::Matrix2::new(v[0], 0.0, 0.0, v[1]);
-        model.identification = Some(id);
-    }
-    let run = run(&config, &model, |_| {});
-    write_run(&a.out, &run)?;
-    let _ = a.no_figures;
+    bar.finish_and_clear();
+    eprintln!("{summary}");
     Ok(())
+}
+
+/// One line: the area of the set at the end with and without
+/// identification, their ratio, and the most probable mass at the end.
+pub fn summary(constant: &[Estimate], identified: &[Estimate], masses: &[f64]) -> String {
+    let area = |es: &[Estimate]| es.last().and_then(|e| e.volume);
+    let fmt = |es: &[Estimate]| match es.last() {
+        Some(e) if e.verifiable && !e.realizable => "0 (empty: not realizable)".to_string(),
+        _ => area(es).map_or("n/a".to_string(), |v| format!("{v:.5}")),
+    };
+    let (ac, ai) = (area(constant), area(identified));
+    let ratio = match (ac, ai) {
+        (Some(c), Some(i)) if c > 0.0 => format!("{:.3}", i / c),
+        _ => "n/a".into(),
+    };
+    let t = identified.last().or(constant.last()).map_or(0.0, |e| e.t);
+    let id = identified.last().and_then(|e| e.identification.as_ref());
+    let best = id.and_then(|id| {
+        let (k, p) = id
+            .probabilities
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))?;
+        Some(format!(
+            "most probable mass {} kg (p = {p:.3}, mean {:.2} kg)",
+            masses.get(k).copied().unwrap_or(f64::NAN),
+            id.mass_mean
+        ))
+    });
+    format!(
+        "simulate: {} samples, area at t = {t:.2} s: constant bounds {}, identification {} \
+         (ratio {ratio}); {}",
+        identified.len().max(constant.len()),
+        fmt(constant),
+        fmt(identified),
+        best.unwrap_or_else(|| "no identification".into())
+    )
 }

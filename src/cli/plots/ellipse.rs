@@ -1,0 +1,213 @@
+//! Figure 13: the set of possible states at one time in the
+//! (theta, theta_dot) plane, with constant norm bounds and with online
+//! identification.
+
+use std::path::Path;
+
+use anyhow::Result;
+use plotters::prelude::*;
+
+use super::{AXIS_FONT, FONT, TICK_FONT, TITLE_FONT};
+use crate::wire::Estimate;
+
+/// Points on the boundary of a 2-D set.
+const BOUNDARY_POINTS: usize = 361;
+
+/// The boundary {c + L [cos s, sin s]} of the ellipse
+/// {x : (x - c)' E^-1 (x - c) <= 1}, L the Cholesky factor of E; `None`
+/// when E is not positive definite.
+pub fn from_shape(c: [f64; 2], e: [[f64; 2]; 2], n: usize) -> Option<Vec<(f64, f64)>> {
+    let l11 = e[0][0].sqrt();
+    let l21 = 0.5 * (e[0][1] + e[1][0]) / l11;
+    let l22 = (e[1][1] - l21 * l21).sqrt();
+    if !(l11 > 0.0 && l22 > 0.0 && l21.is_finite()) {
+        return None;
+    }
+    Some(circle(n, |(co, si)| {
+        (c[0] + l11 * co, c[1] + l21 * co + l22 * si)
+    }))
+}
+
+/// The boundary c + a1 cos s v1 + a2 sin s v2 from semi-axes a and unit
+/// directions v (works for a flat ellipse too).
+pub fn from_axes(c: [f64; 2], semi: [f64; 2], dirs: [[f64; 2]; 2], n: usize) -> Vec<(f64, f64)> {
+    circle(n, |(co, si)| {
+        let (u, v) = (semi[0] * co, semi[1] * si);
+        (
+            c[0] + u * dirs[0][0] + v * dirs[1][0],
+            c[1] + u * dirs[0][1] + v * dirs[1][1],
+        )
+    })
+}
+
+fn circle(n: usize, f: impl Fn((f64, f64)) -> (f64, f64)) -> Vec<(f64, f64)> {
+    (0..n.max(3))
+        .map(|i| {
+            let s = 2.0 * std::f64::consts::PI * i as f64 / (n.max(3) - 1) as f64;
+            f((s.cos(), s.sin()))
+        })
+        .collect()
+}
+
+fn two<T: Copy>(v: &[T]) -> Option<[T; 2]> {
+    Some([*v.first()?, *v.get(1)?])
+}
+
+/// The boundary of an estimate's set in the plane of its first two states:
+/// from the shape matrix, else from the semi-axes; `None` without a set.
+pub fn boundary(e: &Estimate) -> Option<Vec<(f64, f64)>> {
+    let c = two(e.centre.as_deref()?)?;
+    let shape = e
+        .shape
+        .as_ref()
+        .and_then(|s| Some([two(s.first()?)?, two(s.get(1)?)?]));
+    if let Some(points) = shape.and_then(|s| from_shape(c, s, BOUNDARY_POINTS)) {
+        return Some(points);
+    }
+    let semi = two(e.semi_axes.as_deref()?)?;
+    let axes = e.axes.as_ref()?;
+    let dirs = [two(axes.first()?)?, two(axes.get(1)?)?];
+    Some(from_axes(c, semi, dirs, BOUNDARY_POINTS))
+}
+
+/// Draws figure 13 into `path`: the set at the last sample with constant
+/// bounds (blue) and with identification (red), their centres and the true
+/// state. A run without a set at the end is left out.
+pub fn draw(path: &Path, constant: &[Estimate], identified: &[Estimate], mass: f64) -> Result<()> {
+    let sets = [
+        (constant.last(), "constant norm bounds", BLUE),
+        (identified.last(), "online identification", RED),
+    ];
+    let drawn: Vec<_> = sets
+        .iter()
+        .filter_map(|&(e, label, colour)| Some((e?, boundary(e?)?, label, colour)))
+        .collect();
+    let truth = constant
+        .last()
+        .or(identified.last())
+        .and_then(|e| two(e.truth.as_deref()?));
+    let t = constant.last().or(identified.last()).map_or(0.0, |e| e.t);
+    let all = drawn
+        .iter()
+        .flat_map(|d| d.1.iter().copied())
+        .chain(truth.map(|x| (x[0], x[1])));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in all {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if x0 > x1 {
+        (x0, x1, y0, y1) = (-1.0, 1.0, -1.0, 1.0);
+    }
+    let (px, py) = (0.1 * (x1 - x0).max(1e-9), 0.1 * (y1 - y0).max(1e-9));
+    // The legend goes in the corner the sets leave free: upper left when
+    // theta and theta_dot are positively correlated, else upper right.
+    let correlation = drawn
+        .first()
+        .and_then(|d| d.0.shape.as_ref()?.first()?.get(1).copied())
+        .unwrap_or(0.0);
+    let legend = if correlation > 0.0 {
+        SeriesLabelPosition::UpperLeft
+    } else {
+        SeriesLabelPosition::UpperRight
+    };
+    let root = BitMapBackend::new(path, (1000, 850)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("Fig. 13: set of possible states at t = {t:.2} s, M₂ = {mass} kg"),
+            (FONT, TITLE_FONT),
+        )
+        .margin(20)
+        .x_label_area_size(55)
+        .y_label_area_size(95)
+        .build_cartesian_2d(x0 - px..x1 + px, y0 - py..y1 + 2.0 * py)?;
+    chart
+        .configure_mesh()
+        .x_desc("angular position θ (rad)")
+        .y_desc("angular velocity dθ/dt (rad/s)")
+        .x_label_formatter(&super::series::tick)
+        .y_label_formatter(&super::series::tick)
+        .label_style((FONT, TICK_FONT))
+        .axis_desc_style((FONT, AXIS_FONT))
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(210, 210, 210))
+        .draw()?;
+    for (e, points, label, colour) in &drawn {
+        let colour = *colour;
+        chart.draw_series(std::iter::once(Polygon::new(
+            points.clone(),
+            colour.mix(0.12).filled(),
+        )))?;
+        let area = match e.volume {
+            _ if !e.realizable => ", empty (not realizable)".to_string(),
+            Some(v) => format!(", area {v:.4}"),
+            None => String::new(),
+        };
+        chart
+            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
+            .label(format!("{label}{area}"))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 28, y)], colour.stroke_width(2))
+            });
+        if let Some(c) = e.centre.as_deref().and_then(two) {
+            chart.draw_series(std::iter::once(Cross::new(
+                (c[0], c[1]),
+                6,
+                colour.stroke_width(2),
+            )))?;
+        }
+    }
+    if let Some(x) = truth {
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (x[0], x[1]),
+                5,
+                BLACK.filled(),
+            )))?
+            .label("true state")
+            .legend(|(x, y)| Circle::new((x + 15, y), 5, BLACK.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(legend)
+        .legend_area_size(40)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, TICK_FONT))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shape_boundary_is_on_the_ellipse_and_matches_axes() {
+        let (c, e) = ([0.1, -0.2], [[0.005, 0.013], [0.013, 0.094]]);
+        let det = e[0][0] * e[1][1] - e[0][1] * e[1][0];
+        let inv = [
+            [e[1][1] / det, -e[0][1] / det],
+            [-e[1][0] / det, e[0][0] / det],
+        ];
+        let pts = from_shape(c, e, 100).unwrap();
+        for &(x, y) in &pts {
+            let (dx, dy) = (x - c[0], y - c[1]);
+            let q = dx * (inv[0][0] * dx + inv[0][1] * dy) + dy * (inv[1][0] * dx + inv[1][1] * dy);
+            assert!((q - 1.0).abs() < 1e-9, "{q}");
+        }
+        // The same ellipse from its eigen-decomposition has the same x extent.
+        let (semi, dirs, _) =
+            crate::core::ellipsoid::axes(2, &[e[0][0], e[1][0], e[0][1], e[1][1]]);
+        let by_axes = from_axes(
+            c,
+            [semi[0], semi[1]],
+            [[dirs[0][0], dirs[0][1]], [dirs[1][0], dirs[1][1]]],
+            2001,
+        );
+        let max_x = |p: &[(f64, f64)]| p.iter().map(|q| q.0).fold(f64::MIN, f64::max);
+        assert!((max_x(&by_axes) - (c[0] + e[0][0].sqrt())).abs() < 1e-6);
+        assert!(from_shape(c, [[1.0, 2.0], [2.0, 1.0]], 10).is_none());
+    }
+}

@@ -1,0 +1,113 @@
+//! `sved simulate` end to end: the built binary writes the JSON-lines files
+//! (one line per sample, parsing as the wire types) and figures 4-13 as PNG.
+
+use std::path::Path;
+use std::process::Command;
+
+use sved::wire::{Estimate, Sample, Truth};
+
+const PNG_SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1a, b'\n'];
+
+const FIGURES: [&str; 10] = [
+    "fig04_theta.png",
+    "fig05_theta_dot.png",
+    "fig06_mmae_probabilities.png",
+    "fig07_k_alpha.png",
+    "fig08_k_beta.png",
+    "fig09_theta_id.png",
+    "fig10_theta_dot_id.png",
+    "fig11_theta_mass50.png",
+    "fig12_theta_mass100.png",
+    "fig13_ellipses.png",
+];
+
+fn lines<T: serde::de::DeserializeOwned>(path: &Path) -> Vec<T> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .unwrap_or_else(|e| panic!("{} line {}: {e}", path.display(), i + 1))
+        })
+        .collect()
+}
+
+fn simulate(dir: &Path, extra: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_sved"))
+        .args(["simulate", "--mass", "75", "--duration", "3", "--out"])
+        .arg(dir)
+        .args(extra)
+        .output()
+        .expect("running sved");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "sved simulate failed: {stderr}");
+    stderr
+}
+
+#[test]
+fn simulate_with_identification_writes_data_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let stderr = simulate(dir.path(), &["--identification"]);
+    let n = (3.0f64 / 0.01).round() as usize;
+
+    let samples: Vec<Sample> = lines(&dir.path().join("samples.jsonl"));
+    let truth: Vec<Truth> = lines(&dir.path().join("truth.jsonl"));
+    let asked: Vec<Estimate> = lines(&dir.path().join("estimates.jsonl"));
+    let constant: Vec<Estimate> = lines(&dir.path().join("estimates_constant.jsonl"));
+    for (name, len) in [
+        ("samples", samples.len()),
+        ("truth", truth.len()),
+        ("estimates", asked.len()),
+        ("estimates_constant", constant.len()),
+    ] {
+        assert_eq!(len, n, "{name}.jsonl has {len} lines, expected {n}");
+    }
+    for (((s, x), a), c) in samples.iter().zip(&truth).zip(&asked).zip(&constant) {
+        assert_eq!(s.t, x.t);
+        assert_eq!(s.t, a.t);
+        assert_eq!(s.t, c.t);
+        assert!(
+            a.identification.is_some(),
+            "identification missing at t = {}",
+            a.t
+        );
+        assert!(
+            c.identification.is_none(),
+            "constant run identified at t = {}",
+            c.t
+        );
+        assert!(a.truth.is_none() && c.truth.is_none());
+    }
+    assert!((samples[n - 1].t - 3.0).abs() < 1e-9);
+
+    for name in FIGURES {
+        let path = dir.path().join(name);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(bytes[..8], PNG_SIGNATURE, "{name} is not a PNG");
+        assert!(bytes.len() > 20_000, "{name} is only {} bytes", bytes.len());
+    }
+
+    assert!(stderr.contains("ratio"), "no summary line: {stderr}");
+    assert!(
+        stderr.contains("most probable mass"),
+        "no mass in summary: {stderr}"
+    );
+}
+
+#[test]
+fn simulate_without_identification_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    simulate(dir.path(), &["--no-figures"]);
+    let asked: Vec<Estimate> = lines(&dir.path().join("estimates.jsonl"));
+    let identified: Vec<Estimate> = lines(&dir.path().join("estimates_identification.jsonl"));
+    assert_eq!(asked.len(), 300);
+    assert_eq!(identified.len(), 300);
+    assert!(asked.iter().all(|e| e.identification.is_none()));
+    assert!(identified.iter().all(|e| e.identification.is_some()));
+    for name in FIGURES {
+        assert!(
+            !dir.path().join(name).exists(),
+            "{name} written with --no-figures"
+        );
+    }
+}
