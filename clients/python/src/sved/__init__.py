@@ -1,0 +1,50 @@
+"""Python client of sved, the set-valued state estimation service.
+
+Five lines::
+
+    import sved
+
+    with sved.Client("http://127.0.0.1:8080") as client:
+        session = client.create_session(sved.hts_model())
+        for estimate in session.stream(sved.read_samples("samples.jsonl")):
+            print(estimate["t"], estimate["centre"], estimate["bounds"])
+
+Sync: :class:`Client` / :class:`Session` / :class:`Subscription`.
+Asyncio: :class:`AsyncClient` / :class:`AsyncSession` / :class:`AsyncSubscription`.
+Errors: :class:`ServerError` (every error body and error frame),
+:class:`ConnectionLost` (a socket dropped mid-stream), :class:`ProtocolError`.
+numpy: :func:`as_arrays` (optional extra ``numpy``).
+"""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from ._async import AsyncClient, AsyncSession, AsyncSubscription
+from ._errors import ConnectionLost, ProtocolError, ServerError, SvedError
+from ._models import PAPER_P0_INV, PAPER_X0, hts_model
+from ._sync import Client, Session, Subscription
+from ._wire import Estimate, Lagged, Sample, read_samples
+from .arrays import as_arrays
+
+__all__ = [
+    "__version__",
+    "Client",
+    "Session",
+    "Subscription",
+    "AsyncClient",
+    "AsyncSession",
+    "AsyncSubscription",
+    "SvedError",
+    "ServerError",
+    "ConnectionLost",
+    "ProtocolError",
+    "Lagged",
+    "Estimate",
+    "Sample",
+    "hts_model",
+    "PAPER_P0_INV",
+    "PAPER_X0",
+    "read_samples",
+    "as_arrays",
+]

@@ -1,0 +1,309 @@
+"""Wire helpers shared by the sync and async clients: JSON encoding of
+samples, parsing of answers and frames, JSON-lines files, URLs, request
+bodies, and the accounting of a pipelined stream."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import deque
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Union
+from urllib.parse import quote, urlsplit, urlunsplit
+
+from ._errors import ConnectionLost, ProtocolError, ServerError
+
+__all__ = [
+    "Estimate",
+    "Sample",
+    "Lagged",
+    "read_samples",
+    "dumps",
+]
+
+#: One Estimate object as parsed from the server's JSON (ESTIMATOR.md section 6):
+#: ``t``, ``centre``, ``p``, ``rho``, ``shape``, ``bounds``, ``semi_axes``,
+#: ``axes``, ``volume``, ``realizable``, ``verifiable``, and ``identification``
+#: / ``truth`` where they apply.
+Estimate = dict[str, Any]
+
+#: One Sample: a mapping with ``t`` and optionally ``y`` and ``u``
+#: (``{"t": 0.01, "y": [0.29, -0.1], "u": [12.5]}``).
+Sample = Mapping[str, Any]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+@dataclass(frozen=True)
+class Lagged:
+    """A subscriber fell behind: the server dropped ``missed`` estimates for it.
+
+    Yielded by a subscription in place of the missing estimates (the server's
+    ``{"lagged": n}`` frame), unless an ``on_lagged`` callback was given.
+    """
+
+    missed: int
+
+
+def _default(obj: Any) -> Any:
+    # numpy arrays and scalars (and anything else with tolist) become lists/numbers.
+    tolist = getattr(obj, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    raise TypeError(f"{type(obj).__name__} is not JSON serializable")
+
+
+def dumps(obj: Any) -> str:
+    """Compact JSON for the server. NaN and infinities are refused
+    (``ValueError``): the wire format has no non-finite numbers (use ``None``
+    for a missing output). numpy arrays and scalars are accepted."""
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_default)
+
+
+def loads(text: str | bytes, what: str) -> Any:
+    """Parses JSON from the server, or raises :class:`ProtocolError`."""
+    try:
+        return json.loads(text)
+    except ValueError as e:
+        shown = text[:200] if isinstance(text, str) else text[:200].decode("utf-8", "replace")
+        raise ProtocolError(f"{what} is not JSON ({e}): {shown!r}") from None
+
+
+def is_error(value: Any) -> bool:
+    """Whether a parsed body or frame is the service's error shape."""
+    return isinstance(value, dict) and isinstance(value.get("error"), dict)
+
+
+def error_of(status: int | None, value: Any) -> ServerError:
+    """The :class:`ServerError` of a parsed error body or frame."""
+    err = value["error"]
+    return ServerError(status, str(err.get("code", "unknown")), str(err.get("message", "")))
+
+
+def estimates_of(value: Any, expected: int, what: str) -> list[Estimate]:
+    """Checks that ``value`` is a list of ``expected`` estimate objects."""
+    if not isinstance(value, list) or not all(isinstance(e, dict) for e in value):
+        raise ProtocolError(f"{what}: expected an array of estimates, got {str(value)[:200]}")
+    if len(value) != expected:
+        raise ProtocolError(f"{what}: {len(value)} estimates for {expected} samples")
+    return value
+
+
+def subscription_item(text: str | bytes) -> Estimate | Lagged:
+    """One subscriber frame: an Estimate, or a :class:`Lagged` notice."""
+    value = loads(text, "subscription frame")
+    if is_error(value):
+        raise error_of(None, value)
+    if isinstance(value, dict):
+        if set(value) == {"lagged"} and isinstance(value["lagged"], int):
+            return Lagged(value["lagged"])
+        return value
+    raise ProtocolError(f"subscription frame: expected an object, got {str(value)[:200]}")
+
+
+def read_samples(path: PathLike) -> Iterator[dict[str, Any]]:
+    """Reads a JSON-lines file of samples lazily (one object per line; blank
+    lines skipped), e.g. the ``samples.jsonl`` written by ``sved simulate``.
+
+    Raises ``ValueError`` naming the line of a line that is not a JSON object.
+    """
+    with open(path, encoding="utf-8") as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                value = json.loads(line)
+            except ValueError as e:
+                raise ValueError(f"{os.fspath(path)}: line {lineno}: invalid JSON: {e}") from None
+            if not isinstance(value, dict):
+                raise ValueError(
+                    f"{os.fspath(path)}: line {lineno}: a sample must be a JSON object"
+                )
+            yield value
+
+
+def batch_body(samples: Iterable[Sample], ndjson: bool) -> tuple[str, int, str]:
+    """The body of ``POST .../samples``: (text, number of samples, content type)."""
+    items = []
+    for i, s in enumerate(samples):
+        try:
+            items.append(dumps(s if isinstance(s, dict) else dict(s)))
+        except (TypeError, ValueError) as e:
+            raise type(e)(f"sample {i}: {e}") from None
+    if ndjson:
+        return "".join(i + "\n" for i in items), len(items), "application/x-ndjson"
+    return "[" + ",".join(items) + "]", len(items), "application/json"
+
+
+def ws_url(base: str, path: str) -> str:
+    """The ``ws://``/``wss://`` URL of ``path`` on the server at ``base``."""
+    parts = urlsplit(base)
+    scheme = {"http": "ws", "https": "wss", "ws": "ws", "wss": "wss"}.get(parts.scheme)
+    if scheme is None:
+        raise ValueError(f"server URL must be http(s):// or ws(s)://, got {base!r}")
+    prefix = parts.path.rstrip("/")
+    return urlunsplit((scheme, parts.netloc, prefix + path, "", ""))
+
+
+def session_path(session_id: str, tail: str = "") -> str:
+    """``/v1/sessions/{id}{tail}`` with the id percent-encoded."""
+    return f"/v1/sessions/{quote(session_id, safe='')}{tail}"
+
+
+def auth_headers(token: str | None, api_key: str | None) -> dict[str, str]:
+    """The headers of a request: bearer token (writes) and API key (operator)."""
+    h: dict[str, str] = {}
+    if token is not None:
+        h["Authorization"] = f"Bearer {token}"
+    if api_key is not None:
+        h["X-Api-Key"] = api_key
+    return h
+
+
+def simulation_body(
+    mass: float,
+    duration: float | None,
+    speed: float | None,
+    seed: int | None,
+    identification: bool | None,
+    disturbance: Mapping[str, float] | Sequence[float] | None,
+    noise: Sequence[float] | None,
+    model: Mapping[str, Any] | None,
+    initial_state: Sequence[float] | None,
+    label: str | None,
+) -> dict[str, Any]:
+    """The body of ``POST /v1/simulations`` (only the fields given)."""
+    body: dict[str, Any] = {"mass": mass}
+    if duration is not None:
+        body["duration"] = duration
+    if speed is not None:
+        body["speed"] = speed
+    if seed is not None:
+        body["seed"] = seed
+    if identification is not None:
+        body["identification"] = identification
+    if disturbance is not None:
+        if isinstance(disturbance, Mapping):
+            body["disturbance"] = dict(disturbance)
+        else:
+            amplitude, frequency = disturbance
+            body["disturbance"] = {"amplitude": amplitude, "frequency": frequency}
+    if noise is not None:
+        body["noise"] = list(noise)
+    if model is not None:
+        body["model"] = dict(model)
+    if initial_state is not None:
+        body["initial_state"] = list(initial_state)
+    if label is not None:
+        body["label"] = label
+    return body
+
+
+def check_stream_args(batch: int, max_in_flight: int) -> None:
+    """Validates the batching arguments of a stream."""
+    if not isinstance(batch, int) or batch < 1:
+        raise ValueError(f"batch must be a positive integer, got {batch!r}")
+    if not isinstance(max_in_flight, int) or max_in_flight < 1:
+        raise ValueError(f"max_in_flight must be a positive integer, got {max_in_flight!r}")
+
+
+def close_info(exc: BaseException) -> tuple[int | None, str]:
+    """(close code, reason) of a websockets ``ConnectionClosed``, if any."""
+    rcvd = getattr(exc, "rcvd", None)
+    if rcvd is not None:
+        return int(rcvd.code), str(rcvd.reason)
+    return None, ""
+
+
+def describe_close(code: int | None, reason: str) -> str:
+    """Human text for a close code and reason."""
+    if code is None:
+        return "no close frame: the connection dropped"
+    return f"close code {code}" + (f" {reason!r}" if reason else "")
+
+
+class Pipeline:
+    """Accounting of a pipelined producer stream: which frames are in flight,
+    how many samples were sent and acknowledged."""
+
+    def __init__(self, batch: int, max_in_flight: int) -> None:
+        self.batch = batch
+        self.max_in_flight = max_in_flight
+        self.pending: deque[tuple[int, int]] = deque()  # (first index, count)
+        self.sent = 0
+        self.acked = 0
+
+    def can_send(self) -> bool:
+        """Whether another frame may be sent (back-pressure)."""
+        return len(self.pending) < self.max_in_flight
+
+    def frame(self, samples: Sequence[Sample]) -> str:
+        """Encodes ``samples`` as one frame and records it as in flight."""
+        items = []
+        for i, s in enumerate(samples):
+            try:
+                items.append(dumps(s if isinstance(s, dict) else dict(s)))
+            except (TypeError, ValueError) as e:
+                raise type(e)(f"sample {self.sent + i}: {e}") from None
+        text = "[" + ",".join(items) + "]"
+        self.pending.append((self.sent, len(samples)))
+        self.sent += len(samples)
+        return text
+
+    def unsend(self) -> None:
+        """Forgets the newest frame (its send failed)."""
+        _, count = self.pending.pop()
+        self.sent -= count
+
+    def answer(self, text: str | bytes) -> list[Estimate] | ServerError:
+        """Takes the answer to the oldest frame in flight."""
+        first, count = self.pending.popleft()
+        value = loads(text, "stream answer")
+        if is_error(value):
+            e = error_of(None, value)
+            e.index = first
+            return e
+        out = estimates_of(value, count, f"stream answer to samples {first}..{first + count - 1}")
+        self.acked = first + count
+        return out
+
+    def lost(self, exc: BaseException) -> ConnectionLost:
+        """The :class:`ConnectionLost` for a socket that dropped now."""
+        code, reason = close_info(exc)
+        if self.acked:
+            ack = (
+                f"last acknowledged sample index {self.acked - 1} ({self.acked} estimates received)"
+            )
+        else:
+            ack = "no sample acknowledged"
+        unacked = self.sent - self.acked
+        msg = (
+            f"WebSocket stream lost ({describe_close(code, reason)}): {ack}; "
+            f"{unacked} sample(s) sent but not acknowledged"
+        )
+        return ConnectionLost(
+            msg,
+            last_acknowledged=self.acked - 1 if self.acked else None,
+            sent=self.sent,
+            close_code=code,
+            close_reason=reason,
+        )
+
+    def refused(self, err: ServerError, later_applied: int, later_refused: int) -> ServerError:
+        """Adds to ``err`` which samples were refused and what happened to the
+        frames that were already in flight behind it."""
+        assert err.index is not None
+        first = err.index
+        parts = [f"stream: the frame of samples from index {first} was refused and changed nothing"]
+        if later_applied:
+            parts.append(
+                f"{later_applied} later sample(s), already in flight, were applied "
+                f"(last acknowledged index {self.acked - 1}); their estimates were discarded"
+            )
+        if later_refused:
+            parts.append(f"{later_refused} later frame(s) in flight were refused too")
+        if not later_applied and not later_refused:
+            parts.append("no later sample was applied")
+        err.detail = "; ".join(parts)
+        return err

@@ -1,0 +1,116 @@
+"""Estimates as numpy arrays (needs the ``numpy`` extra)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+from ._wire import Estimate, Lagged
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+__all__ = ["as_arrays"]
+
+_SCALARS = ("rho", "volume")
+_VECTORS = ("centre", "semi_axes", "truth")
+_MATRICES = ("p", "shape", "axes")
+_ID_SCALARS = ("mass_mean", "mass_std", "alpha", "beta", "k_alpha", "k_beta")
+
+
+def _numpy() -> Any:
+    try:
+        import numpy
+    except ImportError:
+        raise ImportError(
+            "sved.as_arrays needs numpy: pip install 'sved-client[numpy]' (or pip install numpy)"
+        ) from None
+    return numpy
+
+
+def _float(v: Any) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def as_arrays(estimates: Iterable[Estimate | Lagged]) -> dict[str, npt.NDArray[Any]]:
+    """Stacks estimates into numpy arrays, one row per estimate.
+
+    Keys (N estimates, n states, k masses): ``t`` (N,), ``centre`` (N, n),
+    ``p`` and ``shape`` (N, n, n), ``rho`` and ``volume`` (N,), ``bounds``
+    (N, n, 2) (``bounds[:, i, 0]`` the lower bound of state i),
+    ``semi_axes`` (N, n), ``axes`` (N, n, n), ``realizable`` and
+    ``verifiable`` (N,) booleans; where the estimates have them, ``truth``
+    (N, n) and the identification outputs ``probabilities`` (N, k),
+    ``mass_mean``, ``mass_std``, ``alpha``, ``beta``, ``k_alpha``,
+    ``k_beta`` (N,), ``mass_interval`` (N, 2), ``mmae_centre`` (N, n) and
+    ``mmae_p`` (N, n, n).
+
+    Numbers the server gave as null (an unbounded set: ``verifiable`` false)
+    are NaN. :class:`Lagged` items are skipped.
+
+    Raises:
+        ImportError: numpy is not installed.
+    """
+    np_: Any = _numpy()
+    items = [e for e in estimates if not isinstance(e, Lagged)]
+    n_rows = len(items)
+
+    def dim() -> int:
+        for e in items:
+            for key in ("centre", "truth"):
+                if e.get(key) is not None:
+                    return len(e[key])
+            ident = e.get("identification")
+            if ident:
+                return len(ident["mmae_centre"])
+        return 0
+
+    n = dim()
+
+    def vec(v: Any, size: int) -> list[float]:
+        return [float("nan")] * size if v is None else [_float(x) for x in v]
+
+    def mat(v: Any, size: int) -> list[list[float]]:
+        return [[float("nan")] * size] * size if v is None else [vec(r, size) for r in v]
+
+    out: dict[str, Any] = {
+        "t": np_.array([float(e["t"]) for e in items], dtype=float),
+        "realizable": np_.array([bool(e.get("realizable")) for e in items], dtype=bool),
+        "verifiable": np_.array([bool(e.get("verifiable")) for e in items], dtype=bool),
+    }
+    for key in _SCALARS:
+        out[key] = np_.array([_float(e.get(key)) for e in items], dtype=float)
+    for key in _VECTORS:
+        if key == "truth" and not any("truth" in e for e in items):
+            continue
+        out[key] = np_.array([vec(e.get(key), n) for e in items], dtype=float).reshape(n_rows, n)
+    for key in _MATRICES:
+        out[key] = np_.array([mat(e.get(key), n) for e in items], dtype=float).reshape(n_rows, n, n)
+    nan2 = [float("nan")] * 2
+    out["bounds"] = np_.array(
+        [
+            [vec(b, 2) for b in e["bounds"]] if e.get("bounds") is not None else [nan2] * n
+            for e in items
+        ],
+        dtype=float,
+    ).reshape(n_rows, n, 2)
+    idents = [e.get("identification") for e in items]
+    if any(i is not None for i in idents):
+        k = max(len(i["probabilities"]) for i in idents if i is not None)
+        blank: dict[str, Any] = {}
+        rows = [i if i is not None else blank for i in idents]
+        out["probabilities"] = np_.array(
+            [vec(r.get("probabilities"), k) for r in rows], dtype=float
+        ).reshape(n_rows, k)
+        for key in _ID_SCALARS:
+            out[key] = np_.array([_float(r.get(key)) for r in rows], dtype=float)
+        out["mass_interval"] = np_.array(
+            [vec(r.get("mass_interval"), 2) for r in rows], dtype=float
+        ).reshape(n_rows, 2)
+        out["mmae_centre"] = np_.array(
+            [vec(r.get("mmae_centre"), n) for r in rows], dtype=float
+        ).reshape(n_rows, n)
+        out["mmae_p"] = np_.array([mat(r.get("mmae_p"), n) for r in rows], dtype=float).reshape(
+            n_rows, n, n
+        )
+    return out

@@ -1,0 +1,208 @@
+"""Unit tests that need no server."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import sved
+from sved._wire import Pipeline, batch_body, subscription_item, ws_url
+from sved.cli import format_estimate
+
+
+def test_hts_model_defaults_are_the_papers() -> None:
+    m = sved.hts_model()
+    assert m == {
+        "kind": "hts",
+        "mass_range": [50.0, 100.0],
+        "p0_inv": [[0.2742, 0.0], [0.0, 0.0027]],
+        "x0": [0.3, 0.0],
+        "d": 1.0,
+        "identification": {},
+    }
+    assert sved.Client.hts_model is sved.hts_model or sved.Client.hts_model() == m
+
+
+def test_hts_model_options() -> None:
+    m = sved.hts_model(
+        (60, 90), p0=[[4, 0], [0, 300]], identification={"confidence": 2}, plant={"m1": 70}
+    )
+    assert m["mass_range"] == [60.0, 90.0]
+    assert m["p0"] == [[4.0, 0.0], [0.0, 300.0]] and "p0_inv" not in m
+    assert m["identification"] == {"confidence": 2}
+    assert m["plant"] == {"m1": 70}
+    assert "identification" not in sved.hts_model(identification=False)
+    assert "identification" not in sved.hts_model(identification=None)
+    with pytest.raises(ValueError):
+        sved.hts_model(p0=[[1, 0], [0, 1]], p0_inv=[[1, 0], [0, 1]])
+
+
+def test_error_bodies() -> None:
+    e = sved.ServerError.from_body(
+        422, b'{"error":{"code":"invalid_model","message":"model.d: bad"}}'
+    )
+    assert (e.status, e.code, e.message) == (422, "invalid_model", "model.d: bad")
+    assert "invalid_model" in str(e) and "model.d: bad" in str(e) and "422" in str(e)
+    e = sved.ServerError.from_body(502, b"<html>bad gateway</html>")
+    assert (e.status, e.code) == (502, "http_error") and "bad gateway" in e.message
+    assert isinstance(e, sved.SvedError)
+
+
+def test_subscription_frames() -> None:
+    assert subscription_item('{"lagged":7}') == sved.Lagged(7)
+    assert subscription_item('{"t":1,"centre":null}') == {"t": 1, "centre": None}
+    with pytest.raises(sved.ServerError) as ei:
+        subscription_item('{"error":{"code":"x","message":"y"}}')
+    assert ei.value.code == "x" and ei.value.status is None
+    with pytest.raises(sved.ProtocolError):
+        subscription_item("not json")
+
+
+def test_sample_encoding() -> None:
+    body, n, ctype = batch_body([{"t": 0.01, "y": [1, None]}, {"t": 0.02, "u": 3}], False)
+    assert (n, ctype) == (2, "application/json")
+    assert json.loads(body) == [{"t": 0.01, "y": [1, None]}, {"t": 0.02, "u": 3}]
+    body, n, ctype = batch_body([{"t": 0.01}, {"t": 0.02}], True)
+    assert ctype == "application/x-ndjson" and body == '{"t":0.01}\n{"t":0.02}\n'
+    with pytest.raises(ValueError, match="sample 1"):
+        batch_body([{"t": 0.01}, {"t": math.nan}], False)
+
+
+def test_numpy_values_are_encoded() -> None:
+    np = pytest.importorskip("numpy")
+    body, _, _ = batch_body([{"t": np.float64(0.5), "y": np.array([1.0, 2.0])}], False)
+    assert json.loads(body) == [{"t": 0.5, "y": [1.0, 2.0]}]
+
+
+def test_pipeline_accounting() -> None:
+    p = Pipeline(batch=2, max_in_flight=2)
+    p.frame([{"t": 1}, {"t": 2}])
+    p.frame([{"t": 3}])
+    assert not p.can_send() and p.sent == 3
+    assert p.answer('[{"t":1},{"t":2}]') == [{"t": 1}, {"t": 2}]
+    err = p.answer('{"error":{"code":"invalid_sample","message":"sample 0: bad"}}')
+    assert isinstance(err, sved.ServerError) and err.index == 2
+    lost = p.lost(Exception("gone"))
+    assert lost.last_acknowledged == 1 and "last acknowledged sample index 1" in str(lost)
+    with pytest.raises(sved.ProtocolError):
+        p.frame([{"t": 4}])
+        p.answer("[]")
+
+
+def test_ws_urls() -> None:
+    assert ws_url("http://h:1", "/v1/x") == "ws://h:1/v1/x"
+    assert ws_url("https://h/base/", "/v1/x") == "wss://h/base/v1/x"
+    with pytest.raises(ValueError):
+        ws_url("ftp://h", "/v1/x")
+
+
+def test_read_samples(tmp_path: Path) -> None:
+    f = tmp_path / "s.jsonl"
+    f.write_text('{"t":0.01}\n\n{"t":0.02,"y":[1,2]}\n')
+    assert list(sved.read_samples(f)) == [{"t": 0.01}, {"t": 0.02, "y": [1, 2]}]
+    f.write_text('{"t":0.01}\n[1]\n')
+    with pytest.raises(ValueError, match="line 2"):
+        list(sved.read_samples(f))
+
+
+def test_format_estimate() -> None:
+    line = format_estimate(
+        {
+            "t": 0.01,
+            "centre": [0.25, -0.5],
+            "bounds": [[0, 0.5], [-1, 0]],
+            "realizable": True,
+            "verifiable": True,
+            "identification": {"mass_interval": [50, 100]},
+        }
+    )
+    assert line == (
+        "t=0.01 centre=[0.25, -0.5] bounds=[[0, 0.5], [-1, 0]] realizable=true "
+        "verifiable=true mass=[50, 100]"
+    )
+    assert "centre=null" in format_estimate({"t": 1, "centre": None, "bounds": None})
+
+
+def test_as_arrays() -> None:
+    np = pytest.importorskip("numpy")
+    est: list[dict[str, Any] | sved.Lagged] = [
+        {
+            "t": 0.01,
+            "centre": [1.0, 2.0],
+            "p": [[1, 0], [0, 1]],
+            "rho": 0.5,
+            "shape": [[1.5, 0], [0, 1.5]],
+            "bounds": [[0, 2], [1, 3]],
+            "semi_axes": [1.2, 1.2],
+            "axes": [[1, 0], [0, 1]],
+            "volume": 4.7,
+            "realizable": True,
+            "verifiable": True,
+            "identification": {
+                "probabilities": [0.5, 0.5],
+                "mass_mean": 75,
+                "mass_std": 2,
+                "mass_interval": [70, 80],
+                "alpha": 16,
+                "beta": -0.0105,
+                "k_alpha": 1,
+                "k_beta": 0.0001,
+                "mmae_centre": [1, 2],
+                "mmae_p": [[1, 0], [0, 1]],
+            },
+        },
+        sved.Lagged(3),
+        {
+            "t": 0.02,
+            "centre": None,
+            "p": None,
+            "rho": None,
+            "shape": None,
+            "bounds": None,
+            "semi_axes": None,
+            "axes": None,
+            "volume": None,
+            "realizable": False,
+            "verifiable": False,
+            "identification": None,
+        },
+    ]
+    a = sved.as_arrays(est)
+    assert a["t"].tolist() == [0.01, 0.02]
+    assert a["centre"].shape == (2, 2) and a["centre"][0].tolist() == [1.0, 2.0]
+    assert np.isnan(a["centre"][1]).all() and np.isnan(a["rho"][1])
+    assert a["bounds"].shape == (2, 2, 2) and a["bounds"][0, 1].tolist() == [1.0, 3.0]
+    assert a["p"].shape == (2, 2, 2) and a["verifiable"].tolist() == [True, False]
+    assert a["probabilities"].shape == (2, 2) and a["mass_interval"][0].tolist() == [70, 80]
+    assert np.isnan(a["mass_mean"][1])
+    assert "truth" not in a
+    assert sved.as_arrays([])["t"].shape == (0,)
+
+
+def test_as_arrays_without_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    import builtins
+
+    real_import = builtins.__import__
+
+    def fake_import(name: str, *args: object, **kwargs: object) -> object:
+        if name == "numpy" or name.startswith("numpy."):
+            raise ImportError("no numpy")
+        return real_import(name, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", fake_import)
+    with pytest.raises(ImportError, match=r"sved-client\[numpy\]"):
+        sved.as_arrays([])
+
+
+def test_stream_arguments_are_checked() -> None:
+    with sved.Client("http://127.0.0.1:1") as c:
+        s = sved.Session(c, {"id": "x", "kind": "estimator"}, "s3cr3t")
+        with pytest.raises(ValueError):
+            s.stream([], batch=0)
+        with pytest.raises(ValueError):
+            s.stream([], max_in_flight=0)
+        assert "s3cr3t" not in repr(s)
