@@ -1,9 +1,11 @@
-use anyhow::{Result, bail};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 use sved::cli;
 
 /// Set-valued state estimation with online model identification.
+///
+/// Without a subcommand: `sved serve` with its defaults (and SVED_... variables).
 #[derive(Parser)]
 #[command(name = "sved", version, about)]
 struct Cli {
@@ -17,6 +19,8 @@ enum Command {
     Replay(cli::replay::ReplayArgs),
     /// Simulate the HTS, estimate, and write samples, truth, estimates and figures.
     Simulate(cli::simulate::SimulateArgs),
+    /// Serve sessions over HTTP and WebSocket (the default without a subcommand).
+    Serve(cli::serve::ServeArgs),
 }
 
 fn main() {
@@ -31,6 +35,7 @@ fn run() -> Result<()> {
     match cli.command {
         Some(Command::Replay(a)) => cli::replay::command(a),
         Some(Command::Simulate(a)) => cli::simulate::command(a),
-        None => bail!("no command given; see --help"),
+        Some(Command::Serve(a)) => cli::serve::command(a),
+        None => cli::serve::command(cli::serve::ServeArgs::from_env()?),
     }
 }

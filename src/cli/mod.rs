@@ -1,4 +1,6 @@
 //! The command line: `replay`, `simulate`, `serve`, `load`.
 
+pub mod load;
 pub mod replay;
+pub mod serve;
 pub mod simulate;

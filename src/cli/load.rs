@@ -1,0 +1,1 @@
+//! `sved load` (placeholder)

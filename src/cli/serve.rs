@@ -1,0 +1,131 @@
+//! `sved serve` (also bare `sved`): the HTTP and WebSocket service.
+
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::{ArgAction, Args, Parser};
+use tracing_subscriber::EnvFilter;
+
+use crate::service::{self, Config};
+
+/// Arguments of `sved serve`; every flag also reads an `SVED_...` variable.
+#[derive(Args, Debug, Clone)]
+pub struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "SVED_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: String,
+    /// Most sessions held at once (both kinds).
+    #[arg(long, env = "SVED_MAX_SESSIONS", default_value_t = Config::default().max_sessions)]
+    pub max_sessions: usize,
+    /// Largest HTTP request body, bytes.
+    #[arg(long, env = "SVED_MAX_BODY_BYTES", default_value_t = Config::default().max_body_bytes)]
+    pub max_body_bytes: usize,
+    /// Most samples in one batch (HTTP request or WebSocket frame).
+    #[arg(long, env = "SVED_MAX_BATCH", default_value_t = Config::default().max_batch)]
+    pub max_batch: usize,
+    /// Largest WebSocket text frame, bytes.
+    #[arg(long, env = "SVED_MAX_FRAME_BYTES", default_value_t = Config::default().max_frame_bytes)]
+    pub max_frame_bytes: usize,
+    /// Most subscribers on one session.
+    #[arg(long, env = "SVED_MAX_SUBSCRIBERS", default_value_t = Config::default().max_subscribers)]
+    pub max_subscribers: usize,
+    /// Estimates kept per session for GET .../estimates.
+    #[arg(long, env = "SVED_HISTORY", default_value_t = Config::default().history)]
+    pub history: usize,
+    /// Estimates buffered per subscriber before it is told it lagged.
+    #[arg(long, env = "SVED_SUBSCRIBER_BUFFER", default_value_t = Config::default().subscriber_buffer)]
+    pub subscriber_buffer: usize,
+    /// Delete sessions idle (no sample, no open socket) this long, s; 0 = never.
+    #[arg(long, env = "SVED_IDLE_TIMEOUT", default_value_t = 3600.0)]
+    pub idle_timeout: f64,
+    /// WebSocket ping period, s (a socket silent for 3 periods is closed).
+    #[arg(long, env = "SVED_PING_INTERVAL", default_value_t = 30.0)]
+    pub ping_interval: f64,
+    /// Run the demo simulator session (HTS, 75 kg, identification, real time).
+    #[arg(long, env = "SVED_DEMO", default_value_t = true, action = ArgAction::Set,
+          num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
+    pub demo: bool,
+    /// No demo session (same as --demo false).
+    #[arg(long, overrides_with = "demo")]
+    pub no_demo: bool,
+    /// Require this API key (X-Api-Key header or ?api_key=) on /v1 and /metrics.
+    #[arg(long, env = "SVED_API_KEY", hide_env_values = true)]
+    pub api_key: Option<String>,
+    /// Log JSON lines instead of text (filter with RUST_LOG).
+    #[arg(long, env = "SVED_LOG_JSON")]
+    pub log_json: bool,
+}
+
+/// `sved` without a subcommand: `serve`, defaults and environment only.
+#[derive(Parser)]
+struct Bare {
+    #[command(flatten)]
+    serve: ServeArgs,
+}
+
+impl ServeArgs {
+    /// The arguments of bare `sved`: defaults, overridden by `SVED_...` variables.
+    pub fn from_env() -> Result<Self> {
+        Ok(Bare::try_parse_from(["sved"])?.serve)
+    }
+
+    fn seconds(name: &str, v: f64) -> Result<Duration> {
+        Duration::try_from_secs_f64(v).with_context(|| format!("--{name}: {v} is not a duration"))
+    }
+
+    /// The server configuration these arguments give.
+    pub fn config(&self) -> Result<Config> {
+        Ok(Config {
+            max_sessions: self.max_sessions,
+            max_body_bytes: self.max_body_bytes,
+            max_batch: self.max_batch,
+            max_frame_bytes: self.max_frame_bytes,
+            max_subscribers: self.max_subscribers,
+            history: self.history,
+            subscriber_buffer: self.subscriber_buffer.max(1),
+            idle_timeout: Self::seconds("idle-timeout", self.idle_timeout)?,
+            ping_interval: Self::seconds("ping-interval", self.ping_interval)?
+                .max(Duration::from_millis(100)),
+            demo: self.demo && !self.no_demo,
+            api_key: self.api_key.clone().filter(|k| !k.is_empty()),
+            ..Config::default()
+        })
+    }
+}
+
+fn init_logs(json: bool) {
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    // Fails only if a subscriber is already set (then that one logs).
+    let _ = if json {
+        builder.json().try_init()
+    } else {
+        builder.try_init()
+    };
+}
+
+/// Runs `sved serve`.
+pub fn command(a: ServeArgs) -> Result<()> {
+    init_logs(a.log_json);
+    let config = a.config()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    runtime.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(&a.listen)
+            .await
+            .with_context(|| format!("listening on {}", a.listen))?;
+        let addr = listener.local_addr()?;
+        println!(
+            "sved {} serving; dashboard: http://{addr}/",
+            env!("CARGO_PKG_VERSION")
+        );
+        tracing::info!(%addr, demo = config.demo, "listening");
+        service::serve(config, listener).await?;
+        tracing::info!("stopped");
+        Ok(())
+    })
+}

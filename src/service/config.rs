@@ -1,0 +1,54 @@
+//! The server's limits and switches (set by `sved serve` flags or in tests).
+
+use std::time::Duration;
+
+/// Everything the server is configured with. [`Config::default`] is what
+/// `sved serve` uses without flags (except `demo`, which is off here).
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// Most sessions held at once (both kinds).
+    pub max_sessions: usize,
+    /// Largest HTTP request body, bytes.
+    pub max_body_bytes: usize,
+    /// Most samples in one batch (HTTP request or WebSocket frame).
+    pub max_batch: usize,
+    /// Largest WebSocket text frame, bytes. Frames up to twice this get an
+    /// error frame; beyond that the socket is closed (1009).
+    pub max_frame_bytes: usize,
+    /// Most subscribers on one session.
+    pub max_subscribers: usize,
+    /// Estimates kept per session for `GET .../estimates`.
+    pub history: usize,
+    /// Estimates buffered per subscriber before it is told it lagged.
+    pub subscriber_buffer: usize,
+    /// Sessions with no sample and no open socket for this long are deleted;
+    /// zero: never.
+    pub idle_timeout: Duration,
+    /// WebSocket ping period; a socket silent for three periods is closed.
+    pub ping_interval: Duration,
+    /// How long shutdown waits for open sockets to close.
+    pub shutdown_grace: Duration,
+    /// Start the demo simulator session.
+    pub demo: bool,
+    /// If set, every `/v1` and `/metrics` request needs it (`X-Api-Key` or `?api_key=`).
+    pub api_key: Option<String>,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            max_sessions: 10_000,
+            max_body_bytes: 8 << 20,
+            max_batch: 10_000,
+            max_frame_bytes: 1 << 20,
+            max_subscribers: 1_000,
+            history: 256,
+            subscriber_buffer: 1_024,
+            idle_timeout: Duration::from_secs(3_600),
+            ping_interval: Duration::from_secs(30),
+            shutdown_grace: Duration::from_secs(5),
+            demo: false,
+            api_key: None,
+        }
+    }
+}

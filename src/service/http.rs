@@ -1,0 +1,271 @@
+//! The HTTP handlers: sessions, simulations, samples, estimates, operations.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::Json;
+use axum::extract::{FromRequestParts, State};
+use axum::http::request::Parts;
+use axum::http::{HeaderMap, Method, StatusCode, Uri, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use super::auth::{TokenHash, authorize, new_id, new_token};
+use super::batch::{parse_array, parse_ndjson};
+use super::error::ApiError;
+use super::extract::{Body, BodyKind, JsonBody, body_kind};
+use super::query::parsed;
+use super::session::{EstimateJson, Kind, Session, SessionInit};
+use super::simulation::{SimulationRequest, drive, model_from_value};
+use super::state::App;
+
+/// Longest label, characters.
+pub const MAX_LABEL: usize = 200;
+
+/// The `{id}` of a session path.
+pub struct SessionId(pub String);
+
+impl FromRequestParts<App> for SessionId {
+    type Rejection = ApiError;
+    async fn from_request_parts(parts: &mut Parts, state: &App) -> Result<Self, ApiError> {
+        axum::extract::Path::<String>::from_request_parts(parts, state)
+            .await
+            .map(|p| SessionId(p.0))
+            .map_err(|e| ApiError::InvalidRequest(format!("session id: {e}")))
+    }
+}
+
+/// The body of `POST /v1/sessions`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreateSession {
+    /// The model (ESTIMATOR.md section 6).
+    pub model: Value,
+    /// Free text.
+    #[serde(default)]
+    pub label: Option<String>,
+}
+
+fn check_label(label: &Option<String>) -> Result<(), ApiError> {
+    match label {
+        Some(l) if l.chars().count() > MAX_LABEL => Err(ApiError::InvalidRequest(format!(
+            "label: at most {MAX_LABEL} characters"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Registers a new session; returns it and its token.
+pub fn create(app: &App, init: SessionInit) -> Result<(Arc<Session>, String), ApiError> {
+    let token = new_token();
+    let session = Arc::new(Session::new(new_id(), TokenHash::of(&token), init));
+    app.registry.insert(session.clone())?;
+    session.touch();
+    tracing::info!(session = %session.id, kind = session.kind.as_str(), "session created");
+    Ok((session, token))
+}
+
+async fn created(session: &Session, token: String) -> Response {
+    let mut v = session.view(false).await;
+    v["token"] = Value::String(token);
+    let location = format!("/v1/sessions/{}", session.id);
+    (StatusCode::CREATED, [(header::LOCATION, location)], Json(v)).into_response()
+}
+
+/// `POST /v1/sessions`.
+pub async fn create_session(
+    State(app): State<App>,
+    JsonBody(req): JsonBody<CreateSession>,
+) -> Result<Response, ApiError> {
+    check_label(&req.label)?;
+    let (spec, model) = model_from_value(req.model)?;
+    let init = SessionInit {
+        kind: Kind::Estimator,
+        label: req.label,
+        spec,
+        model,
+        simulation: None,
+        history: app.config.history,
+        subscriber_buffer: app.config.subscriber_buffer,
+    };
+    let (session, token) = create(&app, init)?;
+    Ok(created(&session, token).await)
+}
+
+/// Creates a simulator session and starts its run.
+pub fn start_simulation(
+    app: &App,
+    req: SimulationRequest,
+) -> Result<(Arc<Session>, String), ApiError> {
+    check_label(&req.label)?;
+    let plan = req.plan(app.config.history, app.config.subscriber_buffer)?;
+    let (session, token) = create(app, plan.init)?;
+    tokio::spawn(drive(app.clone(), session.clone(), plan.config, plan.speed));
+    Ok((session, token))
+}
+
+/// `POST /v1/simulations`.
+pub async fn create_simulation(
+    State(app): State<App>,
+    JsonBody(req): JsonBody<SimulationRequest>,
+) -> Result<Response, ApiError> {
+    let (session, token) = start_simulation(&app, req)?;
+    Ok(created(&session, token).await)
+}
+
+/// `GET /v1/sessions`.
+pub async fn list_sessions(State(app): State<App>) -> Json<Vec<Value>> {
+    let mut out = Vec::new();
+    for s in app.registry.list() {
+        out.push(s.view(false).await);
+    }
+    Json(out)
+}
+
+/// `GET /v1/sessions/{id}`.
+pub async fn get_session(
+    State(app): State<App>,
+    SessionId(id): SessionId,
+) -> Result<Json<Value>, ApiError> {
+    let s = app.registry.get(&id)?;
+    Ok(Json(s.view(true).await))
+}
+
+/// `DELETE /v1/sessions/{id}`.
+pub async fn delete_session(
+    State(app): State<App>,
+    SessionId(id): SessionId,
+    headers: HeaderMap,
+    uri: Uri,
+) -> Result<StatusCode, ApiError> {
+    let s = app.registry.get(&id)?;
+    authorize(s.token(), &headers, &uri)?;
+    app.registry.remove(&id);
+    tracing::info!(session = %id, "session deleted");
+    Ok(StatusCode::NO_CONTENT)
+}
+
+/// A JSON array of pre-serialized estimates.
+pub fn json_array(items: &[EstimateJson]) -> String {
+    let len = items.iter().map(|e| e.len() + 1).sum::<usize>() + 2;
+    let mut s = String::with_capacity(len);
+    s.push('[');
+    for (i, e) in items.iter().enumerate() {
+        if i > 0 {
+            s.push(',');
+        }
+        s.push_str(e.as_str());
+    }
+    s.push(']');
+    s
+}
+
+fn json_response(body: String) -> Response {
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+/// `POST /v1/sessions/{id}/samples`.
+pub async fn post_samples(
+    State(app): State<App>,
+    SessionId(id): SessionId,
+    headers: HeaderMap,
+    uri: Uri,
+    Body(bytes): Body,
+) -> Result<Response, ApiError> {
+    let start = Instant::now();
+    let session = app.registry.get(&id)?;
+    authorize(session.token(), &headers, &uri)?;
+    if session.kind == Kind::Simulation {
+        return Err(ApiError::ReadOnlySession(id));
+    }
+    let max = app.config.max_batch;
+    let samples = match body_kind(&headers) {
+        Some(BodyKind::Json) => parse_array(&bytes, max)?,
+        Some(BodyKind::Ndjson) => parse_ndjson(&bytes, max)?,
+        None => {
+            return Err(ApiError::UnsupportedMediaType(
+                "Content-Type must be application/json (an array of samples) \
+                 or application/x-ndjson (one sample per line)"
+                    .into(),
+            ));
+        }
+    };
+    let out = session.apply(&samples, None, true, &app.metrics).await?;
+    let response = json_response(json_array(&out));
+    app.metrics.latency_http.observe(start.elapsed());
+    Ok(response)
+}
+
+/// `GET /v1/sessions/{id}/estimates?since=t&limit=n`.
+pub async fn get_estimates(
+    State(app): State<App>,
+    SessionId(id): SessionId,
+    uri: Uri,
+) -> Result<Response, ApiError> {
+    let session = app.registry.get(&id)?;
+    let since: Option<f64> = parsed(&uri, "since")?;
+    if let Some(s) = since
+        && !s.is_finite()
+    {
+        return Err(ApiError::InvalidRequest(
+            "since: must be a finite number".into(),
+        ));
+    }
+    let limit: usize = parsed(&uri, "limit")?.unwrap_or(app.config.history);
+    let out = session.estimates(since, limit).await;
+    Ok(json_response(json_array(&out)))
+}
+
+/// `GET /healthz`.
+pub async fn healthz(State(app): State<App>) -> Json<Value> {
+    Json(json!({
+        "status": if app.shutting_down() { "shutting_down" } else { "ok" },
+        "version": env!("CARGO_PKG_VERSION"),
+        "sessions": app.registry.len(),
+        "uptime_seconds": app.started.elapsed().as_secs_f64(),
+    }))
+}
+
+/// `GET /metrics` (Prometheus text format).
+pub async fn metrics(State(app): State<App>) -> Response {
+    let body = app.metrics.render(app.registry.count_by_kind());
+    (
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        body,
+    )
+        .into_response()
+}
+
+/// The OpenAPI document, embedded at build time.
+pub const OPENAPI_YAML: &str = include_str!("../../openapi.yaml");
+
+/// `GET /openapi.yaml`.
+pub async fn openapi() -> Response {
+    ([(header::CONTENT_TYPE, "application/yaml")], OPENAPI_YAML).into_response()
+}
+
+/// `GET /`: the dashboard page.
+pub async fn index() -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/html; charset=utf-8")],
+        include_str!("static/index.html"),
+    )
+        .into_response()
+}
+
+/// Any path no route serves.
+pub async fn no_route(method: Method, uri: Uri) -> ApiError {
+    ApiError::NotFound(format!("no route for {method} {}", uri.path()))
+}
+
+/// A served path with a method it does not serve.
+pub async fn wrong_method(method: Method, uri: Uri) -> ApiError {
+    ApiError::MethodNotAllowed {
+        method: method.to_string(),
+        path: uri.path().to_string(),
+    }
+}

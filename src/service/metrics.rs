@@ -1,0 +1,246 @@
+//! Counters and histograms, rendered in the Prometheus text format by hand.
+//! Everything is a relaxed atomic: nothing here takes a lock.
+
+use std::fmt::Write;
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::time::Duration;
+
+use super::error::ErrorCode;
+use super::session::Kind;
+
+/// Upper bounds of the latency buckets, seconds.
+const BUCKETS: [f64; 20] = [
+    5e-6, 1e-5, 2.5e-5, 5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3, 2.5e-3, 5e-3, 1e-2, 2.5e-2, 5e-2, 0.1,
+    0.25, 0.5, 1.0, 2.5, 5.0, 10.0,
+];
+
+/// A fixed-bucket histogram of durations.
+#[derive(Default)]
+pub struct Histogram {
+    counts: [AtomicU64; BUCKETS.len() + 1],
+    sum_ns: AtomicU64,
+}
+
+impl Histogram {
+    /// Records one duration.
+    pub fn observe(&self, d: Duration) {
+        let s = d.as_secs_f64();
+        let i = BUCKETS
+            .iter()
+            .position(|b| s <= *b)
+            .unwrap_or(BUCKETS.len());
+        self.counts[i].fetch_add(1, Ordering::Relaxed);
+        self.sum_ns
+            .fetch_add(d.as_nanos().min(u64::MAX as u128) as u64, Ordering::Relaxed);
+    }
+
+    fn render(&self, out: &mut String, name: &str, labels: &str) {
+        let sep = if labels.is_empty() { "" } else { "," };
+        let mut cumulative = 0;
+        for (i, b) in BUCKETS.iter().enumerate() {
+            cumulative += self.counts[i].load(Ordering::Relaxed);
+            let _ = writeln!(out, "{name}_bucket{{{labels}{sep}le=\"{b}\"}} {cumulative}");
+        }
+        cumulative += self.counts[BUCKETS.len()].load(Ordering::Relaxed);
+        let _ = writeln!(
+            out,
+            "{name}_bucket{{{labels}{sep}le=\"+Inf\"}} {cumulative}"
+        );
+        let sum = self.sum_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        let braces = if labels.is_empty() {
+            String::new()
+        } else {
+            format!("{{{labels}}}")
+        };
+        let _ = writeln!(out, "{name}_sum{braces} {sum}");
+        let _ = writeln!(out, "{name}_count{braces} {cumulative}");
+    }
+}
+
+/// Which WebSocket endpoint a connection is on.
+#[derive(Clone, Copy, Debug)]
+pub enum Role {
+    /// `/stream`.
+    Producer,
+    /// `/subscribe`.
+    Subscriber,
+}
+
+/// The server's metrics.
+#[derive(Default)]
+pub struct Metrics {
+    samples_estimator: AtomicU64,
+    samples_simulation: AtomicU64,
+    /// Time to step, describe and serialize one sample.
+    pub processing: Histogram,
+    /// Request received to answer written, HTTP sample batches.
+    pub latency_http: Histogram,
+    /// Frame received to answer written, producer WebSockets.
+    pub latency_ws: Histogram,
+    open: [AtomicI64; 2],
+    opened: [AtomicU64; 2],
+    lagged: AtomicU64,
+    errors: [AtomicU64; ErrorCode::ALL.len()],
+    requests: AtomicU64,
+}
+
+impl Metrics {
+    /// Counts applied samples.
+    pub fn samples(&self, kind: Kind, n: u64) {
+        match kind {
+            Kind::Estimator => &self.samples_estimator,
+            Kind::Simulation => &self.samples_simulation,
+        }
+        .fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Counts an error answered (HTTP or WebSocket frame).
+    pub fn error(&self, code: ErrorCode) {
+        if let Some(i) = ErrorCode::ALL.iter().position(|c| *c == code) {
+            self.errors[i].fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Counts an HTTP request.
+    pub fn request(&self) {
+        self.requests.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts estimates a subscriber missed.
+    pub fn lagged(&self, n: u64) {
+        self.lagged.fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Counts a WebSocket connection open until the guard drops.
+    pub fn connection(self: &std::sync::Arc<Self>, role: Role) -> ConnectionGuard {
+        self.open[role as usize].fetch_add(1, Ordering::Relaxed);
+        self.opened[role as usize].fetch_add(1, Ordering::Relaxed);
+        ConnectionGuard {
+            metrics: self.clone(),
+            role,
+        }
+    }
+
+    /// The Prometheus text exposition; `sessions` is (estimator, simulation).
+    pub fn render(&self, sessions: (usize, usize)) -> String {
+        let mut o = String::with_capacity(8 << 10);
+        let _ = writeln!(o, "# HELP sved_sessions Sessions held, by kind.");
+        let _ = writeln!(o, "# TYPE sved_sessions gauge");
+        let _ = writeln!(o, "sved_sessions{{kind=\"estimator\"}} {}", sessions.0);
+        let _ = writeln!(o, "sved_sessions{{kind=\"simulation\"}} {}", sessions.1);
+        let _ = writeln!(
+            o,
+            "# HELP sved_samples_total Samples applied, by session kind."
+        );
+        let _ = writeln!(o, "# TYPE sved_samples_total counter");
+        for (k, c) in [
+            ("estimator", &self.samples_estimator),
+            ("simulation", &self.samples_simulation),
+        ] {
+            let _ = writeln!(
+                o,
+                "sved_samples_total{{kind=\"{k}\"}} {}",
+                c.load(Ordering::Relaxed)
+            );
+        }
+        let _ = writeln!(
+            o,
+            "# HELP sved_sample_processing_seconds Time to step, describe and serialize one sample."
+        );
+        let _ = writeln!(o, "# TYPE sved_sample_processing_seconds histogram");
+        self.processing
+            .render(&mut o, "sved_sample_processing_seconds", "");
+        let _ = writeln!(
+            o,
+            "# HELP sved_batch_latency_seconds Batch received to its answer written, by transport."
+        );
+        let _ = writeln!(o, "# TYPE sved_batch_latency_seconds histogram");
+        self.latency_http
+            .render(&mut o, "sved_batch_latency_seconds", "transport=\"http\"");
+        self.latency_ws.render(
+            &mut o,
+            "sved_batch_latency_seconds",
+            "transport=\"websocket\"",
+        );
+        let _ = writeln!(
+            o,
+            "# HELP sved_websocket_connections Open WebSockets, by role."
+        );
+        let _ = writeln!(o, "# TYPE sved_websocket_connections gauge");
+        let _ = writeln!(
+            o,
+            "# HELP sved_websocket_connections_total WebSockets opened, by role."
+        );
+        let _ = writeln!(o, "# TYPE sved_websocket_connections_total counter");
+        for (i, r) in ["producer", "subscriber"].iter().enumerate() {
+            let open = self.open[i].load(Ordering::Relaxed);
+            let opened = self.opened[i].load(Ordering::Relaxed);
+            let _ = writeln!(o, "sved_websocket_connections{{role=\"{r}\"}} {open}");
+            let _ = writeln!(
+                o,
+                "sved_websocket_connections_total{{role=\"{r}\"}} {opened}"
+            );
+        }
+        let _ = writeln!(
+            o,
+            "# HELP sved_lagged_messages_total Estimates subscribers missed."
+        );
+        let _ = writeln!(o, "# TYPE sved_lagged_messages_total counter");
+        let _ = writeln!(
+            o,
+            "sved_lagged_messages_total {}",
+            self.lagged.load(Ordering::Relaxed)
+        );
+        let _ = writeln!(o, "# HELP sved_errors_total Errors answered, by code.");
+        let _ = writeln!(o, "# TYPE sved_errors_total counter");
+        for (c, n) in ErrorCode::ALL.iter().zip(&self.errors) {
+            let _ = writeln!(
+                o,
+                "sved_errors_total{{code=\"{}\"}} {}",
+                c.as_str(),
+                n.load(Ordering::Relaxed)
+            );
+        }
+        let _ = writeln!(o, "# HELP sved_http_requests_total HTTP requests received.");
+        let _ = writeln!(o, "# TYPE sved_http_requests_total counter");
+        let _ = writeln!(
+            o,
+            "sved_http_requests_total {}",
+            self.requests.load(Ordering::Relaxed)
+        );
+        o
+    }
+}
+
+/// Keeps a WebSocket counted as open.
+pub struct ConnectionGuard {
+    metrics: std::sync::Arc<Metrics>,
+    role: Role,
+}
+
+impl Drop for ConnectionGuard {
+    fn drop(&mut self) {
+        self.metrics.open[self.role as usize].fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn renders_histogram_cumulatively() {
+        let m = Metrics::default();
+        m.processing.observe(Duration::from_micros(3));
+        m.processing.observe(Duration::from_millis(3));
+        m.processing.observe(Duration::from_secs(30));
+        m.error(ErrorCode::StaleSample);
+        let text = m.render((2, 1));
+        assert!(text.contains("sved_sample_processing_seconds_bucket{le=\"0.000005\"} 1"));
+        assert!(text.contains("sved_sample_processing_seconds_bucket{le=\"0.005\"} 2"));
+        assert!(text.contains("sved_sample_processing_seconds_bucket{le=\"+Inf\"} 3"));
+        assert!(text.contains("sved_sample_processing_seconds_count 3"));
+        assert!(text.contains("sved_errors_total{code=\"stale_sample\"} 1"));
+        assert!(text.contains("sved_sessions{kind=\"estimator\"} 2"));
+    }
+}

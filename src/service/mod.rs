@@ -1,0 +1,130 @@
+//! The networked service (`sved serve`): sessions over HTTP and WebSocket,
+//! simulator sessions, subscriptions (API.md; openapi.yaml at the repo root).
+//!
+//! - [`routes`]: the router and its middleware; [`http`], [`stream`],
+//!   [`subscribe`]: the handlers; [`ws`]: what the WebSocket roles share.
+//! - [`session`], [`registry`]: sessions, each with its own lock; [`simulation`]:
+//!   the task that drives the HTS simulator into a session; [`expiry`]: idle sessions.
+//! - [`batch`], [`extract`], [`query`]: input, with errors that say where;
+//!   [`error`]: the error codes; [`auth`]: ids, tokens, API key.
+//! - [`metrics`]: Prometheus text; [`config`]: limits; [`state`]: shared state.
+
+pub mod auth;
+pub mod batch;
+pub mod config;
+pub mod error;
+pub mod expiry;
+pub mod extract;
+pub mod http;
+pub mod metrics;
+pub mod query;
+pub mod registry;
+pub mod routes;
+pub mod session;
+pub mod simulation;
+pub mod state;
+pub mod stream;
+pub mod subscribe;
+pub mod time;
+pub mod ws;
+
+use std::future::Future;
+
+use axum::serve::ListenerExt;
+use tokio::net::TcpListener;
+
+pub use config::Config;
+pub use error::{ApiError, ErrorCode};
+pub use routes::router;
+pub use state::App;
+
+use simulation::SimulationRequest;
+
+/// Serves on `listener` until SIGINT or SIGTERM.
+pub async fn serve(config: Config, listener: TcpListener) -> std::io::Result<()> {
+    serve_with_shutdown(config, listener, shutdown_signal()).await
+}
+
+/// Serves on `listener` until `signal` completes, then shuts down gracefully:
+/// stops accepting, answers in-flight requests and frames, closes every
+/// WebSocket with a close frame (1001) and waits up to `shutdown_grace`.
+pub async fn serve_with_shutdown(
+    config: Config,
+    listener: TcpListener,
+    signal: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    run(App::new(config), listener, signal).await
+}
+
+/// [`serve_with_shutdown`] with a state made by the caller.
+pub async fn run(
+    app: App,
+    listener: TcpListener,
+    signal: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    if app.config.demo {
+        match start_demo(&app) {
+            Ok(id) => tracing::info!(session = %id, "demo simulation running"),
+            Err(e) => tracing::error!(error = %e, "demo simulation not started"),
+        }
+    }
+    tokio::spawn(expiry::run(app.clone()));
+    // Nagle's algorithm would hold paced answers back by a frame interval.
+    let listener = listener.tap_io(|tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::warn!(error = %e, "TCP_NODELAY not set");
+        }
+    });
+    let on_signal = app.clone();
+    axum::serve(listener, router(app.clone()))
+        .with_graceful_shutdown(async move {
+            signal.await;
+            tracing::info!("shutting down");
+            on_signal.begin_shutdown();
+        })
+        .await?;
+    app.begin_shutdown();
+    if !app.wait_for_tasks(app.config.shutdown_grace).await {
+        tracing::warn!("some sockets were still open at the end of the grace period");
+    }
+    Ok(())
+}
+
+/// Starts the demo simulator session: HTS, 75 kg, identification, real time, 24 h.
+pub fn start_demo(app: &App) -> Result<String, ApiError> {
+    let req = SimulationRequest {
+        mass: 75.0,
+        duration: Some(simulation::MAX_DURATION),
+        speed: Some(1.0),
+        seed: None,
+        model: None,
+        noise: None,
+        disturbance: None,
+        identification: Some(true),
+        initial_state: None,
+        label: Some("demo".into()),
+    };
+    http::start_simulation(app, req).map(|(s, _)| s.id.clone())
+}
+
+/// Completes on SIGINT (Ctrl-C) or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}

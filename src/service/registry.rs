@@ -1,0 +1,88 @@
+//! The session registry: id to session. Its lock is held only to look a
+//! session up, add or remove one; samples go to the session's own lock.
+
+use std::collections::HashMap;
+use std::sync::{Arc, RwLock, RwLockReadGuard, RwLockWriteGuard};
+
+use super::error::ApiError;
+use super::session::{Kind, Session};
+
+/// All sessions of the server.
+pub struct Registry {
+    map: RwLock<HashMap<String, Arc<Session>>>,
+    max: usize,
+}
+
+impl Registry {
+    /// An empty registry holding at most `max` sessions.
+    pub fn new(max: usize) -> Self {
+        Self {
+            map: RwLock::new(HashMap::new()),
+            max,
+        }
+    }
+
+    // A panic while holding the lock cannot leave the map half-changed.
+    fn read(&self) -> RwLockReadGuard<'_, HashMap<String, Arc<Session>>> {
+        self.map.read().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn write(&self) -> RwLockWriteGuard<'_, HashMap<String, Arc<Session>>> {
+        self.map.write().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Adds a session, unless the registry is full.
+    pub fn insert(&self, s: Arc<Session>) -> Result<(), ApiError> {
+        let mut map = self.write();
+        if map.len() >= self.max {
+            return Err(ApiError::TooManySessions(self.max));
+        }
+        if map.contains_key(&s.id) {
+            return Err(ApiError::Internal("session id collision; try again".into()));
+        }
+        map.insert(s.id.clone(), s);
+        Ok(())
+    }
+
+    /// The session with this id.
+    pub fn get(&self, id: &str) -> Result<Arc<Session>, ApiError> {
+        self.read()
+            .get(id)
+            .cloned()
+            .ok_or_else(|| ApiError::no_session(id))
+    }
+
+    /// Removes the session and closes it (sockets, simulation).
+    pub fn remove(&self, id: &str) -> Option<Arc<Session>> {
+        let s = self.write().remove(id);
+        if let Some(s) = &s {
+            s.close();
+        }
+        s
+    }
+
+    /// Every session, oldest first.
+    pub fn list(&self) -> Vec<Arc<Session>> {
+        let mut v: Vec<_> = self.read().values().cloned().collect();
+        v.sort_by(|a, b| a.created_at.cmp(&b.created_at).then(a.id.cmp(&b.id)));
+        v
+    }
+
+    /// Number of sessions of each kind: (estimator, simulation).
+    pub fn count_by_kind(&self) -> (usize, usize) {
+        self.read().values().fold((0, 0), |(e, s), x| match x.kind {
+            Kind::Estimator => (e + 1, s),
+            Kind::Simulation => (e, s + 1),
+        })
+    }
+
+    /// Number of sessions.
+    pub fn len(&self) -> usize {
+        self.read().len()
+    }
+
+    /// Whether there is no session.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}

@@ -1,0 +1,107 @@
+//! The router, built from one table of (method, path, handler) that is also
+//! what the OpenAPI test checks against.
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::Method;
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{MethodFilter, MethodRouter, on};
+use tower_http::trace::TraceLayer;
+
+use super::auth::check_api_key;
+use super::error::ErrorCode;
+use super::state::App;
+use super::{http, stream, subscribe};
+
+/// One served route.
+pub struct Route {
+    /// HTTP method.
+    pub method: Method,
+    /// Path, with `{id}` parameters as in OpenAPI.
+    pub path: &'static str,
+    handler: MethodRouter<App>,
+}
+
+fn route<H, T>(method: Method, path: &'static str, handler: H) -> Route
+where
+    H: axum::handler::Handler<T, App>,
+    T: 'static,
+{
+    let filter = MethodFilter::try_from(method.clone()).unwrap_or(MethodFilter::GET);
+    Route {
+        method,
+        path,
+        handler: on(filter, handler),
+    }
+}
+
+/// Every route the server serves.
+pub fn table() -> Vec<Route> {
+    use Method as M;
+    vec![
+        route(M::GET, "/", http::index),
+        route(M::GET, "/healthz", http::healthz),
+        route(M::GET, "/metrics", http::metrics),
+        route(M::GET, "/openapi.yaml", http::openapi),
+        route(M::POST, "/v1/sessions", http::create_session),
+        route(M::GET, "/v1/sessions", http::list_sessions),
+        route(M::POST, "/v1/simulations", http::create_simulation),
+        route(M::GET, "/v1/sessions/{id}", http::get_session),
+        route(M::DELETE, "/v1/sessions/{id}", http::delete_session),
+        route(M::POST, "/v1/sessions/{id}/samples", http::post_samples),
+        route(M::GET, "/v1/sessions/{id}/estimates", http::get_estimates),
+        route(M::GET, "/v1/sessions/{id}/stream", stream::stream),
+        route(M::GET, "/v1/sessions/{id}/subscribe", subscribe::subscribe),
+    ]
+}
+
+/// (method, path) of every route, as served.
+pub fn served() -> Vec<(String, &'static str)> {
+    table()
+        .into_iter()
+        .map(|r| (r.method.to_string(), r.path))
+        .collect()
+}
+
+/// The operator's API key on `/v1` and `/metrics` (if configured).
+async fn api_key(State(app): State<App>, req: Request, next: Next) -> Response {
+    if let Some(key) = &app.config.api_key {
+        let path = req.uri().path();
+        if (path.starts_with("/v1/") || path == "/v1" || path == "/metrics")
+            && let Err(e) = check_api_key(key, req.headers(), req.uri())
+        {
+            return e.into_response();
+        }
+    }
+    next.run(req).await
+}
+
+/// Counts requests and errors by code.
+async fn count(State(app): State<App>, req: Request, next: Next) -> Response {
+    app.metrics.request();
+    let response = next.run(req).await;
+    if let Some(code) = response.extensions().get::<ErrorCode>() {
+        app.metrics.error(*code);
+    }
+    response
+}
+
+/// The whole service.
+pub fn router(app: App) -> Router {
+    let mut r = Router::new();
+    for route in table() {
+        r = r.route(route.path, route.handler);
+    }
+    r.fallback(http::no_route)
+        .method_not_allowed_fallback(http::wrong_method)
+        .layer(DefaultBodyLimit::max(app.config.max_body_bytes))
+        .layer(middleware::from_fn_with_state(app.clone(), api_key))
+        .layer(middleware::from_fn_with_state(app.clone(), count))
+        .layer(
+            TraceLayer::new_for_http().make_span_with(|req: &Request| {
+                tracing::info_span!("request", method = %req.method(), path = %req.uri().path())
+            }),
+        )
+        .with_state(app)
+}

@@ -1,0 +1,104 @@
+//! What both WebSocket roles share: upgrade errors, error frames, close
+//! frames and the ping/pong keep-alive.
+
+use std::time::Duration;
+
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use futures_util::SinkExt;
+use futures_util::stream::SplitSink;
+use tokio::time::{Instant, Interval, MissedTickBehavior};
+
+use super::error::ApiError;
+use super::metrics::Metrics;
+
+/// The sending half of a socket.
+pub type Sink = SplitSink<WebSocket, Message>;
+
+/// Close code: normal closure (the session was deleted).
+pub const CLOSE_NORMAL: u16 = 1000;
+/// Close code: going away (server shutdown, keep-alive timeout).
+pub const CLOSE_AWAY: u16 = 1001;
+/// Close code: protocol error.
+pub const CLOSE_PROTOCOL: u16 = 1002;
+/// Close code: message too big.
+pub const CLOSE_TOO_BIG: u16 = 1009;
+
+/// The upgrade, or `upgrade_required` for a plain HTTP request.
+pub fn upgrade(
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+) -> Result<WebSocketUpgrade, ApiError> {
+    ws.map_err(|r| {
+        ApiError::UpgradeRequired(format!(
+            "this endpoint is a WebSocket; open it with a WebSocket client ({r})"
+        ))
+    })
+}
+
+/// An error frame, counted in the metrics.
+pub fn error_frame(metrics: &Metrics, e: &ApiError) -> Utf8Bytes {
+    metrics.error(e.code());
+    e.body().into()
+}
+
+/// Sends a close frame and closes the sink (errors ignored: the peer may be gone).
+pub async fn close(sink: &mut Sink, code: u16, reason: &'static str) {
+    let frame = CloseFrame {
+        code,
+        reason: Utf8Bytes::from_static(reason),
+    };
+    let _ = sink.send(Message::Close(Some(frame))).await;
+    let _ = sink.close().await;
+}
+
+/// The close code for a read error: too big, or a protocol error.
+pub fn close_code_for(e: &axum::Error) -> u16 {
+    let s = e.to_string().to_ascii_lowercase();
+    if s.contains("too long") || s.contains("too big") || s.contains("size") {
+        CLOSE_TOO_BIG
+    } else {
+        CLOSE_PROTOCOL
+    }
+}
+
+/// Pings every period; a peer silent for three periods is dropped.
+pub struct KeepAlive {
+    interval: Interval,
+    period: Duration,
+    last_seen: Instant,
+}
+
+impl KeepAlive {
+    /// Starts the clock now.
+    pub fn new(period: Duration) -> Self {
+        let period = period.max(Duration::from_millis(10));
+        let mut interval = tokio::time::interval_at(Instant::now() + period, period);
+        interval.set_missed_tick_behavior(MissedTickBehavior::Delay);
+        Self {
+            interval,
+            period,
+            last_seen: Instant::now(),
+        }
+    }
+
+    /// Waits for the next ping time.
+    pub async fn tick(&mut self) {
+        self.interval.tick().await;
+    }
+
+    /// The peer sent something.
+    pub fn seen(&mut self) {
+        self.last_seen = Instant::now();
+    }
+
+    /// Whether the peer has been silent too long.
+    pub fn expired(&self) -> bool {
+        self.last_seen.elapsed() > self.period * 3
+    }
+}
+
+/// Largest frame read at all: frames between the configured limit and this
+/// get an error frame; larger ones close the socket.
+pub fn hard_frame_limit(max_frame_bytes: usize) -> usize {
+    max_frame_bytes.saturating_mul(2).max(64 << 10)
+}
