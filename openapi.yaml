@@ -1,1 +1,773 @@
 openapi: 3.1.0
+info:
+  title: sved — set-valued state estimation service
+  version: 0.1.0
+  summary: Sessions of an IQC ellipsoidal state estimator with MMAE online identification, over HTTP and WebSocket.
+  description: |
+    The machine-readable form of the service contract (API.md). Bodies are the
+    Model, Sample and Estimate objects of ESTIMATOR.md section 6.
+
+    **Sessions.** An *estimator* session is fed by clients (HTTP batches or a
+    producer WebSocket). A *simulation* session is fed by the server's own HTS
+    simulator at real time × `speed`; its estimates carry `truth`.
+
+    **Security.** Creating a session returns its `token`, shown only once. Writes
+    (samples, stream, delete) need `Authorization: Bearer <token>`; WebSocket
+    clients that cannot set headers may pass `?token=`. Reads are public. An
+    operator may also require an API key (`--api-key` / `SVED_API_KEY`) on every
+    `/v1` path and `/metrics`: header `X-Api-Key` or `?api_key=`. `/`, `/healthz`
+    and `/openapi.yaml` never need it. The server listens on 127.0.0.1 unless
+    told otherwise (`--listen`).
+
+    **Errors.** Every 4xx/5xx body is `{"error": {"code", "message"}}` with a
+    stable `code` (see the `ErrorCode` schema) and a message naming the field or
+    the sample index. Bad input changes no state: a batch with one bad sample is
+    rejected whole, before any of it is applied.
+
+    **Limits** (flags of `sved serve`, each with an environment variable):
+
+    | limit | flag | env | default | when exceeded |
+    | --- | --- | --- | --- | --- |
+    | request body | `--max-body-bytes` | `SVED_MAX_BODY_BYTES` | 8388608 | 413 `payload_too_large` |
+    | WebSocket frame | `--max-frame-bytes` | `SVED_MAX_FRAME_BYTES` | 1048576 | error frame `payload_too_large`; above twice the limit (at least 64 KiB) the socket is closed with 1009 |
+    | samples per batch (request or frame) | `--max-batch` | `SVED_MAX_BATCH` | 10000 | 413 `batch_too_large` |
+    | sessions (both kinds) | `--max-sessions` | `SVED_MAX_SESSIONS` | 10000 | 503 `too_many_sessions` |
+    | subscribers per session | `--max-subscribers` | `SVED_MAX_SUBSCRIBERS` | 1000 | 503 `too_many_subscribers` |
+    | estimates kept per session | `--history` | `SVED_HISTORY` | 256 | oldest dropped |
+    | estimates buffered per subscriber | `--subscriber-buffer` | `SVED_SUBSCRIBER_BUFFER` | 1024 | subscriber gets `{"lagged": n}` |
+    | idle-session expiry, s (0 = never) | `--idle-timeout` | `SVED_IDLE_TIMEOUT` | 3600 | session deleted |
+    | WebSocket ping period, s | `--ping-interval` | `SVED_PING_INTERVAL` | 30 | silent for 3 periods: closed (1001) |
+
+    A session is idle when no sample has been applied to it, no WebSocket is
+    open on it and (simulations) its run is over, for the whole timeout.
+
+    **WebSocket close codes.** 1000 session deleted; 1001 server shutting down
+    or keep-alive timeout; 1002 protocol error; 1009 frame too large.
+    On SIGINT/SIGTERM the server answers in-flight requests and frames, then
+    closes every socket with 1001.
+  license:
+    name: MIT OR Apache-2.0
+servers:
+  - url: http://127.0.0.1:8080
+tags:
+  - name: sessions
+  - name: streams
+  - name: operations
+paths:
+  /:
+    get:
+      tags: [operations]
+      operationId: dashboard
+      summary: The dashboard (HTML page).
+      security: []
+      responses:
+        "200":
+          description: The dashboard page.
+          content:
+            text/html:
+              schema: {type: string}
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: health
+      summary: Liveness.
+      security: []
+      responses:
+        "200":
+          description: The server is up.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Health"}
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: metrics
+      summary: Prometheus metrics (text exposition format 0.0.4).
+      description: |
+        `sved_sessions{kind}`, `sved_samples_total{kind}`,
+        `sved_sample_processing_seconds` (histogram: step, describe and
+        serialize one sample), `sved_batch_latency_seconds{transport}`
+        (histogram: batch received to answer written),
+        `sved_websocket_connections{role}`, `sved_websocket_connections_total{role}`,
+        `sved_lagged_messages_total`, `sved_errors_total{code}`,
+        `sved_http_requests_total`.
+      security: [{}, {apiKeyHeader: []}, {apiKeyQuery: []}]
+      responses:
+        "200":
+          description: The metrics.
+          content:
+            text/plain:
+              schema: {type: string}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+  /openapi.yaml:
+    get:
+      tags: [operations]
+      operationId: openapi
+      summary: This document.
+      security: []
+      responses:
+        "200":
+          description: The OpenAPI document.
+          content:
+            application/yaml:
+              schema: {type: string}
+  /v1/sessions:
+    post:
+      tags: [sessions]
+      operationId: createSession
+      summary: Create an estimator session.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: {$ref: "#/components/schemas/SessionRequest"}
+      responses:
+        "201":
+          description: Created. The token is shown only here.
+          headers:
+            Location:
+              schema: {type: string}
+              description: The session's path.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/CreatedSession"}
+        "400": {$ref: "#/components/responses/BadRequest"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "413": {$ref: "#/components/responses/PayloadTooLarge"}
+        "415": {$ref: "#/components/responses/UnsupportedMediaType"}
+        "422": {$ref: "#/components/responses/Unprocessable"}
+        "503": {$ref: "#/components/responses/Unavailable"}
+    get:
+      tags: [sessions]
+      operationId: listSessions
+      summary: List sessions, oldest first.
+      responses:
+        "200":
+          description: Every session (without its latest estimate).
+          content:
+            application/json:
+              schema:
+                type: array
+                items: {$ref: "#/components/schemas/Session"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+  /v1/simulations:
+    post:
+      tags: [sessions]
+      operationId: createSimulation
+      summary: Create a simulator session and start its run.
+      description: |
+        The server runs the HTS simulator (ESTIMATOR.md section 5) and feeds the
+        session's estimator, sample j (t_j = j × 0.01 s) at creation time +
+        t_j / `speed` (`speed` 0: as fast as possible). Subscribers get each
+        estimate with `truth`. When the run ends the session stays (status
+        `finished`, or `fallen` if the vehicle fell) until deleted or expired.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: {$ref: "#/components/schemas/SimulationRequest"}
+      responses:
+        "201":
+          description: Created and running. The token (to delete it) is shown only here.
+          headers:
+            Location:
+              schema: {type: string}
+              description: The session's path.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/CreatedSession"}
+        "400": {$ref: "#/components/responses/BadRequest"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "413": {$ref: "#/components/responses/PayloadTooLarge"}
+        "415": {$ref: "#/components/responses/UnsupportedMediaType"}
+        "422": {$ref: "#/components/responses/Unprocessable"}
+        "503": {$ref: "#/components/responses/Unavailable"}
+  /v1/sessions/{id}:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    get:
+      tags: [sessions]
+      operationId: getSession
+      summary: A session, its counters and its latest estimate.
+      responses:
+        "200":
+          description: The session.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/SessionDetail"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+    delete:
+      tags: [sessions]
+      operationId: deleteSession
+      summary: End a session (its sockets are closed with 1000, its simulation stops).
+      security: [{bearer: []}]
+      responses:
+        "204":
+          description: Deleted.
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+  /v1/sessions/{id}/samples:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    post:
+      tags: [sessions]
+      operationId: postSamples
+      summary: Process a batch of samples, all or nothing.
+      description: |
+        The batch is parsed and applied in order to a copy of the session's
+        estimator, and committed only if every sample succeeds: a rejected batch
+        changes nothing, and its message names the sample index (`sample 3: ...`).
+        At most `--max-batch` samples; the body at most `--max-body-bytes`.
+      security: [{bearer: []}]
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              type: array
+              items: {$ref: "#/components/schemas/Sample"}
+          application/x-ndjson:
+            schema:
+              type: string
+              description: One Sample object per line; blank lines are skipped.
+      responses:
+        "200":
+          description: One Estimate per sample, in order.
+          content:
+            application/json:
+              schema:
+                type: array
+                items: {$ref: "#/components/schemas/Estimate"}
+        "400": {$ref: "#/components/responses/BadRequest"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+        "409": {$ref: "#/components/responses/Conflict"}
+        "413": {$ref: "#/components/responses/PayloadTooLarge"}
+        "415": {$ref: "#/components/responses/UnsupportedMediaType"}
+        "422": {$ref: "#/components/responses/Unprocessable"}
+  /v1/sessions/{id}/estimates:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    get:
+      tags: [sessions]
+      operationId: getEstimates
+      summary: Recent estimates from the session's bounded history (`--history`).
+      parameters:
+        - name: since
+          in: query
+          required: false
+          description: Only estimates with t > since; then the first `limit` of them (oldest first). Without it, the latest `limit`.
+          schema: {type: number}
+        - name: limit
+          in: query
+          required: false
+          description: Most estimates returned (default and cap in effect the history size).
+          schema: {type: integer, minimum: 0}
+      responses:
+        "200":
+          description: Estimates, oldest first.
+          content:
+            application/json:
+              schema:
+                type: array
+                items: {$ref: "#/components/schemas/Estimate"}
+        "400": {$ref: "#/components/responses/BadRequest"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+  /v1/sessions/{id}/stream:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    get:
+      tags: [streams]
+      operationId: stream
+      summary: Producer WebSocket.
+      description: |
+        Upgrades to a WebSocket. Each text frame holds one Sample (answered
+        with one Estimate) or a JSON array of Samples (answered with an array of
+        Estimates of the same length, in order). Frames are answered in the
+        order they arrive. A bad frame is answered with an `Error` object and
+        changes nothing; the socket stays open. Binary frames get an
+        `unsupported_frame` error. Frames over `--max-frame-bytes` get
+        `payload_too_large`. The server pings every `--ping-interval` and answers
+        pings. Estimator sessions only (`read_only_session` otherwise).
+      security: [{bearer: []}, {tokenQuery: []}]
+      parameters:
+        - name: token
+          in: query
+          required: false
+          description: The session token, for clients that cannot set headers.
+          schema: {type: string}
+      responses:
+        "101":
+          description: Switching protocols (WebSocket). Frames as described above.
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+        "409": {$ref: "#/components/responses/Conflict"}
+        "426": {$ref: "#/components/responses/UpgradeRequired"}
+  /v1/sessions/{id}/subscribe:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    get:
+      tags: [streams]
+      operationId: subscribe
+      summary: Consumer WebSocket (dashboards).
+      description: |
+        Upgrades to a WebSocket that receives every estimate the session
+        produces from the moment of the upgrade, from any producer (or the
+        simulator), one Estimate per text frame. A subscriber that falls more
+        than `--subscriber-buffer` estimates behind receives a `Lagged` object
+        `{"lagged": n}` (n estimates skipped) and continues with the oldest
+        still buffered; it never slows the producer or other subscribers.
+        Frames sent by the subscriber are ignored (pongs count as liveness).
+      responses:
+        "101":
+          description: Switching protocols (WebSocket). Text frames of `Estimate` or `Lagged`.
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+        "426": {$ref: "#/components/responses/UpgradeRequired"}
+        "503": {$ref: "#/components/responses/Unavailable"}
+security:
+  - {}
+  - apiKeyHeader: []
+  - apiKeyQuery: []
+components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+      description: The session token returned at creation.
+    tokenQuery:
+      type: apiKey
+      in: query
+      name: token
+      description: The session token, for WebSocket clients that cannot set headers.
+    apiKeyHeader:
+      type: apiKey
+      in: header
+      name: X-Api-Key
+      description: Only when the operator set `--api-key`.
+    apiKeyQuery:
+      type: apiKey
+      in: query
+      name: api_key
+      description: Only when the operator set `--api-key`.
+  parameters:
+    SessionId:
+      name: id
+      in: path
+      required: true
+      description: Session id (16 hex characters).
+      schema: {type: string}
+  responses:
+    BadRequest:
+      description: "`invalid_json` (body or NDJSON line not JSON) or `invalid_request` (wrong fields, bad query parameter)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    Unauthorized:
+      description: "`unauthorized`: no session token (writes), or no API key where one is required."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    Forbidden:
+      description: "`forbidden`: the token is not this session's, or the API key is wrong."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    NotFound:
+      description: "`not_found`: no such session (or no such route)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    Conflict:
+      description: "`stale_sample` (a sample's t is before the session's last_t) or `read_only_session` (samples sent to a simulation)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    PayloadTooLarge:
+      description: "`payload_too_large` (body over `--max-body-bytes`) or `batch_too_large` (over `--max-batch` samples)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    UnsupportedMediaType:
+      description: "`unsupported_media_type`: Content-Type must be application/json (or application/x-ndjson for samples)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    Unprocessable:
+      description: "`invalid_model` (the model does not parse or validate; the message names the field) or `invalid_sample` (a sample does not parse or the estimator refuses it; the message names the index)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    UpgradeRequired:
+      description: "`upgrade_required`: a WebSocket endpoint requested without a WebSocket upgrade."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    Unavailable:
+      description: "`too_many_sessions` (`--max-sessions`) or `too_many_subscribers` (`--max-subscribers`)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    MethodNotAllowed:
+      description: "`method_not_allowed`: the path exists, the method does not (any path, any method)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+    Internal:
+      description: "`internal`: a failure of the server (any path)."
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+  schemas:
+    ErrorCode:
+      type: string
+      description: |
+        Stable error codes and their HTTP status:
+        `invalid_json` 400, `invalid_request` 400, `invalid_model` 422,
+        `invalid_sample` 422, `stale_sample` 409, `batch_too_large` 413,
+        `payload_too_large` 413, `unsupported_media_type` 415,
+        `unsupported_frame` (WebSocket error frames only), `unauthorized` 401,
+        `forbidden` 403, `not_found` 404, `method_not_allowed` 405,
+        `read_only_session` 409, `too_many_sessions` 503,
+        `too_many_subscribers` 503, `upgrade_required` 426, `internal` 500.
+      enum:
+        - invalid_json
+        - invalid_request
+        - invalid_model
+        - invalid_sample
+        - stale_sample
+        - batch_too_large
+        - payload_too_large
+        - unsupported_media_type
+        - unsupported_frame
+        - unauthorized
+        - forbidden
+        - not_found
+        - method_not_allowed
+        - read_only_session
+        - too_many_sessions
+        - too_many_subscribers
+        - upgrade_required
+        - internal
+    Error:
+      type: object
+      description: The body of every 4xx/5xx answer and of every WebSocket error frame.
+      required: [error]
+      additionalProperties: false
+      properties:
+        error:
+          type: object
+          required: [code, message]
+          additionalProperties: false
+          properties:
+            code: {$ref: "#/components/schemas/ErrorCode"}
+            message:
+              type: string
+              description: What was wrong and where (field, sample index).
+    Lagged:
+      type: object
+      description: Sent to a subscriber that missed `lagged` estimates.
+      required: [lagged]
+      additionalProperties: false
+      properties:
+        lagged: {type: integer, minimum: 1}
+    Health:
+      type: object
+      required: [status, version, sessions, uptime_seconds]
+      properties:
+        status: {type: string, enum: [ok, shutting_down]}
+        version: {type: string}
+        sessions: {type: integer, minimum: 0}
+        uptime_seconds: {type: number, minimum: 0}
+    Matrix:
+      type: array
+      description: A matrix as a list of rows.
+      items:
+        type: array
+        items: {type: number}
+    Vector:
+      type: array
+      items: {type: number}
+    Interval:
+      type: array
+      items: {type: number}
+      minItems: 2
+      maxItems: 2
+    Model:
+      description: A model (ESTIMATOR.md section 6); unknown fields are an error.
+      oneOf:
+        - $ref: "#/components/schemas/HtsModel"
+        - $ref: "#/components/schemas/LinearModel"
+      discriminator:
+        propertyName: kind
+        mapping:
+          hts: "#/components/schemas/HtsModel"
+          linear: "#/components/schemas/LinearModel"
+    HtsModel:
+      type: object
+      description: The Human Transport System preset; absent fields take the paper's values. Give at most one of p0 and p0_inv.
+      required: [kind]
+      additionalProperties: false
+      properties:
+        kind: {const: hts}
+        mass_range: {$ref: "#/components/schemas/Interval"}
+        plant: {$ref: "#/components/schemas/Plant"}
+        p0: {$ref: "#/components/schemas/Matrix"}
+        p0_inv: {$ref: "#/components/schemas/Matrix"}
+        x0: {$ref: "#/components/schemas/Vector"}
+        d: {type: number, exclusiveMinimum: 0}
+        q: {$ref: "#/components/schemas/Matrix"}
+        r: {$ref: "#/components/schemas/Matrix"}
+        t0: {type: number}
+        identification:
+          description: MMAE online identification; null or absent = constant bounds.
+          oneOf:
+            - $ref: "#/components/schemas/Identification"
+            - type: "null"
+        integrator: {$ref: "#/components/schemas/Integrator"}
+    Plant:
+      type: object
+      additionalProperties: false
+      properties:
+        m1: {type: number}
+        l2: {type: number}
+        i2: {type: number}
+        g: {type: number}
+    Identification:
+      type: object
+      additionalProperties: false
+      properties:
+        masses:
+          type: array
+          items: {type: number}
+          minItems: 2
+          maxItems: 256
+        confidence: {type: number}
+        min_half_width: {type: number}
+        process_noise: {$ref: "#/components/schemas/Matrix"}
+        measurement_noise: {$ref: "#/components/schemas/Matrix"}
+        probability_floor: {type: number}
+    Integrator:
+      type: object
+      additionalProperties: false
+      properties:
+        max_step: {type: number}
+        step_factor: {type: number}
+    LinearModel:
+      type: object
+      description: A general linear uncertain system (dimensions at most 32). Give at most one of p0 and p0_inv; one is required.
+      required: [kind, a, b1, c, q, r, x0]
+      additionalProperties: false
+      properties:
+        kind: {const: linear}
+        a: {$ref: "#/components/schemas/Matrix"}
+        b1: {$ref: "#/components/schemas/Matrix"}
+        b2: {$ref: "#/components/schemas/Matrix"}
+        k: {$ref: "#/components/schemas/Matrix"}
+        g: {$ref: "#/components/schemas/Matrix"}
+        c: {$ref: "#/components/schemas/Matrix"}
+        q: {$ref: "#/components/schemas/Matrix"}
+        r: {$ref: "#/components/schemas/Matrix"}
+        kd: {$ref: "#/components/schemas/Matrix"}
+        gd: {$ref: "#/components/schemas/Matrix"}
+        p0: {$ref: "#/components/schemas/Matrix"}
+        p0_inv: {$ref: "#/components/schemas/Matrix"}
+        x0: {$ref: "#/components/schemas/Vector"}
+        d: {type: number, exclusiveMinimum: 0}
+        t0: {type: number}
+        integrator: {$ref: "#/components/schemas/Integrator"}
+    Sample:
+      type: object
+      description: One measurement/control sample. t must not decrease within a session.
+      required: [t]
+      additionalProperties: false
+      properties:
+        t: {type: number, description: Sample time, s.}
+        y:
+          description: The measurement at t; null or absent = none; a null entry = that output missing.
+          type: [array, "null"]
+          items: {type: [number, "null"]}
+        u:
+          description: Control applied from t on; absent = unchanged (zero before the first). For the HTS a bare number is allowed.
+          oneOf:
+            - type: number
+            - type: array
+              items: {type: number}
+    Estimate:
+      type: object
+      description: The estimate after one sample. Numbers the estimator cannot give are null, never NaN.
+      required: [t, centre, p, rho, shape, bounds, realizable, verifiable]
+      additionalProperties: false
+      properties:
+        t: {type: number}
+        centre:
+          description: xhat, the centre of the set.
+          type: [array, "null"]
+          items: {type: number}
+        p:
+          type: [array, "null"]
+          items: {type: array, items: {type: number}}
+        rho: {type: [number, "null"]}
+        shape:
+          description: E = (d + rho) P; the set is {x ; (x - xhat)' E^-1 (x - xhat) <= 1}.
+          type: [array, "null"]
+          items: {type: array, items: {type: number}}
+        bounds:
+          description: "[lo, hi] per state."
+          type: [array, "null"]
+          items:
+            type: array
+            items: {type: number}
+            minItems: 2
+            maxItems: 2
+        semi_axes:
+          type: [array, "null"]
+          items: {type: number}
+        axes:
+          type: [array, "null"]
+          items: {type: array, items: {type: number}}
+        volume: {type: [number, "null"]}
+        realizable: {type: boolean, description: "d + rho >= 0: the data do not invalidate the model."}
+        verifiable: {type: boolean, description: P finite and positive definite.}
+        identification: {$ref: "#/components/schemas/IdentificationOutput"}
+        truth:
+          description: The true state (simulation sessions only).
+          type: array
+          items: {type: number}
+    IdentificationOutput:
+      type: object
+      description: MMAE outputs, where identification is on.
+      required: [probabilities, mass_mean, mass_std, mass_interval, alpha, beta, k_alpha, k_beta, mmae_centre, mmae_p]
+      additionalProperties: false
+      properties:
+        probabilities:
+          type: array
+          items: {type: number}
+        mass_mean: {type: number}
+        mass_std: {type: number}
+        mass_interval: {$ref: "#/components/schemas/Interval"}
+        alpha: {type: number}
+        beta: {type: number}
+        k_alpha: {type: number}
+        k_beta: {type: number}
+        mmae_centre: {$ref: "#/components/schemas/Vector"}
+        mmae_p: {$ref: "#/components/schemas/Matrix"}
+    SessionRequest:
+      type: object
+      required: [model]
+      additionalProperties: false
+      properties:
+        model: {$ref: "#/components/schemas/Model"}
+        label: {type: string, maxLength: 200}
+    SimulationRequest:
+      type: object
+      required: [mass]
+      additionalProperties: false
+      properties:
+        mass: {type: number, exclusiveMinimum: 0, description: True rider mass M2, kg.}
+        duration: {type: number, exclusiveMinimum: 0, maximum: 86400, default: 20, description: Length of the run, s.}
+        speed: {type: number, minimum: 0, maximum: 10000, default: 1, description: "Simulated seconds per wall-clock second; 0 = as fast as possible."}
+        seed: {type: integer, minimum: 0, default: 1}
+        model:
+          description: The estimator's model (kind hts only); default the paper's, with identification matched to the noise. Not together with `identification`.
+          $ref: "#/components/schemas/HtsModel"
+        noise:
+          description: Measurement-noise standard deviations [sd_theta, sd_rate] (default [0.002, 0.01]).
+          type: array
+          items: {type: number, minimum: 0}
+          minItems: 2
+          maxItems: 2
+        disturbance:
+          type: object
+          description: Sinusoidal disturbance on the measured angle, amplitude sin(2 pi frequency t).
+          required: [amplitude, frequency]
+          additionalProperties: false
+          properties:
+            amplitude: {type: number, minimum: 0, description: rad.}
+            frequency: {type: number, minimum: 0, description: Hz.}
+        identification: {type: boolean, default: true, description: Online identification (only without `model`).}
+        initial_state:
+          description: True x(0) = [theta, theta_dot] (default [0, 0]); |theta| < 1.4.
+          type: array
+          items: {type: number}
+          minItems: 2
+          maxItems: 2
+        label: {type: string, maxLength: 200}
+    SimulationInfo:
+      type: object
+      description: The run as configured.
+      required: [mass, duration, speed, seed, noise, disturbance, initial_state, period, samples]
+      properties:
+        mass: {type: number}
+        duration: {type: number}
+        speed: {type: number}
+        seed: {type: integer}
+        noise: {$ref: "#/components/schemas/Vector"}
+        disturbance:
+          type: object
+          required: [amplitude, frequency]
+          properties:
+            amplitude: {type: number}
+            frequency: {type: number}
+        initial_state: {$ref: "#/components/schemas/Vector"}
+        period: {type: number, description: Sample period, s.}
+        samples: {type: integer, description: Samples in the whole run.}
+    Session:
+      type: object
+      required: [id, kind, label, created_at, status, model, samples, rejected, last_t, producers, subscribers, links]
+      properties:
+        id: {type: string, pattern: "^[0-9a-f]{16}$"}
+        kind: {type: string, enum: [estimator, simulation]}
+        label: {type: [string, "null"]}
+        created_at: {type: string, format: date-time}
+        status:
+          type: string
+          enum: [running, finished, fallen]
+          description: Simulations are `finished` or `fallen` after their run; estimator sessions are always `running`.
+        model: {$ref: "#/components/schemas/Model"}
+        samples: {type: integer, minimum: 0, description: Samples processed.}
+        rejected: {type: integer, minimum: 0, description: Batches rejected.}
+        last_t: {type: [number, "null"], description: Time of the last applied sample; null before any.}
+        producers: {type: integer, minimum: 0, description: Open producer WebSockets.}
+        subscribers: {type: integer, minimum: 0, description: Open subscriber WebSockets.}
+        simulation: {$ref: "#/components/schemas/SimulationInfo"}
+        links:
+          type: object
+          required: [self, samples, estimates, stream, subscribe]
+          properties:
+            self: {type: string}
+            samples: {type: string}
+            estimates: {type: string}
+            stream: {type: string}
+            subscribe: {type: string}
+    SessionDetail:
+      description: A session with its latest estimate.
+      allOf:
+        - $ref: "#/components/schemas/Session"
+        - type: object
+          required: [latest]
+          properties:
+            latest:
+              oneOf:
+                - $ref: "#/components/schemas/Estimate"
+                - type: "null"
+    CreatedSession:
+      description: A new session with its write token (shown only here).
+      allOf:
+        - $ref: "#/components/schemas/Session"
+        - type: object
+          required: [token]
+          properties:
+            token: {type: string, pattern: "^[0-9a-f]{64}$"}

@@ -180,9 +180,9 @@ pub async fn post_samples(
         return Err(ApiError::ReadOnlySession(id));
     }
     let max = app.config.max_batch;
-    let samples = match body_kind(&headers) {
-        Some(BodyKind::Json) => parse_array(&bytes, max)?,
-        Some(BodyKind::Ndjson) => parse_ndjson(&bytes, max)?,
+    let parsed = match body_kind(&headers) {
+        Some(BodyKind::Json) => parse_array(&bytes, max),
+        Some(BodyKind::Ndjson) => parse_ndjson(&bytes, max),
         None => {
             return Err(ApiError::UnsupportedMediaType(
                 "Content-Type must be application/json (an array of samples) \
@@ -191,6 +191,7 @@ pub async fn post_samples(
             ));
         }
     };
+    let samples = parsed.inspect_err(|_| session.reject())?;
     let out = session.apply(&samples, None, true, &app.metrics).await?;
     let response = json_response(json_array(&out));
     app.metrics.latency_http.observe(start.elapsed());

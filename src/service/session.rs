@@ -202,6 +202,11 @@ impl Session {
         self.touch();
     }
 
+    /// Counts a rejected batch (one that did not parse or did not apply).
+    pub fn reject(&self) {
+        self.rejected.fetch_add(1, Ordering::Relaxed);
+    }
+
     /// Samples applied so far.
     pub fn samples(&self) -> u64 {
         self.samples.load(Ordering::Relaxed)
@@ -235,7 +240,7 @@ impl Session {
         let out = match result {
             Ok(out) => out,
             Err(e) => {
-                self.rejected.fetch_add(1, Ordering::Relaxed);
+                self.reject();
                 return Err(e);
             }
         };

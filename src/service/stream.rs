@@ -77,7 +77,10 @@ async fn answer(app: &App, session: &Session, text: &str) -> Utf8Bytes {
     }
     let frame = match parse_frame(text, app.config.max_batch) {
         Ok(f) => f,
-        Err(e) => return error_frame(&app.metrics, &e),
+        Err(e) => {
+            session.reject();
+            return error_frame(&app.metrics, &e);
+        }
     };
     let many = matches!(frame, Frame::Many(_));
     match session
