@@ -21,7 +21,12 @@ async fn operations_endpoints() {
 
     let r = s.http.get(s.url("/")).send().await.unwrap();
     assert_eq!(r.status(), 200);
-    assert!(r.headers()["content-type"].to_str().unwrap().starts_with("text/html"));
+    assert!(
+        r.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/html")
+    );
     assert!(r.text().await.unwrap().contains("<html"));
 
     let r = s.http.get(s.url("/metrics")).send().await.unwrap();
@@ -97,7 +102,10 @@ async fn session_lifecycle_matches_replay() {
         .flat_map(|v| v.as_array().unwrap().clone())
         .collect();
     assert_eq!(got.len(), expected.len());
-    assert_eq!(got, expected, "HTTP estimates equal replay, number for number");
+    assert_eq!(
+        got, expected,
+        "HTTP estimates equal replay, number for number"
+    );
 
     // Get and list.
     let (st, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
@@ -106,18 +114,30 @@ async fn session_lifecycle_matches_replay() {
     assert_eq!(v["last_t"], json!(data[299].t));
     assert_eq!(v["latest"], expected[299]);
     assert_eq!(v["model"], model);
-    assert!(v.get("token").is_none(), "the token is shown only at creation");
+    assert!(
+        v.get("token").is_none(),
+        "the token is shown only at creation"
+    );
     let (st, list) = s.get_json("/v1/sessions").await;
     assert_eq!(st, 200);
-    assert!(list.as_array().unwrap().iter().any(|x| x["id"] == id.as_str()));
+    assert!(
+        list.as_array()
+            .unwrap()
+            .iter()
+            .any(|x| x["id"] == id.as_str())
+    );
 
     // History (default 256 kept).
-    let (st, h) = s.get_json(&format!("/v1/sessions/{id}/estimates?limit=5")).await;
+    let (st, h) = s
+        .get_json(&format!("/v1/sessions/{id}/estimates?limit=5"))
+        .await;
     assert_eq!(st, 200);
     assert_eq!(h.as_array().unwrap(), &expected[295..]);
     let since = data[279].t;
     let (_, h) = s
-        .get_json(&format!("/v1/sessions/{id}/estimates?since={since}&limit=3"))
+        .get_json(&format!(
+            "/v1/sessions/{id}/estimates?since={since}&limit=3"
+        ))
         .await;
     assert_eq!(h.as_array().unwrap(), &expected[280..283]);
     let (_, h) = s.get_json(&format!("/v1/sessions/{id}/estimates")).await;
@@ -175,7 +195,13 @@ async fn every_http_error_code() {
     let body = json!({"model": {"kind": "hts", "d": -1}}).to_string();
     let (st, v) = raw_post(&s, "/v1/sessions", json_ct, &body).await;
     assert_eq!((st, code(&v)), (422, "invalid_model"), "{v}");
-    assert!(v["error"]["message"].as_str().unwrap().starts_with("model.d:"), "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("model.d:"),
+        "{v}"
+    );
     let body = json!({"model": {"kind": "quadratic"}}).to_string();
     let (st, v) = raw_post(&s, "/v1/sessions", json_ct, &body).await;
     assert_eq!((st, code(&v)), (422, "invalid_model"), "{v}");
@@ -230,7 +256,13 @@ async fn every_http_error_code() {
     bad[3].y = Some(vec![Some(1.0)]);
     let (st, v) = s.post_samples(&id, &token, &bad).await;
     assert_eq!((st, code(&v)), (422, "invalid_sample"), "{v}");
-    assert!(v["error"]["message"].as_str().unwrap().starts_with("sample 3:"), "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("sample 3:"),
+        "{v}"
+    );
     let (st, v) = s
         .http
         .post(s.url(&samples_path))
@@ -243,13 +275,25 @@ async fn every_http_error_code() {
         .unwrap();
     let v: Value = v.json().await.unwrap();
     assert_eq!((st, code(&v)), (422, "invalid_sample"), "{v}");
-    assert!(v["error"]["message"].as_str().unwrap().starts_with("sample 1:"), "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("sample 1:"),
+        "{v}"
+    );
     // stale_sample (409).
     let mut stale = data[10..20].to_vec();
     stale[5].t = data[0].t;
     let (st, v) = s.post_samples(&id, &token, &stale).await;
     assert_eq!((st, code(&v)), (409, "stale_sample"), "{v}");
-    assert!(v["error"]["message"].as_str().unwrap().starts_with("sample 5: t = "), "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("sample 5: t = "),
+        "{v}"
+    );
     // batch_too_large (413).
     let (st, v) = s.post_samples(&id, &token, &data[..51]).await;
     assert_eq!((st, code(&v)), (413, "batch_too_large"), "{v}");
@@ -265,7 +309,9 @@ async fn every_http_error_code() {
         .unwrap();
     assert_eq!(r.status(), 415);
     // invalid_request: bad query.
-    let (st, v) = s.get_json(&format!("/v1/sessions/{id}/estimates?limit=x")).await;
+    let (st, v) = s
+        .get_json(&format!("/v1/sessions/{id}/estimates?limit=x"))
+        .await;
     assert_eq!((st, code(&v)), (400, "invalid_request"), "{v}");
 
     // Nothing of the rejected batches was applied: the rest equals replay.
@@ -310,8 +356,21 @@ async fn every_http_error_code() {
     assert_eq!((st, code(&v)), (503, "too_many_sessions"), "{v}");
 
     // Every error answered is counted by code.
-    let text = s.http.get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    for c in ["invalid_json", "stale_sample", "too_many_sessions", "forbidden"] {
+    let text = s
+        .http
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    for c in [
+        "invalid_json",
+        "stale_sample",
+        "too_many_sessions",
+        "forbidden",
+    ] {
         let line = text
             .lines()
             .find(|l| l.starts_with(&format!("sved_errors_total{{code=\"{c}\"}}")))
@@ -369,7 +428,10 @@ async fn idle_sessions_expire() {
         if st == 404 {
             break;
         }
-        assert!(tokio::time::Instant::now() < deadline, "session not expired");
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "session not expired"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     s.stop().await;

@@ -122,10 +122,9 @@ impl Server {
 
     /// Opens a WebSocket (TCP_NODELAY).
     pub async fn ws(&self, path: &str) -> Ws {
-        let (ws, _) =
-            tokio_tungstenite::connect_async_with_config(self.ws_url(path), None, true)
-                .await
-                .expect("websocket connect");
+        let (ws, _) = tokio_tungstenite::connect_async_with_config(self.ws_url(path), None, true)
+            .await
+            .expect("websocket connect");
         ws
     }
 

@@ -1,0 +1,199 @@
+//! Simulator sessions: a whole run at speed 0, the wall clock at speed 1,
+//! request errors, deletion.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{code, start};
+use serde_json::{Value, json};
+use sved::core::model::{HtsModel, IdentificationConfig};
+use sved::core::simulation::SimulationConfig;
+use sved::service::Config;
+
+async fn create_sim(s: &common::Server, body: Value) -> (u16, Value) {
+    let r = s
+        .http
+        .post(s.url("/v1/simulations"))
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
+    (r.status().as_u16(), r.json().await.unwrap())
+}
+
+async fn wait_finished(s: &common::Server, id: &str, limit: Duration) -> Value {
+    let deadline = Instant::now() + limit;
+    loop {
+        let (_, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
+        if v["status"] != "running" {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "simulation did not finish: {v}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn speed_zero_produces_the_whole_run() {
+    let config = Config {
+        history: 1_000,
+        ..common::config()
+    };
+    let s = start(config).await;
+    let (st, v) = create_sim(
+        &s,
+        json!({"mass": 62.5, "duration": 5, "speed": 0, "seed": 4, "noise": [0.003, 0.02],
+               "disturbance": {"amplitude": 0.01, "frequency": 0.5}, "initial_state": [0.05, 0]}),
+    )
+    .await;
+    assert_eq!(st, 201, "{v}");
+    assert_eq!(v["kind"], "simulation");
+    let id = v["id"].as_str().unwrap().to_string();
+    let done = wait_finished(&s, &id, Duration::from_secs(120)).await;
+    assert_eq!(done["status"], "finished");
+    assert_eq!(done["samples"], 500);
+    assert_eq!(done["last_t"], json!(5.0));
+    assert_eq!(done["simulation"]["samples"], 500);
+
+    // Number for number what `sved simulate` computes for the same run.
+    let mut config = SimulationConfig {
+        mass: 62.5,
+        duration: 5.0,
+        seed: 4,
+        noise_sd: [0.003, 0.02],
+        initial_state: [0.05, 0.0],
+        ..SimulationConfig::default()
+    };
+    config.disturbance[0].amplitude = 0.01;
+    config.disturbance[0].frequency = 0.5;
+    let mut model = HtsModel::paper();
+    let mut id_cfg = IdentificationConfig::defaults_for(model.mass_range);
+    let nv = config.matched_measurement_noise();
+    id_cfg.measurement_noise = nalgebra::Matrix2::new(nv[0], 0.0, 0.0, nv[1]);
+    model.identification = Some(id_cfg);
+    let run = sved::cli::simulate::run(&config, &model, |_| {});
+    let expected: Vec<Value> = run
+        .estimates
+        .iter()
+        .map(|e| serde_json::to_value(e).unwrap())
+        .collect();
+    let (_, got) = s
+        .get_json(&format!("/v1/sessions/{id}/estimates?limit=1000"))
+        .await;
+    assert_eq!(got.as_array().unwrap(), &expected);
+    assert!(got[0]["truth"].is_array());
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn speed_one_follows_the_wall_clock() {
+    let s = start(common::config()).await;
+    let t0 = Instant::now();
+    let (st, v) = create_sim(&s, json!({"mass": 75, "duration": 1.0, "speed": 1})).await;
+    assert_eq!(st, 201, "{v}");
+    let id = v["id"].as_str().unwrap().to_string();
+    let mut sub = s.ws(&format!("/v1/sessions/{id}/subscribe")).await;
+    let mut last_t = 0.0;
+    let mut received = 0;
+    while last_t < 0.995 {
+        let e = common::next_json(&mut sub).await;
+        let t = e["t"].as_f64().expect("an estimate");
+        let wall = t0.elapsed().as_secs_f64();
+        // Never ahead of real time (the run started after t0).
+        assert!(wall + 0.02 >= t, "sample t = {t} delivered at {wall} s");
+        last_t = t;
+        received += 1;
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    assert!(wall >= 0.98, "1 s of simulation took {wall} s");
+    assert!(wall < 10.0, "1 s of simulation took {wall} s");
+    assert!(received > 10);
+    let done = wait_finished(&s, &id, Duration::from_secs(30)).await;
+    assert_eq!(done["samples"], 100);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn simulation_request_errors_and_delete() {
+    let s = start(common::config()).await;
+    for (body, status, c) in [
+        (json!({"duration": 1}), 400, "invalid_request"),
+        (json!({"mass": "heavy"}), 400, "invalid_request"),
+        (json!({"mass": 75, "speed": -1}), 400, "invalid_request"),
+        (json!({"mass": 75, "duration": 0}), 400, "invalid_request"),
+        (json!({"mass": 75, "wind": 3}), 400, "invalid_request"),
+        (json!({"mass": -5}), 400, "invalid_request"),
+        (
+            json!({"mass": 75, "initial_state": [2.0, 0]}),
+            400,
+            "invalid_request",
+        ),
+        (
+            json!({"mass": 75, "model": {"kind": "hts"}, "identification": true}),
+            400,
+            "invalid_request",
+        ),
+        (
+            json!({"mass": 75, "model": common::linear_model()}),
+            422,
+            "invalid_model",
+        ),
+        (
+            json!({"mass": 75, "model": {"kind": "hts", "d": 0}}),
+            422,
+            "invalid_model",
+        ),
+    ] {
+        let (st, v) = create_sim(&s, body.clone()).await;
+        assert_eq!((st, code(&v)), (status, c), "{body} -> {v}");
+    }
+    // A long run, deleted: it stops.
+    let (st, v) = create_sim(
+        &s,
+        json!({"mass": 75, "duration": 600, "speed": 0, "model": {"kind": "hts"}}),
+    )
+    .await;
+    assert_eq!(st, 201, "{v}");
+    let id = v["id"].as_str().unwrap();
+    let token = v["token"].as_str().unwrap();
+    let r = s
+        .http
+        .delete(s.url(&format!("/v1/sessions/{id}")))
+        .bearer_auth(token)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    let (st, _) = s.get_json(&format!("/v1/sessions/{id}")).await;
+    assert_eq!(st, 404);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn demo_session_runs() {
+    let config = Config {
+        demo: true,
+        ..common::config()
+    };
+    let s = start(config).await;
+    let (_, list) = s.get_json("/v1/sessions").await;
+    let demo = &list.as_array().unwrap()[0];
+    assert_eq!(demo["kind"], "simulation");
+    assert_eq!(demo["label"], "demo");
+    assert_eq!(demo["status"], "running");
+    assert_eq!(demo["simulation"]["mass"], 75.0);
+    assert!(demo["model"]["identification"].is_object());
+    let mut sub = s
+        .ws(&format!(
+            "/v1/sessions/{}/subscribe",
+            demo["id"].as_str().unwrap()
+        ))
+        .await;
+    let e = common::next_json(&mut sub).await;
+    assert!(
+        e["truth"].is_array() && e["identification"].is_object(),
+        "{e}"
+    );
+    s.stop().await;
+}
