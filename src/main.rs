@@ -3,6 +3,11 @@ use clap::{Parser, Subcommand};
 
 use sved::cli;
 
+// glibc's malloc spends a fifth of the server's time on its 1-2 KB estimate
+// strings (consolidating fastbins on every large-bin request); mimalloc does not.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Set-valued state estimation with online model identification.
 ///
 /// Without a subcommand: `sved serve` with its defaults (and SVED_... variables).
@@ -21,6 +26,8 @@ enum Command {
     Simulate(cli::simulate::SimulateArgs),
     /// Serve sessions over HTTP and WebSocket (the default without a subcommand).
     Serve(cli::serve::ServeArgs),
+    /// Load-test a server: N sessions streaming samples over WebSocket.
+    Load(cli::load::LoadArgs),
 }
 
 fn main() {
@@ -36,6 +43,7 @@ fn run() -> Result<()> {
         Some(Command::Replay(a)) => cli::replay::command(a),
         Some(Command::Simulate(a)) => cli::simulate::command(a),
         Some(Command::Serve(a)) => cli::serve::command(a),
+        Some(Command::Load(a)) => cli::load::command(a),
         None => cli::serve::command(cli::serve::ServeArgs::from_env()?),
     }
 }

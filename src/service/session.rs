@@ -84,6 +84,7 @@ struct State {
     history: VecDeque<(f64, EstimateJson)>,
     last_t: Option<f64>,
     latest: Option<EstimateJson>,
+    json_size: usize,
 }
 
 /// A session of either kind.
@@ -134,6 +135,7 @@ impl Session {
                 history: VecDeque::with_capacity(init.history.min(1024)),
                 last_t: None,
                 latest: None,
+                json_size: 1024,
             }),
             tx,
             closed: watch::channel(false).0,
@@ -225,13 +227,28 @@ impl Session {
         if samples.is_empty() {
             return Ok(Vec::new());
         }
-        let mut state = self.state.lock().await;
+        let mut guard = self.state.lock().await;
+        let state = &mut *guard;
         let result = if samples.len() == 1 {
             // A single step changes nothing on error: no copy needed.
-            run(&mut state.est, samples, truth, indexed, metrics)
+            run(
+                &mut state.est,
+                &mut state.json_size,
+                samples,
+                truth,
+                indexed,
+                metrics,
+            )
         } else {
             let mut work = state.est.clone();
-            let r = run(&mut work, samples, truth, indexed, metrics);
+            let r = run(
+                &mut work,
+                &mut state.json_size,
+                samples,
+                truth,
+                indexed,
+                metrics,
+            );
             if r.is_ok() {
                 state.est = work;
             }
@@ -258,7 +275,7 @@ impl Session {
             state.last_t = Some(s.t);
             state.latest = Some(e.clone());
         }
-        drop(state);
+        drop(guard);
         self.samples
             .fetch_add(samples.len() as u64, Ordering::Relaxed);
         metrics.samples(self.kind, samples.len() as u64);
@@ -344,6 +361,7 @@ fn step_error(e: StepError, i: usize, indexed: bool) -> ApiError {
 /// Steps `est` through `samples`, serializing each estimate.
 fn run(
     est: &mut Estimator,
+    size_hint: &mut usize,
     samples: &[Sample],
     truth: Option<&[[f64; 2]]>,
     indexed: bool,
@@ -356,9 +374,14 @@ fn run(
             .map_err(|e| step_error(e, i, indexed))?;
         let mut e = Estimate::of(est);
         e.truth = truth.and_then(|t| t.get(i)).map(|x| x.to_vec());
+        // One allocation, sized like the previous estimate (sizes barely change).
+        let mut buf = Vec::with_capacity(*size_hint + 64);
+        serde_json::to_writer(&mut buf, &e)
+            .map_err(|e| ApiError::Internal(format!("estimate: {e}")))?;
+        *size_hint = buf.len();
         let json =
-            serde_json::to_string(&e).map_err(|e| ApiError::Internal(format!("estimate: {e}")))?;
-        out.push(Utf8Bytes::from(json));
+            Utf8Bytes::try_from(buf).map_err(|e| ApiError::Internal(format!("estimate: {e}")))?;
+        out.push(json);
         metrics.processing.observe(start.elapsed());
     }
     Ok(out)

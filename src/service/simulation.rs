@@ -189,7 +189,7 @@ impl SimulationRequest {
             }
         };
         if let Model::Hts(h) = &model {
-            config.plant = h.plant.clone();
+            config.plant = h.plant;
         }
         let m0 = config.plant.m0(config.mass);
         check(

@@ -22,8 +22,8 @@ use super::metrics::Role;
 use super::session::{Kind, Session};
 use super::state::App;
 use super::ws::{
-    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, close, close_code_for, error_frame, hard_frame_limit,
-    upgrade,
+    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, close, close_code_for, error_frame,
+    hard_frame_limit, upgrade,
 };
 
 /// Counts a producer on its session while alive.
@@ -61,6 +61,7 @@ pub async fn stream(
     let slot = ProducerSlot::take(&session);
     let hard = hard_frame_limit(app.config.max_frame_bytes);
     Ok(ws
+        .read_buffer_size(READ_BUFFER)
         .max_message_size(hard)
         .max_frame_size(hard)
         .on_upgrade(move |socket| run(app, session, socket, slot)))

@@ -19,7 +19,7 @@ use super::http::SessionId;
 use super::metrics::Role;
 use super::session::{EstimateJson, Session};
 use super::state::App;
-use super::ws::{CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, Sink, close, upgrade};
+use super::ws::{CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, Sink, close, upgrade};
 
 /// Most estimates written before one flush.
 const MAX_COALESCE: usize = 64;
@@ -58,6 +58,7 @@ pub async fn subscribe(
     let slot = SubscriberSlot::take(&session, app.config.max_subscribers)?;
     let rx = session.subscribe();
     Ok(ws
+        .read_buffer_size(READ_BUFFER)
         .max_message_size(64 << 10)
         .on_upgrade(move |socket| run(app, socket, rx, slot)))
 }

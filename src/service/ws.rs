@@ -97,6 +97,11 @@ impl KeepAlive {
     }
 }
 
+/// Bytes read from a socket at a time. tungstenite zero-fills its whole read
+/// buffer before every read (128 KiB by default, most of a small frame's cost),
+/// so it is kept small; large frames just take several reads.
+pub const READ_BUFFER: usize = 8 << 10;
+
 /// Largest frame read at all: frames between the configured limit and this
 /// get an error frame; larger ones close the socket.
 pub fn hard_frame_limit(max_frame_bytes: usize) -> usize {
