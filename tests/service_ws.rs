@@ -135,6 +135,20 @@ async fn websocket_upgrade_errors() {
     assert_eq!(code(&next_json(&mut prod).await), "payload_too_large");
     send_text(&mut prod, r#"{"t": 0.01}"#.into()).await;
     assert_eq!(next_json(&mut prod).await["t"], 0.01);
+    // Beyond the hard limit (twice the limit, at least 64 KiB): closed with 1009.
+    send_text(&mut prod, format!("[{}]", " ".repeat(70_000))).await;
+    let closed = tokio::time::timeout(Duration::from_secs(20), async {
+        loop {
+            match prod.next().await {
+                Some(Ok(Message::Close(f))) => return f.map(|f| f.code),
+                Some(Ok(_)) => continue,
+                _ => return None,
+            }
+        }
+    })
+    .await
+    .expect("closed");
+    assert_eq!(closed, Some(CloseCode::Size));
     // Producers on a simulation: read_only_session.
     let r = s
         .http

@@ -565,8 +565,12 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         replay_rate: replay,
     };
     let mut last = start;
-    for t in tasks {
+    let mut first_session_answered = 0;
+    for (i, t) in tasks.into_iter().enumerate() {
         let r = t.await.context("producer task")?;
+        if i == 0 {
+            first_session_answered = r.samples_answered;
+        }
         latency.extend(r.latency);
         lag.extend(r.lag);
         if by_second.len() < r.by_second.len() {
@@ -602,7 +606,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         let count = subs.len();
         let mut sr = SubscriberReport {
             count,
-            expected: report.samples_answered,
+            expected: first_session_answered,
             complete: 0,
             min_received: u64::MAX,
             lagged: 0,

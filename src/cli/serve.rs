@@ -114,7 +114,7 @@ pub fn command(a: ServeArgs) -> Result<()> {
         .enable_all()
         .build()
         .context("starting the runtime")?;
-    runtime.block_on(async move {
+    let result = runtime.block_on(async move {
         let listener = tokio::net::TcpListener::bind(&a.listen)
             .await
             .with_context(|| format!("listening on {}", a.listen))?;
@@ -127,5 +127,8 @@ pub fn command(a: ServeArgs) -> Result<()> {
         service::serve(config, listener).await?;
         tracing::info!("stopped");
         Ok(())
-    })
+    });
+    // Everything has closed; do not wait for idle blocking threads.
+    runtime.shutdown_timeout(Duration::from_millis(100));
+    result
 }

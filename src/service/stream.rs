@@ -115,6 +115,15 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
         loop {
             tokio::select! {
                 biased;
+                // Checked first: a frame in flight is answered, then the socket closes.
+                _ = closed.changed() => {
+                    close(&mut sink, CLOSE_NORMAL, "session deleted").await;
+                    break;
+                }
+                _ = shutdown.changed() => {
+                    close(&mut sink, CLOSE_AWAY, "server shutting down").await;
+                    break;
+                }
                 msg = stream.next() => {
                     let Some(msg) = msg else { break };
                     keep.seen();
@@ -141,14 +150,6 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
                             break;
                         }
                     }
-                }
-                _ = closed.changed() => {
-                    close(&mut sink, CLOSE_NORMAL, "session deleted").await;
-                    break;
-                }
-                _ = shutdown.changed() => {
-                    close(&mut sink, CLOSE_AWAY, "server shutting down").await;
-                    break;
                 }
                 _ = keep.tick() => {
                     if keep.expired() {

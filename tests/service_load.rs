@@ -1,0 +1,60 @@
+//! The load generator against an in-process server (small, no timing claims).
+
+mod common;
+
+use sved::cli::load::{LoadArgs, run};
+
+fn args(url: String) -> LoadArgs {
+    LoadArgs {
+        url,
+        sessions: 3,
+        rate: 100.0,
+        batch: 5,
+        duration: 1.0,
+        subscribers: 0,
+        window: 2,
+        samples: 500,
+        no_identification: false,
+        api_key: None,
+        json: false,
+        keep: false,
+        timeline: false,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn paced_run_with_subscribers_is_clean() {
+    let s = common::start(common::config()).await;
+    let a = LoadArgs {
+        subscribers: 3,
+        ..args(s.base.clone())
+    };
+    let r = run(&a).await.expect("load run");
+    assert!(r.clean(), "{r:?}");
+    assert_eq!(r.samples_sent, 300);
+    assert_eq!(r.samples_answered, 300);
+    assert_eq!(r.frames_sent, 60);
+    let subs = r.subscribers.as_ref().expect("subscribers");
+    assert_eq!((subs.count, subs.complete, subs.expected), (3, 3, 100));
+    // The sessions were deleted at the end.
+    let (_, list) = s.get_json("/v1/sessions").await;
+    assert_eq!(list.as_array().map(Vec::len), Some(0));
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unpaced_run_reports_the_replay_rate() {
+    let s = common::start(common::config()).await;
+    let a = LoadArgs {
+        sessions: 1,
+        rate: 0.0,
+        batch: 50,
+        duration: 30.0,
+        ..args(s.base.clone())
+    };
+    let r = run(&a).await.expect("load run");
+    assert!(r.clean(), "{r:?}");
+    assert_eq!(r.samples_answered, 500);
+    assert!(r.replay_rate.is_some_and(|x| x > 0.0));
+    s.stop().await;
+}
