@@ -678,7 +678,7 @@ components:
       properties:
         mass: {type: number, exclusiveMinimum: 0, description: True rider mass M2, kg.}
         duration: {type: number, exclusiveMinimum: 0, maximum: 86400, default: 20, description: Length of the run, s.}
-        speed: {type: number, minimum: 0, maximum: 10000, default: 1, description: "Simulated seconds per wall-clock second; 0 = as fast as possible."}
+        speed: {type: number, minimum: 0, maximum: 10000, default: 1, description: "Simulated seconds per wall-clock second, 0.01 to 10000; 0 = as fast as possible."}
         seed: {type: integer, minimum: 0, default: 1}
         model:
           description: The estimator's model (kind hts only); default the paper's, with identification matched to the noise. Not together with `identification`.

@@ -121,6 +121,7 @@ async fn simulation_request_errors_and_delete() {
         (json!({"duration": 1}), 400, "invalid_request"),
         (json!({"mass": "heavy"}), 400, "invalid_request"),
         (json!({"mass": 75, "speed": -1}), 400, "invalid_request"),
+        (json!({"mass": 75, "speed": 0.001}), 400, "invalid_request"),
         (json!({"mass": 75, "duration": 0}), 400, "invalid_request"),
         (json!({"mass": 75, "wind": 3}), 400, "invalid_request"),
         (json!({"mass": -5}), 400, "invalid_request"),

@@ -452,8 +452,11 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     if a.sessions == 0 || a.batch == 0 {
         bail!("--sessions and --batch must be at least 1");
     }
-    if !(a.rate.is_finite() && a.rate >= 0.0 && a.duration.is_finite() && a.duration > 0.0) {
-        bail!("--rate must be >= 0 and --duration > 0");
+    if !(a.rate == 0.0 || (0.01..=1e7).contains(&a.rate)) {
+        bail!("--rate must be 0 or in [0.01, 1e7] samples/s");
+    }
+    if !(a.duration > 0.0 && a.duration <= 86_400.0) {
+        bail!("--duration must be in (0, 86400] s");
     }
     let target = Target::parse(&a.url)?;
     let identification = !a.no_identification;

@@ -70,11 +70,17 @@ impl ServeArgs {
     }
 
     fn seconds(name: &str, v: f64) -> Result<Duration> {
+        if !(0.0..=31_536_000.0).contains(&v) {
+            anyhow::bail!("--{name}: {v} is not in [0, 31536000] s");
+        }
         Duration::try_from_secs_f64(v).with_context(|| format!("--{name}: {v} is not a duration"))
     }
 
     /// The server configuration these arguments give.
     pub fn config(&self) -> Result<Config> {
+        if self.subscriber_buffer > 1 << 20 {
+            anyhow::bail!("--subscriber-buffer: at most {}", 1 << 20);
+        }
         Ok(Config {
             max_sessions: self.max_sessions,
             max_body_bytes: self.max_body_bytes,
@@ -85,7 +91,7 @@ impl ServeArgs {
             subscriber_buffer: self.subscriber_buffer.max(1),
             idle_timeout: Self::seconds("idle-timeout", self.idle_timeout)?,
             ping_interval: Self::seconds("ping-interval", self.ping_interval)?
-                .max(Duration::from_millis(100)),
+                .clamp(Duration::from_millis(100), Duration::from_secs(86_400)),
             demo: self.demo && !self.no_demo,
             api_key: self.api_key.clone().filter(|k| !k.is_empty()),
             ..Config::default()

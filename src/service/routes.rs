@@ -7,10 +7,11 @@ use axum::http::Method;
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodFilter, MethodRouter, on};
+use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::trace::TraceLayer;
 
 use super::auth::check_api_key;
-use super::error::ErrorCode;
+use super::error::{ApiError, ErrorCode};
 use super::state::App;
 use super::{http, stream, subscribe};
 
@@ -87,6 +88,12 @@ async fn count(State(app): State<App>, req: Request, next: Next) -> Response {
     response
 }
 
+/// A handler that panicked answers 500 `internal` (and the server goes on).
+fn panicked(_: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    tracing::error!("a handler panicked");
+    ApiError::Internal("the request could not be completed".into()).into_response()
+}
+
 /// The whole service.
 pub fn router(app: App) -> Router {
     let mut r = Router::new();
@@ -96,6 +103,7 @@ pub fn router(app: App) -> Router {
     r.fallback(http::no_route)
         .method_not_allowed_fallback(http::wrong_method)
         .layer(DefaultBodyLimit::max(app.config.max_body_bytes))
+        .layer(CatchPanicLayer::custom(panicked))
         .layer(middleware::from_fn_with_state(app.clone(), api_key))
         .layer(middleware::from_fn_with_state(app.clone(), count))
         .layer(

@@ -18,6 +18,8 @@ use crate::wire::{Control, ModelSpec, Sample};
 
 /// Longest simulated run, s.
 pub const MAX_DURATION: f64 = 86_400.0;
+/// Smallest non-zero speed factor.
+pub const MIN_SPEED: f64 = 0.01;
 /// Largest speed factor.
 pub const MAX_SPEED: f64 = 10_000.0;
 /// Samples between yields to the runtime at speed 0.
@@ -120,8 +122,8 @@ impl SimulationRequest {
         check(
             "speed",
             speed,
-            (0.0..=MAX_SPEED).contains(&speed),
-            "in [0, 10000]",
+            speed == 0.0 || (MIN_SPEED..=MAX_SPEED).contains(&speed),
+            "0 or in [0.01, 10000]",
         )?;
         config.seed = self.seed.unwrap_or(1);
         if let Some([a, b]) = self.noise {
@@ -249,7 +251,8 @@ pub async fn drive(app: App, session: Arc<Session>, config: SimulationConfig, sp
                 return;
             }
             if speed > 0.0 {
-                let due = start + Duration::from_secs_f64(step.t / speed);
+                let offset = Duration::try_from_secs_f64(step.t / speed).unwrap_or(Duration::ZERO);
+                let due = start.checked_add(offset).unwrap_or(start);
                 tokio::select! {
                     _ = tokio::time::sleep_until(due) => {}
                     _ = closed.changed() => continue,

@@ -71,7 +71,7 @@ pub struct KeepAlive {
 impl KeepAlive {
     /// Starts the clock now.
     pub fn new(period: Duration) -> Self {
-        let period = period.max(Duration::from_millis(10));
+        let period = period.clamp(Duration::from_millis(10), Duration::from_secs(86_400));
         let mut interval = tokio::time::interval_at(Instant::now() + period, period);
         interval.set_missed_tick_behavior(MissedTickBehavior::Delay);
         Self {
@@ -93,7 +93,7 @@ impl KeepAlive {
 
     /// Whether the peer has been silent too long.
     pub fn expired(&self) -> bool {
-        self.last_seen.elapsed() > self.period * 3
+        self.last_seen.elapsed() > self.period.saturating_mul(3)
     }
 }
 
