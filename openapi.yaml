@@ -66,6 +66,26 @@ paths:
           content:
             text/html:
               schema: {type: string}
+  /static/{file}:
+    get:
+      tags: [operations]
+      operationId: dashboardAsset
+      summary: The dashboard's script (app.js) and style sheet (style.css).
+      security: []
+      parameters:
+        - name: file
+          in: path
+          required: true
+          schema: {type: string, enum: [app.js, style.css]}
+      responses:
+        "200":
+          description: The file.
+          content:
+            text/javascript:
+              schema: {type: string}
+            text/css:
+              schema: {type: string}
+        "404": {$ref: "#/components/responses/NotFound"}
   /healthz:
     get:
       tags: [operations]

@@ -28,6 +28,8 @@ enum Command {
     Serve(cli::serve::ServeArgs),
     /// Load-test a server: N sessions streaming samples over WebSocket.
     Load(cli::load::LoadArgs),
+    /// GET a URL and exit 0 on a 2xx answer (container health checks).
+    Probe(cli::probe::ProbeArgs),
 }
 
 fn main() {
@@ -44,6 +46,7 @@ fn run() -> Result<()> {
         Some(Command::Simulate(a)) => cli::simulate::command(a),
         Some(Command::Serve(a)) => cli::serve::command(a),
         Some(Command::Load(a)) => cli::load::command(a),
+        Some(Command::Probe(a)) => cli::probe::command(a),
         None => cli::serve::command(cli::serve::ServeArgs::from_env()?),
     }
 }

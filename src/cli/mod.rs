@@ -1,7 +1,8 @@
-//! The command line: `replay`, `simulate`, `serve`, `load`.
+//! The command line: `replay`, `simulate`, `serve`, `load`, `probe`.
 
 pub mod load;
 pub mod plots;
+pub mod probe;
 pub mod replay;
 pub mod serve;
 pub mod simulate;

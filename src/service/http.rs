@@ -4,7 +4,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use axum::Json;
-use axum::extract::{FromRequestParts, State};
+use axum::extract::{FromRequestParts, Path, State};
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, Method, StatusCode, Uri, header};
 use axum::response::{IntoResponse, Response};
@@ -256,6 +256,26 @@ pub async fn index() -> Response {
         include_str!("static/index.html"),
     )
         .into_response()
+}
+
+/// The dashboard's script and style sheet, embedded in the binary (no CDN).
+pub async fn static_file(Path(file): Path<String>) -> Result<Response, ApiError> {
+    let (body, kind) = match file.as_str() {
+        "app.js" => (
+            include_str!("static/app.js"),
+            "text/javascript; charset=utf-8",
+        ),
+        "style.css" => (include_str!("static/style.css"), "text/css; charset=utf-8"),
+        _ => return Err(ApiError::NotFound(format!("no static file {file}"))),
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, kind),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        body,
+    )
+        .into_response())
 }
 
 /// Any path no route serves.

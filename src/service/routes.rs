@@ -42,6 +42,7 @@ pub fn table() -> Vec<Route> {
     use Method as M;
     vec![
         route(M::GET, "/", http::index),
+        route(M::GET, "/static/{file}", http::static_file),
         route(M::GET, "/healthz", http::healthz),
         route(M::GET, "/metrics", http::metrics),
         route(M::GET, "/openapi.yaml", http::openapi),

@@ -29,7 +29,7 @@ test("dashboard draws a live simulation and shows the API's numbers", async () =
     const errors = [];
     page.on("pageerror", (e) => errors.push(String(e)));
     await page.goto(URL + "/");
-    await page.waitForSelector("#session option");
+    await page.waitForLoadState("networkidle");
 
     // Start a simulation from the page: 65 kg, identification on, real time.
     const before = new Set((await api("/v1/sessions")).map?.((s) => s.id) ?? []);

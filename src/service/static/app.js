@@ -252,7 +252,8 @@ function ellipseChart(canvas) {
   }
   const truth = m.last && m.last.truth;
   if (truth) { xs.push(truth[0]); ys.push(truth[1]); }
-  const { X, Y } = frame(ctx, w, h, range([xs], 0), range([ys], 0), { l: 52 });
+  const { X, Y, P } = frame(ctx, w, h, range([xs], 0), range([ys], 0), { l: 52 });
+  ctx.save(); ctx.beginPath(); ctx.rect(P.l, P.t, P.r - P.l, P.b - P.t); ctx.clip();
   for (const cv of curves) {
     ctx.globalAlpha = cv.alpha; ctx.strokeStyle = cv.color; ctx.lineWidth = cv.width || 1;
     ctx.beginPath();
@@ -264,6 +265,7 @@ function ellipseChart(canvas) {
     ctx.fillStyle = color; ctx.beginPath(); ctx.arc(X(s.last.centre[0]), Y(s.last.centre[1]), 3, 0, 7); ctx.fill();
   }
   if (truth) { ctx.fillStyle = COLORS.truth; ctx.fillRect(X(truth[0]) - 3, Y(truth[1]) - 3, 6, 6); }
+  ctx.restore();
   if (c && sets.length === 2) {
     const a0 = sets[0].s.last.volume, a1 = sets[1].s.last.volume;
     $("cmp").textContent = ` · area without ${fmt(a0)}, with ${fmt(a1)}, ratio ${fmt(a1 / a0)}`;
