@@ -10,6 +10,7 @@
 //! each of them receives every estimate.
 
 mod http;
+mod server_metrics;
 mod stats;
 
 use std::sync::Arc;
@@ -27,6 +28,7 @@ use tokio_tungstenite::tungstenite::{Message, Utf8Bytes};
 use crate::core::simulation::{Simulation, SimulationConfig};
 use crate::wire::{Control, Sample};
 use http::{Target, request};
+use server_metrics::ServerLatency;
 use stats::{Samples, Summary};
 
 /// Arguments of `sved load`.
@@ -72,6 +74,9 @@ pub struct LoadArgs {
     /// Also print latency percentiles for each second of the run.
     #[arg(long)]
     pub timeline: bool,
+    /// Worker threads of the generator (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
 /// What the subscribers saw.
@@ -124,6 +129,8 @@ pub struct Report {
     pub send_lag: Summary,
     /// Latency of the frames intended in each second of the run.
     pub timeline: Vec<Summary>,
+    /// The server's own frame latency (read to answer written) over the run.
+    pub server: Option<ServerLatency>,
     /// Subscribers (with `--subscribers`).
     pub subscribers: Option<SubscriberReport>,
     /// In-process `replay` rate of the same samples (unpaced runs), samples/s.
@@ -508,6 +515,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         .into_iter()
         .collect::<Result<_>>()?;
 
+    let before = server_metrics::scrape(&target, &key_headers(a)).await.ok();
     // Sessions start staggered over one frame period.
     let start = Instant::now() + Duration::from_millis(1000);
     let end = start + Duration::from_secs_f64(a.duration);
@@ -564,6 +572,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         latency: Summary::default(),
         send_lag: Summary::default(),
         timeline: Vec::new(),
+        server: None,
         subscribers: None,
         replay_rate: replay,
     };
@@ -599,6 +608,12 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     report.latency = latency.summary();
     report.send_lag = lag.summary();
     report.timeline = by_second.iter_mut().map(Samples::summary).collect();
+    if let (Some(b), Ok(after)) = (
+        &before,
+        server_metrics::scrape(&target, &key_headers(a)).await,
+    ) {
+        report.server = Some(server_metrics::between(b, &after));
+    }
 
     if !subs.is_empty() {
         // Estimates still in flight get a few seconds.
@@ -673,6 +688,12 @@ fn print(a: &LoadArgs, r: &Report) {
     }
     println!("  latency    (intended send -> answer)  {}", r.latency);
     println!("  send lag   (actual - intended send)   {}", r.send_lag);
+    if let Some(s) = &r.server {
+        println!(
+            "  server     (frame read -> answer written, {} frames)  p50 <= {} ms  p99 <= {} ms",
+            s.frames, s.p50, s.p99
+        );
+    }
     if a.timeline {
         for (i, s) in r.timeline.iter().enumerate() {
             println!("    second {i:>3}: {s}");
@@ -700,7 +721,11 @@ fn print(a: &LoadArgs, r: &Report) {
 
 /// Runs `sved load`.
 pub fn command(a: LoadArgs) -> Result<()> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
+    let mut builder = tokio::runtime::Builder::new_multi_thread();
+    if a.threads > 0 {
+        builder.worker_threads(a.threads);
+    }
+    let runtime = builder
         .enable_all()
         .build()
         .context("starting the runtime")?;

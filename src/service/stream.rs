@@ -111,16 +111,20 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
             close(&mut sink, CLOSE_AWAY, "session closed").await;
             return;
         }
+        // Made once, not per frame: each `changed()` registers with its channel.
+        let deleted = closed.changed();
+        let stopping = shutdown.changed();
+        tokio::pin!(deleted, stopping);
         let mut keep = KeepAlive::new(app.config.ping_interval);
         loop {
             tokio::select! {
                 biased;
                 // Checked first: a frame in flight is answered, then the socket closes.
-                _ = closed.changed() => {
+                _ = &mut deleted => {
                     close(&mut sink, CLOSE_NORMAL, "session deleted").await;
                     break;
                 }
-                _ = shutdown.changed() => {
+                _ = &mut stopping => {
                     close(&mut sink, CLOSE_AWAY, "server shutting down").await;
                     break;
                 }

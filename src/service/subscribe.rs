@@ -101,15 +101,19 @@ async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: 
             close(&mut sink, CLOSE_AWAY, "session closed").await;
             return;
         }
+        // Made once, not per frame: each `changed()` registers with its channel.
+        let deleted = closed.changed();
+        let stopping = shutdown.changed();
+        tokio::pin!(deleted, stopping);
         let mut keep = KeepAlive::new(app.config.ping_interval);
         loop {
             tokio::select! {
                 biased;
-                _ = closed.changed() => {
+                _ = &mut deleted => {
                     close(&mut sink, CLOSE_NORMAL, "session deleted").await;
                     break;
                 }
-                _ = shutdown.changed() => {
+                _ = &mut stopping => {
                     close(&mut sink, CLOSE_AWAY, "server shutting down").await;
                     break;
                 }
