@@ -113,3 +113,27 @@ pub fn router(app: App) -> Router {
         )
         .with_state(app)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panic_answers_internal() {
+        let r = panicked(Box::new("boom"));
+        assert_eq!(r.status(), 500);
+        assert_eq!(
+            r.extensions().get::<ErrorCode>(),
+            Some(&ErrorCode::Internal)
+        );
+    }
+
+    #[test]
+    fn table_has_no_duplicates() {
+        let mut s = served();
+        let n = s.len();
+        s.sort();
+        s.dedup();
+        assert_eq!(s.len(), n);
+    }
+}
