@@ -1,0 +1,142 @@
+//! The report of a run, and its text form.
+
+use serde::Serialize;
+
+use super::LoadArgs;
+use super::server_metrics::ServerLatency;
+use super::stats::Summary;
+
+/// What the subscribers saw.
+#[derive(Debug, Serialize)]
+pub struct SubscriberReport {
+    /// Subscribers.
+    pub count: usize,
+    /// Estimates each should have received.
+    pub expected: u64,
+    /// Subscribers that received every estimate, in order, and no `lagged`.
+    pub complete: usize,
+    /// Fewest estimates one subscriber received.
+    pub min_received: u64,
+    /// Estimates reported missed (`lagged`), all subscribers together.
+    pub lagged: u64,
+    /// Intended send time of the sample to the estimate's arrival (paced runs).
+    pub latency: Summary,
+}
+
+/// The result of a run.
+#[derive(Debug, Serialize)]
+pub struct Report {
+    /// Sessions.
+    pub sessions: usize,
+    /// Samples per second per session (0: unpaced).
+    pub rate: f64,
+    /// Samples per frame.
+    pub batch: usize,
+    /// Identification on.
+    pub identification: bool,
+    /// Samples sent.
+    pub samples_sent: u64,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Samples answered with an estimate.
+    pub samples_answered: u64,
+    /// First send to last answer, s.
+    pub elapsed: f64,
+    /// Answered samples per second.
+    pub throughput: f64,
+    /// Error frames received.
+    pub error_frames: u64,
+    /// Frames sent but never answered.
+    pub missing_frames: u64,
+    /// Connection problems.
+    pub failures: Vec<String>,
+    /// Intended send time to answer received, per frame.
+    pub latency: Summary,
+    /// Actual minus intended send time, per frame.
+    pub send_lag: Summary,
+    /// Latency of the frames intended in each second of the run.
+    pub timeline: Vec<Summary>,
+    /// The server's own frame latency (read to answer written) over the run.
+    pub server: Option<ServerLatency>,
+    /// Subscribers (with `--subscribers`).
+    pub subscribers: Option<SubscriberReport>,
+    /// In-process `replay` rate of the same samples (unpaced runs), samples/s.
+    pub replay_rate: Option<f64>,
+}
+
+impl Report {
+    /// Whether the run had no error of any kind.
+    pub fn clean(&self) -> bool {
+        self.error_frames == 0
+            && self.missing_frames == 0
+            && self.failures.is_empty()
+            && self
+                .subscribers
+                .as_ref()
+                .is_none_or(|s| s.complete == s.count)
+    }
+}
+
+/// Prints the report as text.
+pub fn print(a: &LoadArgs, r: &Report) {
+    let pace = if r.rate > 0.0 {
+        format!("{} samples/s each", r.rate)
+    } else {
+        format!("unpaced ({} frames in flight)", a.window)
+    };
+    println!(
+        "sved load -> {}: {} session(s), {pace}, batch {}, {} s, identification {}",
+        a.url,
+        r.sessions,
+        r.batch,
+        a.duration,
+        if r.identification { "on" } else { "off" }
+    );
+    println!(
+        "  sent       {} samples in {} frames",
+        r.samples_sent, r.frames_sent
+    );
+    println!(
+        "  answered   {} samples in {:.2} s: {:.0} samples/s; {} error frames, {} unanswered frames, {} failures",
+        r.samples_answered,
+        r.elapsed,
+        r.throughput,
+        r.error_frames,
+        r.missing_frames,
+        r.failures.len()
+    );
+    for f in r.failures.iter().take(5) {
+        println!("    failure: {f}");
+    }
+    println!("  latency    (intended send -> answer)  {}", r.latency);
+    println!("  send lag   (actual - intended send)   {}", r.send_lag);
+    if let Some(s) = &r.server {
+        println!(
+            "  server     (frame read -> answer written, {} frames)  p50 <= {} ms  p99 <= {} ms",
+            s.frames, s.p50, s.p99
+        );
+    }
+    if a.timeline {
+        for (i, s) in r.timeline.iter().enumerate() {
+            println!("    second {i:>3}: {s}");
+        }
+    }
+    if let Some(s) = &r.subscribers {
+        println!(
+            "  subscribers {}: {} got all {} estimates in order (fewest {}), {} lagged",
+            s.count, s.complete, s.expected, s.min_received, s.lagged
+        );
+        if r.rate > 0.0 {
+            println!(
+                "  subscriber latency (intended send -> estimate)  {}",
+                s.latency
+            );
+        }
+    }
+    if let Some(rr) = r.replay_rate {
+        println!(
+            "  in-process replay of the same samples: {rr:.0} samples/s; service / replay = {:.2}",
+            r.throughput / rr
+        );
+    }
+}

@@ -1,0 +1,219 @@
+//! One producer socket (paced sender and in-order receiver) and one
+//! subscriber socket.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use futures_util::{SinkExt, StreamExt};
+use tokio::sync::{Semaphore, mpsc, watch};
+use tokio::time::Instant;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
+
+use super::plan::Plan;
+use super::stats::Samples;
+
+/// A client WebSocket.
+pub type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// Opens a WebSocket with TCP_NODELAY.
+pub async fn connect(url: String) -> Result<Ws> {
+    // A small read buffer: tungstenite zero-fills all of it before each read.
+    let config = WebSocketConfig::default().read_buffer_size(8 << 10);
+    let (ws, _) = tokio_tungstenite::connect_async_with_config(&url, Some(config), true)
+        .await
+        .with_context(|| format!("connecting {url}"))?;
+    Ok(ws)
+}
+
+#[derive(Default)]
+/// What one producer socket saw.
+pub struct SocketResult {
+    pub latency: Samples,
+    pub by_second: Vec<Samples>,
+    pub lag: Samples,
+    pub frames_sent: u64,
+    pub samples_sent: u64,
+    pub frames_answered: u64,
+    pub samples_answered: u64,
+    pub errors: u64,
+    pub last_answer: Option<Instant>,
+    pub failure: Option<String>,
+}
+
+/// Intended send time of frame `k` of a session starting at `start`.
+/// Intended send time of frame `k`.
+fn intended(start: Instant, interval: Duration, k: usize) -> Instant {
+    start + interval.mul_f64(k as f64)
+}
+
+/// Streams the plan's frames on one socket and reads the answers in order.
+pub async fn produce(
+    ws: Ws,
+    plan: Arc<Plan>,
+    run_start: Instant,
+    start: Instant,
+    end: Instant,
+    window: usize,
+) -> SocketResult {
+    let (mut tx, mut rx) = ws.split();
+    let (times_tx, mut times_rx) = mpsc::unbounded_channel::<Instant>();
+    let permits = Arc::new(Semaphore::new(window.max(1)));
+    let sender = {
+        let plan = plan.clone();
+        let permits = permits.clone();
+        async move {
+            let mut lag = Samples::default();
+            let (mut frames, mut samples) = (0u64, 0u64);
+            for (k, frame) in plan.frames.iter().enumerate() {
+                let due = match plan.interval {
+                    Some(iv) => {
+                        let due = intended(start, iv, k);
+                        tokio::time::sleep_until(due).await;
+                        due
+                    }
+                    None => {
+                        if Instant::now() >= end {
+                            break;
+                        }
+                        match permits.acquire().await {
+                            Ok(p) => p.forget(),
+                            Err(_) => break,
+                        }
+                        Instant::now()
+                    }
+                };
+                lag.push(Instant::now().saturating_duration_since(due));
+                if times_tx.send(due).is_err() {
+                    break;
+                }
+                if let Err(e) = tx.send(Message::Text(frame.clone())).await {
+                    return (lag, frames, samples, Some(format!("send: {e}")), tx);
+                }
+                frames += 1;
+                samples += plan.sizes[k];
+            }
+            (lag, frames, samples, None, tx)
+        }
+    };
+    let receiver = async {
+        let mut r = SocketResult::default();
+        let mut k = 0usize;
+        while let Some(due) = times_rx.recv().await {
+            let msg = match tokio::time::timeout(Duration::from_secs(30), rx.next()).await {
+                Err(_) => {
+                    r.failure = Some("no answer for 30 s".into());
+                    break;
+                }
+                Ok(None) => {
+                    r.failure = Some("socket closed".into());
+                    break;
+                }
+                Ok(Some(Err(e))) => {
+                    r.failure = Some(format!("receive: {e}"));
+                    break;
+                }
+                Ok(Some(Ok(m))) => m,
+            };
+            let now = Instant::now();
+            match msg {
+                Message::Text(t) => {
+                    let latency = now.saturating_duration_since(due);
+                    r.latency.push(latency);
+                    let second = due.saturating_duration_since(run_start).as_secs() as usize;
+                    if r.by_second.len() <= second {
+                        r.by_second.resize_with(second + 1, Samples::default);
+                    }
+                    r.by_second[second].push(latency);
+                    r.frames_answered += 1;
+                    if t.as_str().starts_with("{\"error\"") {
+                        r.errors += 1;
+                    } else {
+                        r.samples_answered += plan.sizes[k];
+                    }
+                    r.last_answer = Some(now);
+                    k += 1;
+                    permits.add_permits(1);
+                }
+                Message::Close(_) => {
+                    r.failure = Some("closed by the server".into());
+                    break;
+                }
+                _ => {}
+            }
+        }
+        // Unblock a sender waiting for a window slot.
+        permits.close();
+        r
+    };
+    let ((lag, frames, samples, send_failure, mut tx), mut r) = tokio::join!(sender, receiver);
+    let _ = tx.close().await;
+    r.lag = lag;
+    r.frames_sent = frames;
+    r.samples_sent = samples;
+    if r.failure.is_none() {
+        r.failure = send_failure;
+    }
+    r
+}
+
+/// What one subscriber saw.
+pub struct SubscriberResult {
+    pub received: u64,
+    pub lagged: u64,
+    pub in_order: bool,
+    pub latency: Samples,
+}
+
+/// Reads estimates until `expected` or the stop signal.
+pub async fn subscribe(
+    mut ws: Ws,
+    plan: Arc<Plan>,
+    start: Instant,
+    expected: u64,
+    mut stop: watch::Receiver<bool>,
+) -> SubscriberResult {
+    let batch = plan.sizes.first().copied().unwrap_or(1).max(1);
+    let mut r = SubscriberResult {
+        received: 0,
+        lagged: 0,
+        in_order: true,
+        latency: Samples::default(),
+    };
+    let mut index = 0u64;
+    let mut last_t = f64::NEG_INFINITY;
+    while index < expected {
+        let msg = tokio::select! {
+            m = ws.next() => m,
+            _ = stop.changed() => break,
+        };
+        let Some(Ok(Message::Text(text))) = msg else {
+            if matches!(msg, Some(Ok(_))) {
+                continue;
+            }
+            break;
+        };
+        let now = Instant::now();
+        let v: serde_json::Value = serde_json::from_str(text.as_str()).unwrap_or_default();
+        if let Some(n) = v.get("lagged").and_then(|n| n.as_u64()) {
+            r.lagged += n;
+            index += n;
+            continue;
+        }
+        let t = v.get("t").and_then(|t| t.as_f64()).unwrap_or(f64::NAN);
+        if t.is_nan() || t < last_t {
+            r.in_order = false;
+        }
+        last_t = t;
+        if let Some(iv) = plan.interval {
+            let due = intended(start, iv, (index / batch) as usize);
+            r.latency.push(now.saturating_duration_since(due));
+        }
+        r.received += 1;
+        index += 1;
+    }
+    let _ = ws.close(None).await;
+    r
+}
