@@ -167,6 +167,29 @@ pub struct SubscriberResult {
     pub latency: Samples,
 }
 
+/// The `t` of an estimate (`{"t": ...` first, as the server writes it), or the
+/// `n` of `{"lagged": n}`, without parsing the whole object.
+fn leading_number(text: &str) -> (f64, Option<u64>) {
+    let number = |rest: &str| {
+        let end = rest.find([',', '}']).unwrap_or(rest.len());
+        rest[..end].trim().to_string()
+    };
+    if let Some(rest) = text.strip_prefix("{\"lagged\":") {
+        return (f64::NAN, number(rest).parse().ok());
+    }
+    if let Some(rest) = text.strip_prefix("{\"t\":") {
+        return (number(rest).parse().unwrap_or(f64::NAN), None);
+    }
+    let v: serde_json::Value = serde_json::from_str(text).unwrap_or_default();
+    match v.get("lagged").and_then(|n| n.as_u64()) {
+        Some(n) => (f64::NAN, Some(n)),
+        None => (
+            v.get("t").and_then(|t| t.as_f64()).unwrap_or(f64::NAN),
+            None,
+        ),
+    }
+}
+
 /// Reads estimates until `expected` or the stop signal.
 pub async fn subscribe(
     mut ws: Ws,
@@ -196,13 +219,12 @@ pub async fn subscribe(
             break;
         };
         let now = Instant::now();
-        let v: serde_json::Value = serde_json::from_str(text.as_str()).unwrap_or_default();
-        if let Some(n) = v.get("lagged").and_then(|n| n.as_u64()) {
+        let (t, lagged) = leading_number(text.as_str());
+        if let Some(n) = lagged {
             r.lagged += n;
             index += n;
             continue;
         }
-        let t = v.get("t").and_then(|t| t.as_f64()).unwrap_or(f64::NAN);
         if t.is_nan() || t < last_t {
             r.in_order = false;
         }
@@ -216,4 +238,17 @@ pub async fn subscribe(
     }
     let _ = ws.close(None).await;
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::leading_number;
+
+    #[test]
+    fn reads_t_and_lagged() {
+        assert_eq!(leading_number(r#"{"t":0.25,"centre":[1]}"#), (0.25, None));
+        assert_eq!(leading_number(r#"{"lagged":7}"#).1, Some(7));
+        assert_eq!(leading_number(r#"{"centre":[1],"t":2}"#), (2.0, None));
+        assert!(leading_number("nonsense").0.is_nan());
+    }
 }
