@@ -17,7 +17,15 @@ info:
     operator may also require an API key (`--api-key` / `SVED_API_KEY`) on every
     `/v1` path and `/metrics`: header `X-Api-Key` or `?api_key=`. `/`, `/healthz`
     and `/openapi.yaml` never need it. The server listens on 127.0.0.1 unless
-    told otherwise (`--listen`).
+    told otherwise (`--listen`). Tokens are 256 random bits, kept only as a
+    SHA-256 digest, compared in constant time and never logged.
+
+    **CORS.** By default no cross-origin page may call the API: answers carry
+    no `Access-Control-Allow-Origin` and a preflight (`OPTIONS`) is refused, so
+    only the dashboard the server serves itself (same origin) works.
+    `--cors-origin <scheme://host[:port]>` (repeatable, or comma-separated in
+    `SVED_CORS_ORIGIN`) allows those origins (methods GET, POST, DELETE;
+    headers `Authorization`, `Content-Type`, `X-Api-Key`); `*` allows any.
 
     **Errors.** Every 4xx/5xx body is `{"error": {"code", "message"}}` with a
     stable `code` (see the `ErrorCode` schema) and a message naming the field or

@@ -51,6 +51,16 @@ pub struct ServeArgs {
     /// Require this API key (X-Api-Key header or ?api_key=) on /v1 and /metrics.
     #[arg(long, env = "SVED_API_KEY", hide_env_values = true)]
     pub api_key: Option<String>,
+    /// Allow pages from this origin (scheme://host[:port]) to call the API
+    /// (CORS); repeat or comma-separate for several, `*` for any. Default: only
+    /// the dashboard this server serves (same origin).
+    #[arg(
+        long = "cors-origin",
+        env = "SVED_CORS_ORIGIN",
+        value_delimiter = ',',
+        value_name = "ORIGIN"
+    )]
+    pub cors_origin: Vec<String>,
     /// Log JSON lines instead of text (filter with RUST_LOG).
     #[arg(long, env = "SVED_LOG_JSON")]
     pub log_json: bool,
@@ -81,6 +91,13 @@ impl ServeArgs {
         if self.subscriber_buffer > 1 << 20 {
             anyhow::bail!("--subscriber-buffer: at most {}", 1 << 20);
         }
+        let cors_origins: Vec<String> = self
+            .cors_origin
+            .iter()
+            .map(|o| o.trim().to_string())
+            .filter(|o| !o.is_empty())
+            .collect();
+        service::routes::cors(&cors_origins).map_err(|e| anyhow::anyhow!("--cors-origin: {e}"))?;
         Ok(Config {
             max_sessions: self.max_sessions,
             max_body_bytes: self.max_body_bytes,
@@ -94,6 +111,7 @@ impl ServeArgs {
                 .clamp(Duration::from_millis(100), Duration::from_secs(86_400)),
             demo: self.demo && !self.no_demo,
             api_key: self.api_key.clone().filter(|k| !k.is_empty()),
+            cors_origins,
             ..Config::default()
         })
     }

@@ -68,16 +68,17 @@ pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     std::hint::black_box(diff) == 0
 }
 
-/// The bearer token of a request: `Authorization: Bearer <token>`, else `?token=`.
+/// The bearer token of a request: `Authorization: Bearer <token>`, else
+/// `?token=`. An `Authorization` header of another scheme (say `Basic`, added
+/// by a proxy or a browser) does not hide `?token=`.
 pub fn bearer(headers: &HeaderMap, uri: &Uri) -> Option<String> {
-    if let Some(v) = headers.get(header::AUTHORIZATION) {
-        let v = v.to_str().ok()?;
-        let (scheme, token) = v.trim().split_once(' ')?;
-        return scheme
-            .eq_ignore_ascii_case("bearer")
-            .then(|| token.trim().to_string());
-    }
-    query_param(uri, "token")
+    let from_header = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().split_once(' '))
+        .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+        .map(|(_, token)| token.trim().to_string());
+    from_header.or_else(|| query_param(uri, "token"))
 }
 
 /// Checks a write against the session's token: 401 without one, 403 if wrong.
@@ -143,6 +144,10 @@ mod tests {
         h.insert(header::AUTHORIZATION, "Bearer  xyz ".parse().unwrap());
         assert_eq!(bearer(&h, &uri).as_deref(), Some("xyz"));
         h.insert(header::AUTHORIZATION, "Basic xyz".parse().unwrap());
-        assert_eq!(bearer(&h, &uri), None);
+        assert_eq!(bearer(&h, &uri).as_deref(), Some("abc"));
+        let bare: Uri = "/x".parse().unwrap();
+        assert_eq!(bearer(&h, &bare), None);
+        h.insert(header::AUTHORIZATION, "Bearer".parse().unwrap());
+        assert_eq!(bearer(&h, &uri).as_deref(), Some("abc"));
     }
 }

@@ -32,6 +32,10 @@ pub struct Config {
     pub demo: bool,
     /// If set, every `/v1` and `/metrics` request needs it (`X-Api-Key` or `?api_key=`).
     pub api_key: Option<String>,
+    /// Origins other than the server's own whose pages may call the API
+    /// (CORS). Empty (the default): none, only the dashboard the server serves
+    /// itself (same origin, which needs no CORS). `*`: any origin.
+    pub cors_origins: Vec<String>,
 }
 
 impl Default for Config {
@@ -49,6 +53,7 @@ impl Default for Config {
             shutdown_grace: Duration::from_secs(5),
             demo: false,
             api_key: None,
+            cors_origins: Vec::new(),
         }
     }
 }

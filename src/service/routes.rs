@@ -4,10 +4,12 @@
 use axum::Router;
 use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::Method;
+use axum::http::{HeaderName, HeaderValue, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodFilter, MethodRouter, on};
 use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::trace::TraceLayer;
 
 use super::auth::check_api_key;
@@ -95,19 +97,61 @@ fn panicked(_: Box<dyn std::any::Any + Send + 'static>) -> Response {
     ApiError::Internal("the request could not be completed".into()).into_response()
 }
 
+/// The CORS policy for `origins` (see [`Config::cors_origins`](super::Config)):
+/// `None` when empty, so that no cross-origin page may read an answer or pass
+/// a preflight. Origins that are not valid header values are an error.
+pub fn cors(origins: &[String]) -> Result<Option<CorsLayer>, String> {
+    if origins.is_empty() {
+        return Ok(None);
+    }
+    let allow = if origins.iter().any(|o| o.trim() == "*") {
+        AllowOrigin::any()
+    } else {
+        let list = origins
+            .iter()
+            .map(|o| {
+                let o = o.trim().trim_end_matches('/');
+                if !(o.starts_with("http://") || o.starts_with("https://")) {
+                    return Err(format!("CORS origin {o:?}: expected scheme://host[:port]"));
+                }
+                HeaderValue::from_str(o).map_err(|e| format!("CORS origin {o:?}: {e}"))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        AllowOrigin::list(list)
+    };
+    Ok(Some(
+        CorsLayer::new()
+            .allow_origin(allow)
+            .allow_methods([Method::GET, Method::POST, Method::DELETE])
+            .allow_headers([
+                header::AUTHORIZATION,
+                header::CONTENT_TYPE,
+                HeaderName::from_static("x-api-key"),
+            ])
+            .expose_headers([header::LOCATION]),
+    ))
+}
+
 /// The whole service.
 pub fn router(app: App) -> Router {
     let mut r = Router::new();
     for route in table() {
         r = r.route(route.path, route.handler);
     }
-    r.fallback(http::no_route)
+    let mut r = r
+        .fallback(http::no_route)
         .method_not_allowed_fallback(http::wrong_method)
         .layer(DefaultBodyLimit::max(app.config.max_body_bytes))
         .layer(CatchPanicLayer::custom(panicked))
         .layer(middleware::from_fn_with_state(app.clone(), api_key))
-        .layer(middleware::from_fn_with_state(app.clone(), count))
-        .layer(
+        .layer(middleware::from_fn_with_state(app.clone(), count));
+    // Outside the API key check: a preflight carries no credentials.
+    match cors(&app.config.cors_origins) {
+        Ok(Some(layer)) => r = r.layer(layer),
+        Ok(None) => {}
+        Err(e) => tracing::error!(error = %e, "no CORS origin allowed"),
+    }
+    r.layer(
             TraceLayer::new_for_http().make_span_with(|req: &Request| {
                 tracing::info_span!("request", method = %req.method(), path = %req.uri().path())
             }),
