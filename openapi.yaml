@@ -139,7 +139,9 @@ paths:
           description: The OpenAPI document.
           content:
             application/yaml:
-              schema: {type: string}
+              schema:
+                type: object
+                description: This OpenAPI document (a YAML mapping).
   /v1/sessions:
     post:
       tags: [sessions]
@@ -628,8 +630,9 @@ components:
           type: [array, "null"]
           items: {type: [number, "null"]}
         u:
-          description: Control applied from t on; absent = unchanged (zero before the first). For the HTS a bare number is allowed.
+          description: Control applied from t on; absent or null = unchanged (zero before the first). For the HTS a bare number is allowed.
           oneOf:
+            - type: "null"
             - type: number
             - type: array
               items: {type: number}
@@ -698,7 +701,7 @@ components:
       additionalProperties: false
       properties:
         model: {$ref: "#/components/schemas/Model"}
-        label: {type: string, maxLength: 200}
+        label: {type: [string, "null"], maxLength: 200}
     SimulationRequest:
       type: object
       required: [mass]
@@ -732,7 +735,7 @@ components:
           items: {type: number}
           minItems: 2
           maxItems: 2
-        label: {type: string, maxLength: 200}
+        label: {type: [string, "null"], maxLength: 200}
     SimulationInfo:
       type: object
       description: The run as configured.

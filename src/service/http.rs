@@ -213,9 +213,21 @@ pub async fn get_estimates(
             "since: must be a finite number".into(),
         ));
     }
-    let limit: usize = parsed(&uri, "limit")?.unwrap_or(app.config.history);
+    let limit = limit_param(&uri)?.unwrap_or(app.config.history);
     let out = session.estimates(since, limit).await;
     Ok(json_response(json_array(&out)))
+}
+
+/// `?limit=n`: a non-negative integer; one too large for the machine means
+/// "no limit" (OpenAPI's integer has no upper bound).
+fn limit_param(uri: &Uri) -> Result<Option<usize>, ApiError> {
+    match super::query::query_param(uri, "limit") {
+        Some(v) if !v.trim().is_empty() && v.trim().bytes().all(|b| b.is_ascii_digit()) => {
+            Ok(Some(v.trim().parse().unwrap_or(usize::MAX)))
+        }
+        Some(_) => parsed(uri, "limit"),
+        None => Ok(None),
+    }
 }
 
 /// `GET /healthz`.
