@@ -83,6 +83,11 @@ impl<V> IntervalCache<V> {
         &self.entries[0].1
     }
 
+    /// The values held, most recently used first.
+    pub fn values(&self) -> impl Iterator<Item = &V> {
+        self.entries.iter().map(|(_, v)| v)
+    }
+
     /// Number of intervals held.
     pub fn len(&self) -> usize {
         self.entries.len()

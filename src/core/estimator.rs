@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector, Dyn, Matrix2, U2, Vector1, Vector2};
 
 use super::hts::ParameterTable;
 use super::identification::{IntervalRule, MassInterval, NormBounds, norm_bounds};
-use super::mmae::{Hypothesis, Mmae, MmaeConfig, Observation};
+use super::mmae::{Hypothesis, Mmae, MmaeConfig, MmaeState, Observation};
 use super::model::{HtsModel, LinearSystem, Model};
 use super::sve::{IntervalInput, JumpTerms, Sve, SveError, SveParams};
 
@@ -491,5 +491,175 @@ impl LinearEstimator {
         self.t = s.t;
         self.u = u_new;
         Ok(())
+    }
+}
+
+// ---------------------------------------------------------------- state
+
+/// The SVE's state as plain data (matrices column-major).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SveState {
+    /// P.
+    pub p: Vec<f64>,
+    /// xhat.
+    pub xhat: Vec<f64>,
+    /// rho.
+    pub rho: f64,
+    /// d.
+    pub d: f64,
+    /// Verifiable so far.
+    pub verifiable: bool,
+}
+
+/// Identification's state as plain data.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct IdentificationStateData {
+    /// The MMAE bank.
+    pub mmae: MmaeState,
+    /// Posterior mean mass.
+    pub mean: f64,
+    /// Posterior standard deviation.
+    pub std: f64,
+    /// The identified interval.
+    pub interval: (f64, f64),
+    /// Norm bounds set for the next interval: alpha, beta, k_alpha, k_beta.
+    pub bounds: [f64; 4],
+}
+
+/// Everything an [`Estimator`] has learnt from its samples, as plain data:
+/// [`Estimator::state`] exports it and [`Estimator::restore`] rebuilds the
+/// estimator from it and the model, bit for bit. What follows from the model
+/// alone (tables, weights, parameters) is not in it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EstimatorState {
+    /// The SVE.
+    pub sve: SveState,
+    /// Time of the last applied sample.
+    pub t: f64,
+    /// The held control.
+    pub u: Vec<f64>,
+    /// Identification (HTS models with identification only).
+    pub identification: Option<IdentificationStateData>,
+}
+
+/// Why a state does not fit a model.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("estimator state does not fit the model: {0}")]
+pub struct RestoreError(pub String);
+
+fn sve_state<N: nalgebra::Dim>(s: &Sve<N>) -> SveState
+where
+    nalgebra::DefaultAllocator:
+        nalgebra::allocator::Allocator<N, N> + nalgebra::allocator::Allocator<N>,
+{
+    SveState {
+        p: s.p.as_slice().to_vec(),
+        xhat: s.xhat.as_slice().to_vec(),
+        rho: s.rho,
+        d: s.d,
+        verifiable: s.verifiable,
+    }
+}
+
+fn bad(what: &str) -> RestoreError {
+    RestoreError(what.to_string())
+}
+
+impl Estimator {
+    /// The estimator's state as plain data.
+    pub fn state(&self) -> EstimatorState {
+        match self {
+            Estimator::Hts(e) => EstimatorState {
+                sve: sve_state(&e.sve),
+                t: e.t,
+                u: vec![e.u],
+                identification: e.ident.as_ref().map(|id| {
+                    let b = id.state.bounds;
+                    IdentificationStateData {
+                        mmae: id.mmae.state(),
+                        mean: id.state.interval.mean,
+                        std: id.state.interval.std,
+                        interval: id.state.interval.interval,
+                        bounds: [b.alpha, b.beta, b.k_alpha, b.k_beta],
+                    }
+                }),
+            },
+            Estimator::Linear(e) => EstimatorState {
+                sve: sve_state(&e.sve),
+                t: e.t,
+                u: e.u.as_slice().to_vec(),
+                identification: None,
+            },
+        }
+    }
+
+    /// The estimator for `model` in `state` (taken from [`Estimator::state`]
+    /// of an estimator of the same model): it continues exactly as the
+    /// original would have.
+    pub fn restore(model: &Model, state: &EstimatorState) -> Result<Self, RestoreError> {
+        let mut est = Estimator::new(model);
+        match &mut est {
+            Estimator::Hts(e) => {
+                let s = &state.sve;
+                if s.p.len() != 4 || s.xhat.len() != 2 {
+                    return Err(bad("sve: the HTS has 2 states"));
+                }
+                let [u] = state.u[..] else {
+                    return Err(bad("u: the HTS has 1 control"));
+                };
+                e.sve.p = Matrix2::from_column_slice(&s.p);
+                e.sve.xhat = Vector2::from_column_slice(&s.xhat);
+                e.sve.rho = s.rho;
+                e.sve.d = s.d;
+                e.sve.verifiable = s.verifiable;
+                e.t = state.t;
+                e.u = u;
+                match (&mut e.ident, &state.identification) {
+                    (None, None) => {}
+                    (Some(id), Some(data)) => {
+                        id.mmae.set_state(&data.mmae).map_err(RestoreError)?;
+                        let [alpha, beta, k_alpha, k_beta] = data.bounds;
+                        let bounds = NormBounds {
+                            alpha,
+                            beta,
+                            k_alpha,
+                            k_beta,
+                        };
+                        id.state = IdentificationState {
+                            interval: MassInterval {
+                                mean: data.mean,
+                                std: data.std,
+                                interval: data.interval,
+                            },
+                            bounds,
+                        };
+                        e.bounds = bounds;
+                        e.params = HtsEstimator::sve_params(&e.model, &bounds);
+                    }
+                    _ => return Err(bad("identification: on in one, off in the other")),
+                }
+            }
+            Estimator::Linear(e) => {
+                let n = e.sve.xhat.len();
+                let s = &state.sve;
+                if s.p.len() != n * n || s.xhat.len() != n {
+                    return Err(bad("sve: wrong number of states"));
+                }
+                if state.u.len() != e.u.len() {
+                    return Err(bad("u: wrong number of controls"));
+                }
+                if state.identification.is_some() {
+                    return Err(bad("identification: a linear model has none"));
+                }
+                e.sve.p = DMatrix::from_column_slice(n, n, &s.p);
+                e.sve.xhat = DVector::from_column_slice(&s.xhat);
+                e.sve.rho = s.rho;
+                e.sve.d = s.d;
+                e.sve.verifiable = s.verifiable;
+                e.t = state.t;
+                e.u = DVector::from_column_slice(&state.u);
+            }
+        }
+        Ok(est)
     }
 }

@@ -57,6 +57,24 @@ impl<const P: usize> Observation<P> {
     }
 }
 
+/// A bank's state as plain data: what [`Mmae::state`] exports and
+/// [`Mmae::set_state`] imports. Matrices are column-major.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MmaeState {
+    /// Each filter's (x, P).
+    pub filters: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Log-probabilities.
+    pub log_p: Vec<f64>,
+    /// Probabilities.
+    pub probabilities: Vec<f64>,
+    /// Mixture mean.
+    pub mean: Vec<f64>,
+    /// Mixture covariance.
+    pub cov: Vec<f64>,
+    /// The exact intervals of the discretisation cache, most recent first.
+    pub cached_intervals: Vec<f64>,
+}
+
 /// The bank of filters and its posterior probabilities.
 #[derive(Clone, Debug)]
 pub struct Mmae<const N: usize, const M: usize, const P: usize> {
@@ -65,7 +83,9 @@ pub struct Mmae<const N: usize, const M: usize, const P: usize> {
     filters: Vec<Filter<N>>,
     log_p: Vec<f64>,
     probabilities: Vec<f64>,
-    cache: IntervalCache<Vec<Discrete<N, M>>>,
+    /// Keyed by the rounded interval; each entry keeps the exact dt it was
+    /// computed from, so that a restored bank can rebuild the same entries.
+    cache: IntervalCache<(f64, Vec<Discrete<N, M>>)>,
     mean: SVector<f64, N>,
     cov: SMatrix<f64, N, N>,
 }
@@ -115,6 +135,67 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         &self.cov
     }
 
+    /// The bank's state as plain data (see [`MmaeState`]).
+    pub fn state(&self) -> MmaeState {
+        MmaeState {
+            filters: self
+                .filters
+                .iter()
+                .map(|f| (f.x.as_slice().to_vec(), f.p.as_slice().to_vec()))
+                .collect(),
+            log_p: self.log_p.clone(),
+            probabilities: self.probabilities.clone(),
+            mean: self.mean.as_slice().to_vec(),
+            cov: self.cov.as_slice().to_vec(),
+            cached_intervals: self.cache.values().map(|(dt, _)| *dt).collect(),
+        }
+    }
+
+    /// Sets the bank to `state` (taken from a bank with the same hypotheses):
+    /// filters, posterior, mixture and the discretisation cache, rebuilt from
+    /// the intervals it held, in the same order (the result is bit for bit
+    /// the bank that `state` was taken from).
+    pub fn set_state(&mut self, state: &MmaeState) -> Result<(), String> {
+        let k = self.hypotheses.len();
+        if state.filters.len() != k || state.log_p.len() != k || state.probabilities.len() != k {
+            return Err(format!("mmae: expected {k} filters"));
+        }
+        if state.mean.len() != N || state.cov.len() != N * N {
+            return Err("mmae: mixture of the wrong size".into());
+        }
+        let mut filters = Vec::with_capacity(k);
+        for (x, p) in &state.filters {
+            if x.len() != N || p.len() != N * N {
+                return Err("mmae: filter of the wrong size".into());
+            }
+            filters.push(Filter {
+                x: SVector::from_column_slice(x),
+                p: SMatrix::from_column_slice(p),
+            });
+        }
+        if state
+            .cached_intervals
+            .iter()
+            .any(|dt| !(dt.is_finite() && *dt > 0.0))
+        {
+            return Err("mmae: cached interval not a positive number".into());
+        }
+        self.filters = filters;
+        self.log_p = state.log_p.clone();
+        self.probabilities = state.probabilities.clone();
+        self.mean = SVector::from_column_slice(&state.mean);
+        self.cov = SMatrix::from_column_slice(&state.cov);
+        self.cache = IntervalCache::new(8);
+        let hyps = &self.hypotheses;
+        let bwb = &self.config.bwb;
+        for &dt in state.cached_intervals.iter().rev() {
+            self.cache.get_or_insert_with(dt, || {
+                (dt, hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)).collect())
+            });
+        }
+        Ok(())
+    }
+
     /// Index of the most probable hypothesis.
     pub fn most_probable(&self) -> usize {
         let mut best = 0;
@@ -132,8 +213,8 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         if dt > 0.0 {
             let hyps = &self.hypotheses;
             let bwb = &self.config.bwb;
-            let disc = self.cache.get_or_insert_with(dt, || {
-                hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)).collect()
+            let (_, disc) = self.cache.get_or_insert_with(dt, || {
+                (dt, hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)).collect())
             });
             for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
                 f.x = d.phi * f.x + d.gamma * u;

@@ -17,5 +17,5 @@ pub mod model;
 pub mod simulation;
 pub mod sve;
 
-pub use estimator::{Estimator, Measurement, StepError};
+pub use estimator::{Estimator, EstimatorState, Measurement, RestoreError, StepError};
 pub use model::{HtsModel, IdentificationConfig, LinearSystem, Model};
