@@ -461,7 +461,9 @@ components:
         `unsupported_frame` (WebSocket error frames only), `unauthorized` 401,
         `forbidden` 403, `not_found` 404, `method_not_allowed` 405,
         `read_only_session` 409, `too_many_sessions` 503,
-        `too_many_subscribers` 503, `upgrade_required` 426, `internal` 500.
+        `too_many_subscribers` 503, `upgrade_required` 426,
+        `storage_unavailable` 503 (with `--data-dir`: the store could not
+        record the samples; nothing was applied), `internal` 500.
       enum:
         - invalid_json
         - invalid_request
@@ -480,6 +482,7 @@ components:
         - too_many_sessions
         - too_many_subscribers
         - upgrade_required
+        - storage_unavailable
         - internal
     Error:
       type: object
@@ -754,8 +757,8 @@ components:
         created_at: {type: string, format: date-time}
         status:
           type: string
-          enum: [running, finished, fallen]
-          description: Simulations are `finished` or `fallen` after their run; estimator sessions are always `running`.
+          enum: [running, finished, fallen, interrupted]
+          description: Simulations are `finished` or `fallen` after their run, or `interrupted` when the server restarted (with `--data-dir`) during their run (a simulation is not resumed; its samples and history so far are kept); estimator sessions are always `running`.
         model: {$ref: "#/components/schemas/Model"}
         samples: {type: integer, minimum: 0, description: Samples processed.}
         rejected: {type: integer, minimum: 0, description: Batches rejected.}

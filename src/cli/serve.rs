@@ -51,6 +51,18 @@ pub struct ServeArgs {
     /// Require this API key (X-Api-Key header or ?api_key=) on /v1 and /metrics.
     #[arg(long, env = "SVED_API_KEY", hide_env_values = true)]
     pub api_key: Option<String>,
+    /// Keep sessions durable in DIR/sved.redb (restored on start); unset:
+    /// sessions live in memory only.
+    #[arg(long, env = "SVED_DATA_DIR", value_name = "DIR")]
+    pub data_dir: Option<std::path::PathBuf>,
+    /// With --data-dir: how long the store gathers batches into one commit
+    /// (one fsync), ms; 0 = commit what has queued up, at once.
+    #[arg(long, env = "SVED_COMMIT_INTERVAL_MS",
+          default_value_t = crate::service::config::DEFAULT_COMMIT_INTERVAL_MS)]
+    pub commit_interval_ms: u64,
+    /// With --data-dir: snapshot a session (and compact its log) every this many samples.
+    #[arg(long, env = "SVED_SNAPSHOT_EVERY", default_value_t = Config::default().snapshot_every)]
+    pub snapshot_every: u64,
     /// Log JSON lines instead of text (filter with RUST_LOG).
     #[arg(long, env = "SVED_LOG_JSON")]
     pub log_json: bool,
@@ -94,6 +106,9 @@ impl ServeArgs {
                 .clamp(Duration::from_millis(100), Duration::from_secs(86_400)),
             demo: self.demo && !self.no_demo,
             api_key: self.api_key.clone().filter(|k| !k.is_empty()),
+            data_dir: self.data_dir.clone(),
+            commit_interval: Duration::from_millis(self.commit_interval_ms.min(1_000)),
+            snapshot_every: self.snapshot_every.max(1),
             ..Config::default()
         })
     }
@@ -129,7 +144,7 @@ pub fn command(a: ServeArgs) -> Result<()> {
             "sved {} serving; dashboard: http://{addr}/",
             env!("CARGO_PKG_VERSION")
         );
-        tracing::info!(%addr, demo = config.demo, "listening");
+        tracing::info!(%addr, demo = config.demo, data_dir = ?config.data_dir, "listening");
         service::serve(config, listener).await?;
         tracing::info!("stopped");
         Ok(())

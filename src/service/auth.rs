@@ -50,6 +50,23 @@ impl TokenHash {
         Self(Sha256::digest(token.as_bytes()).into())
     }
 
+    /// The digest in hex (what the store keeps).
+    pub fn to_hex(&self) -> String {
+        hex(&self.0)
+    }
+
+    /// The digest written by [`TokenHash::to_hex`].
+    pub fn from_hex(s: &str) -> Option<Self> {
+        if s.len() != 64 || !s.is_ascii() {
+            return None;
+        }
+        let mut b = [0u8; 32];
+        for (i, out) in b.iter_mut().enumerate() {
+            *out = u8::from_str_radix(&s[2 * i..2 * i + 2], 16).ok()?;
+        }
+        Some(Self(b))
+    }
+
     /// Whether `token` is the one this digest was made from (constant time).
     pub fn matches(&self, token: &str) -> bool {
         constant_time_eq(&self.0, &Self::of(token).0)

@@ -1,6 +1,10 @@
 //! The server's limits and switches (set by `sved serve` flags or in tests).
 
+use std::path::PathBuf;
 use std::time::Duration;
+
+/// Default of [`Config::commit_interval`], ms.
+pub const DEFAULT_COMMIT_INTERVAL_MS: u64 = 2;
 
 /// Everything the server is configured with. [`Config::default`] is what
 /// `sved serve` uses without flags (except `demo`, which is off here).
@@ -32,6 +36,12 @@ pub struct Config {
     pub demo: bool,
     /// If set, every `/v1` and `/metrics` request needs it (`X-Api-Key` or `?api_key=`).
     pub api_key: Option<String>,
+    /// Where durable sessions are stored (`DIR/sved.redb`); none: in memory only.
+    pub data_dir: Option<PathBuf>,
+    /// How long the store's writer gathers batches into one commit.
+    pub commit_interval: Duration,
+    /// A durable session is snapshotted (and its log compacted) every this many samples.
+    pub snapshot_every: u64,
 }
 
 impl Default for Config {
@@ -49,6 +59,9 @@ impl Default for Config {
             shutdown_grace: Duration::from_secs(5),
             demo: false,
             api_key: None,
+            data_dir: None,
+            commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),
+            snapshot_every: 10_000,
         }
     }
 }

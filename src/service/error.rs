@@ -42,13 +42,16 @@ pub enum ErrorCode {
     TooManySubscribers,
     /// A WebSocket endpoint was requested without a WebSocket upgrade.
     UpgradeRequired,
+    /// The durable store could not record the samples (`--data-dir`):
+    /// nothing was applied; retry later.
+    StorageUnavailable,
     /// A bug or an unexpected failure on the server.
     Internal,
 }
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 18] = [
+    pub const ALL: [ErrorCode; 19] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
@@ -66,6 +69,7 @@ impl ErrorCode {
         ErrorCode::TooManySessions,
         ErrorCode::TooManySubscribers,
         ErrorCode::UpgradeRequired,
+        ErrorCode::StorageUnavailable,
         ErrorCode::Internal,
     ];
 
@@ -89,6 +93,7 @@ impl ErrorCode {
             ErrorCode::TooManySessions => "too_many_sessions",
             ErrorCode::TooManySubscribers => "too_many_subscribers",
             ErrorCode::UpgradeRequired => "upgrade_required",
+            ErrorCode::StorageUnavailable => "storage_unavailable",
             ErrorCode::Internal => "internal",
         }
     }
@@ -107,9 +112,9 @@ impl ErrorCode {
             ErrorCode::Forbidden => StatusCode::FORBIDDEN,
             ErrorCode::NotFound => StatusCode::NOT_FOUND,
             ErrorCode::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-            ErrorCode::TooManySessions | ErrorCode::TooManySubscribers => {
-                StatusCode::SERVICE_UNAVAILABLE
-            }
+            ErrorCode::TooManySessions
+            | ErrorCode::TooManySubscribers
+            | ErrorCode::StorageUnavailable => StatusCode::SERVICE_UNAVAILABLE,
             ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
             ErrorCode::Internal => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -183,6 +188,9 @@ pub enum ApiError {
     /// See [`ErrorCode::UpgradeRequired`].
     #[error("{0}")]
     UpgradeRequired(String),
+    /// See [`ErrorCode::StorageUnavailable`].
+    #[error("the store could not record this; nothing was applied: {0}")]
+    StorageUnavailable(String),
     /// See [`ErrorCode::Internal`].
     #[error("internal error: {0}")]
     Internal(String),
@@ -209,6 +217,7 @@ impl ApiError {
             ApiError::TooManySessions(_) => ErrorCode::TooManySessions,
             ApiError::TooManySubscribers(_) => ErrorCode::TooManySubscribers,
             ApiError::UpgradeRequired(_) => ErrorCode::UpgradeRequired,
+            ApiError::StorageUnavailable(_) => ErrorCode::StorageUnavailable,
             ApiError::Internal(_) => ErrorCode::Internal,
         }
     }

@@ -58,19 +58,48 @@ fn check_label(label: &Option<String>) -> Result<(), ApiError> {
 
 /// Registers a new session; returns it and its token.
 pub fn create(app: &App, init: SessionInit) -> Result<(Arc<Session>, String), ApiError> {
+    create_with(app, init, true)
+}
+
+/// [`create`]; `durable`: in the store when the server has one.
+pub fn create_with(
+    app: &App,
+    init: SessionInit,
+    durable: bool,
+) -> Result<(Arc<Session>, String), ApiError> {
     let token = new_token();
-    let session = Arc::new(Session::new(new_id(), TokenHash::of(&token), init));
-    app.registry.insert(session.clone())?;
+    let hash = TokenHash::of(&token);
+    let mut session = Session::new(new_id(), hash, init);
+    let store = app.store.as_ref().filter(|_| durable);
+    if let Some(store) = store {
+        // Sent before anything can be logged for it; durable by the barrier of `created`.
+        store.create_later(&session.id, super::durable::record_json(&session));
+        session = session.with_store(store.clone(), app.config.snapshot_every);
+    }
+    let session = Arc::new(session);
+    if let Err(e) = app.registry.insert(session.clone()) {
+        if let Some(store) = store {
+            store.delete_later(&session.id);
+        }
+        return Err(e);
+    }
     session.touch();
     tracing::info!(session = %session.id, kind = session.kind.as_str(), "session created");
     Ok((session, token))
 }
 
-async fn created(session: &Session, token: String) -> Response {
+async fn created(app: &App, session: &Session, token: String) -> Result<Response, ApiError> {
+    if let Some(store) = &app.store
+        && let Err(e) = store.barrier().await
+    {
+        app.registry.remove(&session.id);
+        store.delete_later(&session.id);
+        return Err(ApiError::StorageUnavailable(e.0));
+    }
     let mut v = session.view(false).await;
     v["token"] = Value::String(token);
     let location = format!("/v1/sessions/{}", session.id);
-    (StatusCode::CREATED, [(header::LOCATION, location)], Json(v)).into_response()
+    Ok((StatusCode::CREATED, [(header::LOCATION, location)], Json(v)).into_response())
 }
 
 /// `POST /v1/sessions`.
@@ -90,7 +119,7 @@ pub async fn create_session(
         subscriber_buffer: app.config.subscriber_buffer,
     };
     let (session, token) = create(&app, init)?;
-    Ok(created(&session, token).await)
+    created(&app, &session, token).await
 }
 
 /// Creates a simulator session and starts its run.
@@ -98,9 +127,18 @@ pub fn start_simulation(
     app: &App,
     req: SimulationRequest,
 ) -> Result<(Arc<Session>, String), ApiError> {
+    start_simulation_with(app, req, true)
+}
+
+/// [`start_simulation`]; `durable`: in the store when the server has one.
+pub fn start_simulation_with(
+    app: &App,
+    req: SimulationRequest,
+    durable: bool,
+) -> Result<(Arc<Session>, String), ApiError> {
     check_label(&req.label)?;
     let plan = req.plan(app.config.history, app.config.subscriber_buffer)?;
-    let (session, token) = create(app, plan.init)?;
+    let (session, token) = create_with(app, plan.init, durable)?;
     tokio::spawn(drive(app.clone(), session.clone(), plan.config, plan.speed));
     Ok((session, token))
 }
@@ -111,7 +149,7 @@ pub async fn create_simulation(
     JsonBody(req): JsonBody<SimulationRequest>,
 ) -> Result<Response, ApiError> {
     let (session, token) = start_simulation(&app, req)?;
-    Ok(created(&session, token).await)
+    created(&app, &session, token).await
 }
 
 /// `GET /v1/sessions`.
@@ -141,6 +179,12 @@ pub async fn delete_session(
 ) -> Result<StatusCode, ApiError> {
     let s = app.registry.get(&id)?;
     authorize(s.token(), &headers, &uri)?;
+    if let Some(store) = &app.store {
+        store
+            .delete(&id)
+            .await
+            .map_err(|e| ApiError::StorageUnavailable(e.0))?;
+    }
     app.registry.remove(&id);
     tracing::info!(session = %id, "session deleted");
     Ok(StatusCode::NO_CONTENT)

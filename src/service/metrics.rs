@@ -77,6 +77,8 @@ pub struct Metrics {
     pub latency_http: Histogram,
     /// Frame received to answer written, producer WebSockets.
     pub latency_ws: Histogram,
+    /// Batch sent to the store's writer to its commit acknowledged (`--data-dir`).
+    pub commit: Histogram,
     open: [AtomicI64; 2],
     opened: [AtomicU64; 2],
     lagged: AtomicU64,
@@ -162,6 +164,12 @@ impl Metrics {
             "sved_batch_latency_seconds",
             "transport=\"websocket\"",
         );
+        let _ = writeln!(
+            o,
+            "# HELP sved_store_commit_seconds Batch sent to the store to its group commit acknowledged."
+        );
+        let _ = writeln!(o, "# TYPE sved_store_commit_seconds histogram");
+        self.commit.render(&mut o, "sved_store_commit_seconds", "");
         let _ = writeln!(
             o,
             "# HELP sved_websocket_connections Open WebSockets, by role."

@@ -12,6 +12,7 @@
 pub mod auth;
 pub mod batch;
 pub mod config;
+pub mod durable;
 pub mod error;
 pub mod expiry;
 pub mod extract;
@@ -23,6 +24,7 @@ pub mod routes;
 pub mod session;
 pub mod simulation;
 pub mod state;
+pub mod store;
 pub mod stream;
 pub mod subscribe;
 pub mod time;
@@ -53,7 +55,12 @@ pub async fn serve_with_shutdown(
     listener: TcpListener,
     signal: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    run(App::new(config), listener, signal).await
+    let app = if config.data_dir.is_some() {
+        durable::open(config).await.map_err(std::io::Error::other)?
+    } else {
+        App::new(config)
+    };
+    run(app, listener, signal).await
 }
 
 /// [`serve_with_shutdown`] with a state made by the caller.
@@ -87,10 +94,15 @@ pub async fn run(
     if !app.wait_for_tasks(app.config.shutdown_grace).await {
         tracing::warn!("some sockets were still open at the end of the grace period");
     }
+    if let Some(store) = &app.store {
+        durable::snapshot_all(&app).await;
+        store.close().await;
+    }
     Ok(())
 }
 
-/// Starts the demo simulator session: HTS, 75 kg, identification, real time, 24 h.
+/// Starts the demo simulator session: HTS, 75 kg, identification, real time,
+/// 24 h (never in the store: each start has its own).
 pub fn start_demo(app: &App) -> Result<String, ApiError> {
     let req = SimulationRequest {
         mass: 75.0,
@@ -104,7 +116,8 @@ pub fn start_demo(app: &App) -> Result<String, ApiError> {
         initial_state: None,
         label: Some("demo".into()),
     };
-    http::start_simulation(app, req).map(|(s, _)| s.id.clone())
+    // In memory only: each start runs a demo of its own.
+    http::start_simulation_with(app, req, false).map(|(s, _)| s.id.clone())
 }
 
 /// Completes on SIGINT (Ctrl-C) or SIGTERM.

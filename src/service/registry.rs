@@ -44,6 +44,11 @@ impl Registry {
         Ok(())
     }
 
+    /// Adds a session read back from the store (the limit does not apply).
+    pub fn restore(&self, s: Arc<Session>) {
+        self.write().insert(s.id.clone(), s);
+    }
+
     /// The session with this id.
     pub fn get(&self, id: &str) -> Result<Arc<Session>, ApiError> {
         self.read()

@@ -12,6 +12,7 @@ use tokio::sync::{Mutex, broadcast, watch};
 use super::auth::TokenHash;
 use super::error::ApiError;
 use super::metrics::Metrics;
+use super::store::{Store, StoreError};
 use super::time::rfc3339;
 use crate::core::{Estimator, Model, StepError};
 use crate::wire::{Estimate, ModelSpec, Sample};
@@ -49,15 +50,31 @@ pub enum Status {
     Finished = 1,
     /// The simulated vehicle fell over and the run stopped.
     Fallen = 2,
+    /// The server restarted during the simulation's run (it is not resumed).
+    Interrupted = 3,
 }
 
 impl Status {
-    fn as_str(self) -> &'static str {
+    /// `"running"`, `"finished"`, `"fallen"` or `"interrupted"`.
+    pub fn as_str(self) -> &'static str {
         match self {
             Status::Running => "running",
             Status::Finished => "finished",
             Status::Fallen => "fallen",
+            Status::Interrupted => "interrupted",
         }
+    }
+
+    /// The status named `s` (as [`Status::as_str`] writes it).
+    pub fn parse(s: &str) -> Option<Self> {
+        [
+            Status::Running,
+            Status::Finished,
+            Status::Fallen,
+            Status::Interrupted,
+        ]
+        .into_iter()
+        .find(|x| x.as_str() == s)
     }
 }
 
@@ -85,6 +102,50 @@ struct State {
     last_t: Option<f64>,
     latest: Option<EstimateJson>,
     json_size: usize,
+    /// Seq of the last batch logged (durable sessions).
+    seq: u64,
+    /// Samples applied since the last snapshot (durable sessions).
+    since_snapshot: u64,
+}
+
+/// A session's state read back from the store (see [`Session::restored`]).
+pub struct RestoredState {
+    /// The estimator.
+    pub est: Estimator,
+    /// The history, oldest first: (t, estimate).
+    pub history: Vec<(f64, EstimateJson)>,
+    /// Time of the last applied sample.
+    pub last_t: Option<f64>,
+    /// The latest estimate.
+    pub latest: Option<EstimateJson>,
+    /// Seq of the last batch covered.
+    pub seq: u64,
+    /// Samples applied.
+    pub samples: u64,
+    /// Batches rejected (as of the snapshot).
+    pub rejected: u64,
+    /// Status.
+    pub status: Status,
+}
+
+/// What a snapshot holds (see [`Session::snapshot_data`]).
+pub struct SnapshotData {
+    /// The estimator's state.
+    pub est: crate::core::EstimatorState,
+    /// The history, oldest first.
+    pub history: Vec<(f64, EstimateJson)>,
+    /// Time of the last applied sample.
+    pub last_t: Option<f64>,
+    /// The latest estimate.
+    pub latest: Option<EstimateJson>,
+    /// Seq of the last batch covered.
+    pub seq: u64,
+    /// Samples applied.
+    pub samples: u64,
+    /// Batches rejected.
+    pub rejected: u64,
+    /// Status.
+    pub status: Status,
 }
 
 /// A session of either kind.
@@ -102,6 +163,8 @@ pub struct Session {
     /// Creation time.
     pub created_at: SystemTime,
     token: TokenHash,
+    store: Option<Store>,
+    snapshot_every: u64,
     history_cap: usize,
     state: Mutex<State>,
     tx: broadcast::Sender<EstimateJson>,
@@ -129,6 +192,8 @@ impl Session {
             simulation: init.simulation,
             created_at: SystemTime::now(),
             token,
+            store: None,
+            snapshot_every: u64::MAX,
             history_cap: init.history,
             state: Mutex::new(State {
                 est: Estimator::new(&init.model),
@@ -136,6 +201,8 @@ impl Session {
                 last_t: None,
                 latest: None,
                 json_size: 1024,
+                seq: 0,
+                since_snapshot: 0,
             }),
             tx,
             closed: watch::channel(false).0,
@@ -147,6 +214,110 @@ impl Session {
             producers: AtomicUsize::new(0),
             subscribers: AtomicUsize::new(0),
         }
+    }
+
+    /// Makes the session durable: every accepted batch is logged in `store`
+    /// before it is applied, and a snapshot is taken every `snapshot_every`
+    /// samples.
+    pub fn with_store(mut self, store: Store, snapshot_every: u64) -> Self {
+        self.store = Some(store);
+        self.snapshot_every = snapshot_every.max(1);
+        self
+    }
+
+    /// A session read back from the store, created at `created_at`, in `state`.
+    pub fn restored(
+        id: String,
+        token: TokenHash,
+        init: SessionInit,
+        created_at: SystemTime,
+        state: RestoredState,
+    ) -> Self {
+        let mut s = Self::new(id, token, init);
+        s.created_at = created_at;
+        s.samples = AtomicU64::new(state.samples);
+        s.rejected = AtomicU64::new(state.rejected);
+        s.status = AtomicU8::new(state.status as u8);
+        let st = s.state.get_mut();
+        st.est = state.est;
+        st.history = state.history.into_iter().collect();
+        while st.history.len() > s.history_cap {
+            st.history.pop_front();
+        }
+        st.last_t = state.last_t;
+        st.latest = state.latest;
+        st.seq = state.seq;
+        s
+    }
+
+    /// Replays a logged batch (restore): applies it like [`Session::apply`]
+    /// but without logging, broadcasting or metrics.
+    pub fn replay(
+        &mut self,
+        seq: u64,
+        samples: &[Sample],
+        truth: Option<&[[f64; 2]]>,
+    ) -> Result<(), ApiError> {
+        let cap = self.history_cap;
+        let st = self.state.get_mut();
+        let out = run(
+            &mut st.est,
+            &mut st.json_size,
+            samples,
+            truth,
+            true,
+            &Metrics::default(),
+        )?;
+        for (s, json) in samples.iter().zip(&out) {
+            if cap > 0 {
+                if st.history.len() >= cap {
+                    st.history.pop_front();
+                }
+                st.history.push_back((s.t, json.clone()));
+            }
+        }
+        if let (Some(s), Some(e)) = (samples.last(), out.last()) {
+            st.last_t = Some(s.t);
+            st.latest = Some(e.clone());
+        }
+        st.seq = seq;
+        st.since_snapshot += samples.len() as u64;
+        self.samples
+            .fetch_add(samples.len() as u64, Ordering::Relaxed);
+        Ok(())
+    }
+
+    fn snapshot_of(&self, st: &State) -> SnapshotData {
+        SnapshotData {
+            est: st.est.state(),
+            history: st.history.iter().cloned().collect(),
+            last_t: st.last_t,
+            latest: st.latest.clone(),
+            seq: st.seq,
+            samples: self.samples(),
+            rejected: self.rejected.load(Ordering::Relaxed),
+            status: self.status(),
+        }
+    }
+
+    /// The session's state for a snapshot.
+    pub async fn snapshot_data(&self) -> SnapshotData {
+        let st = self.state.lock().await;
+        self.snapshot_of(&st)
+    }
+
+    /// Writes a snapshot now (shutdown, end of a simulation) and waits until
+    /// it is durable. Nothing to do for a session that is not durable.
+    pub async fn persist(&self) -> Result<(), StoreError> {
+        let Some(store) = &self.store else {
+            return Ok(());
+        };
+        let mut st = self.state.lock().await;
+        let data = self.snapshot_of(&st);
+        st.since_snapshot = 0;
+        store
+            .snapshot(&self.id, data.seq, super::durable::snapshot_json(&data))
+            .await
     }
 
     /// The session's write token hash.
@@ -194,6 +365,7 @@ impl Session {
         match self.status.load(Ordering::Relaxed) {
             1 => Status::Finished,
             2 => Status::Fallen,
+            3 => Status::Interrupted,
             _ => Status::Running,
         }
     }
@@ -229,7 +401,7 @@ impl Session {
         }
         let mut guard = self.state.lock().await;
         let state = &mut *guard;
-        let result = if samples.len() == 1 {
+        let result = if samples.len() == 1 && self.store.is_none() {
             // A single step changes nothing on error: no copy needed.
             run(
                 &mut state.est,
@@ -239,6 +411,7 @@ impl Session {
                 indexed,
                 metrics,
             )
+            .map(|out| (out, None))
         } else {
             let mut work = state.est.clone();
             let r = run(
@@ -249,13 +422,28 @@ impl Session {
                 indexed,
                 metrics,
             );
-            if r.is_ok() {
-                state.est = work;
-            }
+            let r = r.map(|out| (out, Some(work)));
             r
         };
         let out = match result {
-            Ok(out) => out,
+            Ok((out, work)) => {
+                if let Some(store) = &self.store {
+                    // Write ahead: logged (fsync) before anything changes.
+                    let seq = state.seq + 1;
+                    let batch = super::durable::batch_json(samples, truth);
+                    let start = Instant::now();
+                    store
+                        .append(&self.id, seq, batch)
+                        .await
+                        .map_err(|e| ApiError::StorageUnavailable(e.0))?;
+                    metrics.commit.observe(start.elapsed());
+                    state.seq = seq;
+                }
+                if let Some(work) = work {
+                    state.est = work;
+                }
+                out
+            }
             Err(e) => {
                 self.reject();
                 return Err(e);
@@ -275,9 +463,17 @@ impl Session {
             state.last_t = Some(s.t);
             state.latest = Some(e.clone());
         }
-        drop(guard);
         self.samples
             .fetch_add(samples.len() as u64, Ordering::Relaxed);
+        if let Some(store) = &self.store {
+            state.since_snapshot += samples.len() as u64;
+            if state.since_snapshot >= self.snapshot_every {
+                state.since_snapshot = 0;
+                let data = self.snapshot_of(state);
+                store.snapshot_later(&self.id, data.seq, super::durable::snapshot_json(&data));
+            }
+        }
+        drop(guard);
         metrics.samples(self.kind, samples.len() as u64);
         self.touch();
         Ok(out)

@@ -288,6 +288,9 @@ pub async fn drive(app: App, session: Arc<Session>, config: SimulationConfig, sp
         };
         session.set_status(status);
         tracing::info!(samples = session.samples(), ?status, "simulation ended");
+        if let Err(e) = session.persist().await {
+            tracing::error!(error = %e, "snapshot at the end of the simulation failed");
+        }
     }
     .instrument(span)
     .await

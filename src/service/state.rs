@@ -10,6 +10,7 @@ use tokio::sync::{Notify, watch};
 use super::config::Config;
 use super::metrics::Metrics;
 use super::registry::Registry;
+use super::store::Store;
 
 /// Shared server state (cheap to clone).
 #[derive(Clone)]
@@ -25,6 +26,8 @@ pub struct Inner {
     pub metrics: Arc<Metrics>,
     /// When the server started.
     pub started: Instant,
+    /// The durable store (`--data-dir`).
+    pub store: Option<Store>,
     shutdown: watch::Sender<bool>,
     tasks: AtomicUsize,
     idle: Notify,
@@ -40,7 +43,13 @@ impl std::ops::Deref for App {
 impl App {
     /// A server state with no session.
     pub fn new(config: Config) -> Self {
+        Self::with_store(config, None)
+    }
+
+    /// A server state with no session, whose sessions go to `store`.
+    pub fn with_store(config: Config, store: Option<Store>) -> Self {
         Self(Arc::new(Inner {
+            store,
             registry: Registry::new(config.max_sessions),
             config,
             metrics: Arc::new(Metrics::default()),

@@ -1,0 +1,396 @@
+//! The durable store (`--data-dir`): one redb database, `DIR/sved.redb`,
+//! owned by one writer thread that commits with group commit.
+//!
+//! Tables (values are JSON, see [`super::durable`]):
+//! - `sessions`: id → creation record (kind, label, model, token hash, ...);
+//! - `log`: (id, seq) → one accepted batch of samples;
+//! - `snapshots`: id → the latest snapshot (estimator state, counters,
+//!   history, and the last seq it covers).
+//!
+//! Every command sent to the writer is acknowledged only once the write
+//! transaction holding it has been committed with `Durability::Immediate`
+//! (fsync). The writer gathers the commands that arrive within the commit
+//! interval (or until a size threshold) into one transaction: one fsync for
+//! all of them. A snapshot and the deletion of the log entries it covers are
+//! in the same transaction, so the log is compacted only once the snapshot
+//! is durable.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, RecvTimeoutError, TryRecvError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use redb::{Database, Durability, ReadableTable, ReadableTableMetadata, TableDefinition};
+use tokio::sync::oneshot;
+
+const SESSIONS: TableDefinition<&str, &[u8]> = TableDefinition::new("sessions");
+const LOG: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("log");
+const SNAPSHOTS: TableDefinition<&str, &[u8]> = TableDefinition::new("snapshots");
+
+/// The file name of the database inside the data directory.
+pub const FILE_NAME: &str = "sved.redb";
+
+/// Most commands in one transaction.
+const MAX_GROUP: usize = 8_192;
+/// Most payload bytes in one transaction.
+const MAX_GROUP_BYTES: usize = 16 << 20;
+
+/// Why the store failed.
+#[derive(Clone, Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct StoreError(pub String);
+
+impl StoreError {
+    fn of(what: &str, e: impl std::fmt::Display) -> Self {
+        StoreError(format!("{what}: {e}"))
+    }
+}
+
+type Ack = oneshot::Sender<Result<(), StoreError>>;
+
+enum Cmd {
+    Create {
+        id: String,
+        record: Vec<u8>,
+    },
+    Append {
+        id: String,
+        seq: u64,
+        batch: Vec<u8>,
+    },
+    Snapshot {
+        id: String,
+        seq: u64,
+        snapshot: Vec<u8>,
+    },
+    Delete {
+        id: String,
+    },
+    Barrier,
+}
+
+impl Cmd {
+    fn size(&self) -> usize {
+        match self {
+            Cmd::Create { record, .. } => record.len(),
+            Cmd::Append { batch, .. } => batch.len(),
+            Cmd::Snapshot { snapshot, .. } => snapshot.len(),
+            Cmd::Delete { .. } | Cmd::Barrier => 0,
+        }
+    }
+}
+
+enum Msg {
+    Cmd(Cmd, Option<Ack>),
+    Stop,
+}
+
+/// One session as stored.
+pub struct StoredSession {
+    /// Its id.
+    pub id: String,
+    /// Its creation record.
+    pub record: Vec<u8>,
+    /// Its latest snapshot, if any.
+    pub snapshot: Option<Vec<u8>>,
+    /// Its log entries, in seq order: (seq, batch).
+    pub log: Vec<(u64, Vec<u8>)>,
+}
+
+/// Entries per table (tests, diagnostics).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StoreStats {
+    /// Sessions.
+    pub sessions: u64,
+    /// Log entries (batches) of all sessions.
+    pub log: u64,
+    /// Snapshots.
+    pub snapshots: u64,
+}
+
+struct Inner {
+    tx: Mutex<Option<mpsc::Sender<Msg>>>,
+    join: Mutex<Option<JoinHandle<()>>>,
+}
+
+/// A handle on the writer thread (cheap to clone).
+#[derive(Clone)]
+pub struct Store(Arc<Inner>);
+
+impl std::fmt::Debug for Store {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Store")
+    }
+}
+
+fn open_db(path: &Path) -> Result<Database, StoreError> {
+    let db = Database::create(path)
+        .map_err(|e| StoreError::of(&format!("opening the store {}", path.display()), e))?;
+    // Create the tables, so that readers find them.
+    let txn = db.begin_write().map_err(|e| StoreError::of("store", e))?;
+    {
+        txn.open_table(SESSIONS)
+            .map_err(|e| StoreError::of("store", e))?;
+        txn.open_table(LOG)
+            .map_err(|e| StoreError::of("store", e))?;
+        txn.open_table(SNAPSHOTS)
+            .map_err(|e| StoreError::of("store", e))?;
+    }
+    txn.commit().map_err(|e| StoreError::of("store", e))?;
+    Ok(db)
+}
+
+/// The database path in data directory `dir` (created if missing).
+pub fn db_path(dir: &Path) -> Result<PathBuf, StoreError> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| StoreError::of(&format!("creating {}", dir.display()), e))?;
+    Ok(dir.join(FILE_NAME))
+}
+
+fn load(db: &Database) -> Result<Vec<StoredSession>, redb::Error> {
+    let txn = db.begin_read()?;
+    let sessions = txn.open_table(SESSIONS)?;
+    let snapshots = txn.open_table(SNAPSHOTS)?;
+    let log = txn.open_table(LOG)?;
+    let mut out = Vec::new();
+    for row in sessions.iter()? {
+        let (id, record) = row?;
+        let id = id.value().to_string();
+        let snapshot = snapshots.get(id.as_str())?.map(|v| v.value().to_vec());
+        let mut entries = Vec::new();
+        for row in log.range((id.as_str(), 0u64)..=(id.as_str(), u64::MAX))? {
+            let (k, v) = row?;
+            entries.push((k.value().1, v.value().to_vec()));
+        }
+        out.push(StoredSession {
+            id,
+            record: record.value().to_vec(),
+            snapshot,
+            log: entries,
+        });
+    }
+    Ok(out)
+}
+
+/// Counts the entries of the store at `path` (which no server may hold open).
+pub fn stats(path: &Path) -> Result<StoreStats, StoreError> {
+    let db = Database::open(path).map_err(|e| StoreError::of("opening the store", e))?;
+    let f = || -> Result<StoreStats, redb::Error> {
+        let txn = db.begin_read()?;
+        Ok(StoreStats {
+            sessions: txn.open_table(SESSIONS)?.len()?,
+            log: txn.open_table(LOG)?.len()?,
+            snapshots: txn.open_table(SNAPSHOTS)?.len()?,
+        })
+    };
+    f().map_err(|e| StoreError::of("reading the store", e))
+}
+
+impl Store {
+    /// Opens (or creates) the database at `path`, reads every session, and
+    /// starts the writer with the given commit interval.
+    pub fn open(
+        path: &Path,
+        commit_interval: Duration,
+    ) -> Result<(Store, Vec<StoredSession>), StoreError> {
+        let db = open_db(path)?;
+        let sessions = load(&db)
+            .map_err(|e| StoreError::of(&format!("reading the store {}", path.display()), e))?;
+        let (tx, rx) = mpsc::channel();
+        let join = std::thread::Builder::new()
+            .name("sved-store".into())
+            .spawn(move || writer(db, rx, commit_interval))
+            .map_err(|e| StoreError::of("starting the store writer", e))?;
+        let store = Store(Arc::new(Inner {
+            tx: Mutex::new(Some(tx)),
+            join: Mutex::new(Some(join)),
+        }));
+        Ok((store, sessions))
+    }
+
+    fn send(&self, cmd: Cmd, ack: Option<Ack>) -> bool {
+        let tx = self.0.tx.lock().unwrap_or_else(|e| e.into_inner());
+        match tx.as_ref() {
+            Some(tx) => tx.send(Msg::Cmd(cmd, ack)).is_ok(),
+            None => false,
+        }
+    }
+
+    async fn call(&self, cmd: Cmd) -> Result<(), StoreError> {
+        let (ack, done) = oneshot::channel();
+        if !self.send(cmd, Some(ack)) {
+            return Err(StoreError("the store is closed".into()));
+        }
+        done.await
+            .unwrap_or_else(|_| Err(StoreError("the store writer stopped".into())))
+    }
+
+    /// Records a new session; resolves once durable.
+    pub async fn create(&self, id: &str, record: Vec<u8>) -> Result<(), StoreError> {
+        self.call(Cmd::Create {
+            id: id.to_string(),
+            record,
+        })
+        .await
+    }
+
+    /// Records a new session without waiting (the commands that follow are
+    /// committed after it, in the same or a later transaction).
+    pub fn create_later(&self, id: &str, record: Vec<u8>) {
+        self.send(
+            Cmd::Create {
+                id: id.to_string(),
+                record,
+            },
+            None,
+        );
+    }
+
+    /// Appends batch `seq` of session `id` to the log; resolves once durable.
+    /// Batches of a session whose record is gone (deleted) are dropped.
+    pub async fn append(&self, id: &str, seq: u64, batch: Vec<u8>) -> Result<(), StoreError> {
+        self.call(Cmd::Append {
+            id: id.to_string(),
+            seq,
+            batch,
+        })
+        .await
+    }
+
+    /// Stores a snapshot covering the log up to `seq` and deletes those log
+    /// entries, in one transaction; without waiting.
+    pub fn snapshot_later(&self, id: &str, seq: u64, snapshot: Vec<u8>) {
+        self.send(
+            Cmd::Snapshot {
+                id: id.to_string(),
+                seq,
+                snapshot,
+            },
+            None,
+        );
+    }
+
+    /// [`Store::snapshot_later`], resolving once durable.
+    pub async fn snapshot(&self, id: &str, seq: u64, snapshot: Vec<u8>) -> Result<(), StoreError> {
+        self.call(Cmd::Snapshot {
+            id: id.to_string(),
+            seq,
+            snapshot,
+        })
+        .await
+    }
+
+    /// Deletes every record of session `id`; resolves once durable.
+    pub async fn delete(&self, id: &str) -> Result<(), StoreError> {
+        self.call(Cmd::Delete { id: id.to_string() }).await
+    }
+
+    /// Deletes every record of session `id`, without waiting.
+    pub fn delete_later(&self, id: &str) {
+        self.send(Cmd::Delete { id: id.to_string() }, None);
+    }
+
+    /// Resolves once everything sent before is durable.
+    pub async fn barrier(&self) -> Result<(), StoreError> {
+        self.call(Cmd::Barrier).await
+    }
+
+    /// Commits what was sent, stops the writer and closes the database.
+    /// Later commands fail with "the store is closed".
+    pub async fn close(&self) {
+        let tx = self.0.tx.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(tx) = tx {
+            let _ = tx.send(Msg::Stop);
+        }
+        let join = self.0.join.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(join) = join {
+            let _ = tokio::task::spawn_blocking(move || join.join()).await;
+        }
+    }
+}
+
+/// The writer thread: group commit until stopped.
+fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration) {
+    let mut stop = false;
+    while !stop {
+        let first = match rx.recv() {
+            Ok(Msg::Cmd(c, a)) => (c, a),
+            Ok(Msg::Stop) | Err(_) => break,
+        };
+        let mut bytes = first.0.size();
+        let mut group = vec![first];
+        let deadline = Instant::now() + interval;
+        while group.len() < MAX_GROUP && bytes < MAX_GROUP_BYTES {
+            let next = match rx.try_recv() {
+                Ok(m) => Ok(m),
+                Err(TryRecvError::Disconnected) => Err(true),
+                Err(TryRecvError::Empty) => {
+                    let now = Instant::now();
+                    if now >= deadline {
+                        break;
+                    }
+                    rx.recv_timeout(deadline - now)
+                        .map_err(|e| e == RecvTimeoutError::Disconnected)
+                }
+            };
+            match next {
+                Ok(Msg::Cmd(c, a)) => {
+                    bytes += c.size();
+                    group.push((c, a));
+                }
+                Ok(Msg::Stop) | Err(true) => {
+                    stop = true;
+                    break;
+                }
+                Err(false) => break,
+            }
+        }
+        let result = commit(&db, &group).map_err(|e| {
+            tracing::error!(error = %e, commands = group.len(), "store commit failed");
+            StoreError::of("store commit", e)
+        });
+        for (_, ack) in group {
+            if let Some(ack) = ack {
+                let _ = ack.send(result.clone());
+            }
+        }
+    }
+    tracing::info!("store closed");
+}
+
+fn commit(db: &Database, group: &[(Cmd, Option<Ack>)]) -> Result<(), redb::Error> {
+    let mut txn = db.begin_write()?;
+    txn.set_durability(Durability::Immediate);
+    {
+        let mut sessions = txn.open_table(SESSIONS)?;
+        let mut log = txn.open_table(LOG)?;
+        let mut snapshots = txn.open_table(SNAPSHOTS)?;
+        for (cmd, _) in group {
+            match cmd {
+                Cmd::Create { id, record } => {
+                    sessions.insert(id.as_str(), record.as_slice())?;
+                }
+                Cmd::Append { id, seq, batch } => {
+                    if sessions.get(id.as_str())?.is_some() {
+                        log.insert((id.as_str(), *seq), batch.as_slice())?;
+                    }
+                }
+                Cmd::Snapshot { id, seq, snapshot } => {
+                    if sessions.get(id.as_str())?.is_some() {
+                        snapshots.insert(id.as_str(), snapshot.as_slice())?;
+                        log.retain_in((id.as_str(), 0u64)..=(id.as_str(), *seq), |_, _| false)?;
+                    }
+                }
+                Cmd::Barrier => {}
+                Cmd::Delete { id } => {
+                    sessions.remove(id.as_str())?;
+                    snapshots.remove(id.as_str())?;
+                    log.retain_in((id.as_str(), 0u64)..=(id.as_str(), u64::MAX), |_, _| false)?;
+                }
+            }
+        }
+    }
+    txn.commit()?;
+    Ok(())
+}
