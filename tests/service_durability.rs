@@ -1,0 +1,433 @@
+//! Durable sessions (`--data-dir`) with the real binary as a child process:
+//! kill -9 mid-stream and resume, graceful restart, snapshots and log
+//! compaction, deletion, a corrupt store.
+
+mod common;
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use serde_json::{Value, json};
+use tokio_tungstenite::tungstenite::Message;
+
+use sved::service::store;
+use sved::wire::Sample;
+
+/// The binary, serving on a fixed port with its store in a directory.
+struct Sved {
+    child: Option<Child>,
+    port: u16,
+    dir: PathBuf,
+    extra: Vec<String>,
+    http: reqwest::Client,
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port()
+}
+
+impl Sved {
+    async fn start(dir: &Path, extra: &[&str]) -> Sved {
+        let mut s = Sved {
+            child: None,
+            port: free_port(),
+            dir: dir.to_path_buf(),
+            extra: extra.iter().map(|s| s.to_string()).collect(),
+            http: reqwest::Client::new(),
+        };
+        s.spawn().await;
+        s
+    }
+
+    fn command(&self) -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_sved"));
+        c.args(["serve", "--no-demo", "--listen"])
+            .arg(format!("127.0.0.1:{}", self.port))
+            .arg("--data-dir")
+            .arg(&self.dir)
+            .args(&self.extra)
+            .env("RUST_LOG", "warn");
+        c
+    }
+
+    async fn spawn(&mut self) {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.dir.join("server.log"))
+            .expect("log file");
+        let child = self
+            .command()
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .expect("start sved");
+        self.child = Some(child);
+        for _ in 0..200 {
+            if let Ok(r) = self.http.get(self.url("/healthz")).send().await
+                && r.status() == 200
+            {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+        panic!("sved did not come up; see {}", self.dir.display());
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("http://127.0.0.1:{}{path}", self.port)
+    }
+
+    /// SIGKILL.
+    fn kill9(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            c.kill().expect("kill");
+            c.wait().expect("wait");
+        }
+    }
+
+    /// SIGTERM, and wait for a clean exit.
+    fn terminate(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let pid = c.id().to_string();
+            let ok = Command::new("kill")
+                .args(["-TERM", &pid])
+                .status()
+                .expect("kill -TERM");
+            assert!(ok.success());
+            let status = c.wait().expect("wait");
+            assert!(status.success(), "graceful exit: {status}");
+        }
+    }
+
+    async fn restart_after_kill(&mut self) {
+        self.kill9();
+        self.spawn().await;
+    }
+
+    async fn create(&self, model: &Value) -> (String, String) {
+        let r = self
+            .http
+            .post(self.url("/v1/sessions"))
+            .json(&json!({"model": model, "label": "durable"}))
+            .send()
+            .await
+            .expect("create");
+        assert_eq!(r.status(), 201);
+        let v: Value = r.json().await.expect("json");
+        (
+            v["id"].as_str().unwrap().to_string(),
+            v["token"].as_str().unwrap().to_string(),
+        )
+    }
+
+    async fn get(&self, path: &str) -> (u16, Value) {
+        let r = self.http.get(self.url(path)).send().await.expect("get");
+        let status = r.status().as_u16();
+        (status, r.json().await.unwrap_or(Value::Null))
+    }
+
+    async fn post(&self, id: &str, token: &str, samples: &[Sample]) -> (u16, Value) {
+        let r = self
+            .http
+            .post(self.url(&format!("/v1/sessions/{id}/samples")))
+            .bearer_auth(token)
+            .json(samples)
+            .send()
+            .await
+            .expect("post");
+        let status = r.status().as_u16();
+        (status, r.json().await.expect("json"))
+    }
+}
+
+impl Drop for Sved {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+fn last_t(v: &Value) -> Option<f64> {
+    v["last_t"].as_f64()
+}
+
+/// (a) kill -9 at random points of a WebSocket stream, restart, resume from
+/// `last_t`: the acknowledged estimates are those of an uninterrupted replay,
+/// and every acknowledged sample survives each crash.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_mid_stream_then_resume_loses_no_acknowledged_sample() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut rng = StdRng::seed_from_u64(20_261_212);
+    let model = common::hts_model();
+    let samples = common::samples(3_000, 11);
+    let expected = common::replay(&model, &samples);
+    // Snapshots during the run too, so that restore is snapshot + log.
+    let mut server = Sved::start(dir.path(), &["--snapshot-every", "700"]).await;
+    let (id, token) = server.create(&model).await;
+    let mut acked: Vec<Value> = Vec::new();
+    let kills = 4;
+    for round in 0..=kills {
+        let (status, view) = server.get(&format!("/v1/sessions/{id}")).await;
+        assert_eq!(status, 200, "session restored after crash {round}");
+        let last = last_t(&view);
+        // Every acknowledged sample is covered by last_t.
+        if let Some(a) = acked.last() {
+            let t = a["t"].as_f64().unwrap();
+            assert!(
+                last.is_some_and(|l| l >= t),
+                "round {round}: {last:?} < {t}"
+            );
+        }
+        // Samples the server logged but whose answer was lost: from history.
+        let since = acked.last().map(|a| a["t"].as_f64().unwrap());
+        if let (Some(since), Some(last)) = (since, last)
+            && last > since
+        {
+            let (_, missed) = server
+                .get(&format!("/v1/sessions/{id}/estimates?since={since}"))
+                .await;
+            let missed = missed.as_array().unwrap();
+            eprintln!(
+                "round {round}: {} logged samples were not acknowledged",
+                missed.len()
+            );
+            acked.extend(missed.iter().cloned());
+        }
+        eprintln!("round {round}: resuming after last_t = {last:?}");
+        assert_eq!(view["samples"].as_u64().unwrap() as usize, acked.len());
+        let next = samples
+            .iter()
+            .position(|s| last.is_none_or(|l| s.t > l))
+            .unwrap_or(samples.len());
+        assert_eq!(next, acked.len(), "resume point");
+        let url = format!(
+            "ws://127.0.0.1:{}/v1/sessions/{id}/stream?token={token}",
+            server.port
+        );
+        let (mut ws, _) = tokio_tungstenite::connect_async(url).await.expect("ws");
+        let kill_after = if round < kills {
+            Some(rng.random_range(3..40))
+        } else {
+            None
+        };
+        let mut i = next;
+        let mut frames = 0;
+        while i < samples.len() {
+            let n = rng.random_range(1..=25).min(samples.len() - i);
+            let text = serde_json::to_string(&samples[i..i + n]).unwrap();
+            ws.send(Message::text(text)).await.expect("send");
+            frames += 1;
+            if kill_after == Some(frames) {
+                // The frame in flight may or may not be logged.
+                tokio::time::sleep(Duration::from_micros(rng.random_range(0..3_000))).await;
+                break;
+            }
+            let reply = loop {
+                match ws.next().await.expect("reply").expect("frame") {
+                    Message::Text(t) => break t,
+                    _ => continue,
+                }
+            };
+            let v: Value = serde_json::from_str(reply.as_str()).unwrap();
+            let arr = v.as_array().expect("estimates, not an error");
+            assert_eq!(arr.len(), n);
+            acked.extend(arr.iter().cloned());
+            i += n;
+        }
+        if round < kills {
+            server.restart_after_kill().await;
+        }
+    }
+    assert_eq!(acked.len(), samples.len());
+    for (k, (a, e)) in acked.iter().zip(&expected).enumerate() {
+        assert_eq!(a, e, "estimate {k}");
+    }
+    // A resumed producer sends strictly after last_t; before it is stale.
+    let (status, body) = server.post(&id, &token, &samples[..1]).await;
+    assert_eq!(status, 409);
+    assert_eq!(common::code(&body), "stale_sample");
+}
+
+/// (b) SIGTERM and restart keep every session, its counters and history.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn graceful_restart_keeps_sessions_counters_and_history() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut server = Sved::start(dir.path(), &[]).await;
+    let (a, ta) = server.create(&common::hts_model()).await;
+    let (b, tb) = server.create(&common::linear_model()).await;
+    let hts = common::samples(400, 3);
+    let lin = common::linear_samples(300);
+    for chunk in hts.chunks(37) {
+        assert_eq!(server.post(&a, &ta, chunk).await.0, 200);
+    }
+    for chunk in lin.chunks(1) {
+        assert_eq!(server.post(&b, &tb, chunk).await.0, 200);
+    }
+    // A rejected batch counts.
+    assert_eq!(server.post(&a, &ta, &hts[..2]).await.0, 409);
+    let r = server
+        .http
+        .post(server.url("/v1/simulations"))
+        .json(&json!({"mass": 70, "duration": 1.0, "speed": 0}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let sim: Value = r.json().await.unwrap();
+    let sim = sim["id"].as_str().unwrap().to_string();
+    for _ in 0..400 {
+        let (_, v) = server.get(&format!("/v1/sessions/{sim}")).await;
+        if v["status"] != "running" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    let ids = [a.clone(), b.clone(), sim.clone()];
+    let mut before = Vec::new();
+    for id in &ids {
+        let (_, v) = server.get(&format!("/v1/sessions/{id}")).await;
+        let (_, h) = server
+            .get(&format!("/v1/sessions/{id}/estimates?limit=1000"))
+            .await;
+        before.push((v, h));
+    }
+    assert_eq!(before[2].0["status"], "finished");
+    assert_eq!(before[0].0["rejected"], 1);
+    server.terminate();
+    server.spawn().await;
+    let (_, list) = server.get("/v1/sessions").await;
+    assert_eq!(list.as_array().unwrap().len(), 3);
+    for (id, (v0, h0)) in ids.iter().zip(&before) {
+        let (_, v) = server.get(&format!("/v1/sessions/{id}")).await;
+        let (_, h) = server
+            .get(&format!("/v1/sessions/{id}/estimates?limit=1000"))
+            .await;
+        for key in [
+            "id",
+            "kind",
+            "label",
+            "created_at",
+            "status",
+            "model",
+            "samples",
+            "rejected",
+            "last_t",
+            "latest",
+            "simulation",
+        ] {
+            assert_eq!(v[key], v0[key], "{id}: {key}");
+        }
+        assert_eq!(&h, h0, "{id}: history");
+    }
+    // The token still works, and only it.
+    let more = common::samples(401, 3);
+    assert_eq!(server.post(&a, &ta, &more[400..]).await.0, 200);
+    assert_eq!(server.post(&a, &tb, &more[400..]).await.0, 403);
+    server.terminate();
+}
+
+/// (c) Snapshots compact the log; restore from snapshot + log is exact.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn snapshots_compact_the_log_and_restore_exactly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let model = common::hts_model();
+    let samples = common::samples(2_300, 5);
+    let expected = common::replay(&model, &samples);
+    let mut server = Sved::start(dir.path(), &["--snapshot-every", "500"]).await;
+    let (id, token) = server.create(&model).await;
+    let mut got: Vec<Value> = Vec::new();
+    // 2100 samples in 42 batches: snapshots at 500, 1000, 1500, 2000.
+    for chunk in samples[..2_100].chunks(50) {
+        let (status, v) = server.post(&id, &token, chunk).await;
+        assert_eq!(status, 200);
+        got.extend(v.as_array().unwrap().iter().cloned());
+    }
+    server.kill9();
+    let stats = store::stats(&dir.path().join(store::FILE_NAME)).expect("stats");
+    assert_eq!(stats.sessions, 1);
+    assert_eq!(stats.snapshots, 1);
+    assert_eq!(stats.log, 2, "log compacted up to the snapshot: {stats:?}");
+    server.spawn().await;
+    let (_, v) = server.get(&format!("/v1/sessions/{id}")).await;
+    assert_eq!(v["samples"], 2_100);
+    assert_eq!(v["last_t"].as_f64(), Some(samples[2_099].t));
+    assert_eq!(v["latest"], expected[2_099]);
+    let (_, h) = server
+        .get(&format!("/v1/sessions/{id}/estimates?limit=256"))
+        .await;
+    assert_eq!(h.as_array().unwrap()[..], expected[2_100 - 256..2_100]);
+    for chunk in samples[2_100..].chunks(50) {
+        let (status, v) = server.post(&id, &token, chunk).await;
+        assert_eq!(status, 200);
+        got.extend(v.as_array().unwrap().iter().cloned());
+    }
+    assert_eq!(got, expected);
+    // Graceful shutdown snapshots: no log left.
+    server.terminate();
+    let stats = store::stats(&dir.path().join(store::FILE_NAME)).expect("stats");
+    assert_eq!(stats.log, 0, "{stats:?}");
+    assert_eq!(stats.snapshots, 1);
+}
+
+/// (d) A deleted session does not come back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_deleted_session_does_not_come_back() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut server = Sved::start(dir.path(), &["--snapshot-every", "10"]).await;
+    let (a, ta) = server.create(&common::hts_model()).await;
+    let (b, tb) = server.create(&common::hts_model()).await;
+    let s = common::samples(50, 1);
+    assert_eq!(server.post(&a, &ta, &s).await.0, 200);
+    assert_eq!(server.post(&b, &tb, &s).await.0, 200);
+    let r = server
+        .http
+        .delete(server.url(&format!("/v1/sessions/{a}")))
+        .bearer_auth(&ta)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    server.restart_after_kill().await;
+    assert_eq!(server.get(&format!("/v1/sessions/{a}")).await.0, 404);
+    assert_eq!(server.get(&format!("/v1/sessions/{b}")).await.0, 200);
+    server.terminate();
+    let stats = store::stats(&dir.path().join(store::FILE_NAME)).expect("stats");
+    assert_eq!(
+        stats,
+        store::StoreStats {
+            sessions: 1,
+            log: 0,
+            snapshots: 1
+        }
+    );
+}
+
+/// A store that is not a redb database stops the server with a clear error.
+#[test]
+fn a_corrupt_store_is_a_startup_error() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::write(dir.path().join(store::FILE_NAME), vec![0x5a; 64 << 10]).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sved"))
+        .args([
+            "serve",
+            "--no-demo",
+            "--listen",
+            "127.0.0.1:0",
+            "--data-dir",
+        ])
+        .arg(dir.path())
+        .output()
+        .expect("run sved");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("store"), "{err}");
+}
