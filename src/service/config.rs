@@ -1,6 +1,10 @@
 //! The server's limits and switches (set by `sved serve` flags or in tests).
 
+use std::path::PathBuf;
 use std::time::Duration;
+
+/// Default of [`Config::commit_interval`], ms.
+pub const DEFAULT_COMMIT_INTERVAL_MS: u64 = 2;
 
 /// Everything the server is configured with. [`Config::default`] is what
 /// `sved serve` uses without flags (except `demo`, which is off here).
@@ -36,6 +40,12 @@ pub struct Config {
     /// (CORS). Empty (the default): none, only the dashboard the server serves
     /// itself (same origin, which needs no CORS). `*`: any origin.
     pub cors_origins: Vec<String>,
+    /// Where durable sessions are stored (`DIR/sved.redb`); none: in memory only.
+    pub data_dir: Option<PathBuf>,
+    /// How long the store's writer gathers batches into one commit.
+    pub commit_interval: Duration,
+    /// A durable session is snapshotted (and its log compacted) every this many samples.
+    pub snapshot_every: u64,
 }
 
 impl Default for Config {
@@ -54,6 +64,9 @@ impl Default for Config {
             demo: false,
             api_key: None,
             cors_origins: Vec::new(),
+            data_dir: None,
+            commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),
+            snapshot_every: 10_000,
         }
     }
 }
