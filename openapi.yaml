@@ -50,7 +50,9 @@ info:
     open on it and (simulations) its run is over, for the whole timeout.
 
     **WebSocket close codes.** 1000 session deleted; 1001 server shutting down
-    or keep-alive timeout; 1002 protocol error; 1009 frame too large.
+    or keep-alive timeout; 1002 protocol error; 1007 a text frame that is not
+    UTF-8; 1009 frame too large. A peer that does not read (a write blocked for
+    three ping periods) is dropped without a close frame.
     On SIGINT/SIGTERM the server answers in-flight requests and frames, then
     closes every socket with 1001.
   license:
@@ -520,6 +522,7 @@ components:
         status: {type: string, enum: [ok, shutting_down]}
         version: {type: string}
         sessions: {type: integer, minimum: 0}
+        tasks: {type: integer, minimum: 0, description: Open WebSockets and running simulations (each one task).}
         uptime_seconds: {type: number, minimum: 0}
     Matrix:
       type: array
@@ -638,7 +641,14 @@ components:
               items: {type: number}
     Estimate:
       type: object
-      description: The estimate after one sample. Numbers the estimator cannot give are null, never NaN.
+      description: >-
+        The estimate after one sample. Numbers the estimator cannot give are
+        null, never NaN or infinite, and an array holds numbers only: when the
+        set is not verifiable, centre, p, shape, bounds, semi_axes, axes and
+        volume are null; when it is, centre and p are given and any of shape,
+        bounds, semi_axes, axes, volume and rho that overflowed (absurd inputs)
+        is null. `identification` is left out of an estimate whose MMAE outputs
+        overflowed.
       required: [t, centre, p, rho, shape, bounds, realizable, verifiable]
       additionalProperties: false
       properties:

@@ -236,6 +236,7 @@ pub async fn healthz(State(app): State<App>) -> Json<Value> {
         "status": if app.shutting_down() { "shutting_down" } else { "ok" },
         "version": env!("CARGO_PKG_VERSION"),
         "sessions": app.registry.len(),
+        "tasks": app.tasks(),
         "uptime_seconds": app.started.elapsed().as_secs_f64(),
     }))
 }

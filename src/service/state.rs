@@ -72,6 +72,11 @@ impl App {
         TaskGuard(self.clone())
     }
 
+    /// Sockets and simulations running now.
+    pub fn tasks(&self) -> usize {
+        self.tasks.load(Ordering::SeqCst)
+    }
+
     /// Waits until every counted task has ended, or `limit` has passed.
     pub async fn wait_for_tasks(&self, limit: Duration) -> bool {
         let deadline = tokio::time::Instant::now() + limit;

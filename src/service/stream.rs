@@ -11,7 +11,7 @@ use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
-use futures_util::{SinkExt, StreamExt};
+use futures_util::StreamExt;
 use tracing::Instrument;
 
 use super::auth::authorize;
@@ -23,7 +23,7 @@ use super::session::{Kind, Session};
 use super::state::App;
 use super::ws::{
     CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, close, close_code_for, error_frame,
-    hard_frame_limit, upgrade,
+    hard_frame_limit, send_within, upgrade, write_limit,
 };
 
 /// Counts a producer on its session while alive.
@@ -112,6 +112,7 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
             return;
         }
         let mut keep = KeepAlive::new(app.config.ping_interval);
+        let limit = write_limit(app.config.ping_interval);
         loop {
             tokio::select! {
                 biased;
@@ -131,14 +132,15 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
                         Ok(Message::Text(text)) => {
                             let start = Instant::now();
                             let reply = answer(&app, &session, text.as_str()).await;
-                            if sink.send(Message::Text(reply)).await.is_err() {
+                            if !send_within(&mut sink, Message::Text(reply), limit).await {
+                                tracing::debug!("producer not reading its answers: dropped");
                                 break;
                             }
                             app.metrics.latency_ws.observe(start.elapsed());
                         }
                         Ok(Message::Binary(_)) => {
                             let reply = error_frame(&app.metrics, &ApiError::UnsupportedFrame);
-                            if sink.send(Message::Text(reply)).await.is_err() {
+                            if !send_within(&mut sink, Message::Text(reply), limit).await {
                                 break;
                             }
                         }
@@ -156,7 +158,7 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
                         close(&mut sink, CLOSE_AWAY, "keep-alive timeout").await;
                         break;
                     }
-                    if sink.send(Message::Ping(Default::default())).await.is_err() {
+                    if !send_within(&mut sink, Message::Ping(Default::default()), limit).await {
                         break;
                     }
                 }

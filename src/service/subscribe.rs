@@ -19,7 +19,9 @@ use super::http::SessionId;
 use super::metrics::Role;
 use super::session::{EstimateJson, Session};
 use super::state::App;
-use super::ws::{CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, Sink, close, upgrade};
+use super::ws::{
+    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, Sink, close, send_within, upgrade, write_limit,
+};
 
 /// Most estimates written before one flush.
 const MAX_COALESCE: usize = 64;
@@ -102,6 +104,7 @@ async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: 
             return;
         }
         let mut keep = KeepAlive::new(app.config.ping_interval);
+        let limit = write_limit(app.config.ping_interval);
         loop {
             tokio::select! {
                 biased;
@@ -119,7 +122,9 @@ async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: 
                         Err(RecvError::Lagged(n)) => lagged(&app, n),
                         Err(RecvError::Closed) => break,
                     };
-                    if forward(&app, &mut sink, &mut rx, first).await.is_err() {
+                    let sent = tokio::time::timeout(limit, forward(&app, &mut sink, &mut rx, first));
+                    if !matches!(sent.await, Ok(Ok(()))) {
+                        tracing::debug!("subscriber not reading: dropped");
                         break;
                     }
                 }
@@ -132,7 +137,7 @@ async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: 
                         close(&mut sink, CLOSE_AWAY, "keep-alive timeout").await;
                         break;
                     }
-                    if sink.send(Message::Ping(Default::default())).await.is_err() {
+                    if !send_within(&mut sink, Message::Ping(Default::default()), limit).await {
                         break;
                     }
                 }

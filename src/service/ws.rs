@@ -21,6 +21,8 @@ pub const CLOSE_NORMAL: u16 = 1000;
 pub const CLOSE_AWAY: u16 = 1001;
 /// Close code: protocol error.
 pub const CLOSE_PROTOCOL: u16 = 1002;
+/// Close code: invalid frame payload data (a text frame that is not UTF-8).
+pub const CLOSE_INVALID_DATA: u16 = 1007;
 /// Close code: message too big.
 pub const CLOSE_TOO_BIG: u16 = 1009;
 
@@ -41,24 +43,48 @@ pub fn error_frame(metrics: &Metrics, e: &ApiError) -> Utf8Bytes {
     e.body().into()
 }
 
-/// Sends a close frame and closes the sink (errors ignored: the peer may be gone).
+/// Longest a close handshake may block on a peer that does not read.
+pub const CLOSE_LIMIT: Duration = Duration::from_secs(5);
+
+/// Sends a close frame and closes the sink (errors ignored: the peer may be
+/// gone; given up after [`CLOSE_LIMIT`] if it does not read).
 pub async fn close(sink: &mut Sink, code: u16, reason: &'static str) {
     let frame = CloseFrame {
         code,
         reason: Utf8Bytes::from_static(reason),
     };
-    let _ = sink.send(Message::Close(Some(frame))).await;
-    let _ = sink.close().await;
+    let _ = tokio::time::timeout(CLOSE_LIMIT, async {
+        let _ = sink.send(Message::Close(Some(frame))).await;
+        let _ = sink.close().await;
+    })
+    .await;
 }
 
-/// The close code for a read error: too big, or a protocol error.
+/// The close code for a read error: too big, not UTF-8, or a protocol error.
 pub fn close_code_for(e: &axum::Error) -> u16 {
     let s = e.to_string().to_ascii_lowercase();
     if s.contains("too long") || s.contains("too big") || s.contains("size") {
         CLOSE_TOO_BIG
+    } else if s.contains("utf-8") || s.contains("utf8") {
+        CLOSE_INVALID_DATA
     } else {
         CLOSE_PROTOCOL
     }
+}
+
+/// How long one write may stay blocked (the peer's receive window is full)
+/// before the peer is dropped as not reading: three keep-alive periods. Until
+/// then a socket's task cannot see its session's deletion or the shutdown.
+pub fn write_limit(ping_interval: Duration) -> Duration {
+    ping_interval
+        .clamp(Duration::from_millis(10), Duration::from_secs(86_400))
+        .saturating_mul(3)
+}
+
+/// Sends `msg` unless the write blocks longer than `limit`; false if the
+/// peer is gone or not reading.
+pub async fn send_within(sink: &mut Sink, msg: Message, limit: Duration) -> bool {
+    matches!(tokio::time::timeout(limit, sink.send(msg)).await, Ok(Ok(())))
 }
 
 /// Pings every period; a peer silent for three periods is dropped.

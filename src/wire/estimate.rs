@@ -80,6 +80,35 @@ fn finite_or_none(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// `v` if every number in it is finite, else `None`: serde_json would write a
+/// non-finite number as `null` inside an array of numbers.
+fn all_finite<T: AsRef<[f64]>>(v: Vec<T>) -> Option<Vec<T>> {
+    v.iter().all(|r| finite(r.as_ref())).then_some(v)
+}
+
+impl IdentificationOut {
+    /// Whether every number is finite (absurd measurements can overflow the
+    /// MMAE mixture; such an output is left out rather than sent with nulls).
+    fn is_finite(&self) -> bool {
+        finite(&self.probabilities)
+            && finite(&[
+                self.mass_mean,
+                self.mass_std,
+                self.alpha,
+                self.beta,
+                self.k_alpha,
+                self.k_beta,
+            ])
+            && finite(&self.mass_interval)
+            && finite(&self.mmae_centre)
+            && self.mmae_p.iter().all(|r| finite(r))
+    }
+}
+
 impl Estimate {
     /// The estimate of the estimator's current state.
     pub fn of(est: &Estimator) -> Self {
@@ -96,8 +125,11 @@ impl Estimate {
             k_beta: id.state.bounds.k_beta,
             mmae_centre: id.mmae_centre.to_vec(),
             mmae_p: rows(n, id.mmae_p),
-        });
-        if !sve.verifiable {
+        })
+        .filter(IdentificationOut::is_finite);
+        // Verifiable means P finite and positive definite; a centre that
+        // overflowed is no bounded set either.
+        if !sve.verifiable || !finite(sve.centre) || !finite(sve.p) {
             return Self {
                 t: est.t(),
                 centre: None,
@@ -123,16 +155,21 @@ impl Estimate {
                 [sve.centre[i] - w, sve.centre[i] + w]
             })
             .collect();
-        let (semi, dirs, volume) = ellipsoid::axes(n, &shape);
+        // The derived quantities overflow for huge d + rho: each is then null.
+        let (semi, dirs, volume) = if finite(&shape) {
+            ellipsoid::axes(n, &shape)
+        } else {
+            (vec![f64::NAN], vec![], f64::NAN)
+        };
         Self {
             t: est.t(),
             centre: Some(sve.centre.to_vec()),
             p: Some(rows(n, sve.p)),
             rho: finite_or_none(sve.rho),
-            shape: Some(rows(n, &shape)),
-            bounds: Some(bounds),
-            semi_axes: Some(semi),
-            axes: Some(dirs),
+            shape: all_finite(rows(n, &shape)),
+            bounds: all_finite(bounds),
+            semi_axes: finite(&semi).then_some(semi),
+            axes: (!dirs.is_empty()).then_some(dirs).and_then(all_finite),
             volume: finite_or_none(volume),
             realizable: sve.realizable(),
             verifiable: true,

@@ -5,6 +5,8 @@
 use std::net::SocketAddr;
 use std::time::Duration;
 
+use std::io::BufRead;
+
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
 use tokio::net::{TcpListener, TcpSocket, TcpStream};
@@ -235,3 +237,57 @@ where
 pub fn code(v: &Value) -> &str {
     v["error"]["code"].as_str().unwrap_or("<no error code>")
 }
+
+/// The real server binary, on an ephemeral port.
+pub struct ServerProcess {
+    child: std::process::Child,
+    /// `http://addr`.
+    pub base: String,
+    /// `host:port`.
+    pub addr: String,
+}
+
+impl ServerProcess {
+    /// Starts `sved serve --no-demo` with `args`.
+    pub fn start(args: &[&str]) -> Self {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sved"))
+            .args(["serve", "--no-demo", "--listen", "127.0.0.1:0"])
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("start sved");
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        // "sved 0.1.0 serving; dashboard: http://127.0.0.1:PORT/"
+        let base = line
+            .split_whitespace()
+            .last()
+            .expect("address line")
+            .trim_end_matches('/')
+            .to_string();
+        let addr = base.trim_start_matches("http://").to_string();
+        Self { child, base, addr }
+    }
+
+    /// The server's resident memory, KiB.
+    pub fn rss_kib(&self) -> u64 {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).unwrap();
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.split_whitespace().next()?.parse().ok())
+            .expect("VmRSS")
+    }
+}
+
+impl Drop for ServerProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+

@@ -1,0 +1,286 @@
+//! WebSocket abuse: oversized, binary and non-UTF-8 frames, a flood of frames,
+//! clients that never read, a thousand idle connections; and memory per
+//! session and per connection, measured on the real binary (a child process,
+//! so that the figures are the server's alone). Only generous bounds are
+//! asserted; the figures are printed (`--nocapture`).
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{ServerProcess, Ws, code, hts_model, linear_model, linear_samples, next_json, send_text, start};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::Value;
+use sved::service::Config;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::{CloseCode, Data, OpCode};
+use tokio_tungstenite::tungstenite::protocol::frame::Frame;
+
+/// The close code that ends `ws` (None: ended without a close frame).
+async fn close_code(ws: &mut Ws) -> Option<CloseCode> {
+    tokio::time::timeout(Duration::from_secs(30), async {
+        loop {
+            match ws.next().await {
+                Some(Ok(Message::Close(f))) => return f.map(|f| f.code),
+                Some(Ok(_)) => continue,
+                _ => return None,
+            }
+        }
+    })
+    .await
+    .expect("the socket ends within 30 s")
+}
+
+/// One round trip on a producer; its time.
+async fn round_trip(prod: &mut Ws, t: f64) -> Duration {
+    let start = Instant::now();
+    send_text(prod, format!(r#"{{"t": {t}, "y": [0.01]}}"#)).await;
+    let v = next_json(prod).await;
+    assert_eq!(v["t"], t, "{v}");
+    start.elapsed()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_frames_get_clear_answers() {
+    let config = Config {
+        max_frame_bytes: 1000,
+        ..common::config()
+    };
+    let s = start(config).await;
+    let (id, token) = s.create(&linear_model()).await;
+    let path = format!("/v1/sessions/{id}/stream?token={token}");
+    let mut prod = s.ws(&path).await;
+    // Binary: an error frame, and the socket stays usable.
+    for _ in 0..3 {
+        prod.send(Message::Binary(vec![0xff; 10].into())).await.unwrap();
+        assert_eq!(code(&next_json(&mut prod).await), "unsupported_frame");
+    }
+    round_trip(&mut prod, 0.01).await;
+    // Over the limit: an error frame; the socket stays.
+    send_text(&mut prod, format!("[{}]", " ".repeat(1500))).await;
+    assert_eq!(code(&next_json(&mut prod).await), "payload_too_large");
+    round_trip(&mut prod, 0.02).await;
+    // Far over it: closed with 1009.
+    send_text(&mut prod, " ".repeat(200_000)).await;
+    assert_eq!(close_code(&mut prod).await, Some(CloseCode::Size));
+
+    // A text frame that is not UTF-8 (a raw frame: tungstenite's Text type
+    // cannot hold one): closed with 1007, invalid frame payload data.
+    let mut prod = s.ws(&path).await;
+    let raw = Frame::message(vec![b'{', 0xff, 0xfe, b'}'], OpCode::Data(Data::Text), true);
+    prod.send(Message::Frame(raw)).await.unwrap();
+    assert_eq!(close_code(&mut prod).await, Some(CloseCode::Invalid));
+    // The session is untouched and takes new producers.
+    let mut prod = s.ws(&path).await;
+    round_trip(&mut prod, 0.03).await;
+    let (_, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
+    assert_eq!(v["samples"], 3);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_frames_does_not_hurt_another_session() {
+    let s = start(common::config()).await;
+    let (flood_id, flood_token) = s.create(&linear_model()).await;
+    let (other_id, other_token) = s.create(&linear_model()).await;
+    let mut other = s
+        .ws(&format!("/v1/sessions/{other_id}/stream?token={other_token}"))
+        .await;
+    let base = round_trip(&mut other, 0.01).await;
+
+    let flood = s
+        .ws(&format!("/v1/sessions/{flood_id}/stream?token={flood_token}"))
+        .await;
+    let (mut tx, mut rx) = flood.split();
+    const N: usize = 5_000;
+    // Sent as fast as possible, answers not read for a while.
+    let sender = tokio::spawn(async move {
+        for s in linear_samples(N) {
+            let text = serde_json::to_string(&s).unwrap();
+            tx.send(Message::Text(text.into())).await.unwrap();
+        }
+        tx
+    });
+    let mut worst = Duration::ZERO;
+    for j in 0..50 {
+        worst = worst.max(round_trip(&mut other, 0.02 + j as f64 * 0.01).await);
+    }
+    let (st, h) = s.get_json("/healthz").await;
+    assert_eq!((st, h["status"].as_str()), (200, Some("ok")));
+    // Now read every answer, in order.
+    let mut got = 0;
+    while got < N {
+        let msg = tokio::time::timeout(Duration::from_secs(60), rx.next())
+            .await
+            .expect("answers keep coming")
+            .expect("open")
+            .expect("frame");
+        if let Message::Text(t) = msg {
+            let v: Value = serde_json::from_str(t.as_str()).unwrap();
+            got += 1;
+            assert_eq!(v["t"], got as f64 * 0.01, "in order");
+        }
+    }
+    let _tx = tokio::time::timeout(Duration::from_secs(60), sender)
+        .await
+        .expect("the flood is sent")
+        .unwrap();
+    println!(
+        "flood of {N} frames: another session's round trip {:.2} ms before, worst {:.2} ms during",
+        base.as_secs_f64() * 1e3,
+        worst.as_secs_f64() * 1e3
+    );
+    assert!(worst < Duration::from_secs(10), "another session is served");
+    let (_, v) = s.get_json(&format!("/v1/sessions/{flood_id}")).await;
+    assert_eq!(v["samples"], N);
+    s.stop().await;
+}
+
+/// A raw WebSocket whose receive buffer is tiny, that never reads.
+async fn never_reads(s: &common::Server, path: &str) -> tokio_tungstenite::WebSocketStream<tokio::net::TcpStream> {
+    s.ws_small_buffer(path).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn clients_that_never_read_are_dropped_and_hold_nothing() {
+    let config = Config {
+        ping_interval: Duration::from_millis(300),
+        subscriber_buffer: 64,
+        ..common::config()
+    };
+    let s = start(config).await;
+    let (id, token) = s.create(&hts_model()).await;
+    // A subscriber that never reads and a producer that never reads its answers.
+    let _sub = never_reads(&s, &format!("/v1/sessions/{id}/subscribe")).await;
+    let mut deaf = never_reads(&s, &format!("/v1/sessions/{id}/stream?token={token}")).await;
+    let data = common::samples(20_000, 3);
+    let push = async {
+        for c in data.chunks(50) {
+            let text = serde_json::to_string(c).unwrap();
+            if deaf.send(Message::Text(text.into())).await.is_err() {
+                break;
+            }
+        }
+    };
+    // Its sends block once the buffers fill, or fail once it is dropped.
+    let _ = tokio::time::timeout(Duration::from_secs(20), push).await;
+    // Meanwhile the server is healthy and another producer is served.
+    let (other, other_token) = s.create(&linear_model()).await;
+    let mut prod = s
+        .ws(&format!("/v1/sessions/{other}/stream?token={other_token}"))
+        .await;
+    round_trip(&mut prod, 0.01).await;
+    // Both deaf sockets are dropped within a few write limits (3 pings each).
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let (_, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
+        if v["producers"] == 0 && v["subscribers"] == 0 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "deaf sockets still held: {v}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // Deleting the session then frees it at once.
+    let r = s
+        .http
+        .delete(s.url(&format!("/v1/sessions/{id}")))
+        .bearer_auth(&token)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 204);
+    round_trip(&mut prod, 0.02).await;
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_thousand_idle_connections_and_memory_per_session() {
+    const N: usize = 1_000;
+    let server = ServerProcess::start(&["--max-sessions", "5000"]);
+    let http = reqwest::Client::new();
+    let url = |p: &str| format!("{}{p}", server.base);
+    assert_eq!(http.get(url("/healthz")).send().await.unwrap().status(), 200);
+    // Warm up (allocator pools, first session), then the baseline.
+    let create = |model: Value| {
+        let http = http.clone();
+        let u = url("/v1/sessions");
+        async move {
+            let r = http
+                .post(u)
+                .json(&serde_json::json!({"model": model}))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), 201);
+            let v: Value = r.json().await.unwrap();
+            (v["id"].as_str().unwrap().to_string(), v["token"].as_str().unwrap().to_string())
+        }
+    };
+    let (probe, probe_token) = create(linear_model()).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let rss0 = server.rss_kib();
+    let mut sessions = Vec::with_capacity(N);
+    for _ in 0..N {
+        sessions.push(create(hts_model()).await);
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let rss1 = server.rss_kib();
+    // One idle subscriber on each session.
+    let mut sockets = Vec::with_capacity(N);
+    for (id, _) in &sessions {
+        let (ws, _) = tokio_tungstenite::connect_async(format!(
+            "ws://{}/v1/sessions/{id}/subscribe",
+            server.addr
+        ))
+        .await
+        .expect("idle connection");
+        sockets.push(ws);
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let rss2 = server.rss_kib();
+    // The server is healthy and another session is served.
+    let h: Value = http.get(url("/healthz")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(h["status"], "ok");
+    assert_eq!(h["tasks"], N);
+    let (mut prod, _) = tokio_tungstenite::connect_async(format!(
+        "ws://{}/v1/sessions/{probe}/stream?token={probe_token}",
+        server.addr
+    ))
+    .await
+    .unwrap();
+    for j in 1..=20 {
+        round_trip(&mut prod, j as f64 * 0.01).await;
+    }
+    prod.close(None).await.unwrap();
+    for mut ws in sockets.drain(..) {
+        let _ = ws.close(None).await;
+    }
+    for (id, token) in &sessions {
+        let r = http
+            .delete(url(&format!("/v1/sessions/{id}")))
+            .bearer_auth(token)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 204);
+    }
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let h: Value = http.get(url("/healthz")).send().await.unwrap().json().await.unwrap();
+        if h["tasks"] == 0 && h["sessions"] == 1 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "tasks not ended: {h}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let rss3 = server.rss_kib();
+    let per_session = (rss1.saturating_sub(rss0)) as f64 / N as f64;
+    let per_conn = (rss2.saturating_sub(rss1)) as f64 / N as f64;
+    println!(
+        "memory (VmRSS of the server): baseline {rss0} KiB; +{N} HTS sessions with identification \
+         {rss1} KiB ({per_session:.1} KiB each); +{N} idle subscriber WebSockets {rss2} KiB \
+         ({per_conn:.1} KiB each); all closed and deleted {rss3} KiB"
+    );
+    assert!(per_session < 1024.0, "{per_session} KiB per session");
+    assert!(per_conn < 512.0, "{per_conn} KiB per idle connection");
+}
