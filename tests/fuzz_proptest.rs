@@ -130,7 +130,10 @@ fn check_estimate_json(text: &str) {
             // The set itself always; what is derived from it unless it overflowed.
             nums(&v[field], field);
         } else if !verifiable {
-            assert!(v[field].is_null(), "{field} given though not verifiable: {text}");
+            assert!(
+                v[field].is_null(),
+                "{field} given though not verifiable: {text}"
+            );
         }
     }
     if !verifiable {

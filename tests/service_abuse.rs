@@ -8,13 +8,15 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{ServerProcess, Ws, code, hts_model, linear_model, linear_samples, next_json, send_text, start};
+use common::{
+    ServerProcess, Ws, code, hts_model, linear_model, linear_samples, next_json, send_text, start,
+};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::Value;
 use sved::service::Config;
 use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::protocol::frame::coding::{CloseCode, Data, OpCode};
 use tokio_tungstenite::tungstenite::protocol::frame::Frame;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::{CloseCode, Data, OpCode};
 
 /// The close code that ends `ws` (None: ended without a close frame).
 async fn close_code(ws: &mut Ws) -> Option<CloseCode> {
@@ -52,7 +54,9 @@ async fn bad_frames_get_clear_answers() {
     let mut prod = s.ws(&path).await;
     // Binary: an error frame, and the socket stays usable.
     for _ in 0..3 {
-        prod.send(Message::Binary(vec![0xff; 10].into())).await.unwrap();
+        prod.send(Message::Binary(vec![0xff; 10].into()))
+            .await
+            .unwrap();
         assert_eq!(code(&next_json(&mut prod).await), "unsupported_frame");
     }
     round_trip(&mut prod, 0.01).await;
@@ -84,12 +88,16 @@ async fn a_flood_of_frames_does_not_hurt_another_session() {
     let (flood_id, flood_token) = s.create(&linear_model()).await;
     let (other_id, other_token) = s.create(&linear_model()).await;
     let mut other = s
-        .ws(&format!("/v1/sessions/{other_id}/stream?token={other_token}"))
+        .ws(&format!(
+            "/v1/sessions/{other_id}/stream?token={other_token}"
+        ))
         .await;
     let base = round_trip(&mut other, 0.01).await;
 
     let flood = s
-        .ws(&format!("/v1/sessions/{flood_id}/stream?token={flood_token}"))
+        .ws(&format!(
+            "/v1/sessions/{flood_id}/stream?token={flood_token}"
+        ))
         .await;
     let (mut tx, mut rx) = flood.split();
     const N: usize = 5_000;
@@ -137,7 +145,10 @@ async fn a_flood_of_frames_does_not_hurt_another_session() {
 }
 
 /// A raw WebSocket whose receive buffer is tiny, that never reads.
-async fn never_reads(s: &common::Server, path: &str) -> tokio_tungstenite::WebSocketStream<tokio::net::TcpStream> {
+async fn never_reads(
+    s: &common::Server,
+    path: &str,
+) -> tokio_tungstenite::WebSocketStream<tokio::net::TcpStream> {
     s.ws_small_buffer(path).await
 }
 
@@ -189,7 +200,13 @@ async fn clients_that_never_read_are_dropped_and_hold_nothing() {
         .await
         .unwrap();
     assert_eq!(r.status(), 204);
+    // (`prod`, idle and unread, has meanwhile been closed by the keep-alive.)
+    let mut prod = s
+        .ws(&format!("/v1/sessions/{other}/stream?token={other_token}"))
+        .await;
     round_trip(&mut prod, 0.02).await;
+    let (_, h) = s.get_json("/healthz").await;
+    assert_eq!(h["sessions"], 1);
     s.stop().await;
 }
 
@@ -199,7 +216,10 @@ async fn a_thousand_idle_connections_and_memory_per_session() {
     let server = ServerProcess::start(&["--max-sessions", "5000"]);
     let http = reqwest::Client::new();
     let url = |p: &str| format!("{}{p}", server.base);
-    assert_eq!(http.get(url("/healthz")).send().await.unwrap().status(), 200);
+    assert_eq!(
+        http.get(url("/healthz")).send().await.unwrap().status(),
+        200
+    );
     // Warm up (allocator pools, first session), then the baseline.
     let create = |model: Value| {
         let http = http.clone();
@@ -213,7 +233,10 @@ async fn a_thousand_idle_connections_and_memory_per_session() {
                 .unwrap();
             assert_eq!(r.status(), 201);
             let v: Value = r.json().await.unwrap();
-            (v["id"].as_str().unwrap().to_string(), v["token"].as_str().unwrap().to_string())
+            (
+                v["id"].as_str().unwrap().to_string(),
+                v["token"].as_str().unwrap().to_string(),
+            )
         }
     };
     let (probe, probe_token) = create(linear_model()).await;
@@ -239,7 +262,14 @@ async fn a_thousand_idle_connections_and_memory_per_session() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let rss2 = server.rss_kib();
     // The server is healthy and another session is served.
-    let h: Value = http.get(url("/healthz")).send().await.unwrap().json().await.unwrap();
+    let h: Value = http
+        .get(url("/healthz"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(h["status"], "ok");
     assert_eq!(h["tasks"], N);
     let (mut prod, _) = tokio_tungstenite::connect_async(format!(
@@ -266,7 +296,14 @@ async fn a_thousand_idle_connections_and_memory_per_session() {
     }
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
-        let h: Value = http.get(url("/healthz")).send().await.unwrap().json().await.unwrap();
+        let h: Value = http
+            .get(url("/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
         if h["tasks"] == 0 && h["sessions"] == 1 {
             break;
         }

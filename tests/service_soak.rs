@@ -63,7 +63,10 @@ async fn soak_sessions_come_and_go_without_leaks() {
         let mut prod = ws(format!("/v1/sessions/{id}/stream?token={token}")).await;
         for c in data[..200].chunks(50) {
             send_text(&mut prod, serde_json::to_string(c).unwrap()).await;
-            assert_eq!(next_json(&mut prod).await.as_array().map(Vec::len), Some(50));
+            assert_eq!(
+                next_json(&mut prod).await.as_array().map(Vec::len),
+                Some(50)
+            );
         }
         let r = http
             .post(url(&format!("/v1/sessions/{id}/samples")))

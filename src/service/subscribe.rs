@@ -20,7 +20,8 @@ use super::metrics::Role;
 use super::session::{EstimateJson, Session};
 use super::state::App;
 use super::ws::{
-    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, Sink, close, send_within, upgrade, write_limit,
+    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, Sink, close, send_within, upgrade,
+    write_limit,
 };
 
 /// Most estimates written before one flush.

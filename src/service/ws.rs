@@ -84,7 +84,10 @@ pub fn write_limit(ping_interval: Duration) -> Duration {
 /// Sends `msg` unless the write blocks longer than `limit`; false if the
 /// peer is gone or not reading.
 pub async fn send_within(sink: &mut Sink, msg: Message, limit: Duration) -> bool {
-    matches!(tokio::time::timeout(limit, sink.send(msg)).await, Ok(Ok(())))
+    matches!(
+        tokio::time::timeout(limit, sink.send(msg)).await,
+        Ok(Ok(()))
+    )
 }
 
 /// Pings every period; a peer silent for three periods is dropped.

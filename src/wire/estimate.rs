@@ -114,19 +114,21 @@ impl Estimate {
     pub fn of(est: &Estimator) -> Self {
         let sve = est.sve_view();
         let n = sve.centre.len();
-        let identification = est.identification().map(|id| IdentificationOut {
-            probabilities: id.probabilities.to_vec(),
-            mass_mean: id.state.interval.mean,
-            mass_std: id.state.interval.std,
-            mass_interval: [id.state.interval.interval.0, id.state.interval.interval.1],
-            alpha: id.state.bounds.alpha,
-            beta: id.state.bounds.beta,
-            k_alpha: id.state.bounds.k_alpha,
-            k_beta: id.state.bounds.k_beta,
-            mmae_centre: id.mmae_centre.to_vec(),
-            mmae_p: rows(n, id.mmae_p),
-        })
-        .filter(IdentificationOut::is_finite);
+        let identification = est
+            .identification()
+            .map(|id| IdentificationOut {
+                probabilities: id.probabilities.to_vec(),
+                mass_mean: id.state.interval.mean,
+                mass_std: id.state.interval.std,
+                mass_interval: [id.state.interval.interval.0, id.state.interval.interval.1],
+                alpha: id.state.bounds.alpha,
+                beta: id.state.bounds.beta,
+                k_alpha: id.state.bounds.k_alpha,
+                k_beta: id.state.bounds.k_beta,
+                mmae_centre: id.mmae_centre.to_vec(),
+                mmae_p: rows(n, id.mmae_p),
+            })
+            .filter(IdentificationOut::is_finite);
         // Verifiable means P finite and positive definite; a centre that
         // overflowed is no bounded set either.
         if !sve.verifiable || !finite(sve.centre) || !finite(sve.p) {

@@ -290,4 +290,3 @@ impl Drop for ServerProcess {
         let _ = self.child.wait();
     }
 }
-
