@@ -9,7 +9,6 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::{ServerProcess, hts_model, next_json, samples, send_text};
-use futures_util::SinkExt;
 use serde_json::{Value, json};
 
 fn soak_secs() -> f64 {
