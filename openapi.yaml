@@ -41,6 +41,27 @@ info:
     A session is idle when no sample has been applied to it, no WebSocket is
     open on it and (simulations) its run is over, for the whole timeout.
 
+    **Durability** (`--data-dir DIR` / `SVED_DATA_DIR`; without it sessions
+    live in memory only). Sessions are kept in `DIR/sved.redb` and restored
+    on start. A batch or frame is answered only after its samples are in the
+    store's write-ahead log (fsync; batches arriving within
+    `--commit-interval-ms`, default 2, share one commit); if the store fails
+    the answer is 503 `storage_unavailable` and nothing is applied. Every
+    `--snapshot-every` samples (default 10000) and at graceful shutdown a
+    session is snapshotted and its log compacted. The `rejected` counter is
+    as of the latest snapshot. A simulation running when the server stopped
+    is restored with status `interrupted` (it is not resumed). The demo
+    session is never stored.
+
+    **Resuming after a restart.** A producer reads the session's `last_t`
+    (`GET /v1/sessions/{id}`) and sends the samples with `t` strictly after
+    it. Every answered sample is covered by `last_t`; samples the server
+    logged but whose answer was lost in the crash are also covered, and their
+    estimates are in `GET .../estimates?since=`. A sample with `t < last_t`
+    is refused (409 `stale_sample`); one with `t == last_t` is *accepted* as
+    a new sample (repeated timestamps are legitimate), not skipped as a
+    duplicate, so a resumed producer must not resend it.
+
     **WebSocket close codes.** 1000 session deleted; 1001 server shutting down
     or keep-alive timeout; 1002 protocol error; 1009 frame too large.
     On SIGINT/SIGTERM the server answers in-flight requests and frames, then
@@ -233,6 +254,7 @@ paths:
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
         "404": {$ref: "#/components/responses/NotFound"}
+        "503": {$ref: "#/components/responses/Unavailable"}
   /v1/sessions/{id}/samples:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -245,6 +267,9 @@ paths:
         estimator, and committed only if every sample succeeds: a rejected batch
         changes nothing, and its message names the sample index (`sample 3: ...`).
         At most `--max-batch` samples; the body at most `--max-body-bytes`.
+        With `--data-dir` the answer comes once the batch is in the store's
+        log (fsync); a producer resuming after a restart sends samples with
+        `t` strictly after the session's `last_t`.
       security: [{bearer: []}]
       requestBody:
         required: true
@@ -273,6 +298,7 @@ paths:
         "413": {$ref: "#/components/responses/PayloadTooLarge"}
         "415": {$ref: "#/components/responses/UnsupportedMediaType"}
         "422": {$ref: "#/components/responses/Unprocessable"}
+        "503": {$ref: "#/components/responses/Unavailable"}
   /v1/sessions/{id}/estimates:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -411,7 +437,7 @@ components:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     Conflict:
-      description: "`stale_sample` (a sample's t is before the session's last_t) or `read_only_session` (samples sent to a simulation)."
+      description: "`stale_sample` (a sample's t is before the session's last_t; a sample at t == last_t is accepted as a new sample, so a producer resuming after a restart sends strictly after last_t) or `read_only_session` (samples sent to a simulation)."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
@@ -436,7 +462,7 @@ components:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     Unavailable:
-      description: "`too_many_sessions` (`--max-sessions`) or `too_many_subscribers` (`--max-subscribers`)."
+      description: "`too_many_sessions` (`--max-sessions`), `too_many_subscribers` (`--max-subscribers`) or `storage_unavailable` (`--data-dir`: the store could not record the write; nothing was applied)."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
@@ -762,7 +788,7 @@ components:
         model: {$ref: "#/components/schemas/Model"}
         samples: {type: integer, minimum: 0, description: Samples processed.}
         rejected: {type: integer, minimum: 0, description: Batches rejected.}
-        last_t: {type: [number, "null"], description: Time of the last applied sample; null before any.}
+        last_t: {type: [number, "null"], description: "Time of the last applied sample; null before any. After a restart (`--data-dir`) a producer resumes with samples strictly after it."}
         producers: {type: integer, minimum: 0, description: Open producer WebSockets.}
         subscribers: {type: integer, minimum: 0, description: Open subscriber WebSockets.}
         simulation: {$ref: "#/components/schemas/SimulationInfo"}

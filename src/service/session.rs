@@ -422,8 +422,7 @@ impl Session {
                 indexed,
                 metrics,
             );
-            let r = r.map(|out| (out, Some(work)));
-            r
+            r.map(|out| (out, Some(work)))
         };
         let out = match result {
             Ok((out, work)) => {

@@ -148,6 +148,8 @@ pub fn db_path(dir: &Path) -> Result<PathBuf, StoreError> {
     Ok(dir.join(FILE_NAME))
 }
 
+// redb::Error is large, and rare: not worth boxing on this path.
+#[allow(clippy::result_large_err)]
 fn load(db: &Database) -> Result<Vec<StoredSession>, redb::Error> {
     let txn = db.begin_read()?;
     let sessions = txn.open_table(SESSIONS)?;
@@ -174,6 +176,8 @@ fn load(db: &Database) -> Result<Vec<StoredSession>, redb::Error> {
 }
 
 /// Counts the entries of the store at `path` (which no server may hold open).
+// redb::Error is large, and rare: not worth boxing on this path.
+#[allow(clippy::result_large_err)]
 pub fn stats(path: &Path) -> Result<StoreStats, StoreError> {
     let db = Database::open(path).map_err(|e| StoreError::of("opening the store", e))?;
     let f = || -> Result<StoreStats, redb::Error> {
@@ -359,6 +363,8 @@ fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration) {
     tracing::info!("store closed");
 }
 
+// redb::Error is large, and rare: not worth boxing on this path.
+#[allow(clippy::result_large_err)]
 fn commit(db: &Database, group: &[(Cmd, Option<Ack>)]) -> Result<(), redb::Error> {
     let mut txn = db.begin_write()?;
     txn.set_durability(Durability::Immediate);
