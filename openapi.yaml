@@ -44,8 +44,9 @@ info:
     **Durability** (`--data-dir DIR` / `SVED_DATA_DIR`; without it sessions
     live in memory only). Sessions are kept in `DIR/sved.redb` and restored
     on start. A batch or frame is answered only after its samples are in the
-    store's write-ahead log (fsync; batches arriving within
-    `--commit-interval-ms`, default 2, share one commit); if the store fails
+    store's write-ahead log (fsync; group commit: the batches that queue up
+    while one commit is being written, and those arriving within
+    `--commit-interval-ms`, default 0, share the next); if the store fails
     the answer is 503 `storage_unavailable` and nothing is applied. Every
     `--snapshot-every` samples (default 10000) and at graceful shutdown a
     session is snapshotted and its log compacted. The `rejected` counter is

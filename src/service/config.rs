@@ -3,8 +3,11 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// Default of [`Config::commit_interval`], ms.
-pub const DEFAULT_COMMIT_INTERVAL_MS: u64 = 2;
+/// Default of [`Config::commit_interval`], ms. Zero: the writer commits at
+/// once what has queued up (what arrives during one fsync goes into the next
+/// commit); on the measured disk (fsync about 5 ms) waiting longer only
+/// added latency and lowered throughput.
+pub const DEFAULT_COMMIT_INTERVAL_MS: u64 = 0;
 
 /// Everything the server is configured with. [`Config::default`] is what
 /// `sved serve` uses without flags (except `demo`, which is off here).
