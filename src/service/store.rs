@@ -15,6 +15,7 @@
 //! in the same transaction, so the log is compacted only once the snapshot
 //! is durable.
 
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError, TryRecvError};
 use std::sync::{Arc, Mutex};
@@ -175,6 +176,17 @@ fn load(db: &Database) -> Result<Vec<StoredSession>, redb::Error> {
     Ok(out)
 }
 
+#[allow(clippy::result_large_err)]
+fn live_ids(db: &Database) -> Result<HashSet<String>, redb::Error> {
+    let txn = db.begin_read()?;
+    let sessions = txn.open_table(SESSIONS)?;
+    let mut ids = HashSet::new();
+    for row in sessions.iter()? {
+        ids.insert(row?.0.value().to_string());
+    }
+    Ok(ids)
+}
+
 /// Counts the entries of the store at `path` (which no server may hold open).
 // redb::Error is large, and rare: not worth boxing on this path.
 #[allow(clippy::result_large_err)]
@@ -202,9 +214,10 @@ impl Store {
         let sessions = load(&db)
             .map_err(|e| StoreError::of(&format!("reading the store {}", path.display()), e))?;
         let (tx, rx) = mpsc::channel();
+        let live = sessions.iter().map(|s| s.id.clone()).collect();
         let join = std::thread::Builder::new()
             .name("sved-store".into())
-            .spawn(move || writer(db, rx, commit_interval))
+            .spawn(move || writer(db, rx, commit_interval, live))
             .map_err(|e| StoreError::of("starting the store writer", e))?;
         let store = Store(Arc::new(Inner {
             tx: Mutex::new(Some(tx)),
@@ -315,7 +328,9 @@ impl Store {
 }
 
 /// The writer thread: group commit until stopped.
-fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration) {
+/// `live`: the sessions with a record (kept in memory, so that an append
+/// needs no look-up in the database).
+fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration, mut live: HashSet<String>) {
     let mut stop = false;
     while !stop {
         let first = match rx.recv() {
@@ -350,7 +365,11 @@ fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration) {
                 Err(false) => break,
             }
         }
-        let result = commit(&db, &group).map_err(|e| {
+        let result = commit(&db, &group, &mut live).map_err(|e| {
+            // What the failed transaction did to `live` is undone from the database.
+            if let Ok(ids) = live_ids(&db) {
+                live = ids;
+            }
             tracing::error!(error = %e, commands = group.len(), "store commit failed");
             StoreError::of("store commit", e)
         });
@@ -365,7 +384,11 @@ fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration) {
 
 // redb::Error is large, and rare: not worth boxing on this path.
 #[allow(clippy::result_large_err)]
-fn commit(db: &Database, group: &[(Cmd, Option<Ack>)]) -> Result<(), redb::Error> {
+fn commit(
+    db: &Database,
+    group: &[(Cmd, Option<Ack>)],
+    live: &mut HashSet<String>,
+) -> Result<(), redb::Error> {
     let mut txn = db.begin_write()?;
     txn.set_durability(Durability::Immediate);
     {
@@ -376,14 +399,15 @@ fn commit(db: &Database, group: &[(Cmd, Option<Ack>)]) -> Result<(), redb::Error
             match cmd {
                 Cmd::Create { id, record } => {
                     sessions.insert(id.as_str(), record.as_slice())?;
+                    live.insert(id.clone());
                 }
                 Cmd::Append { id, seq, batch } => {
-                    if sessions.get(id.as_str())?.is_some() {
+                    if live.contains(id) {
                         log.insert((id.as_str(), *seq), batch.as_slice())?;
                     }
                 }
                 Cmd::Snapshot { id, seq, snapshot } => {
-                    if sessions.get(id.as_str())?.is_some() {
+                    if live.contains(id) {
                         snapshots.insert(id.as_str(), snapshot.as_slice())?;
                         log.retain_in((id.as_str(), 0u64)..=(id.as_str(), *seq), |_, _| false)?;
                     }
@@ -391,6 +415,7 @@ fn commit(db: &Database, group: &[(Cmd, Option<Ack>)]) -> Result<(), redb::Error
                 Cmd::Barrier => {}
                 Cmd::Delete { id } => {
                     sessions.remove(id.as_str())?;
+                    live.remove(id);
                     snapshots.remove(id.as_str())?;
                     log.retain_in((id.as_str(), 0u64)..=(id.as_str(), u64::MAX), |_, _| false)?;
                 }
