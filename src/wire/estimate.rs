@@ -110,6 +110,26 @@ impl IdentificationOut {
 }
 
 impl Estimate {
+    /// The estimate at `t` of a set that is not bounded (P escaped or
+    /// overflowed): every number of the set is null, never NaN.
+    pub fn unbounded(t: f64, identification: Option<IdentificationOut>) -> Self {
+        Self {
+            t,
+            centre: None,
+            p: None,
+            rho: None,
+            shape: None,
+            bounds: None,
+            semi_axes: None,
+            axes: None,
+            volume: None,
+            realizable: false,
+            verifiable: false,
+            identification,
+            truth: None,
+        }
+    }
+
     /// The estimate of the estimator's current state.
     pub fn of(est: &Estimator) -> Self {
         let sve = est.sve_view();
@@ -132,21 +152,7 @@ impl Estimate {
         // Verifiable means P finite and positive definite; a centre that
         // overflowed is no bounded set either.
         if !sve.verifiable || !finite(sve.centre) || !finite(sve.p) {
-            return Self {
-                t: est.t(),
-                centre: None,
-                p: None,
-                rho: None,
-                shape: None,
-                bounds: None,
-                semi_axes: None,
-                axes: None,
-                volume: None,
-                realizable: false,
-                verifiable: false,
-                identification,
-                truth: None,
-            };
+            return Self::unbounded(est.t(), identification);
         }
         let scale = sve.d + sve.rho;
         let shape: Vec<f64> = sve.p.iter().map(|v| v * scale).collect();

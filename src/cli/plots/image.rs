@@ -148,19 +148,9 @@ mod tests {
     use crate::wire::IdentificationOut;
 
     fn est(t: f64, p: Vec<f64>) -> Estimate {
-        Estimate {
+        Estimate::unbounded(
             t,
-            centre: None,
-            p: None,
-            rho: None,
-            shape: None,
-            bounds: None,
-            semi_axes: None,
-            axes: None,
-            volume: None,
-            realizable: false,
-            verifiable: false,
-            identification: Some(IdentificationOut {
+            Some(IdentificationOut {
                 probabilities: p,
                 mass_mean: 0.0,
                 mass_std: 0.0,
@@ -172,8 +162,7 @@ mod tests {
                 mmae_centre: vec![],
                 mmae_p: vec![],
             }),
-            truth: None,
-        }
+        )
     }
 
     #[test]

@@ -170,21 +170,7 @@ mod tests {
     #[test]
     fn thin_keeps_first_last_and_at_most_about_max() {
         let es: Vec<Estimate> = (0..10_001)
-            .map(|j| Estimate {
-                t: j as f64,
-                centre: None,
-                p: None,
-                rho: None,
-                shape: None,
-                bounds: None,
-                semi_axes: None,
-                axes: None,
-                volume: None,
-                realizable: false,
-                verifiable: false,
-                identification: None,
-                truth: None,
-            })
+            .map(|j| Estimate::unbounded(j as f64, None))
             .collect();
         let kept = thin(es.clone(), 4000);
         assert!(kept.len() <= 4001, "{}", kept.len());
