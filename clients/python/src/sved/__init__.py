@@ -13,6 +13,8 @@ Sync: :class:`Client` / :class:`Session` / :class:`Subscription`.
 Asyncio: :class:`AsyncClient` / :class:`AsyncSession` / :class:`AsyncSubscription`.
 Errors: :class:`ServerError` (every error body and error frame),
 :class:`ConnectionLost` (a socket dropped mid-stream), :class:`ProtocolError`.
+Resumption after a lost connection: ``session.stream(..., resume=True)`` or a
+:class:`ResumePolicy`.
 numpy: :func:`as_arrays` (optional extra ``numpy``).
 """
 
@@ -23,6 +25,7 @@ __version__ = "0.1.0"
 from ._async import AsyncClient, AsyncSession, AsyncSubscription
 from ._errors import ConnectionLost, ProtocolError, ServerError, SvedError
 from ._models import PAPER_P0_INV, PAPER_X0, hts_model
+from ._resume import Resumed, ResumePolicy
 from ._sync import Client, Session, Subscription
 from ._wire import Estimate, Lagged, Sample, read_samples
 from .arrays import as_arrays
@@ -39,6 +42,8 @@ __all__ = [
     "ServerError",
     "ConnectionLost",
     "ProtocolError",
+    "ResumePolicy",
+    "Resumed",
     "Lagged",
     "Estimate",
     "Sample",

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import asyncio
+import time
 from collections.abc import (
     AsyncGenerator,
     AsyncIterable,
@@ -15,6 +16,7 @@ from collections.abc import (
     Mapping,
     Sequence,
 )
+from contextlib import aclosing
 from itertools import islice
 from types import TracebackType
 from typing import Any, Generic, TypeVar, cast, overload
@@ -25,6 +27,7 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from ._errors import ConnectionLost, ProtocolError, ServerError
 from ._models import hts_model
+from ._resume import Ledger, Outage, Plan, ResumePolicy, is_transient, last_t_of, policy_of
 from ._sync import DEFAULT_URL, MAX_MESSAGE, _check
 from ._wire import (
     Estimate,
@@ -283,10 +286,12 @@ class AsyncSession:
         *,
         batch: int = 100,
         max_in_flight: int = 4,
+        resume: bool | ResumePolicy = False,
     ) -> AsyncGenerator[Estimate, None]:
         """Streams samples (a plain or an async iterable) over the producer
         WebSocket; an async iterator of their estimates, in order. Same
-        batching, back-pressure and errors as :meth:`Session.stream`.
+        batching, back-pressure, resumption (``resume``) and errors as
+        :meth:`Session.stream`.
 
         A frame is sent once ``batch`` samples are at hand (or the input
         ends): for a live source, use a small ``batch``. To close the socket
@@ -294,45 +299,105 @@ class AsyncSession:
         ``contextlib.aclosing``.
         """
         check_stream_args(batch, max_in_flight)
-        return self._stream(samples, batch, max_in_flight)
+        ledger = Ledger(batch, max_in_flight, policy_of(resume))
+        return self._stream(samples, ledger)
 
     async def _stream(
-        self,
-        samples: Iterable[Sample] | AsyncIterable[Sample],
-        batch: int,
-        max_in_flight: int,
+        self, samples: Iterable[Sample] | AsyncIterable[Sample], ledger: Ledger
     ) -> AsyncGenerator[Estimate, None]:
-        pipe = Pipeline(batch, max_in_flight)
         it: Iterator[Sample] | AsyncIterator[Sample] = (
             samples.__aiter__() if isinstance(samples, AsyncIterable) else iter(samples)
         )
-        ws = await self._client._ws_connect(session_path(self.id, "/stream"), self.token)
-        try:
-            done = False
-            broken: ConnectionClosed | None = None
-            while True:
-                while not done and broken is None and pipe.can_send():
-                    chunk = await _take(it, batch)
+        policy = ledger.policy
+        outage: Outage | None = None
+        while True:
+            plan: Plan | None = None
+            recovered = 0
+            if outage is not None and ledger.unacked:
+                try:
+                    plan = ledger.plan(last_t_of(await self.info()))
+                    got = await self.history(plan.since, plan.recover) if plan.recover else []
+                except Exception as e:
+                    if not is_transient(e):
+                        raise
+                    outage = await self._backoff(ledger, outage, e)
+                    continue
+                recovered = plan.recover
+                for estimate in ledger.recover(plan, got):
+                    yield estimate
+            try:
+                ws = await self._client._ws_connect(session_path(self.id, "/stream"), self.token)
+            except Exception as e:
+                if policy is None or not is_transient(e):
+                    raise
+                outage = await self._backoff(ledger, outage, e)
+                continue
+            pipe = ledger.pipeline(resuming=outage is not None)
+            if outage is not None and policy is not None and policy.on_resume is not None:
+                policy.on_resume(ledger.resumed(outage, plan, recovered, time.monotonic()))
+            try:
+                async with aclosing(self._run(ws, it, ledger, pipe)) as run:
+                    async for estimate in run:
+                        yield estimate
+                return
+            except ConnectionLost as e:
+                if policy is None:
+                    raise
+                if pipe.answered:
+                    outage = None  # that outage is over: this one is new
+                outage = await self._backoff(ledger, outage, e)
+            finally:
+                await ws.close()
+
+    async def _backoff(self, ledger: Ledger, outage: Outage | None, exc: BaseException) -> Outage:
+        """Counts a failed attempt and sleeps before the next, or raises the
+        final :class:`ConnectionLost`."""
+        assert ledger.policy is not None
+        if outage is None:
+            outage = Outage(ledger.policy, exc, time.monotonic())
+        outage.failed(exc)
+        delay = outage.next_delay(time.monotonic())
+        if delay is None:
+            raise ledger.gave_up(outage) from None
+        await asyncio.sleep(delay)
+        return outage
+
+    async def _run(
+        self,
+        ws: ClientConnection,
+        it: Iterator[Sample] | AsyncIterator[Sample],
+        ledger: Ledger,
+        pipe: Pipeline,
+    ) -> AsyncGenerator[Estimate, None]:
+        done = False
+        broken: ConnectionClosed | None = None
+        while True:
+            while not done and broken is None and pipe.can_send():
+                chunk = ledger.to_resend()
+                if not chunk:
+                    chunk = await _take(it, ledger.batch)
                     if not chunk:
                         done = True
                         break
-                    text = pipe.frame(chunk)
-                    try:
-                        await ws.send(text)
-                    except ConnectionClosed as e:
-                        pipe.unsend()
-                        broken = e
-                if not pipe.pending:
-                    if broken is not None:
-                        raise pipe.lost(broken)
-                    break
-                result = pipe.answer(await self._recv(ws, pipe))
-                if isinstance(result, ServerError):
-                    raise await self._refused(ws, pipe, result)
-                for estimate in result:
-                    yield estimate
-        finally:
-            await ws.close()
+                    ledger.retain(chunk)
+                text = pipe.frame(chunk)
+                try:
+                    await ws.send(text)
+                except ConnectionClosed as e:
+                    pipe.unsend()
+                    broken = e
+            if not pipe.pending:
+                if broken is not None:
+                    raise pipe.lost(broken)
+                return
+            result = pipe.answer(await self._recv(ws, pipe))
+            if isinstance(result, ServerError):
+                if ledger.resync_needed(pipe, result):
+                    raise pipe.stale(result)
+                raise await self._refused(ws, pipe, result)
+            ledger.ack(result)
+            for estimate in result:
+                yield estimate
 
     async def _recv(self, ws: ClientConnection, pipe: Pipeline) -> str | bytes:
         timeout = self._client.timeout

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Generator, Iterable, Mapping, Sequence
+import time
+from collections.abc import Callable, Generator, Iterable, Iterator, Mapping, Sequence
 from itertools import islice
 from types import TracebackType
 from typing import Any, Generic, TypeVar, cast, overload
@@ -13,6 +14,7 @@ from websockets.sync.client import ClientConnection, connect
 
 from ._errors import ConnectionLost, ProtocolError, ServerError
 from ._models import hts_model
+from ._resume import Ledger, Outage, Plan, ResumePolicy, is_transient, last_t_of, policy_of
 from ._wire import (
     Estimate,
     Lagged,
@@ -336,7 +338,12 @@ class Session:
         return estimates_of(_json(resp, "samples answer"), count, "samples answer")
 
     def stream(
-        self, samples: Iterable[Sample], *, batch: int = 100, max_in_flight: int = 4
+        self,
+        samples: Iterable[Sample],
+        *,
+        batch: int = 100,
+        max_in_flight: int = 4,
+        resume: bool | ResumePolicy = False,
     ) -> Generator[Estimate, None, None]:
         """Streams samples over the producer WebSocket and yields their
         estimates, in order, one per sample.
@@ -349,50 +356,116 @@ class Session:
         garbage-collected after a ``break``; samples in flight then may or may
         not have been applied).
 
+        With ``resume=True`` (or a :class:`ResumePolicy`), a lost connection
+        (server restart, network drop, connection refused meanwhile) is
+        resumed: the stream reconnects with backoff, reads the session's
+        ``last_t``, fetches from the history the estimates of samples the
+        server applied but whose answers were lost, and re-sends the others;
+        every estimate is still yielded exactly once, in order. At most
+        ``ResumePolicy.history`` samples are then in flight. The stream must
+        be the session's only producer.
+
         Raises (from the iterator):
             ServerError: A frame was refused (its samples changed nothing);
                 ``index`` is the input index of its first sample, and the
                 message says whether frames already in flight behind it were
                 applied. Also for a refused upgrade (401, 403, 404, 409).
-            ConnectionLost: The socket dropped; says which sample index was
-                the last acknowledged.
+            ConnectionLost: The socket dropped (with ``resume``: and the
+                policy is exhausted, or the lost estimates are no longer in
+                the history); says which sample index was the last
+                acknowledged.
             TimeoutError: No answer within the client's ``timeout``.
             ValueError: A sample cannot be encoded (NaN, for instance).
         """
         check_stream_args(batch, max_in_flight)
-        return self._stream(samples, batch, max_in_flight)
+        policy = policy_of(resume)
+        ledger = Ledger(batch, max_in_flight, policy)
+        return self._stream(samples, ledger)
 
-    def _stream(
-        self, samples: Iterable[Sample], batch: int, max_in_flight: int
-    ) -> Generator[Estimate, None, None]:
-        pipe = Pipeline(batch, max_in_flight)
+    def _stream(self, samples: Iterable[Sample], ledger: Ledger) -> Generator[Estimate, None, None]:
         it = iter(samples)
-        ws = self._client._ws_connect(session_path(self.id, "/stream"), self.token)
-        try:
-            done = False
-            broken: ConnectionClosed | None = None
-            while True:
-                while not done and broken is None and pipe.can_send():
-                    chunk = list(islice(it, batch))
+        policy = ledger.policy
+        outage: Outage | None = None
+        while True:
+            plan: Plan | None = None
+            recovered = 0
+            if outage is not None and ledger.unacked:
+                try:
+                    plan = ledger.plan(last_t_of(self.info()))
+                    got = self.history(plan.since, plan.recover) if plan.recover else []
+                except Exception as e:
+                    if not is_transient(e):
+                        raise
+                    outage = self._backoff(ledger, outage, e)
+                    continue
+                recovered = plan.recover
+                yield from ledger.recover(plan, got)
+            try:
+                ws = self._client._ws_connect(session_path(self.id, "/stream"), self.token)
+            except Exception as e:
+                if policy is None or not is_transient(e):
+                    raise
+                outage = self._backoff(ledger, outage, e)
+                continue
+            pipe = ledger.pipeline(resuming=outage is not None)
+            if outage is not None and policy is not None and policy.on_resume is not None:
+                policy.on_resume(ledger.resumed(outage, plan, recovered, time.monotonic()))
+            try:
+                yield from self._run(ws, it, ledger, pipe)
+                return
+            except ConnectionLost as e:
+                if policy is None:
+                    raise
+                if pipe.answered:
+                    outage = None  # that outage is over: this one is new
+                outage = self._backoff(ledger, outage, e)
+            finally:
+                ws.close()
+
+    def _backoff(self, ledger: Ledger, outage: Outage | None, exc: BaseException) -> Outage:
+        """Counts a failed attempt and sleeps before the next, or raises the
+        final :class:`ConnectionLost`."""
+        assert ledger.policy is not None
+        if outage is None:
+            outage = Outage(ledger.policy, exc, time.monotonic())
+        outage.failed(exc)
+        delay = outage.next_delay(time.monotonic())
+        if delay is None:
+            raise ledger.gave_up(outage) from None
+        time.sleep(delay)
+        return outage
+
+    def _run(
+        self, ws: ClientConnection, it: Iterator[Sample], ledger: Ledger, pipe: Pipeline
+    ) -> Generator[Estimate, None, None]:
+        done = False
+        broken: ConnectionClosed | None = None
+        while True:
+            while not done and broken is None and pipe.can_send():
+                chunk = ledger.to_resend()
+                if not chunk:
+                    chunk = list(islice(it, ledger.batch))
                     if not chunk:
                         done = True
                         break
-                    text = pipe.frame(chunk)
-                    try:
-                        ws.send(text)
-                    except ConnectionClosed as e:
-                        pipe.unsend()
-                        broken = e  # answers already received are still delivered
-                if not pipe.pending:
-                    if broken is not None:
-                        raise pipe.lost(broken)
-                    break
-                result = pipe.answer(self._recv(ws, pipe))
-                if isinstance(result, ServerError):
-                    raise self._refused(ws, pipe, result)
-                yield from result
-        finally:
-            ws.close()
+                    ledger.retain(chunk)
+                text = pipe.frame(chunk)
+                try:
+                    ws.send(text)
+                except ConnectionClosed as e:
+                    pipe.unsend()
+                    broken = e  # answers already received are still delivered
+            if not pipe.pending:
+                if broken is not None:
+                    raise pipe.lost(broken)
+                return
+            result = pipe.answer(self._recv(ws, pipe))
+            if isinstance(result, ServerError):
+                if ledger.resync_needed(pipe, result):
+                    raise pipe.stale(result)
+                raise self._refused(ws, pipe, result)
+            ledger.ack(result)
+            yield from result
 
     def _recv(self, ws: ClientConnection, pipe: Pipeline) -> str | bytes:
         timeout = self._client.timeout

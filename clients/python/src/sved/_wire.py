@@ -227,16 +227,26 @@ class Pipeline:
     """Accounting of a pipelined producer stream: which frames are in flight,
     how many samples were sent and acknowledged."""
 
-    def __init__(self, batch: int, max_in_flight: int) -> None:
+    def __init__(self, batch: int, max_in_flight: int, *, start: int = 0) -> None:
         self.batch = batch
         self.max_in_flight = max_in_flight
         self.pending: deque[tuple[int, int]] = deque()  # (first index, count)
-        self.sent = 0
-        self.acked = 0
+        #: Input index of the next sample to send, and of the first not acknowledged.
+        self.sent = start
+        self.acked = start
+        self.start = start
+        #: At most this many samples unanswered (besides ``max_in_flight``).
+        self.max_unacked: int | None = None
+        #: Send one frame alone until it is answered (a resumed stream).
+        self.probe = False
 
     def can_send(self) -> bool:
         """Whether another frame may be sent (back-pressure)."""
-        return len(self.pending) < self.max_in_flight
+        if not self.pending:
+            return True
+        if self.probe or len(self.pending) >= self.max_in_flight:
+            return False
+        return self.max_unacked is None or self.sent - self.acked + self.batch <= self.max_unacked
 
     def frame(self, samples: Sequence[Sample]) -> str:
         """Encodes ``samples`` as one frame and records it as in flight."""
@@ -250,6 +260,11 @@ class Pipeline:
         self.pending.append((self.sent, len(samples)))
         self.sent += len(samples)
         return text
+
+    @property
+    def answered(self) -> bool:
+        """Whether a frame of this connection was acknowledged."""
+        return self.acked > self.start
 
     def unsend(self) -> None:
         """Forgets the newest frame (its send failed)."""
@@ -266,6 +281,7 @@ class Pipeline:
             return e
         out = estimates_of(value, count, f"stream answer to samples {first}..{first + count - 1}")
         self.acked = first + count
+        self.probe = False
         return out
 
     def lost(self, exc: BaseException) -> ConnectionLost:
@@ -288,6 +304,16 @@ class Pipeline:
             sent=self.sent,
             close_code=code,
             close_reason=reason,
+        )
+
+    def stale(self, err: ServerError) -> ConnectionLost:
+        """The :class:`ConnectionLost` of a resumed stream whose first frame
+        was refused as stale: it resumes again."""
+        return ConnectionLost(
+            f"resumed stream: the frame of samples from index {err.index} was refused as stale "
+            f"({err.message}): the session moved on after its last_t was read",
+            last_acknowledged=self.acked - 1 if self.acked else None,
+            sent=self.sent,
         )
 
     def refused(self, err: ServerError, later_applied: int, later_refused: int) -> ServerError:
