@@ -6,10 +6,12 @@ times, and still yields exactly the estimates of an uninterrupted
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import random
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -365,3 +367,48 @@ def test_resume_arguments() -> None:
             s.stream([], batch=300, resume=True)
         with pytest.raises(TypeError):
             s.stream([], resume="yes")  # type: ignore[arg-type]
+
+
+def test_replay_command_resumes(
+    restartable: RestartableServer, sim30: Path, tmp_path: Path
+) -> None:
+    """``sved-client replay --resume``, samples from stdin, the server killed
+    and restarted mid-stream: the output equals ``sved replay``."""
+    model = sved.hts_model()
+    model_file = tmp_path / "model.json"
+    model_file.write_text(json.dumps(model))
+    lines = sim30.read_text().splitlines(keepends=True)
+    out = tmp_path / "est.jsonl"
+    cmd = [sys.executable, "-m", "sved", "replay", str(model_file), "-", "--url", restartable.url]
+    proc = subprocess.Popen(
+        [*cmd, "--resume", "--output", str(out)],
+        stdin=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdin is not None
+    try:
+        proc.stdin.writelines(lines[:1000])
+        proc.stdin.flush()
+
+        def progressed() -> bool:
+            listed = httpx.get(restartable.url + "/v1/sessions", timeout=5).json()
+            return bool(listed) and listed[0]["samples"] >= 900
+
+        wait_until(progressed, "the command to stream 900 samples")
+        restartable.kill()
+        time.sleep(0.2)
+        restartable.start()
+        proc.stdin.writelines(lines[1000:])
+        proc.stdin.close()
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.stderr is not None
+    stderr = proc.stderr.read()
+    assert proc.returncode == 0, stderr
+    assert "resumed at sample index" in stderr and "3000 estimates" in stderr
+    got = [json.loads(line) for line in out.read_text().splitlines()]
+    assert got == replay(model, sim30, tmp_path)

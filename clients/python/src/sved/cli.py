@@ -1,9 +1,12 @@
 """The ``sved-client`` console command.
 
-``sved-client replay MODEL SAMPLES [--url URL] [--output FILE] [--keep]``
+``sved-client replay MODEL SAMPLES [--url URL] [--output FILE] [--keep] [--resume]``
     creates a session with the model (a JSON file), streams the JSON-lines
     samples file over the WebSocket, writes one Estimate per line (stdout by
-    default) and deletes the session unless ``--keep``.
+    default) and deletes the session unless ``--keep``. With ``--resume`` a
+    lost connection (server restart) is resumed without a missing or doubled
+    estimate (see :class:`sved.ResumePolicy`; ``--resume-attempts``,
+    ``--resume-deadline``).
 
 ``sved-client watch SESSION_ID [--url URL] [--count N] [--json]``
     subscribes to a session and prints, per estimate, t, centre, bounds,
@@ -28,6 +31,7 @@ from websockets.exceptions import WebSocketException
 
 from . import __version__
 from ._errors import SvedError
+from ._resume import Resumed, ResumePolicy
 from ._sync import DEFAULT_URL, Client
 from ._wire import Estimate, read_samples
 
@@ -78,10 +82,20 @@ def _replay(args: argparse.Namespace, client: Client, out: TextIO) -> int:
         except ValueError as e:
             raise ValueError(f"{args.model}: invalid JSON: {e}") from None
     samples = _stdin_samples() if args.samples == "-" else read_samples(args.samples)
+    resume: ResumePolicy | bool = False
+    if args.resume:
+        resume = ResumePolicy(
+            max_attempts=args.resume_attempts,
+            deadline=args.resume_deadline,
+            on_resume=_report_resume,
+        )
     session = client.create_session(model, label=args.label)
     count = 0
     try:
-        for est in session.stream(samples, batch=args.batch, max_in_flight=args.max_in_flight):
+        stream = session.stream(
+            samples, batch=args.batch, max_in_flight=args.max_in_flight, resume=resume
+        )
+        for est in stream:
             out.write(json.dumps(est, separators=(",", ":")) + "\n")
             count += 1
         out.flush()
@@ -95,6 +109,16 @@ def _replay(args: argparse.Namespace, client: Client, out: TextIO) -> int:
                 pass
     print(f"{count} estimates", file=sys.stderr)
     return 0
+
+
+def _report_resume(r: Resumed) -> None:
+    print(
+        f"resumed at sample index {r.index} after {r.attempts} attempt(s), "
+        f"{r.downtime:.2f} s: {r.recovered} estimate(s) recovered from the history, "
+        f"{r.resent} sample(s) re-sent",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def _watch(args: argparse.Namespace, client: Client, out: TextIO) -> int:
@@ -155,6 +179,25 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--batch", type=int, default=100, help="samples per frame (default 100)")
     r.add_argument(
         "--max-in-flight", type=int, default=4, help="unanswered frames at most (default 4)"
+    )
+    r.add_argument(
+        "--resume",
+        action="store_true",
+        help="resume the stream after a lost connection (server restart): reconnect, "
+        "recover lost estimates from the history, re-send the rest; keeps at most 256 "
+        "samples in flight (the server's default --history)",
+    )
+    r.add_argument(
+        "--resume-attempts",
+        type=int,
+        default=20,
+        help="with --resume: connection attempts per outage (default 20)",
+    )
+    r.add_argument(
+        "--resume-deadline",
+        type=float,
+        default=60.0,
+        help="with --resume: seconds per outage before giving up (default 60)",
     )
 
     w = sub.add_parser(
