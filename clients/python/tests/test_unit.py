@@ -206,3 +206,62 @@ def test_stream_arguments_are_checked() -> None:
         with pytest.raises(ValueError):
             s.stream([], max_in_flight=0)
         assert "s3cr3t" not in repr(s)
+
+
+def test_resume_ledger_plan_and_recover() -> None:
+    from sved._resume import Ledger
+
+    led = Ledger(batch=2, max_in_flight=4, policy=sved.ResumePolicy())
+    samples = [{"t": 0.01 * k} for k in range(1, 8)]
+    led.retain(samples[:6])
+    led.ack([{"t": 0.01}, {"t": 0.02}])
+    assert (led.acked, led.last_acked_t, len(led.unacked)) == (2, 0.02, 4)
+
+    plan = led.plan(0.04)  # samples 2 and 3 applied, answers lost
+    assert (plan.recover, plan.last_t) == (2, 0.04)
+    assert plan.since is not None and plan.since < 0.03 and math.nextafter(plan.since, 1) == 0.03
+    with pytest.raises(sved.ConnectionLost, match="cannot be resumed"):
+        led.recover(plan, [{"t": 0.04}])  # the history lost one of them
+    got = led.recover(plan, [{"t": 0.03, "n": 1}, {"t": 0.04, "n": 2}, {"t": 0.05}])
+    assert got == [{"t": 0.03, "n": 1}, {"t": 0.04, "n": 2}]
+    assert (led.acked, led.unsent, led.last_acked_t) == (4, 2, 0.04)
+    assert led.to_resend() == samples[4:6] and led.to_resend() == []
+
+    pipe = led.pipeline(resuming=True)
+    assert (pipe.sent, pipe.acked, pipe.probe) == (4, 4, True)
+    pipe.frame(samples[4:6])
+    assert not pipe.can_send()  # a resumed stream probes with one frame first
+    assert pipe.answer('[{"t":0.05},{"t":0.06}]') == [{"t": 0.05}, {"t": 0.06}]
+    assert pipe.can_send() and pipe.answered
+
+    # The session went back before an acknowledged sample: not resumable.
+    with pytest.raises(sved.ConnectionLost, match="before the last acknowledged"):
+        led.plan(0.03)
+    with pytest.raises(sved.ConnectionLost):
+        led.plan(None)
+    # Nothing applied: everything is re-sent, in order.
+    led.retain(samples[6:])
+    assert led.plan(0.04).recover == 0
+
+
+def test_resume_ledger_stops_at_samples_the_server_would_refuse() -> None:
+    from sved._resume import Ledger
+
+    led = Ledger(batch=10, max_in_flight=1, policy=None)
+    led.retain([{"t": 0.1}, {"t": 0.2}, {"t": 0.2}, {"t": 0.3}])
+    assert led.plan(0.3).recover == 2  # the repeated t was refused, not applied
+    led = Ledger(batch=10, max_in_flight=1, policy=None)
+    led.retain([{"t": 0.1}, {"y": [1, 2]}, {"t": 0.3}])
+    assert led.plan(0.3).recover == 1
+
+
+def test_resume_pipeline_keeps_at_most_history_unanswered() -> None:
+    from sved._resume import Ledger
+
+    led = Ledger(batch=100, max_in_flight=8, policy=sved.ResumePolicy(history=256))
+    pipe = led.pipeline(resuming=False)
+    frames = 0
+    while pipe.can_send():
+        pipe.frame([{"t": 1.0 + i} for i in range(100)])
+        frames += 1
+    assert frames == 2  # 300 would not fit in a history of 256
