@@ -21,6 +21,7 @@ from typing import Any
 import httpx
 import pytest
 from conftest import _free_port, _require_bin, replay, wait_until
+from websockets.exceptions import ConnectionClosedError
 
 import sved
 
@@ -236,8 +237,25 @@ def test_async_stream_resumes_across_server_kills(
 # -- answers lost in flight: estimates recovered from the history -------------
 
 
+class Counted:
+    """An input that counts the samples the stream took from it."""
+
+    def __init__(self, samples: list[dict[str, Any]]) -> None:
+        self.samples = samples
+        self.taken = 0
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        for s in self.samples:
+            self.taken += 1
+            yield s
+
+
+def _dropped() -> ConnectionClosedError:
+    return ConnectionClosedError(None, None)  # no close frame: the connection dropped
+
+
 def _drop_answers_at(
-    monkeypatch: pytest.MonkeyPatch, session: Any, client: sved.Client, call: int
+    monkeypatch: pytest.MonkeyPatch, session: Any, client: sved.Client, call: int, source: Counted
 ) -> None:
     """On the ``call``-th wait for an answer, drops the connection after the
     server applied every frame sent (their answers are lost), as a network
@@ -245,17 +263,17 @@ def _drop_answers_at(
     original = session._recv
     calls = 0
 
-    def recv(ws: Any, pipe: Any) -> Any:
+    def recv(ws: Any) -> Any:
         nonlocal calls
         calls += 1
         if calls == call:
             ws.close()  # the server applies what it read, then its answers are discarded
             wait_until(
-                lambda: client.session(session.id).info()["samples"] == pipe.sent,
+                lambda: client.session(session.id).info()["samples"] == source.taken,
                 "the server to apply every frame sent",
             )
-            raise pipe.lost(ConnectionResetError("test: connection dropped"))  # answers lost
-        return original(ws, pipe)
+            raise _dropped()
+        return original(ws)
 
     monkeypatch.setattr(session, "_recv", recv)
 
@@ -265,9 +283,10 @@ def test_answers_lost_in_flight_are_recovered_from_history(
 ) -> None:
     expected = client.create_session(sved.hts_model()).post_samples(samples)
     s = client.create_session(sved.hts_model())
-    _drop_answers_at(monkeypatch, s, client, call=3)
+    source = Counted(samples)
+    _drop_answers_at(monkeypatch, s, client, 3, source)
     events: list[sved.Resumed] = []
-    got = list(s.stream(samples, batch=50, max_in_flight=8, resume=policy(events)))
+    got = list(s.stream(source, batch=50, max_in_flight=8, resume=policy(events)))
     assert got == expected
     # Frames of 50, at most 256 samples unanswered: 5 frames in flight. At
     # the 3rd wait 2 frames were answered, 5 more sent and applied: their
@@ -288,22 +307,23 @@ async def test_async_answers_lost_in_flight_are_recovered_from_history(
     s = await aclient.create_session(sved.hts_model())
     original = s._recv
     calls = 0
+    source = Counted(samples)
 
-    async def recv(ws: Any, pipe: Any) -> Any:
+    async def recv(ws: Any) -> Any:
         nonlocal calls
         calls += 1
         if calls == 2:
             await ws.close()
             deadline = time.monotonic() + 30
-            while (await s.info())["samples"] != pipe.sent:
+            while (await s.info())["samples"] != source.taken:
                 assert time.monotonic() < deadline
                 await asyncio.sleep(0.02)
-            raise pipe.lost(ConnectionResetError("test: connection dropped"))
-        return await original(ws, pipe)
+            raise _dropped()
+        return await original(ws)
 
     monkeypatch.setattr(s, "_recv", recv)
     events: list[sved.Resumed] = []
-    got = [e async for e in s.stream(samples, batch=64, resume=policy(events))]
+    got = [e async for e in s.stream(source, batch=64, resume=policy(events))]
     assert got == expected
     [ev] = events
     # 4 frames of 64 in flight (256 at most), the 2nd wait: 1 answered, 4 lost.
@@ -314,11 +334,12 @@ def test_estimates_gone_from_history_cannot_be_resumed(
     client: sved.Client, samples: list[dict[str, Any]], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     s = client.create_session(sved.hts_model())
-    _drop_answers_at(monkeypatch, s, client, call=1)
+    source = Counted(samples)
+    _drop_answers_at(monkeypatch, s, client, 1, source)
     # 500 samples in flight, but the server keeps only the latest 256 estimates.
     too_big = sved.ResumePolicy(history=1000, initial_delay=0.01)
     with pytest.raises(sved.ConnectionLost) as ei:
-        list(s.stream(samples, batch=100, max_in_flight=5, resume=too_big))
+        list(s.stream(source, batch=100, max_in_flight=5, resume=too_big))
     assert "cannot be resumed" in str(ei.value) and "history" in str(ei.value)
     assert ei.value.last_acknowledged is None and ei.value.sent == 500
 
@@ -331,12 +352,12 @@ def test_policy_exhausted_raises_connection_lost(
         original = s._recv
         calls = 0
 
-        def recv(ws: Any, pipe: Any) -> Any:
+        def recv(ws: Any) -> Any:
             nonlocal calls
             calls += 1
             if calls == 3:
                 restartable.kill()  # and not restarted
-            return original(ws, pipe)
+            return original(ws)
 
         monkeypatch.setattr(s, "_recv", recv)
         got: list[dict[str, Any]] = []

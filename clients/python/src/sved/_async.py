@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import asyncio
-import time
 from collections.abc import (
     AsyncGenerator,
     AsyncIterable,
@@ -16,7 +15,6 @@ from collections.abc import (
     Mapping,
     Sequence,
 )
-from contextlib import aclosing
 from itertools import islice
 from types import TracebackType
 from typing import Any, Generic, TypeVar, cast, overload
@@ -25,38 +23,25 @@ import httpx
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 
-from ._errors import ConnectionLost, ProtocolError, ServerError
+from . import _api
+from ._api import DEFAULT_URL, MAX_MESSAGE, Call, SessionView, SubscriptionState, Upgrade
 from ._models import hts_model
-from ._resume import Ledger, Outage, Plan, ResumePolicy, is_transient, last_t_of, policy_of
-from ._sync import DEFAULT_URL, MAX_MESSAGE, _check
+from ._resume import Ledger, ResumePolicy, policy_of
+from ._stream import Connect, Emit, GetHistory, GetInfo, Pull, Recv, Send, Sleep, produce
 from ._wire import (
     Estimate,
     Lagged,
     PathLike,
-    Pipeline,
     Sample,
     auth_headers,
-    batch_body,
     check_stream_args,
-    close_info,
-    describe_close,
-    dumps,
-    estimates_of,
-    loads,
     read_samples,
     session_path,
-    simulation_body,
-    subscription_item,
-    ws_url,
 )
 
 __all__ = ["AsyncClient", "AsyncSession", "AsyncSubscription"]
 
 T = TypeVar("T")
-
-
-def _json(resp: httpx.Response, what: str) -> Any:
-    return loads(resp.content, what)
 
 
 class AsyncClient:
@@ -112,54 +97,34 @@ class AsyncClient:
     def __repr__(self) -> str:
         return f"AsyncClient({self.url!r})"
 
-    async def _request(
-        self,
-        method: str,
-        path: str,
-        *,
-        token: str | None = None,
-        body: Any = None,
-        content: str | None = None,
-        content_type: str = "application/json",
-        params: Mapping[str, Any] | None = None,
-    ) -> httpx.Response:
-        headers = auth_headers(token, None)
-        if body is not None:
-            content = dumps(body)
-        if content is not None:
-            headers["Content-Type"] = content_type
+    async def _call(self, call: Call[T]) -> T:
         resp = await self._http.request(
-            method, path, content=content, headers=headers, params=params
+            call.method, call.path, content=call.content, headers=call.headers, params=call.params
         )
-        return _check(resp)
+        return call.result(resp.status_code, resp.content)
 
     async def _ws_connect(self, path: str, token: str | None) -> ClientConnection:
-        url = ws_url(self.url, path)
+        up = Upgrade.of(self.url, path, token, self.api_key)
         try:
             return await connect(
-                url,
-                additional_headers=auth_headers(token, self.api_key),
+                up.url,
+                additional_headers=up.headers,
                 max_size=MAX_MESSAGE,
                 open_timeout=self.timeout,
                 compression=None,
             )
         except InvalidStatus as e:
-            raise ServerError.from_body(
-                e.response.status_code, bytes(e.response.body or b"")
-            ) from None
+            raise Upgrade.refused(e.response.status_code, e.response.body) from None
 
     async def health(self) -> dict[str, Any]:
         """``GET /healthz``."""
-        return cast(dict[str, Any], _json(await self._request("GET", "/healthz"), "healthz"))
+        return await self._call(_api.health())
 
     async def create_session(
         self, model: Mapping[str, Any], label: str | None = None
     ) -> AsyncSession:
         """Creates an estimator session; see :meth:`Client.create_session`."""
-        body: dict[str, Any] = {"model": dict(model)}
-        if label is not None:
-            body["label"] = label
-        view = _json(await self._request("POST", "/v1/sessions", body=body), "session")
+        view = await self._call(_api.create_session(model, label))
         return AsyncSession(self, view, view.get("token"))
 
     async def start_simulation(
@@ -177,7 +142,7 @@ class AsyncClient:
         label: str | None = None,
     ) -> AsyncSession:
         """Starts a simulator session; see :meth:`Client.start_simulation`."""
-        body = simulation_body(
+        call = _api.start_simulation(
             mass,
             duration,
             speed,
@@ -189,26 +154,21 @@ class AsyncClient:
             initial_state,
             label,
         )
-        view = _json(await self._request("POST", "/v1/simulations", body=body), "session")
+        view = await self._call(call)
         return AsyncSession(self, view, view.get("token"))
 
     async def sessions(self) -> list[dict[str, Any]]:
         """``GET /v1/sessions``: every session's summary, oldest first."""
-        resp = await self._request("GET", "/v1/sessions")
-        return cast(list[dict[str, Any]], _json(resp, "sessions"))
+        return await self._call(_api.list_sessions())
 
     async def session(self, session_id: str, token: str | None = None) -> AsyncSession:
         """A handle on an existing session; see :meth:`Client.session`."""
-        view = _json(await self._request("GET", session_path(session_id)), "session")
+        view = await self._call(_api.get_session(session_id))
         return AsyncSession(self, view, token)
 
     async def delete(self, session: AsyncSession | str, token: str | None = None) -> None:
         """Ends a session; see :meth:`Client.delete`."""
-        if isinstance(session, AsyncSession):
-            session_id, token = session.id, token if token is not None else session.token
-        else:
-            session_id = session
-        await self._request("DELETE", session_path(session_id), token=token)
+        await self._call(_api.delete_session(*_api.target_of(session, token)))
 
 
 async def _take(it: Iterator[Sample] | AsyncIterator[Sample], n: int) -> list[Sample]:
@@ -223,7 +183,7 @@ async def _take(it: Iterator[Sample] | AsyncIterator[Sample], n: int) -> list[Sa
     return out
 
 
-class AsyncSession:
+class AsyncSession(SessionView):
     """One session on the server, as seen by an :class:`AsyncClient`.
 
     Same attributes as :class:`Session`: ``id``, ``token``, ``kind``,
@@ -231,54 +191,24 @@ class AsyncSession:
     """
 
     def __init__(self, client: AsyncClient, view: Mapping[str, Any], token: str | None) -> None:
+        super().__init__(view, token)
         self._client = client
-        self.id: str = str(view["id"])
-        self.token = token
-        self.kind: str = str(view.get("kind", ""))
-        self.created_at: str | None = view.get("created_at")
-        self.label: str | None = view.get("label")
-        self.data: dict[str, Any] = {k: v for k, v in view.items() if k != "token"}
-
-    def __repr__(self) -> str:
-        return (
-            f"AsyncSession(id={self.id!r}, kind={self.kind!r}, "
-            f"token={'***' if self.token else None})"
-        )
 
     async def info(self) -> dict[str, Any]:
         """``GET /v1/sessions/{id}``; see :meth:`Session.info`."""
-        view = _json(await self._client._request("GET", session_path(self.id)), "session")
+        view = await self._client._call(_api.get_session(self.id))
         self.data = dict(view)
-        return cast(dict[str, Any], view)
+        return view
 
     async def history(self, since: float | None = None, limit: int | None = None) -> list[Estimate]:
         """Recent estimates; see :meth:`Session.history`."""
-        params: dict[str, Any] = {}
-        if since is not None:
-            params["since"] = repr(float(since))
-        if limit is not None:
-            params["limit"] = int(limit)
-        resp = await self._client._request(
-            "GET", session_path(self.id, "/estimates"), params=params
-        )
-        value = _json(resp, "estimates")
-        if not isinstance(value, list):
-            raise ProtocolError(f"estimates: expected an array, got {str(value)[:200]}")
-        return cast(list[Estimate], value)
+        return await self._client._call(_api.history(self.id, since, limit))
 
     async def post_samples(
         self, samples: Iterable[Sample], *, ndjson: bool = False
     ) -> list[Estimate]:
         """A batch over HTTP; see :meth:`Session.post_samples`."""
-        content, count, ctype = batch_body(samples, ndjson)
-        resp = await self._client._request(
-            "POST",
-            session_path(self.id, "/samples"),
-            token=self.token,
-            content=content,
-            content_type=ctype,
-        )
-        return estimates_of(_json(resp, "samples answer"), count, "samples answer")
+        return await self._client._call(_api.post_samples(self.id, self.token, samples, ndjson))
 
     def stream(
         self,
@@ -305,122 +235,59 @@ class AsyncSession:
     async def _stream(
         self, samples: Iterable[Sample] | AsyncIterable[Sample], ledger: Ledger
     ) -> AsyncGenerator[Estimate, None]:
+        # The driver of the sans-I/O stream (sved._stream): performs its operations.
         it: Iterator[Sample] | AsyncIterator[Sample] = (
             samples.__aiter__() if isinstance(samples, AsyncIterable) else iter(samples)
         )
-        policy = ledger.policy
-        outage: Outage | None = None
-        while True:
-            plan: Plan | None = None
-            recovered = 0
-            if outage is not None and ledger.unacked:
+        machine = produce(ledger, self.id, self._client.timeout)
+        ws: ClientConnection | None = None
+        reply: Any = None
+        error: Exception | None = None
+        try:
+            while True:
                 try:
-                    plan = ledger.plan(last_t_of(await self.info()))
-                    got = await self.history(plan.since, plan.recover) if plan.recover else []
-                except Exception as e:
-                    if not is_transient(e):
-                        raise
-                    outage = await self._backoff(ledger, outage, e)
-                    continue
-                recovered = plan.recover
-                for estimate in ledger.recover(plan, got):
-                    yield estimate
-            try:
-                ws = await self._client._ws_connect(session_path(self.id, "/stream"), self.token)
-            except Exception as e:
-                if policy is None or not is_transient(e):
-                    raise
-                outage = await self._backoff(ledger, outage, e)
-                continue
-            pipe = ledger.pipeline(resuming=outage is not None)
-            if outage is not None and policy is not None and policy.on_resume is not None:
-                policy.on_resume(ledger.resumed(outage, plan, recovered, time.monotonic()))
-            try:
-                async with aclosing(self._run(ws, it, ledger, pipe)) as run:
-                    async for estimate in run:
+                    op = machine.send(reply) if error is None else machine.throw(error)
+                except StopIteration:
+                    return
+                reply, error = None, None
+                if isinstance(op, Emit):
+                    for estimate in op.estimates:
                         yield estimate
-                return
-            except ConnectionLost as e:
-                if policy is None:
-                    raise
-                if pipe.answered:
-                    outage = None  # that outage is over: this one is new
-                outage = await self._backoff(ledger, outage, e)
-            finally:
+                    continue
+                try:
+                    if isinstance(op, Recv):
+                        assert ws is not None
+                        reply = await self._recv(ws)
+                    elif isinstance(op, Send):
+                        assert ws is not None
+                        await ws.send(op.text)
+                    elif isinstance(op, Pull):
+                        reply = await _take(it, op.count)
+                    elif isinstance(op, Connect):
+                        if ws is not None:
+                            await ws.close()
+                            ws = None
+                        ws = await self._client._ws_connect(
+                            session_path(self.id, "/stream"), self.token
+                        )
+                    elif isinstance(op, Sleep):
+                        await asyncio.sleep(op.seconds)
+                    elif isinstance(op, GetInfo):
+                        reply = await self.info()
+                    elif isinstance(op, GetHistory):
+                        reply = await self.history(op.since, op.limit)
+                except Exception as e:
+                    error = e
+        finally:
+            machine.close()
+            if ws is not None:
                 await ws.close()
 
-    async def _backoff(self, ledger: Ledger, outage: Outage | None, exc: BaseException) -> Outage:
-        """Counts a failed attempt and sleeps before the next, or raises the
-        final :class:`ConnectionLost`."""
-        assert ledger.policy is not None
-        if outage is None:
-            outage = Outage(ledger.policy, exc, time.monotonic())
-        outage.failed(exc)
-        delay = outage.next_delay(time.monotonic())
-        if delay is None:
-            raise ledger.gave_up(outage) from None
-        await asyncio.sleep(delay)
-        return outage
-
-    async def _run(
-        self,
-        ws: ClientConnection,
-        it: Iterator[Sample] | AsyncIterator[Sample],
-        ledger: Ledger,
-        pipe: Pipeline,
-    ) -> AsyncGenerator[Estimate, None]:
-        done = False
-        broken: ConnectionClosed | None = None
-        while True:
-            while not done and broken is None and pipe.can_send():
-                chunk = ledger.to_resend()
-                if not chunk:
-                    chunk = await _take(it, ledger.batch)
-                    if not chunk:
-                        done = True
-                        break
-                    ledger.retain(chunk)
-                text = pipe.frame(chunk)
-                try:
-                    await ws.send(text)
-                except ConnectionClosed as e:
-                    pipe.unsend()
-                    broken = e
-            if not pipe.pending:
-                if broken is not None:
-                    raise pipe.lost(broken)
-                return
-            result = pipe.answer(await self._recv(ws, pipe))
-            if isinstance(result, ServerError):
-                if ledger.resync_needed(pipe, result):
-                    raise pipe.stale(result)
-                raise await self._refused(ws, pipe, result)
-            ledger.ack(result)
-            for estimate in result:
-                yield estimate
-
-    async def _recv(self, ws: ClientConnection, pipe: Pipeline) -> str | bytes:
-        timeout = self._client.timeout
+    async def _recv(self, ws: ClientConnection) -> str | bytes:
         try:
-            return await asyncio.wait_for(ws.recv(), timeout)
-        except ConnectionClosed as e:
-            raise pipe.lost(e) from None
+            return await asyncio.wait_for(ws.recv(), self._client.timeout)
         except asyncio.TimeoutError:
-            raise TimeoutError(
-                f"no answer from the server within {timeout} s on the stream of session "
-                f"{self.id} ({pipe.acked} of {pipe.sent} samples acknowledged)"
-            ) from None
-
-    async def _refused(self, ws: ClientConnection, pipe: Pipeline, err: ServerError) -> ServerError:
-        applied = refused = 0
-        while pipe.pending:
-            count = pipe.pending[0][1]
-            r = pipe.answer(await self._recv(ws, pipe))
-            if isinstance(r, ServerError):
-                refused += 1
-            else:
-                applied += count
-        return pipe.refused(err, applied, refused)
+            raise TimeoutError from None  # the same type on every Python version
 
     async def send_file(
         self, path: PathLike, *, batch: int = 100, max_in_flight: int = 4
@@ -458,7 +325,7 @@ class AsyncSession:
         await self._client.delete(self)
 
 
-class AsyncSubscription(Generic[T]):
+class AsyncSubscription(SubscriptionState, Generic[T]):
     """A subscriber WebSocket as an async iterator of estimates (and
     :class:`Lagged` notices when no ``on_lagged`` callback was given).
 
@@ -480,14 +347,10 @@ class AsyncSubscription(Generic[T]):
         on_lagged: Callable[[int], object] | None,
         timeout: float | None,
     ) -> None:
+        super().__init__(session_id, on_lagged)
         self._client = client
-        self._session_id = session_id
-        self._on_lagged = on_lagged
         self._timeout = timeout
         self._ws: ClientConnection | None = None
-        self._closed = False
-        self.received = 0
-        self.missed = 0
 
     async def open(self) -> AsyncSubscription[T]:
         """Opens the socket (once); the subscription is live when this returns."""
@@ -517,35 +380,20 @@ class AsyncSubscription(Generic[T]):
     async def __anext__(self) -> T:
         ws = self._ws if self._ws is not None else (await self.open())._ws
         assert ws is not None
-        while True:
-            if self._closed:
-                raise StopAsyncIteration
+        while not self._closed:
             try:
                 text = await asyncio.wait_for(ws.recv(), self._timeout)
             except ConnectionClosed as e:
-                self._closed = True
-                code, reason = close_info(e)
-                if code == 1000:
+                lost = self.ended(e)
+                if lost is None:
                     raise StopAsyncIteration from None
-                raise ConnectionLost(
-                    f"subscription to session {self._session_id} lost "
-                    f"({describe_close(code, reason)}) after {self.received} estimates",
-                    close_code=code,
-                    close_reason=reason,
-                ) from None
+                raise lost from None
             except asyncio.TimeoutError:
-                raise TimeoutError(
-                    f"no estimate from session {self._session_id} within {self._timeout} s"
-                ) from None
-            item = subscription_item(text)
-            if isinstance(item, Lagged):
-                self.missed += item.missed
-                if self._on_lagged is not None:
-                    self._on_lagged(item.missed)
-                    continue
-            else:
-                self.received += 1
-            return cast(T, item)
+                raise self.timed_out(self._timeout) from None
+            deliver, item = self.frame(text)
+            if deliver:
+                return cast(T, item)
+        raise StopAsyncIteration
 
     async def aclose(self) -> None:
         """Closes the socket (normal closure); iteration ends."""

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Generator, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Generator, Iterable, Mapping, Sequence
 from itertools import islice
 from types import TracebackType
 from typing import Any, Generic, TypeVar, cast, overload
@@ -12,48 +12,25 @@ import httpx
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
-from ._errors import ConnectionLost, ProtocolError, ServerError
+from . import _api
+from ._api import DEFAULT_URL, MAX_MESSAGE, Call, SessionView, SubscriptionState, Upgrade
 from ._models import hts_model
-from ._resume import Ledger, Outage, Plan, ResumePolicy, is_transient, last_t_of, policy_of
+from ._resume import Ledger, ResumePolicy, policy_of
+from ._stream import Connect, Emit, GetHistory, GetInfo, Pull, Recv, Send, Sleep, produce
 from ._wire import (
     Estimate,
     Lagged,
     PathLike,
-    Pipeline,
     Sample,
     auth_headers,
-    batch_body,
     check_stream_args,
-    close_info,
-    describe_close,
-    dumps,
-    estimates_of,
-    loads,
     read_samples,
     session_path,
-    simulation_body,
-    subscription_item,
-    ws_url,
 )
 
 __all__ = ["Client", "Session", "Subscription"]
 
-#: Default server URL.
-DEFAULT_URL = "http://127.0.0.1:8080"
-#: Largest WebSocket message the client accepts (answers to big frames are big).
-MAX_MESSAGE = 256 << 20
-
 T = TypeVar("T")
-
-
-def _check(resp: httpx.Response) -> httpx.Response:
-    if resp.status_code >= 400:
-        raise ServerError.from_body(resp.status_code, resp.content)
-    return resp
-
-
-def _json(resp: httpx.Response, what: str) -> Any:
-    return loads(resp.content, what)
 
 
 class Client:
@@ -113,48 +90,33 @@ class Client:
 
     # -- plumbing ---------------------------------------------------------
 
-    def _request(
-        self,
-        method: str,
-        path: str,
-        *,
-        token: str | None = None,
-        body: Any = None,
-        content: str | None = None,
-        content_type: str = "application/json",
-        params: Mapping[str, Any] | None = None,
-    ) -> httpx.Response:
-        headers = auth_headers(token, None)
-        if body is not None:
-            content = dumps(body)
-        if content is not None:
-            headers["Content-Type"] = content_type
-        resp = self._http.request(method, path, content=content, headers=headers, params=params)
-        return _check(resp)
+    def _call(self, call: Call[T]) -> T:
+        resp = self._http.request(
+            call.method, call.path, content=call.content, headers=call.headers, params=call.params
+        )
+        return call.result(resp.status_code, resp.content)
 
     def _ws_connect(self, path: str, token: str | None) -> ClientConnection:
-        url = ws_url(self.url, path)
+        up = Upgrade.of(self.url, path, token, self.api_key)
         try:
             # Entering the context is what every websockets version supports
             # (>= 17 warns when connect() is not used as a context manager);
             # the connection is closed by its owner with close().
             return connect(
-                url,
-                additional_headers=auth_headers(token, self.api_key),
+                up.url,
+                additional_headers=up.headers,
                 max_size=MAX_MESSAGE,
                 open_timeout=self.timeout,
                 compression=None,
             ).__enter__()
         except InvalidStatus as e:
-            raise ServerError.from_body(
-                e.response.status_code, bytes(e.response.body or b"")
-            ) from None
+            raise Upgrade.refused(e.response.status_code, e.response.body) from None
 
     # -- API ----------------------------------------------------------------
 
     def health(self) -> dict[str, Any]:
         """``GET /healthz``: ``{"status", "version", "sessions", "uptime_seconds"}``."""
-        return cast(dict[str, Any], _json(self._request("GET", "/healthz"), "healthz"))
+        return self._call(_api.health())
 
     def create_session(self, model: Mapping[str, Any], label: str | None = None) -> Session:
         """Creates an estimator session (``POST /v1/sessions``).
@@ -169,10 +131,7 @@ class Client:
         Raises:
             ServerError: ``invalid_model`` (422) if the model is refused.
         """
-        body: dict[str, Any] = {"model": dict(model)}
-        if label is not None:
-            body["label"] = label
-        view = _json(self._request("POST", "/v1/sessions", body=body), "session")
+        view = self._call(_api.create_session(model, label))
         return Session(self, view, view.get("token"))
 
     def start_simulation(
@@ -212,7 +171,7 @@ class Client:
             The :class:`Session` (kind ``"simulation"``: read-only, its samples
             come from the simulator).
         """
-        body = simulation_body(
+        call = _api.start_simulation(
             mass,
             duration,
             speed,
@@ -224,13 +183,13 @@ class Client:
             initial_state,
             label,
         )
-        view = _json(self._request("POST", "/v1/simulations", body=body), "session")
+        view = self._call(call)
         return Session(self, view, view.get("token"))
 
     def sessions(self) -> list[dict[str, Any]]:
         """``GET /v1/sessions``: every session's summary (id, kind, label,
         created_at, status, model, counters, links), oldest first."""
-        return cast(list[dict[str, Any]], _json(self._request("GET", "/v1/sessions"), "sessions"))
+        return self._call(_api.list_sessions())
 
     def session(self, session_id: str, token: str | None = None) -> Session:
         """A handle on an existing session (``GET /v1/sessions/{id}``).
@@ -243,7 +202,7 @@ class Client:
         Raises:
             ServerError: ``not_found`` (404) if there is no such session.
         """
-        view = _json(self._request("GET", session_path(session_id)), "session")
+        view = self._call(_api.get_session(session_id))
         return Session(self, view, token)
 
     def delete(self, session: Session | str, token: str | None = None) -> None:
@@ -253,14 +212,10 @@ class Client:
             session: A :class:`Session` (its token is used) or a session id.
             token: The write token, when ``session`` is an id.
         """
-        if isinstance(session, Session):
-            session_id, token = session.id, token if token is not None else session.token
-        else:
-            session_id = session
-        self._request("DELETE", session_path(session_id), token=token)
+        self._call(_api.delete_session(*_api.target_of(session, token)))
 
 
-class Session:
+class Session(SessionView):
     """One session on the server, as seen by a :class:`Client`.
 
     Attributes:
@@ -274,23 +229,15 @@ class Session:
     """
 
     def __init__(self, client: Client, view: Mapping[str, Any], token: str | None) -> None:
+        super().__init__(view, token)
         self._client = client
-        self.id: str = str(view["id"])
-        self.token = token
-        self.kind: str = str(view.get("kind", ""))
-        self.created_at: str | None = view.get("created_at")
-        self.label: str | None = view.get("label")
-        self.data: dict[str, Any] = {k: v for k, v in view.items() if k != "token"}
-
-    def __repr__(self) -> str:
-        return f"Session(id={self.id!r}, kind={self.kind!r}, token={'***' if self.token else None})"
 
     def info(self) -> dict[str, Any]:
         """``GET /v1/sessions/{id}``: model, counters (``samples``,
         ``last_t``, ...), status and the ``latest`` estimate."""
-        view = _json(self._client._request("GET", session_path(self.id)), "session")
+        view = self._client._call(_api.get_session(self.id))
         self.data = dict(view)
-        return cast(dict[str, Any], view)
+        return view
 
     def history(self, since: float | None = None, limit: int | None = None) -> list[Estimate]:
         """Recent estimates from the server's bounded history
@@ -300,16 +247,7 @@ class Session:
             since: Only estimates with ``t > since`` (the first ``limit`` of them).
             limit: At most this many (without ``since``: the latest ``limit``).
         """
-        params: dict[str, Any] = {}
-        if since is not None:
-            params["since"] = repr(float(since))
-        if limit is not None:
-            params["limit"] = int(limit)
-        resp = self._client._request("GET", session_path(self.id, "/estimates"), params=params)
-        value = _json(resp, "estimates")
-        if not isinstance(value, list):
-            raise ProtocolError(f"estimates: expected an array, got {str(value)[:200]}")
-        return cast(list[Estimate], value)
+        return self._client._call(_api.history(self.id, since, limit))
 
     def post_samples(self, samples: Iterable[Sample], *, ndjson: bool = False) -> list[Estimate]:
         """Processes a batch of samples over HTTP (``POST .../samples``), in
@@ -327,15 +265,7 @@ class Session:
             ServerError: e.g. ``invalid_sample`` (422), ``stale_sample`` (409),
                 ``unauthorized``/``forbidden`` (401/403); the batch changed nothing.
         """
-        content, count, ctype = batch_body(samples, ndjson)
-        resp = self._client._request(
-            "POST",
-            session_path(self.id, "/samples"),
-            token=self.token,
-            content=content,
-            content_type=ctype,
-        )
-        return estimates_of(_json(resp, "samples answer"), count, "samples answer")
+        return self._client._call(_api.post_samples(self.id, self.token, samples, ndjson))
 
     def stream(
         self,
@@ -383,112 +313,51 @@ class Session:
         return self._stream(samples, ledger)
 
     def _stream(self, samples: Iterable[Sample], ledger: Ledger) -> Generator[Estimate, None, None]:
+        # The driver of the sans-I/O stream (sved._stream): performs its operations.
         it = iter(samples)
-        policy = ledger.policy
-        outage: Outage | None = None
-        while True:
-            plan: Plan | None = None
-            recovered = 0
-            if outage is not None and ledger.unacked:
+        machine = produce(ledger, self.id, self._client.timeout)
+        ws: ClientConnection | None = None
+        reply: Any = None
+        error: Exception | None = None
+        try:
+            while True:
                 try:
-                    plan = ledger.plan(last_t_of(self.info()))
-                    got = self.history(plan.since, plan.recover) if plan.recover else []
-                except Exception as e:
-                    if not is_transient(e):
-                        raise
-                    outage = self._backoff(ledger, outage, e)
+                    op = machine.send(reply) if error is None else machine.throw(error)
+                except StopIteration:
+                    return
+                reply, error = None, None
+                if isinstance(op, Emit):
+                    yield from op.estimates
                     continue
-                recovered = plan.recover
-                yield from ledger.recover(plan, got)
-            try:
-                ws = self._client._ws_connect(session_path(self.id, "/stream"), self.token)
-            except Exception as e:
-                if policy is None or not is_transient(e):
-                    raise
-                outage = self._backoff(ledger, outage, e)
-                continue
-            pipe = ledger.pipeline(resuming=outage is not None)
-            if outage is not None and policy is not None and policy.on_resume is not None:
-                policy.on_resume(ledger.resumed(outage, plan, recovered, time.monotonic()))
-            try:
-                yield from self._run(ws, it, ledger, pipe)
-                return
-            except ConnectionLost as e:
-                if policy is None:
-                    raise
-                if pipe.answered:
-                    outage = None  # that outage is over: this one is new
-                outage = self._backoff(ledger, outage, e)
-            finally:
+                try:
+                    if isinstance(op, Recv):
+                        assert ws is not None
+                        reply = self._recv(ws)
+                    elif isinstance(op, Send):
+                        assert ws is not None
+                        ws.send(op.text)
+                    elif isinstance(op, Pull):
+                        reply = list(islice(it, op.count))
+                    elif isinstance(op, Connect):
+                        if ws is not None:
+                            ws.close()
+                            ws = None
+                        ws = self._client._ws_connect(session_path(self.id, "/stream"), self.token)
+                    elif isinstance(op, Sleep):
+                        time.sleep(op.seconds)
+                    elif isinstance(op, GetInfo):
+                        reply = self.info()
+                    elif isinstance(op, GetHistory):
+                        reply = self.history(op.since, op.limit)
+                except Exception as e:
+                    error = e
+        finally:
+            machine.close()
+            if ws is not None:
                 ws.close()
 
-    def _backoff(self, ledger: Ledger, outage: Outage | None, exc: BaseException) -> Outage:
-        """Counts a failed attempt and sleeps before the next, or raises the
-        final :class:`ConnectionLost`."""
-        assert ledger.policy is not None
-        if outage is None:
-            outage = Outage(ledger.policy, exc, time.monotonic())
-        outage.failed(exc)
-        delay = outage.next_delay(time.monotonic())
-        if delay is None:
-            raise ledger.gave_up(outage) from None
-        time.sleep(delay)
-        return outage
-
-    def _run(
-        self, ws: ClientConnection, it: Iterator[Sample], ledger: Ledger, pipe: Pipeline
-    ) -> Generator[Estimate, None, None]:
-        done = False
-        broken: ConnectionClosed | None = None
-        while True:
-            while not done and broken is None and pipe.can_send():
-                chunk = ledger.to_resend()
-                if not chunk:
-                    chunk = list(islice(it, ledger.batch))
-                    if not chunk:
-                        done = True
-                        break
-                    ledger.retain(chunk)
-                text = pipe.frame(chunk)
-                try:
-                    ws.send(text)
-                except ConnectionClosed as e:
-                    pipe.unsend()
-                    broken = e  # answers already received are still delivered
-            if not pipe.pending:
-                if broken is not None:
-                    raise pipe.lost(broken)
-                return
-            result = pipe.answer(self._recv(ws, pipe))
-            if isinstance(result, ServerError):
-                if ledger.resync_needed(pipe, result):
-                    raise pipe.stale(result)
-                raise self._refused(ws, pipe, result)
-            ledger.ack(result)
-            yield from result
-
-    def _recv(self, ws: ClientConnection, pipe: Pipeline) -> str | bytes:
-        timeout = self._client.timeout
-        try:
-            return ws.recv(timeout=timeout)
-        except ConnectionClosed as e:
-            raise pipe.lost(e) from None
-        except TimeoutError:
-            raise TimeoutError(
-                f"no answer from the server within {timeout} s on the stream of session "
-                f"{self.id} ({pipe.acked} of {pipe.sent} samples acknowledged)"
-            ) from None
-
-    def _refused(self, ws: ClientConnection, pipe: Pipeline, err: ServerError) -> ServerError:
-        applied = refused = 0
-        while pipe.pending:
-            count = pipe.pending[0][1]
-            r = pipe.answer(self._recv(ws, pipe))
-            if isinstance(r, ServerError):
-                refused += 1
-            else:
-                applied += count
-        return pipe.refused(err, applied, refused)
+    def _recv(self, ws: ClientConnection) -> str | bytes:
+        return ws.recv(timeout=self._client.timeout)
 
     def send_file(
         self, path: PathLike, *, batch: int = 100, max_in_flight: int = 4
@@ -539,7 +408,7 @@ class Session:
         self._client.delete(self)
 
 
-class Subscription(Generic[T]):
+class Subscription(SubscriptionState, Generic[T]):
     """An open subscriber WebSocket: an iterator of estimates (and
     :class:`Lagged` notices when no ``on_lagged`` callback was given).
 
@@ -559,47 +428,28 @@ class Subscription(Generic[T]):
         on_lagged: Callable[[int], object] | None,
         timeout: float | None,
     ) -> None:
+        super().__init__(session_id, on_lagged)
         self._ws = ws
-        self._session_id = session_id
-        self._on_lagged = on_lagged
         self._timeout = timeout
-        self._closed = False
-        self.received = 0
-        self.missed = 0
 
     def __iter__(self) -> Subscription[T]:
         return self
 
     def __next__(self) -> T:
-        while True:
-            if self._closed:
-                raise StopIteration
+        while not self._closed:
             try:
                 text = self._ws.recv(timeout=self._timeout)
             except ConnectionClosed as e:
-                self._closed = True
-                code, reason = close_info(e)
-                if code == 1000:
+                lost = self.ended(e)
+                if lost is None:
                     raise StopIteration from None
-                raise ConnectionLost(
-                    f"subscription to session {self._session_id} lost "
-                    f"({describe_close(code, reason)}) after {self.received} estimates",
-                    close_code=code,
-                    close_reason=reason,
-                ) from None
+                raise lost from None
             except TimeoutError:
-                raise TimeoutError(
-                    f"no estimate from session {self._session_id} within {self._timeout} s"
-                ) from None
-            item = subscription_item(text)
-            if isinstance(item, Lagged):
-                self.missed += item.missed
-                if self._on_lagged is not None:
-                    self._on_lagged(item.missed)
-                    continue
-            else:
-                self.received += 1
-            return cast(T, item)
+                raise self.timed_out(self._timeout) from None
+            deliver, item = self.frame(text)
+            if deliver:
+                return cast(T, item)
+        raise StopIteration
 
     def close(self) -> None:
         """Closes the socket (normal closure); iteration ends."""

@@ -1,0 +1,250 @@
+"""The HTTP API without I/O, shared by the sync and async clients: for each
+endpoint, the request to make (:class:`Call`) and how to read its answer;
+the WebSocket upgrade's options and error; the session view; the handling
+of subscriber frames.
+
+The clients only execute: ``Client._call`` sends a :class:`Call` with
+httpx's sync client, ``AsyncClient._call`` with its async client, and both
+hand the status and body back to :meth:`Call.result`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar, cast
+
+from ._errors import ConnectionLost, ProtocolError, ServerError
+from ._wire import (
+    Estimate,
+    Lagged,
+    auth_headers,
+    batch_body,
+    close_info,
+    describe_close,
+    dumps,
+    estimates_of,
+    loads,
+    session_path,
+    simulation_body,
+    subscription_item,
+    ws_url,
+)
+
+T = TypeVar("T")
+
+#: Default server URL.
+DEFAULT_URL = "http://127.0.0.1:8080"
+#: Largest WebSocket message the client accepts (answers to big frames are big).
+MAX_MESSAGE = 256 << 20
+
+
+@dataclass(frozen=True)
+class Call(Generic[T]):
+    """One HTTP request and the reading of its answer."""
+
+    method: str
+    path: str
+    parse: Callable[[bytes], T]
+    token: str | None = None
+    content: str | None = None
+    content_type: str = "application/json"
+    params: dict[str, Any] | None = None
+    headers: dict[str, str] = field(init=False)
+
+    def __post_init__(self) -> None:
+        headers = auth_headers(self.token, None)
+        if self.content is not None:
+            headers["Content-Type"] = self.content_type
+        object.__setattr__(self, "headers", headers)
+
+    def result(self, status: int, body: bytes) -> T:
+        """The parsed answer, or the :class:`ServerError` of a 4xx/5xx."""
+        if status >= 400:
+            raise ServerError.from_body(status, body)
+        return self.parse(body)
+
+
+def _object(what: str) -> Callable[[bytes], dict[str, Any]]:
+    def parse(body: bytes) -> dict[str, Any]:
+        value = loads(body, what)
+        if not isinstance(value, dict):
+            raise ProtocolError(f"{what}: expected an object, got {str(value)[:200]}")
+        return value
+
+    return parse
+
+
+def _array(what: str) -> Callable[[bytes], list[Any]]:
+    def parse(body: bytes) -> list[Any]:
+        value = loads(body, what)
+        if not isinstance(value, list):
+            raise ProtocolError(f"{what}: expected an array, got {str(value)[:200]}")
+        return value
+
+    return parse
+
+
+def _nothing(body: bytes) -> None:
+    return None
+
+
+def health() -> Call[dict[str, Any]]:
+    """``GET /healthz``."""
+    return Call("GET", "/healthz", _object("healthz"))
+
+
+def create_session(model: Mapping[str, Any], label: str | None) -> Call[dict[str, Any]]:
+    """``POST /v1/sessions``: the session's view, with its token."""
+    body: dict[str, Any] = {"model": dict(model)}
+    if label is not None:
+        body["label"] = label
+    return Call("POST", "/v1/sessions", _object("session"), content=dumps(body))
+
+
+def start_simulation(
+    mass: float,
+    duration: float | None,
+    speed: float | None,
+    seed: int | None,
+    identification: bool | None,
+    disturbance: Mapping[str, float] | Sequence[float] | None,
+    noise: Sequence[float] | None,
+    model: Mapping[str, Any] | None,
+    initial_state: Sequence[float] | None,
+    label: str | None,
+) -> Call[dict[str, Any]]:
+    """``POST /v1/simulations``: the session's view."""
+    body = simulation_body(
+        mass, duration, speed, seed, identification, disturbance, noise, model, initial_state, label
+    )
+    return Call("POST", "/v1/simulations", _object("session"), content=dumps(body))
+
+
+def list_sessions() -> Call[list[dict[str, Any]]]:
+    """``GET /v1/sessions``."""
+    return cast(Call[list[dict[str, Any]]], Call("GET", "/v1/sessions", _array("sessions")))
+
+
+def get_session(session_id: str) -> Call[dict[str, Any]]:
+    """``GET /v1/sessions/{id}``."""
+    return Call("GET", session_path(session_id), _object("session"))
+
+
+def delete_session(session_id: str, token: str | None) -> Call[None]:
+    """``DELETE /v1/sessions/{id}``."""
+    return Call("DELETE", session_path(session_id), _nothing, token=token)
+
+
+def history(session_id: str, since: float | None, limit: int | None) -> Call[list[Estimate]]:
+    """``GET /v1/sessions/{id}/estimates?since=&limit=``."""
+    params: dict[str, Any] = {}
+    if since is not None:
+        params["since"] = repr(float(since))
+    if limit is not None:
+        params["limit"] = int(limit)
+    parse = cast(Callable[[bytes], list[Estimate]], _array("estimates"))
+    return Call("GET", session_path(session_id, "/estimates"), parse, params=params)
+
+
+def post_samples(
+    session_id: str, token: str | None, samples: Iterable[Any], ndjson: bool
+) -> Call[list[Estimate]]:
+    """``POST /v1/sessions/{id}/samples``: one estimate per sample."""
+    content, count, ctype = batch_body(samples, ndjson)
+
+    def parse(body: bytes) -> list[Estimate]:
+        return estimates_of(loads(body, "samples answer"), count, "samples answer")
+
+    return Call(
+        "POST",
+        session_path(session_id, "/samples"),
+        parse,
+        token=token,
+        content=content,
+        content_type=ctype,
+    )
+
+
+@dataclass(frozen=True)
+class Upgrade:
+    """A WebSocket upgrade: URL and headers (``websockets.connect`` options)."""
+
+    url: str
+    headers: dict[str, str]
+
+    @staticmethod
+    def of(base: str, path: str, token: str | None, api_key: str | None) -> Upgrade:
+        return Upgrade(ws_url(base, path), auth_headers(token, api_key))
+
+    @staticmethod
+    def refused(status: int, body: bytes | bytearray | None) -> ServerError:
+        """The :class:`ServerError` of a refused upgrade (websockets' ``InvalidStatus``)."""
+        return ServerError.from_body(status, bytes(body or b""))
+
+
+def target_of(session: Any, token: str | None) -> tuple[str, str | None]:
+    """(id, token) of a ``delete`` argument: a session handle (its token
+    unless one is given) or an id."""
+    if isinstance(session, str):
+        return session, token
+    return str(session.id), token if token is not None else session.token
+
+
+class SessionView:
+    """The attributes of a session handle (sync or async)."""
+
+    def __init__(self, view: Mapping[str, Any], token: str | None) -> None:
+        self.id: str = str(view["id"])
+        self.token = token
+        self.kind: str = str(view.get("kind", ""))
+        self.created_at: str | None = view.get("created_at")
+        self.label: str | None = view.get("label")
+        self.data: dict[str, Any] = {k: v for k, v in view.items() if k != "token"}
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(id={self.id!r}, kind={self.kind!r}, "
+            f"token={'***' if self.token else None})"
+        )
+
+
+class SubscriptionState:
+    """Counting and interpretation of a subscriber socket's frames and end."""
+
+    def __init__(self, session_id: str, on_lagged: Callable[[int], object] | None) -> None:
+        self._session_id = session_id
+        self._on_lagged = on_lagged
+        self._closed = False
+        self.received = 0
+        self.missed = 0
+
+    def frame(self, text: str | bytes) -> tuple[bool, Estimate | Lagged]:
+        """(deliver it?, item) of one frame: a lagged notice goes to the
+        ``on_lagged`` callback when there is one, and is not delivered."""
+        item = subscription_item(text)
+        if isinstance(item, Lagged):
+            self.missed += item.missed
+            if self._on_lagged is not None:
+                self._on_lagged(item.missed)
+                return False, item
+        else:
+            self.received += 1
+        return True, item
+
+    def ended(self, exc: BaseException) -> ConnectionLost | None:
+        """The socket closed (websockets' ``ConnectionClosed``): ``None`` if
+        normally (the session was deleted: iteration ends), else the error."""
+        self._closed = True
+        code, reason = close_info(exc)
+        if code == 1000:
+            return None
+        return ConnectionLost(
+            f"subscription to session {self._session_id} lost "
+            f"({describe_close(code, reason)}) after {self.received} estimates",
+            close_code=code,
+            close_reason=reason,
+        )
+
+    def timed_out(self, timeout: float | None) -> TimeoutError:
+        return TimeoutError(f"no estimate from session {self._session_id} within {timeout} s")
