@@ -265,3 +265,60 @@ def test_resume_pipeline_keeps_at_most_history_unanswered() -> None:
         pipe.frame([{"t": 1.0 + i} for i in range(100)])
         frames += 1
     assert frames == 2  # 300 would not fit in a history of 256
+
+
+def test_stream_machine_resumes_and_resyncs_after_a_stale_probe() -> None:
+    """The sans-I/O stream, driven by hand: a lost connection, estimates
+    recovered from the history, a resumed first frame refused as stale (the
+    session moved on meanwhile), a second resumption, the end."""
+    from websockets.exceptions import ConnectionClosedError
+
+    from sved import _stream as st
+    from sved._resume import Ledger
+
+    events: list[sved.Resumed] = []
+    policy = sved.ResumePolicy(initial_delay=0.01, on_resume=events.append)
+    machine = st.produce(Ledger(2, 2, policy), "sid", 5.0)
+    s = [{"t": k / 100} for k in range(1, 7)]
+    e = [{"t": k / 100, "n": k} for k in range(1, 7)]
+    emitted: list[Any] = []
+    stale = '{"error":{"code":"stale_sample","message":"sample 0: t not after last_t"}}'
+    script: list[tuple[type, Any]] = [
+        (st.Connect, None),
+        (st.Pull, s[0:2]),
+        (st.Send, None),
+        (st.Pull, s[2:4]),
+        (st.Send, None),
+        (st.Recv, ConnectionClosedError(None, None)),  # both frames' answers lost
+        (st.Sleep, None),
+        (st.GetInfo, {"last_t": 0.02}),  # the first frame was applied
+        (st.GetHistory, e[0:2]),
+        (st.Connect, None),
+        (st.Send, None),  # s[2:4] again, alone
+        (st.Recv, stale),  # applied meanwhile by the old connection
+        (st.Sleep, None),
+        (st.GetInfo, {"last_t": 0.04}),
+        (st.GetHistory, e[2:4]),
+        (st.Connect, None),
+        (st.Pull, s[4:6]),
+        (st.Send, None),
+        (st.Recv, json.dumps(e[4:6])),
+        (st.Pull, []),
+    ]
+    reply: Any = None
+    for kind, result in script:
+        op = machine.send(reply) if not isinstance(reply, BaseException) else machine.throw(reply)
+        while isinstance(op, st.Emit):
+            emitted.extend(op.estimates)
+            op = machine.send(None)
+        assert isinstance(op, kind), (op, kind)
+        if isinstance(op, st.GetHistory):
+            assert op.limit == 2 and op.since is not None
+        reply = result
+    with pytest.raises(StopIteration):
+        op = machine.send(reply)
+        while isinstance(op, st.Emit):
+            emitted.extend(op.estimates)
+            op = machine.send(None)
+    assert emitted == e
+    assert [(v.recovered, v.resent, v.index) for v in events] == [(2, 2, 2), (2, 0, 4)]

@@ -30,9 +30,10 @@ import httpx
 from websockets.exceptions import WebSocketException
 
 from . import __version__
+from ._api import DEFAULT_URL
 from ._errors import SvedError
 from ._resume import Resumed, ResumePolicy
-from ._sync import DEFAULT_URL, Client
+from ._sync import Client
 from ._wire import Estimate, read_samples
 
 __all__ = ["main", "format_estimate"]
