@@ -6,7 +6,7 @@
     default) and deletes the session unless ``--keep``. With ``--resume`` a
     lost connection (server restart) is resumed without a missing or doubled
     estimate (see :class:`sved.ResumePolicy`; ``--resume-attempts``,
-    ``--resume-deadline``).
+    ``--resume-deadline``, ``--resume-history``).
 
 ``sved-client watch SESSION_ID [--url URL] [--count N] [--json]``
     subscribes to a session and prints, per estimate, t, centre, bounds,
@@ -88,6 +88,7 @@ def _replay(args: argparse.Namespace, client: Client, out: TextIO) -> int:
         resume = ResumePolicy(
             max_attempts=args.resume_attempts,
             deadline=args.resume_deadline,
+            history=args.resume_history,
             on_resume=_report_resume,
         )
     session = client.create_session(model, label=args.label)
@@ -185,8 +186,7 @@ def _parser() -> argparse.ArgumentParser:
         "--resume",
         action="store_true",
         help="resume the stream after a lost connection (server restart): reconnect, "
-        "recover lost estimates from the history, re-send the rest; keeps at most 256 "
-        "samples in flight (the server's default --history)",
+        "recover lost estimates from the history, re-send the rest",
     )
     r.add_argument(
         "--resume-attempts",
@@ -199,6 +199,13 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         default=60.0,
         help="with --resume: seconds per outage before giving up (default 60)",
+    )
+    r.add_argument(
+        "--resume-history",
+        type=int,
+        default=256,
+        help="with --resume: samples in flight at most; at most the server's --history "
+        "(default 256, the server's default)",
     )
 
     w = sub.add_parser(
