@@ -206,3 +206,119 @@ def test_stream_arguments_are_checked() -> None:
         with pytest.raises(ValueError):
             s.stream([], max_in_flight=0)
         assert "s3cr3t" not in repr(s)
+
+
+def test_resume_ledger_plan_and_recover() -> None:
+    from sved._resume import Ledger
+
+    led = Ledger(batch=2, max_in_flight=4, policy=sved.ResumePolicy())
+    samples = [{"t": 0.01 * k} for k in range(1, 8)]
+    led.retain(samples[:6])
+    led.ack([{"t": 0.01}, {"t": 0.02}])
+    assert (led.acked, led.last_acked_t, len(led.unacked)) == (2, 0.02, 4)
+
+    plan = led.plan(0.04)  # samples 2 and 3 applied, answers lost
+    assert (plan.recover, plan.last_t) == (2, 0.04)
+    assert plan.since is not None and plan.since < 0.03 and math.nextafter(plan.since, 1) == 0.03
+    with pytest.raises(sved.ConnectionLost, match="cannot be resumed"):
+        led.recover(plan, [{"t": 0.04}])  # the history lost one of them
+    got = led.recover(plan, [{"t": 0.03, "n": 1}, {"t": 0.04, "n": 2}, {"t": 0.05}])
+    assert got == [{"t": 0.03, "n": 1}, {"t": 0.04, "n": 2}]
+    assert (led.acked, led.unsent, led.last_acked_t) == (4, 2, 0.04)
+    assert led.to_resend() == samples[4:6] and led.to_resend() == []
+
+    pipe = led.pipeline(resuming=True)
+    assert (pipe.sent, pipe.acked, pipe.probe) == (4, 4, True)
+    pipe.frame(samples[4:6])
+    assert not pipe.can_send()  # a resumed stream probes with one frame first
+    assert pipe.answer('[{"t":0.05},{"t":0.06}]') == [{"t": 0.05}, {"t": 0.06}]
+    assert pipe.can_send() and pipe.answered
+
+    # The session went back before an acknowledged sample: not resumable.
+    with pytest.raises(sved.ConnectionLost, match="before the last acknowledged"):
+        led.plan(0.03)
+    with pytest.raises(sved.ConnectionLost):
+        led.plan(None)
+    # Nothing applied: everything is re-sent, in order.
+    led.retain(samples[6:])
+    assert led.plan(0.04).recover == 0
+
+
+def test_resume_ledger_stops_at_samples_the_server_would_refuse() -> None:
+    from sved._resume import Ledger
+
+    led = Ledger(batch=10, max_in_flight=1, policy=None)
+    led.retain([{"t": 0.1}, {"t": 0.2}, {"t": 0.2}, {"t": 0.3}])
+    assert led.plan(0.3).recover == 2  # the repeated t was refused, not applied
+    led = Ledger(batch=10, max_in_flight=1, policy=None)
+    led.retain([{"t": 0.1}, {"y": [1, 2]}, {"t": 0.3}])
+    assert led.plan(0.3).recover == 1
+
+
+def test_resume_pipeline_keeps_at_most_history_unanswered() -> None:
+    from sved._resume import Ledger
+
+    led = Ledger(batch=100, max_in_flight=8, policy=sved.ResumePolicy(history=256))
+    pipe = led.pipeline(resuming=False)
+    frames = 0
+    while pipe.can_send():
+        pipe.frame([{"t": 1.0 + i} for i in range(100)])
+        frames += 1
+    assert frames == 2  # 300 would not fit in a history of 256
+
+
+def test_stream_machine_resumes_and_resyncs_after_a_stale_probe() -> None:
+    """The sans-I/O stream, driven by hand: a lost connection, estimates
+    recovered from the history, a resumed first frame refused as stale (the
+    session moved on meanwhile), a second resumption, the end."""
+    from websockets.exceptions import ConnectionClosedError
+
+    from sved import _stream as st
+    from sved._resume import Ledger
+
+    events: list[sved.Resumed] = []
+    policy = sved.ResumePolicy(initial_delay=0.01, on_resume=events.append)
+    machine = st.produce(Ledger(2, 2, policy), "sid", 5.0)
+    s = [{"t": k / 100} for k in range(1, 7)]
+    e = [{"t": k / 100, "n": k} for k in range(1, 7)]
+    emitted: list[Any] = []
+    stale = '{"error":{"code":"stale_sample","message":"sample 0: t not after last_t"}}'
+    script: list[tuple[type, Any]] = [
+        (st.Connect, None),
+        (st.Pull, s[0:2]),
+        (st.Send, None),
+        (st.Pull, s[2:4]),
+        (st.Send, None),
+        (st.Recv, ConnectionClosedError(None, None)),  # both frames' answers lost
+        (st.Sleep, None),
+        (st.GetInfo, {"last_t": 0.02}),  # the first frame was applied
+        (st.GetHistory, e[0:2]),
+        (st.Connect, None),
+        (st.Send, None),  # s[2:4] again, alone
+        (st.Recv, stale),  # applied meanwhile by the old connection
+        (st.Sleep, None),
+        (st.GetInfo, {"last_t": 0.04}),
+        (st.GetHistory, e[2:4]),
+        (st.Connect, None),
+        (st.Pull, s[4:6]),
+        (st.Send, None),
+        (st.Recv, json.dumps(e[4:6])),
+        (st.Pull, []),
+    ]
+    reply: Any = None
+    for kind, result in script:
+        op = machine.send(reply) if not isinstance(reply, BaseException) else machine.throw(reply)
+        while isinstance(op, st.Emit):
+            emitted.extend(op.estimates)
+            op = machine.send(None)
+        assert isinstance(op, kind), (op, kind)
+        if isinstance(op, st.GetHistory):
+            assert op.limit == 2 and op.since is not None
+        reply = result
+    with pytest.raises(StopIteration):
+        op = machine.send(reply)
+        while isinstance(op, st.Emit):
+            emitted.extend(op.estimates)
+            op = machine.send(None)
+    assert emitted == e
+    assert [(v.recovered, v.resent, v.index) for v in events] == [(2, 2, 2), (2, 0, 4)]
