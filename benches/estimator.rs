@@ -9,7 +9,7 @@ use std::hint::black_box;
 use sved::core::estimator::{Estimator, Measurement};
 use sved::core::model::{HtsModel, Model};
 use sved::core::simulation::{Simulation, SimulationConfig};
-use sved::wire::Estimate;
+use sved::wire::{Estimate, write_estimate};
 
 /// (t, y, u) of one simulated sample.
 type Row = (f64, [Option<f64>; 2], [f64; 1]);
@@ -48,7 +48,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("sve_mmae_identification", |b| {
         b.iter(|| run(black_box(&ident), black_box(&data)))
     });
-    g.bench_function("identification_plus_estimate_json", |b| {
+    g.bench_function("identification_plus_serde_estimate", |b| {
         b.iter(|| {
             let mut est = Estimator::new(&ident);
             let mut buf = Vec::with_capacity(1 << 10);
@@ -62,6 +62,51 @@ fn bench(c: &mut Criterion) {
                 buf.clear();
                 serde_json::to_writer(&mut buf, &Estimate::of(&est)).unwrap();
             }
+            buf.len()
+        })
+    });
+    g.bench_function("identification_plus_estimate_json", |b| {
+        b.iter(|| {
+            let mut est = Estimator::new(&ident);
+            let mut buf = String::with_capacity(1 << 11);
+            for (t, y, u) in &data {
+                est.step(&Measurement {
+                    t: *t,
+                    y,
+                    u: Some(u),
+                })
+                .unwrap();
+                buf.clear();
+                write_estimate(&est, None, &mut buf);
+            }
+            buf.len()
+        })
+    });
+    g.finish();
+    // One estimate's JSON alone, the estimator fixed after the run.
+    let mut est = Estimator::new(&ident);
+    for (t, y, u) in &data {
+        est.step(&Measurement {
+            t: *t,
+            y,
+            u: Some(u),
+        })
+        .unwrap();
+    }
+    let mut g = c.benchmark_group("estimate_json");
+    g.bench_function("serde_estimate_of", |b| {
+        let mut buf = Vec::with_capacity(1 << 11);
+        b.iter(|| {
+            buf.clear();
+            serde_json::to_writer(&mut buf, &Estimate::of(black_box(&est))).unwrap();
+            buf.len()
+        })
+    });
+    g.bench_function("write_estimate", |b| {
+        let mut buf = String::with_capacity(1 << 11);
+        b.iter(|| {
+            buf.clear();
+            write_estimate(black_box(&est), None, &mut buf);
             buf.len()
         })
     });

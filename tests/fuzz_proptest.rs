@@ -13,7 +13,7 @@ use proptest::prelude::*;
 use serde_json::{Value, json};
 use sved::core::Estimator;
 use sved::service::batch::{parse_array, parse_frame, parse_ndjson};
-use sved::wire::{Control, Estimate, ModelSpec, Sample};
+use sved::wire::{Control, Estimate, ModelSpec, Sample, write_estimate};
 
 fn cases() -> u32 {
     std::env::var("PROPTEST_CASES")
@@ -180,6 +180,16 @@ fn run(est: &mut Estimator, samples: &[Sample]) {
         }
         let text = serde_json::to_string(&Estimate::of(est)).expect("serializes");
         check_estimate_json(&text);
+        // The server's direct writer: the same bytes, with and without truth.
+        let mut fast = String::new();
+        write_estimate(est, None, &mut fast);
+        assert_eq!(fast, text, "write_estimate differs from Estimate::of");
+        let truth = [s.t, -0.0];
+        let mut e = Estimate::of(est);
+        e.truth = Some(truth.to_vec());
+        fast.clear();
+        write_estimate(est, Some(&truth), &mut fast);
+        assert_eq!(fast, serde_json::to_string(&e).unwrap());
     }
 }
 

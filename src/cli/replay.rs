@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use crate::core::Estimator;
-use crate::wire::{Estimate, ModelSpec, Sample};
+use crate::wire::{ModelSpec, Sample, write_estimate};
 
 /// Reads a model file (`-` is not allowed for the model).
 pub fn read_model(path: &str) -> Result<crate::core::Model> {
@@ -14,84 +14,94 @@ pub fn read_model(path: &str) -> Result<crate::core::Model> {
     ModelSpec::from_json(&text).map_err(|e| anyhow::anyhow!("model {path}: {e}"))
 }
 
-/// Estimates per batch handed from the estimating thread to the writer.
+/// Samples per batch handed from the parsing thread to the estimating one.
 const BATCH: usize = 512;
 
 /// Streams samples from `input` through a fresh estimator into `output`.
 /// A bad line stops the run with its line number and the reason, after the
-/// estimates of the lines before it have been written. Parsing and estimation
-/// run on the calling thread, serialisation on a second one.
+/// estimates of the lines before it have been written. Parsing runs on the
+/// calling thread; estimation and the JSON writing on a second one.
 pub fn replay(
     model: &crate::core::Model,
     input: impl BufRead,
     output: impl Write + Send,
 ) -> Result<u64> {
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Estimate>>(8);
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(usize, Sample)>>(8);
     std::thread::scope(|scope| {
-        let writer = scope.spawn(move || -> Result<()> {
-            let mut out = BufWriter::with_capacity(1 << 16, output);
-            for batch in rx {
-                for e in &batch {
-                    serde_json::to_writer(&mut out, e)?;
-                    out.write_all(b"\n")?;
-                }
-            }
-            out.flush()?;
-            Ok(())
-        });
-        let result = estimate_lines(model, input, |batch| tx.send(batch).is_ok());
+        let estimator = scope.spawn(move || estimate_batches(model, rx, output));
+        let parsed = parse_lines(input, |batch| tx.send(batch).is_ok());
         drop(tx);
-        let written = writer.join().expect("writer thread panicked");
-        let count = result?;
-        written.context("writing estimates")?;
+        // The estimator stops at its first bad sample, which comes before
+        // any line the parser refused (the parser sends only good lines).
+        let count = estimator.join().expect("estimating thread panicked")?;
+        parsed?;
         Ok(count)
     })
 }
 
-/// Parses and estimates every line, handing batches of estimates to `sink`
-/// (which returns false when the consumer has gone).
-fn estimate_lines(
+/// Estimates every sample received and writes its Estimate as a JSON line.
+fn estimate_batches(
     model: &crate::core::Model,
-    input: impl BufRead,
-    mut sink: impl FnMut(Vec<Estimate>) -> bool,
+    rx: std::sync::mpsc::Receiver<Vec<(usize, Sample)>>,
+    output: impl Write,
 ) -> Result<u64> {
     let mut est = Estimator::new(model);
-    let mut batch = Vec::with_capacity(BATCH);
+    let mut out = BufWriter::with_capacity(1 << 16, output);
+    let mut json = String::with_capacity(4096);
     let mut count = 0u64;
     let mut outcome = Ok(());
+    'batches: for batch in rx {
+        for (lineno, sample) in batch {
+            if let Err(e) = est.step(&sample.measurement()) {
+                outcome = Err(anyhow::anyhow!("line {lineno}: {e}"));
+                break 'batches;
+            }
+            json.clear();
+            write_estimate(&est, None, &mut json);
+            json.push('\n');
+            out.write_all(json.as_bytes())
+                .context("writing estimates")?;
+            count += 1;
+        }
+    }
+    out.flush().context("writing estimates")?;
+    outcome.map(|()| count)
+}
+
+/// Parses every non-blank line as a Sample, handing batches of (line number,
+/// sample) to `sink` (which returns false when the consumer has gone).
+fn parse_lines(
+    input: impl BufRead,
+    mut sink: impl FnMut(Vec<(usize, Sample)>) -> bool,
+) -> Result<()> {
+    let mut batch = Vec::with_capacity(BATCH);
     for (i, line) in input.lines().enumerate() {
         let lineno = i + 1;
+        let line = line.map_err(|e| anyhow::anyhow!("line {lineno}: reading input: {e}"));
         let line = match line {
             Ok(l) => l,
             Err(e) => {
-                outcome = Err(anyhow::anyhow!("line {lineno}: reading input: {e}"));
-                break;
+                sink(batch);
+                return Err(e);
             }
         };
         if line.trim().is_empty() {
             continue;
         }
-        let sample: Sample = match serde_json::from_str(&line) {
-            Ok(s) => s,
+        match serde_json::from_str::<Sample>(&line) {
+            Ok(s) => batch.push((lineno, s)),
             Err(e) => {
-                outcome = Err(anyhow::anyhow!("line {lineno}: invalid sample: {e}"));
-                break;
+                sink(batch);
+                bail!("line {lineno}: invalid sample: {e}");
             }
-        };
-        if let Err(e) = est.step(&sample.measurement()) {
-            outcome = Err(anyhow::anyhow!("line {lineno}: {e}"));
-            break;
         }
-        batch.push(Estimate::of(&est));
-        count += 1;
         if batch.len() == BATCH && !sink(std::mem::replace(&mut batch, Vec::with_capacity(BATCH))) {
-            bail!("output closed");
+            // The estimator stopped (a bad sample or a closed output): it reports why.
+            return Ok(());
         }
     }
-    if !batch.is_empty() {
-        sink(batch);
-    }
-    outcome.map(|_| count)
+    sink(batch);
+    Ok(())
 }
 
 /// Arguments of `sved replay`.

@@ -76,6 +76,10 @@ pub struct ServeArgs {
     /// Log JSON lines instead of text (filter with RUST_LOG).
     #[arg(long, env = "SVED_LOG_JSON")]
     pub log_json: bool,
+    /// Runtime worker threads (0: one per core). Fewer than the cores leaves
+    /// room for another process on the machine, a load generator say.
+    #[arg(long, env = "SVED_WORKERS", default_value_t = 0)]
+    pub workers: usize,
 }
 
 /// `sved` without a subcommand: `serve`, defaults and environment only.
@@ -149,7 +153,11 @@ fn init_logs(json: bool) {
 pub fn command(a: ServeArgs) -> Result<()> {
     init_logs(a.log_json);
     let config = a.config()?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
+    let mut builder = tokio::runtime::Builder::new_multi_thread();
+    if a.workers > 0 {
+        builder.worker_threads(a.workers.min(1024));
+    }
+    let runtime = builder
         .enable_all()
         .build()
         .context("starting the runtime")?;

@@ -15,7 +15,7 @@ use super::metrics::Metrics;
 use super::store::{Store, StoreError};
 use super::time::rfc3339;
 use crate::core::{Estimator, Model, StepError};
-use crate::wire::{Estimate, ModelSpec, Sample};
+use crate::wire::{ModelSpec, Sample, write_estimate};
 
 /// One serialized Estimate, shared by the answer, the history and every
 /// subscriber (reference-counted: serialized once).
@@ -567,15 +567,11 @@ fn run(
         let start = Instant::now();
         est.step(&s.measurement())
             .map_err(|e| step_error(e, i, indexed))?;
-        let mut e = Estimate::of(est);
-        e.truth = truth.and_then(|t| t.get(i)).map(|x| x.to_vec());
         // One allocation, sized like the previous estimate (sizes barely change).
-        let mut buf = Vec::with_capacity(*size_hint + 64);
-        serde_json::to_writer(&mut buf, &e)
-            .map_err(|e| ApiError::Internal(format!("estimate: {e}")))?;
+        let mut buf = String::with_capacity(*size_hint + 64);
+        write_estimate(est, truth.and_then(|t| t.get(i)).map(|x| &x[..]), &mut buf);
         *size_hint = buf.len();
-        let json =
-            Utf8Bytes::try_from(buf).map_err(|e| ApiError::Internal(format!("estimate: {e}")))?;
+        let json = Utf8Bytes::from(buf);
         out.push(json);
         metrics.processing.observe(start.elapsed());
     }

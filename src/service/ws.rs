@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
-use futures_util::SinkExt;
 use futures_util::stream::SplitSink;
+use futures_util::{FutureExt, SinkExt};
 use tokio::time::{Instant, Interval, MissedTickBehavior};
 
 use super::error::ApiError;
@@ -84,10 +84,13 @@ pub fn write_limit(ping_interval: Duration) -> Duration {
 /// Sends `msg` unless the write blocks longer than `limit`; false if the
 /// peer is gone or not reading.
 pub async fn send_within(sink: &mut Sink, msg: Message, limit: Duration) -> bool {
-    matches!(
-        tokio::time::timeout(limit, sink.send(msg)).await,
-        Ok(Ok(()))
-    )
+    let mut send = std::pin::pin!(sink.send(msg));
+    // Most writes complete at once: no timer is armed for them (a timer per
+    // frame costs more than the rest of the write).
+    if let Some(done) = (&mut send).now_or_never() {
+        return done.is_ok();
+    }
+    matches!(tokio::time::timeout(limit, send).await, Ok(Ok(())))
 }
 
 /// Pings every period; a peer silent for three periods is dropped.

@@ -3,10 +3,12 @@
 //! and the simulator's [`Truth`].
 
 pub mod estimate;
+pub mod estimate_json;
 pub mod model;
 pub mod sample;
 
 pub use estimate::{Estimate, IdentificationOut};
+pub use estimate_json::write_estimate;
 pub use model::{ModelError, ModelSpec};
 pub use sample::{Control, Sample};
 

@@ -1,0 +1,264 @@
+//! The Estimate of an estimator written straight to JSON, without building
+//! an [`Estimate`](super::Estimate): the per-sample path of the server and of
+//! `sved replay`. The output is byte for byte what serde_json writes for
+//! `Estimate::of` (the readable reference, kept for the tests and the
+//! simulator); `tests` below holds the two together.
+
+use crate::core::Estimator;
+use crate::core::ellipsoid;
+
+/// A JSON writer for numbers in serde_json's format (shortest round-trip
+/// digits, `null` for NaN and infinities).
+struct Json<'a> {
+    out: &'a mut String,
+    digits: zmij::Buffer,
+}
+
+impl Json<'_> {
+    fn raw(&mut self, s: &str) {
+        self.out.push_str(s);
+    }
+
+    fn num(&mut self, v: f64) {
+        if v.is_finite() {
+            self.out.push_str(self.digits.format_finite(v));
+        } else {
+            self.out.push_str("null");
+        }
+    }
+
+    /// `[v0,v1,...]`, each element given by `at(i)`.
+    fn list(&mut self, len: usize, mut at: impl FnMut(usize) -> f64) {
+        self.out.push('[');
+        for i in 0..len {
+            if i > 0 {
+                self.out.push(',');
+            }
+            self.num(at(i));
+        }
+        self.out.push(']');
+    }
+
+    /// An n x n matrix as rows, element (i, j) given by `at(i, j)`.
+    fn rows(&mut self, n: usize, mut at: impl FnMut(usize, usize) -> f64) {
+        self.out.push('[');
+        for i in 0..n {
+            if i > 0 {
+                self.out.push(',');
+            }
+            self.list(n, |j| at(i, j));
+        }
+        self.out.push(']');
+    }
+
+    /// `key` (with its quotes, leading comma and colon), then `value` or null.
+    fn field(&mut self, key: &str, value: Option<impl FnOnce(&mut Self)>) {
+        self.raw(key);
+        match value {
+            Some(write) => write(self),
+            None => self.raw("null"),
+        }
+    }
+}
+
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// Appends the Estimate of `est`'s current state (ESTIMATOR.md section 6) to
+/// `out`, with `truth` as its `truth` field if given: the same bytes as
+/// `serde_json::to_writer(&Estimate::of(est))` with that truth.
+pub fn write_estimate(est: &Estimator, truth: Option<&[f64]>, out: &mut String) {
+    let sve = est.sve_view();
+    let n = sve.centre.len();
+    let mut w = Json {
+        out,
+        digits: zmij::Buffer::new(),
+    };
+    w.raw("{\"t\":");
+    w.num(est.t());
+    let bounded = sve.verifiable && finite(sve.centre) && finite(sve.p);
+    if bounded {
+        let (c, p) = (sve.centre, sve.p);
+        let scale = sve.d + sve.rho;
+        let half = scale.max(0.0);
+        w.raw(",\"centre\":");
+        w.list(n, |i| c[i]);
+        w.raw(",\"p\":");
+        w.rows(n, |i, j| p[i + j * n]);
+        w.raw(",\"rho\":");
+        w.num(sve.rho);
+        let shape_finite = p.iter().all(|v| (v * scale).is_finite());
+        w.field(
+            ",\"shape\":",
+            shape_finite.then_some(|w: &mut Json| w.rows(n, |i, j| p[i + j * n] * scale)),
+        );
+        let bound = |i: usize, side: f64| c[i] + side * (half * p[i * n + i]).sqrt();
+        let bounds_finite = (0..n).all(|i| bound(i, -1.0).is_finite() && bound(i, 1.0).is_finite());
+        w.field(
+            ",\"bounds\":",
+            bounds_finite.then_some(|w: &mut Json| {
+                w.raw("[");
+                for i in 0..n {
+                    if i > 0 {
+                        w.raw(",");
+                    }
+                    w.list(2, |k| bound(i, if k == 0 { -1.0 } else { 1.0 }));
+                }
+                w.raw("]");
+            }),
+        );
+        if !shape_finite {
+            w.raw(",\"semi_axes\":null,\"axes\":null,\"volume\":null");
+        } else if n == 2 {
+            let (semi, dirs, volume) =
+                ellipsoid::axes2([p[0] * scale, p[1] * scale, p[2] * scale, p[3] * scale]);
+            w.field(
+                ",\"semi_axes\":",
+                finite(&semi).then_some(|w: &mut Json| w.list(2, |i| semi[i])),
+            );
+            w.field(
+                ",\"axes\":",
+                (finite(&dirs[0]) && finite(&dirs[1]))
+                    .then_some(|w: &mut Json| w.rows(2, |i, j| dirs[i][j])),
+            );
+            w.raw(",\"volume\":");
+            w.num(volume);
+        } else {
+            let shape: Vec<f64> = p.iter().map(|v| v * scale).collect();
+            let (semi, dirs, volume) = ellipsoid::axes(n, &shape);
+            w.field(
+                ",\"semi_axes\":",
+                finite(&semi).then_some(|w: &mut Json| w.list(semi.len(), |i| semi[i])),
+            );
+            w.field(
+                ",\"axes\":",
+                (!dirs.is_empty() && dirs.iter().all(|d| finite(d))).then_some(|w: &mut Json| {
+                    w.rows(dirs.len(), |i, j| dirs[i][j]);
+                }),
+            );
+            w.raw(",\"volume\":");
+            w.num(volume);
+        }
+        w.raw(if sve.realizable() {
+            ",\"realizable\":true,\"verifiable\":true"
+        } else {
+            ",\"realizable\":false,\"verifiable\":true"
+        });
+    } else {
+        w.raw(
+            ",\"centre\":null,\"p\":null,\"rho\":null,\"shape\":null,\"bounds\":null,\
+             \"semi_axes\":null,\"axes\":null,\"volume\":null,\
+             \"realizable\":false,\"verifiable\":false",
+        );
+    }
+    if let Some(id) = est.identification() {
+        let b = &id.state.bounds;
+        let iv = &id.state.interval;
+        let scalars = [iv.mean, iv.std, b.alpha, b.beta, b.k_alpha, b.k_beta];
+        let interval = [iv.interval.0, iv.interval.1];
+        // Left out rather than sent with nulls when anything overflowed.
+        if finite(id.probabilities)
+            && finite(&scalars)
+            && finite(&interval)
+            && finite(id.mmae_centre)
+            && finite(id.mmae_p)
+        {
+            let probabilities = id.probabilities;
+            w.raw(",\"identification\":{\"probabilities\":");
+            w.list(probabilities.len(), |i| probabilities[i]);
+            w.raw(",\"mass_mean\":");
+            w.num(iv.mean);
+            w.raw(",\"mass_std\":");
+            w.num(iv.std);
+            w.raw(",\"mass_interval\":");
+            w.list(2, |i| interval[i]);
+            for (key, v) in [
+                (",\"alpha\":", b.alpha),
+                (",\"beta\":", b.beta),
+                (",\"k_alpha\":", b.k_alpha),
+                (",\"k_beta\":", b.k_beta),
+            ] {
+                w.raw(key);
+                w.num(v);
+            }
+            let (mc, mp) = (id.mmae_centre, id.mmae_p);
+            w.raw(",\"mmae_centre\":");
+            w.list(mc.len(), |i| mc[i]);
+            w.raw(",\"mmae_p\":");
+            w.rows(n, |i, j| mp[i + j * n]);
+            w.raw("}");
+        }
+    }
+    if let Some(x) = truth {
+        w.raw(",\"truth\":");
+        w.list(x.len(), |i| x[i]);
+    }
+    w.raw("}");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::write_estimate;
+    use crate::core::{Estimator, Measurement};
+    use crate::wire::{Estimate, ModelSpec};
+
+    fn estimator(model: &str) -> Estimator {
+        Estimator::new(&ModelSpec::from_json(model).expect("model"))
+    }
+
+    /// The direct writer against serde_json on the reference Estimate.
+    fn same(est: &Estimator) {
+        let truth = [0.25, -1e-300];
+        for t in [None, Some(&truth[..])] {
+            let mut e = Estimate::of(est);
+            e.truth = t.map(<[f64]>::to_vec);
+            let mut fast = String::new();
+            write_estimate(est, t, &mut fast);
+            assert_eq!(fast, serde_json::to_string(&e).unwrap());
+        }
+    }
+
+    #[test]
+    fn matches_serde_on_ordinary_runs() {
+        let hts = r#"{"kind":"hts"}"#;
+        let hts_id = r#"{"kind":"hts","identification":{}}"#;
+        let linear3 = r#"{"kind":"linear","a":[[0,1,0],[0,0,1],[-1,-2,-3]],
+            "b1":[[0],[0],[1]],"c":[[1,0,0]],"q":[[1]],"r":[[1]],
+            "p0":[[1,0,0],[0,1,0],[0,0,1]],"x0":[0,0,0]}"#;
+        for (model, ny, u) in [
+            (hts, 2, Some(&[0.1][..])),
+            (hts_id, 2, Some(&[0.1][..])),
+            (linear3, 1, None),
+        ] {
+            let mut est = estimator(model);
+            same(&est);
+            for k in 1..=300 {
+                let t = 0.01 * k as f64;
+                let y: Vec<Option<f64>> =
+                    (0..ny).map(|i| Some(0.1 * (t + i as f64).sin())).collect();
+                est.step(&Measurement { t, y: &y, u }).expect("step");
+                same(&est);
+            }
+        }
+    }
+
+    #[test]
+    fn matches_serde_on_an_escaped_set() {
+        // p' = 1 + 100 p^2 escapes in finite time: every set number is null.
+        let mut est = estimator(
+            r#"{"kind":"linear","a":[[0]],"b1":[[1]],"k":[[10]],"c":[[1]],"q":[[1]],
+                "r":[[1]],"p0":[[1]],"x0":[0.5],"d":1}"#,
+        );
+        for k in 1..=20 {
+            est.step(&Measurement {
+                t: 0.01 * k as f64,
+                y: &[],
+                u: None,
+            })
+            .expect("step");
+            same(&est);
+        }
+        assert!(!est.sve_view().verifiable);
+    }
+}
