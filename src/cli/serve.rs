@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::{ArgAction, Args, Parser};
 use tracing_subscriber::EnvFilter;
 
+use crate::service::config::ReadAccess;
 use crate::service::{self, Config};
 
 /// Arguments of `sved serve`; every flag also reads an `SVED_...` variable.
@@ -51,9 +52,15 @@ pub struct ServeArgs {
     /// Require this API key (X-Api-Key header or ?api_key=) on /v1 and /metrics.
     #[arg(long, env = "SVED_API_KEY", hide_env_values = true)]
     pub api_key: Option<String>,
+    /// Who may read a session (GET /v1/sessions/{id}, its estimates, its
+    /// /subscribe WebSocket): `public` (anyone), or `token` (the session's
+    /// token, as for writes; the session list then shows only ids and kinds).
+    #[arg(long, env = "SVED_READ_ACCESS", value_enum, default_value_t = ReadAccess::Public)]
+    pub read_access: ReadAccess,
     /// Allow pages from this origin (scheme://host[:port]) to call the API
-    /// (CORS); repeat or comma-separate for several, `*` for any. Default: only
-    /// the dashboard this server serves (same origin).
+    /// (CORS) and to open its WebSockets; repeat or comma-separate for
+    /// several, `*` for any. Default: only the dashboard this server serves
+    /// (same origin).
     #[arg(
         long = "cors-origin",
         env = "SVED_CORS_ORIGIN",
@@ -123,6 +130,7 @@ impl ServeArgs {
                 .clamp(Duration::from_millis(100), Duration::from_secs(86_400)),
             demo: self.demo && !self.no_demo,
             api_key: self.api_key.clone().filter(|k| !k.is_empty()),
+            read_access: self.read_access,
             cors_origins,
             data_dir: self.data_dir.clone(),
             commit_interval: Duration::from_millis(self.commit_interval_ms.min(1_000)),

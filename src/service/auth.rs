@@ -100,12 +100,35 @@ pub fn bearer(headers: &HeaderMap, uri: &Uri) -> Option<String> {
 
 /// Checks a write against the session's token: 401 without one, 403 if wrong.
 pub fn authorize(hash: &TokenHash, headers: &HeaderMap, uri: &Uri) -> Result<(), ApiError> {
+    check_token(
+        hash,
+        headers,
+        uri,
+        "this write needs the session's token: Authorization: Bearer <token> \
+         (or ?token= on a WebSocket)",
+    )
+}
+
+/// Checks a read against the session's token (`--read-access token`): 401
+/// without one, 403 if wrong, exactly as [`authorize`] does for writes.
+pub fn authorize_read(hash: &TokenHash, headers: &HeaderMap, uri: &Uri) -> Result<(), ApiError> {
+    check_token(
+        hash,
+        headers,
+        uri,
+        "reading this session needs its token (the server runs with --read-access token): \
+         Authorization: Bearer <token> or ?token=",
+    )
+}
+
+fn check_token(
+    hash: &TokenHash,
+    headers: &HeaderMap,
+    uri: &Uri,
+    missing: &str,
+) -> Result<(), ApiError> {
     match bearer(headers, uri) {
-        None => Err(ApiError::Unauthorized(
-            "this write needs the session's token: Authorization: Bearer <token> \
-             (or ?token= on a WebSocket)"
-                .into(),
-        )),
+        None => Err(ApiError::Unauthorized(missing.into())),
         Some(t) if hash.matches(&t) => Ok(()),
         Some(_) => Err(ApiError::Forbidden(
             "the token is not this session's".into(),

@@ -9,6 +9,30 @@ use std::time::Duration;
 /// added latency and lowered throughput.
 pub const DEFAULT_COMMIT_INTERVAL_MS: u64 = 0;
 
+/// Who may read a session: its view, its estimates history and its
+/// `/subscribe` WebSocket (`--read-access`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum ReadAccess {
+    /// Anyone who can reach the server (and has the API key, if one is set)
+    /// may read any session; the session list shows every session in full.
+    #[default]
+    Public,
+    /// Reading a session needs its token, exactly like a write (401 without,
+    /// 403 with a wrong one); the session list shows only each session's
+    /// `id`, `kind`, `created_at`, `status` and `links`.
+    Token,
+}
+
+impl ReadAccess {
+    /// The flag value.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ReadAccess::Public => "public",
+            ReadAccess::Token => "token",
+        }
+    }
+}
+
 /// Everything the server is configured with. [`Config::default`] is what
 /// `sved serve` uses without flags (except `demo`, which is off here).
 #[derive(Clone, Debug)]
@@ -39,9 +63,13 @@ pub struct Config {
     pub demo: bool,
     /// If set, every `/v1` and `/metrics` request needs it (`X-Api-Key` or `?api_key=`).
     pub api_key: Option<String>,
+    /// Who may read a session (see [`ReadAccess`]); default public.
+    pub read_access: ReadAccess,
     /// Origins other than the server's own whose pages may call the API
-    /// (CORS). Empty (the default): none, only the dashboard the server serves
-    /// itself (same origin, which needs no CORS). `*`: any origin.
+    /// (CORS) and open its WebSockets (a WebSocket upgrade whose `Origin` is
+    /// neither the server's own nor one of these is refused). Empty (the
+    /// default): none, only the dashboard the server serves itself (same
+    /// origin, which needs no CORS). `*`: any origin.
     pub cors_origins: Vec<String>,
     /// Where durable sessions are stored (`DIR/sved.redb`); none: in memory only.
     pub data_dir: Option<PathBuf>,
@@ -66,6 +94,7 @@ impl Default for Config {
             shutdown_grace: Duration::from_secs(5),
             demo: false,
             api_key: None,
+            read_access: ReadAccess::Public,
             cors_origins: Vec::new(),
             data_dir: None,
             commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),

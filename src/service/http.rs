@@ -11,7 +11,8 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use super::auth::{TokenHash, authorize, new_id, new_token};
+use super::auth::{TokenHash, authorize, authorize_read, new_id, new_token};
+use super::config::ReadAccess;
 use super::batch::{parse_array, parse_ndjson};
 use super::error::ApiError;
 use super::extract::{Body, BodyKind, JsonBody, body_kind};
@@ -152,11 +153,39 @@ pub async fn create_simulation(
     created(&app, &session, token).await
 }
 
-/// `GET /v1/sessions`.
+/// Checks a read of `session` (its view, estimates, subscription): always
+/// allowed with `--read-access public`; with `token`, it needs the session's
+/// token exactly as a write does (401 without, 403 with a wrong one).
+pub fn authorize_read_of(
+    app: &App,
+    session: &Session,
+    headers: &HeaderMap,
+    uri: &Uri,
+) -> Result<(), ApiError> {
+    match app.config.read_access {
+        ReadAccess::Public => Ok(()),
+        ReadAccess::Token => authorize_read(session.token(), headers, uri),
+    }
+}
+
+/// What `GET /v1/sessions` shows of a session with `--read-access token`:
+/// enough to find it (id, kind, creation time, status, links), nothing that
+/// reading the session itself would need its token for (label, model,
+/// counters, last_t, estimates).
+pub const SUMMARY_FIELDS: [&str; 5] = ["id", "kind", "created_at", "status", "links"];
+
+/// `GET /v1/sessions`: every session in full (`--read-access public`), or
+/// only its [`SUMMARY_FIELDS`] (`token`).
 pub async fn list_sessions(State(app): State<App>) -> Json<Vec<Value>> {
     let mut out = Vec::new();
     for s in app.registry.list() {
-        out.push(s.view(false).await);
+        let mut v = s.view(false).await;
+        if app.config.read_access == ReadAccess::Token
+            && let Value::Object(map) = &mut v
+        {
+            map.retain(|k, _| SUMMARY_FIELDS.contains(&k.as_str()));
+        }
+        out.push(v);
     }
     Json(out)
 }
@@ -165,8 +194,11 @@ pub async fn list_sessions(State(app): State<App>) -> Json<Vec<Value>> {
 pub async fn get_session(
     State(app): State<App>,
     SessionId(id): SessionId,
+    headers: HeaderMap,
+    uri: Uri,
 ) -> Result<Json<Value>, ApiError> {
     let s = app.registry.get(&id)?;
+    authorize_read_of(&app, &s, &headers, &uri)?;
     Ok(Json(s.view(true).await))
 }
 
@@ -246,9 +278,11 @@ pub async fn post_samples(
 pub async fn get_estimates(
     State(app): State<App>,
     SessionId(id): SessionId,
+    headers: HeaderMap,
     uri: Uri,
 ) -> Result<Response, ApiError> {
     let session = app.registry.get(&id)?;
+    authorize_read_of(&app, &session, &headers, &uri)?;
     let since: Option<f64> = parsed(&uri, "since")?;
     if let Some(s) = since
         && !s.is_finite()

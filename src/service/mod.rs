@@ -35,7 +35,7 @@ use std::future::Future;
 use axum::serve::ListenerExt;
 use tokio::net::TcpListener;
 
-pub use config::Config;
+pub use config::{Config, ReadAccess};
 pub use error::{ApiError, ErrorCode};
 pub use routes::router;
 pub use state::App;

@@ -8,6 +8,7 @@ use std::sync::atomic::Ordering;
 use axum::extract::State;
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use tokio::sync::broadcast::Receiver;
@@ -15,7 +16,7 @@ use tokio::sync::broadcast::error::{RecvError, TryRecvError};
 use tracing::Instrument;
 
 use super::error::ApiError;
-use super::http::SessionId;
+use super::http::{SessionId, authorize_read_of};
 use super::metrics::Role;
 use super::session::{EstimateJson, Session};
 use super::state::App;
@@ -54,9 +55,12 @@ impl Drop for SubscriberSlot {
 pub async fn subscribe(
     State(app): State<App>,
     SessionId(id): SessionId,
+    headers: HeaderMap,
+    uri: Uri,
     ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let session = app.registry.get(&id)?;
+    authorize_read_of(&app, &session, &headers, &uri)?;
     let ws = upgrade(ws)?;
     let slot = SubscriberSlot::take(&session, app.config.max_subscribers)?;
     let rx = session.subscribe();
