@@ -15,7 +15,7 @@ use tower_http::trace::TraceLayer;
 use super::auth::check_api_key;
 use super::error::{ApiError, ErrorCode};
 use super::state::App;
-use super::{http, stream, subscribe};
+use super::{http, stream, subscribe, ws};
 
 /// One served route.
 pub struct Route {
@@ -77,6 +77,17 @@ async fn api_key(State(app): State<App>, req: Request, next: Next) -> Response {
         {
             return e.into_response();
         }
+    }
+    next.run(req).await
+}
+
+/// Refuses a WebSocket upgrade from a foreign page (see [`ws::check_origin`]),
+/// before any handler (so such a page learns nothing about the session).
+async fn ws_origin(State(app): State<App>, req: Request, next: Next) -> Response {
+    if ws::is_upgrade(req.headers())
+        && let Err(e) = ws::check_origin(req.headers(), req.uri(), &app.config.cors_origins)
+    {
+        return e.into_response();
     }
     next.run(req).await
 }
@@ -144,6 +155,7 @@ pub fn router(app: App) -> Router {
         .layer(DefaultBodyLimit::max(app.config.max_body_bytes))
         .layer(CatchPanicLayer::custom(panicked))
         .layer(middleware::from_fn_with_state(app.clone(), api_key))
+        .layer(middleware::from_fn_with_state(app.clone(), ws_origin))
         .layer(middleware::from_fn_with_state(app.clone(), count));
     // Outside the API key check: a preflight carries no credentials.
     match cors(&app.config.cors_origins) {

@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::http::{HeaderMap, Uri, header};
 use futures_util::SinkExt;
 use futures_util::stream::SplitSink;
 use tokio::time::{Instant, Interval, MissedTickBehavior};
@@ -35,6 +36,69 @@ pub fn upgrade(
             "this endpoint is a WebSocket; open it with a WebSocket client ({r})"
         ))
     })
+}
+
+/// Whether a request asks for a WebSocket upgrade (`Upgrade: websocket`).
+pub fn is_upgrade(headers: &HeaderMap) -> bool {
+    headers
+        .get_all(header::UPGRADE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .any(|p| p.trim().eq_ignore_ascii_case("websocket"))
+}
+
+/// `host[:port]` with the port made explicit (`default` when absent), lower case.
+fn with_port(authority: &str, default: u16) -> String {
+    let a = authority.trim().trim_end_matches('/').to_ascii_lowercase();
+    // An IPv6 literal's port comes after its closing bracket.
+    let after_host = a.rfind(']').map_or(a.as_str(), |i| &a[i..]);
+    if after_host.contains(':') {
+        a
+    } else {
+        format!("{a}:{default}")
+    }
+}
+
+/// Guards against cross-site WebSocket hijacking: browsers send `Origin` on
+/// a WebSocket upgrade and CORS does not apply to WebSockets, so a page of
+/// any site could otherwise open one with the user's network position. An
+/// upgrade whose `Origin` is present and is neither the server's own (the
+/// same host:port as its `Host` header) nor one of `allowed` (the
+/// `--cors-origin` list; `*` allows any) is refused with 403 `forbidden`. No
+/// `Origin` (curl, Python, tungstenite: not a browser) is allowed.
+pub fn check_origin(headers: &HeaderMap, uri: &Uri, allowed: &[String]) -> Result<(), ApiError> {
+    let Some(origin) = headers.get(header::ORIGIN) else {
+        return Ok(());
+    };
+    let origin = String::from_utf8_lossy(origin.as_bytes()).trim().to_string();
+    let normal = origin.trim_end_matches('/').to_ascii_lowercase();
+    if allowed.iter().any(|a| {
+        let a = a.trim();
+        a == "*" || a.trim_end_matches('/').eq_ignore_ascii_case(&normal)
+    }) {
+        return Ok(());
+    }
+    let host = headers
+        .get(header::HOST)
+        .and_then(|h| h.to_str().ok())
+        .map(str::to_string)
+        .or_else(|| uri.authority().map(|a| a.to_string()));
+    let own = normal
+        .strip_prefix("http://")
+        .map(|rest| (rest, 80))
+        .or_else(|| normal.strip_prefix("https://").map(|rest| (rest, 443)));
+    if let (Some(host), Some((rest, port))) = (&host, own)
+        && !rest.is_empty()
+        && with_port(rest, port) == with_port(host, port)
+    {
+        return Ok(());
+    }
+    Err(ApiError::Forbidden(format!(
+        "WebSocket upgrade refused: origin {origin:?} is neither this server's own ({}) \
+         nor allowed by --cors-origin",
+        host.as_deref().unwrap_or("no Host header")
+    )))
 }
 
 /// An error frame, counted in the metrics.
@@ -135,4 +199,45 @@ pub const READ_BUFFER: usize = 8 << 10;
 /// get an error frame; larger ones close the socket.
 pub fn hard_frame_limit(max_frame_bytes: usize) -> usize {
     max_frame_bytes.saturating_mul(2).max(64 << 10)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(origin: Option<&str>, host: &str, allowed: &[&str]) -> bool {
+        let mut h = HeaderMap::new();
+        h.insert(header::HOST, host.parse().unwrap());
+        if let Some(o) = origin {
+            h.insert(header::ORIGIN, o.parse().unwrap());
+        }
+        let allowed: Vec<String> = allowed.iter().map(|s| s.to_string()).collect();
+        check_origin(&h, &"/x".parse().unwrap(), &allowed).is_ok()
+    }
+
+    #[test]
+    fn origin_check() {
+        assert!(check(None, "127.0.0.1:8080", &[]));
+        assert!(check(Some("http://127.0.0.1:8080"), "127.0.0.1:8080", &[]));
+        assert!(check(Some("HTTP://Example.org"), "example.org:80", &[]));
+        assert!(check(Some("https://example.org"), "example.org", &[]));
+        assert!(check(Some("http://[::1]:9"), "[::1]:9", &[]));
+        assert!(!check(Some("http://[::1]:8"), "[::1]:9", &[]));
+        assert!(!check(Some("http://evil.example"), "127.0.0.1:8080", &[]));
+        assert!(!check(Some("http://127.0.0.1:8081"), "127.0.0.1:8080", &[]));
+        assert!(!check(Some("https://example.org"), "example.org:80", &[]));
+        assert!(!check(Some("null"), "127.0.0.1:8080", &[]));
+        assert!(!check(Some("http://"), "127.0.0.1:8080", &[]));
+        let dash = ["http://dash.example:3000"];
+        assert!(check(Some("http://dash.example:3000"), "127.0.0.1:8080", &dash));
+        assert!(check(Some("http://dash.example:3000/"), "127.0.0.1:8080", &dash));
+        assert!(!check(Some("http://dash.example:3001"), "127.0.0.1:8080", &dash));
+        assert!(check(Some("null"), "127.0.0.1:8080", &["*"]));
+        let mut h = HeaderMap::new();
+        h.insert(header::ORIGIN, "http://evil.example".parse().unwrap());
+        h.insert(header::UPGRADE, "WebSocket".parse().unwrap());
+        assert!(is_upgrade(&h));
+        let e = check_origin(&h, &"/x".parse().unwrap(), &[]).unwrap_err();
+        assert!(e.to_string().contains("http://evil.example"), "{e}");
+    }
 }
