@@ -1,6 +1,8 @@
 //! Security: writes need the session's own token (and nothing changes when
 //! they are refused), `?token=` for WebSockets, tokens are random, never shown
-//! again, never logged; CORS allows no other origin unless configured.
+//! again, never logged; CORS allows no other origin unless configured; with
+//! `--read-access token` reads need the token too; WebSocket upgrades from a
+//! foreign Origin are refused.
 
 mod common;
 
@@ -9,7 +11,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use common::{Server, code, linear_model, linear_samples, next_json, send_text, start};
 use serde_json::Value;
-use sved::service::Config;
+use sved::service::{Config, ReadAccess};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::http::HeaderValue;
 
@@ -85,10 +87,20 @@ async fn snapshot(s: &Server, id: &str) -> (Value, Value, Value) {
 }
 
 async fn ws_status(s: &Server, path: &str, header: Option<String>) -> Result<(), (u16, String)> {
+    let headers: Vec<(&str, String)> = header.map(|h| ("authorization", h)).into_iter().collect();
+    ws_open(s, path, &headers)
+        .await
+        .map_err(|(status, body)| (status, code(&body).to_string()))
+}
+
+/// Opens (and closes) a WebSocket with these extra headers; the refusal's
+/// status and body otherwise.
+async fn ws_open(s: &Server, path: &str, headers: &[(&str, String)]) -> Result<(), (u16, Value)> {
     let mut req = s.ws_url(path).into_client_request().unwrap();
-    if let Some(h) = header {
+    for (name, value) in headers {
+        let name = tokio_tungstenite::tungstenite::http::HeaderName::from_bytes(name.as_bytes());
         req.headers_mut()
-            .insert("authorization", HeaderValue::from_str(&h).unwrap());
+            .insert(name.unwrap(), HeaderValue::from_str(value).unwrap());
     }
     match tokio_tungstenite::connect_async(req).await {
         Ok((mut ws, _)) => {
@@ -98,7 +110,7 @@ async fn ws_status(s: &Server, path: &str, header: Option<String>) -> Result<(),
         Err(tokio_tungstenite::tungstenite::Error::Http(r)) => {
             let body: Value =
                 serde_json::from_slice(r.body().as_deref().unwrap_or(b"{}")).unwrap_or_default();
-            Err((r.status().as_u16(), code(&body).to_string()))
+            Err((r.status().as_u16(), body))
         }
         Err(e) => panic!("unexpected websocket error {e}"),
     }
@@ -403,4 +415,264 @@ async fn cors_origin_flag_allows_only_those_origins() {
     );
     assert!(sved::service::routes::cors(&["evil.example".into()]).is_err());
     assert!(sved::service::routes::cors(&[]).unwrap().is_none());
+}
+
+/// GET `path` with `cred`: (status, body).
+async fn get_with(s: &Server, path: &str, cred: &Cred) -> (u16, Value) {
+    let r = cred
+        .apply(s.http.get(s.url(&cred.path(path))))
+        .send()
+        .await
+        .unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_read_access_token_reads_need_the_sessions_own_token() {
+    let config = Config {
+        read_access: ReadAccess::Token,
+        ..common::config()
+    };
+    let s = start(config).await;
+    let model = linear_model();
+    let r = s
+        .http
+        .post(s.url("/v1/sessions"))
+        .json(&serde_json::json!({"model": model, "label": "secret label"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let created: Value = r.json().await.unwrap();
+    let a = created["id"].as_str().unwrap().to_string();
+    let token_a = created["token"].as_str().unwrap().to_string();
+    let (b, token_b) = s.create(&model).await;
+    let data = linear_samples(10);
+    let (st, _) = s.post_samples(&a, &token_a, &data[..5]).await;
+    assert_eq!(st, 200);
+
+    let session_path = format!("/v1/sessions/{a}");
+    let estimates_path = format!("/v1/sessions/{a}/estimates");
+    let subscribe_path = format!("/v1/sessions/{a}/subscribe");
+    let refused: Vec<(Cred, u16, &str)> = vec![
+        (Cred::None, 401, "unauthorized"),
+        (
+            Cred::Header(format!("Basic {token_a}")),
+            401,
+            "unauthorized",
+        ),
+        (Cred::Header("Bearer wrong".into()), 403, "forbidden"),
+        (Cred::Header(format!("Bearer {token_b}")), 403, "forbidden"),
+        (Cred::Query("wrong".into()), 403, "forbidden"),
+        (Cred::Query(token_b.clone()), 403, "forbidden"),
+        (
+            Cred::Both {
+                header: format!("Bearer {token_b}"),
+                query: token_a.clone(),
+            },
+            403,
+            "forbidden",
+        ),
+    ];
+    for (cred, status, want) in &refused {
+        for path in [&session_path, &estimates_path] {
+            let (st, body) = get_with(&s, path, cred).await;
+            assert_eq!(st, *status, "GET {path} with {cred:?}: {body}");
+            assert_eq!(code(&body), *want, "GET {path} with {cred:?}: {body}");
+            if *status == 401 {
+                let msg = body["error"]["message"].as_str().unwrap();
+                assert!(msg.contains("--read-access token"), "{msg}");
+            }
+            assert!(!body.to_string().contains("secret label"));
+        }
+        assert_eq!(
+            ws_status(&s, &cred.path(&subscribe_path), cred.header()).await,
+            Err((*status, want.to_string())),
+            "subscribe with {cred:?}"
+        );
+    }
+    // The right token, in the header or the query, reads.
+    for cred in [
+        Cred::Header(format!("Bearer {token_a}")),
+        Cred::Query(token_a.clone()),
+    ] {
+        let (st, view) = get_with(&s, &session_path, &cred).await;
+        assert_eq!(st, 200, "{cred:?}: {view}");
+        assert_eq!(view["samples"], 5);
+        assert_eq!(view["label"], "secret label");
+        assert_eq!(view["latest"]["t"], data[4].t);
+        let (st, history) = get_with(&s, &estimates_path, &cred).await;
+        assert_eq!(st, 200, "{cred:?}: {history}");
+        assert_eq!(history.as_array().unwrap().len(), 5);
+        assert_eq!(
+            ws_status(&s, &cred.path(&subscribe_path), cred.header()).await,
+            Ok(())
+        );
+    }
+    // A subscriber with the token gets the estimates.
+    let mut sub = s.ws(&format!("{subscribe_path}?token={token_a}")).await;
+    let (st, _) = s.post_samples(&a, &token_a, &data[5..6]).await;
+    assert_eq!(st, 200);
+    assert_eq!(next_json(&mut sub).await["t"], data[5].t);
+    sub.close(None).await.unwrap();
+    // Another session's own token reads that session, not this one.
+    let (st, _) = get_with(
+        &s,
+        &format!("/v1/sessions/{b}"),
+        &Cred::Query(token_b.clone()),
+    )
+    .await;
+    assert_eq!(st, 200);
+    // An unknown session is still 404.
+    let (st, body) = get_with(&s, "/v1/sessions/0000000000000000", &Cred::None).await;
+    assert_eq!((st, code(&body)), (404, "not_found"));
+
+    // The list still shows every session, but only what finds it.
+    let (st, list) = s.get_json("/v1/sessions").await;
+    assert_eq!(st, 200);
+    let list = list.as_array().unwrap();
+    let ids: Vec<&str> = list.iter().map(|v| v["id"].as_str().unwrap()).collect();
+    assert_eq!(ids, [a.as_str(), b.as_str()]);
+    for v in list {
+        let mut keys: Vec<&str> = v.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+        keys.sort_unstable();
+        assert_eq!(keys, ["created_at", "id", "kind", "links", "status"], "{v}");
+        assert_eq!(v["kind"], "estimator");
+    }
+    // Writes are as before.
+    let (st, body) = s.post_samples(&a, &token_b, &data[6..]).await;
+    assert_eq!((st, code(&body)), (403, "forbidden"));
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_read_access_public_reads_need_no_token() {
+    let s = start(common::config()).await;
+    assert_eq!(common::config().read_access, ReadAccess::Public);
+    let (a, token_a) = s.create(&linear_model()).await;
+    let (_b, token_b) = s.create(&linear_model()).await;
+    let data = linear_samples(4);
+    let (st, _) = s.post_samples(&a, &token_a, &data[..3]).await;
+    assert_eq!(st, 200);
+    // Without a token, and with a wrong one (ignored on reads).
+    for cred in [Cred::None, Cred::Header(format!("Bearer {token_b}"))] {
+        let (st, view) = get_with(&s, &format!("/v1/sessions/{a}"), &cred).await;
+        assert_eq!((st, &view["samples"]), (200, &Value::from(3)), "{cred:?}");
+        let (st, h) = get_with(&s, &format!("/v1/sessions/{a}/estimates"), &cred).await;
+        assert_eq!((st, h.as_array().unwrap().len()), (200, 3), "{cred:?}");
+        assert_eq!(
+            ws_status(&s, &format!("/v1/sessions/{a}/subscribe"), cred.header()).await,
+            Ok(())
+        );
+    }
+    let mut sub = s.ws(&format!("/v1/sessions/{a}/subscribe")).await;
+    let (st, _) = s.post_samples(&a, &token_a, &data[3..]).await;
+    assert_eq!(st, 200);
+    assert_eq!(next_json(&mut sub).await["t"], data[3].t);
+    // The list shows sessions in full.
+    let (_, list) = s.get_json("/v1/sessions").await;
+    let first = &list.as_array().unwrap()[0];
+    assert_eq!(first["id"], a.as_str());
+    assert_eq!(first["samples"], 4);
+    assert!(first["model"].is_object() && first.get("label").is_some());
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn websocket_upgrades_from_a_foreign_origin_are_refused() {
+    let s = start(common::config()).await;
+    let (a, token) = s.create(&linear_model()).await;
+    let stream = format!("/v1/sessions/{a}/stream?token={token}");
+    let subscribe = format!("/v1/sessions/{a}/subscribe");
+    let origin = |o: &str| vec![("origin", o.to_string())];
+    for path in [&stream, &subscribe] {
+        for evil in [
+            "http://evil.example",
+            "https://evil.example",
+            "null",
+            // Same host, other port: another origin.
+            &format!("http://127.0.0.1:{}", s.addr.port() + 1),
+            // Another name for the same machine is another origin too.
+            &format!("http://localhost:{}", s.addr.port()),
+        ] {
+            let (status, body) = ws_open(&s, path, &origin(evil)).await.unwrap_err();
+            assert_eq!(
+                (status, code(&body)),
+                (403, "forbidden"),
+                "{path} from {evil}"
+            );
+            let msg = body["error"]["message"].as_str().unwrap();
+            assert!(msg.contains(evil) && msg.contains("origin"), "{msg}");
+        }
+        // The server's own origin (its dashboard) and non-browser clients
+        // (no Origin) are accepted.
+        assert_eq!(ws_open(&s, path, &origin(&s.base)).await, Ok(()), "{path}");
+        assert_eq!(ws_open(&s, path, &[]).await, Ok(()), "{path}");
+    }
+    // Refused before anything else: a foreign page learns nothing of the session.
+    let (status, body) = ws_open(
+        &s,
+        &format!("/v1/sessions/{a}/stream"),
+        &origin("http://evil.example"),
+    )
+    .await
+    .unwrap_err();
+    assert_eq!((status, code(&body)), (403, "forbidden"));
+    // A producer from its own origin streams as before.
+    let mut req = s.ws_url(&stream).into_client_request().unwrap();
+    req.headers_mut()
+        .insert("origin", HeaderValue::from_str(&s.base).unwrap());
+    let (mut prod, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+    let x = &linear_samples(1)[0];
+    send_text(&mut prod, serde_json::to_string(x).unwrap()).await;
+    assert_eq!(next_json(&mut prod).await["t"], x.t);
+    prod.close(None).await.unwrap();
+    // Plain HTTP requests are unaffected by their Origin (CORS governs them).
+    let r = s
+        .http
+        .get(s.url(&format!("/v1/sessions/{a}")))
+        .header("origin", "http://evil.example")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.stop().await;
+
+    // A configured origin is accepted, others still refused; `*` accepts any.
+    let dash = "http://dash.example:8080";
+    let s = start(Config {
+        cors_origins: vec![dash.into()],
+        ..common::config()
+    })
+    .await;
+    let (a, token) = s.create(&linear_model()).await;
+    for path in [
+        format!("/v1/sessions/{a}/stream?token={token}"),
+        format!("/v1/sessions/{a}/subscribe"),
+    ] {
+        assert_eq!(ws_open(&s, &path, &origin(dash)).await, Ok(()), "{path}");
+        assert_eq!(ws_open(&s, &path, &origin(&s.base)).await, Ok(()), "{path}");
+        let (status, _) = ws_open(&s, &path, &origin("http://evil.example"))
+            .await
+            .unwrap_err();
+        assert_eq!(status, 403, "{path}");
+    }
+    s.stop().await;
+    let s = start(Config {
+        cors_origins: vec!["*".into()],
+        ..common::config()
+    })
+    .await;
+    let (a, _) = s.create(&linear_model()).await;
+    assert_eq!(
+        ws_open(
+            &s,
+            &format!("/v1/sessions/{a}/subscribe"),
+            &origin("http://evil.example")
+        )
+        .await,
+        Ok(())
+    );
+    s.stop().await;
 }

@@ -12,8 +12,8 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::auth::{TokenHash, authorize, authorize_read, new_id, new_token};
-use super::config::ReadAccess;
 use super::batch::{parse_array, parse_ndjson};
+use super::config::ReadAccess;
 use super::error::ApiError;
 use super::extract::{Body, BodyKind, JsonBody, body_kind};
 use super::query::parsed;

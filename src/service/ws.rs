@@ -71,7 +71,9 @@ pub fn check_origin(headers: &HeaderMap, uri: &Uri, allowed: &[String]) -> Resul
     let Some(origin) = headers.get(header::ORIGIN) else {
         return Ok(());
     };
-    let origin = String::from_utf8_lossy(origin.as_bytes()).trim().to_string();
+    let origin = String::from_utf8_lossy(origin.as_bytes())
+        .trim()
+        .to_string();
     let normal = origin.trim_end_matches('/').to_ascii_lowercase();
     if allowed.iter().any(|a| {
         let a = a.trim();
@@ -229,9 +231,21 @@ mod tests {
         assert!(!check(Some("null"), "127.0.0.1:8080", &[]));
         assert!(!check(Some("http://"), "127.0.0.1:8080", &[]));
         let dash = ["http://dash.example:3000"];
-        assert!(check(Some("http://dash.example:3000"), "127.0.0.1:8080", &dash));
-        assert!(check(Some("http://dash.example:3000/"), "127.0.0.1:8080", &dash));
-        assert!(!check(Some("http://dash.example:3001"), "127.0.0.1:8080", &dash));
+        assert!(check(
+            Some("http://dash.example:3000"),
+            "127.0.0.1:8080",
+            &dash
+        ));
+        assert!(check(
+            Some("http://dash.example:3000/"),
+            "127.0.0.1:8080",
+            &dash
+        ));
+        assert!(!check(
+            Some("http://dash.example:3001"),
+            "127.0.0.1:8080",
+            &dash
+        ));
         assert!(check(Some("null"), "127.0.0.1:8080", &["*"]));
         let mut h = HeaderMap::new();
         h.insert(header::ORIGIN, "http://evil.example".parse().unwrap());
