@@ -13,7 +13,15 @@ info:
 
     **Security.** Creating a session returns its `token`, shown only once. Writes
     (samples, stream, delete) need `Authorization: Bearer <token>`; WebSocket
-    clients that cannot set headers may pass `?token=`. Reads are public. An
+    clients that cannot set headers may pass `?token=`. Reads (a session, its
+    estimates, its `/subscribe` WebSocket) are public by default
+    (`--read-access public`); with `--read-access token` (`SVED_READ_ACCESS`)
+    they need the session's token too, given the same way, and are refused
+    exactly like writes (401 `unauthorized` without a token, 403 `forbidden`
+    with a wrong one or another session's). `GET /v1/sessions` then still
+    lists every session, but only its `id`, `kind`, `created_at`, `status`
+    and `links` (`SessionSummary`): enough to find a session, nothing that
+    reading it needs the token for (label, model, counters, estimates). An
     operator may also require an API key (`--api-key` / `SVED_API_KEY`) on every
     `/v1` path and `/metrics`: header `X-Api-Key` or `?api_key=`. `/`, `/healthz`
     and `/openapi.yaml` never need it. The server listens on 127.0.0.1 unless
@@ -26,6 +34,15 @@ info:
     `--cors-origin <scheme://host[:port]>` (repeatable, or comma-separated in
     `SVED_CORS_ORIGIN`) allows those origins (methods GET, POST, DELETE;
     headers `Authorization`, `Content-Type`, `X-Api-Key`); `*` allows any.
+
+    **WebSocket origins.** CORS does not apply to WebSockets, so the server
+    checks the `Origin` header browsers send on an upgrade (against
+    cross-site WebSocket hijacking): an upgrade whose `Origin` is neither the
+    server's own (the same host and port as the request's `Host`) nor one of
+    the `--cors-origin` origins (`*`: any) is refused with 403 `forbidden`,
+    before anything else is checked. An upgrade without `Origin` (curl,
+    Python, other non-browser clients) is not affected. Behind a proxy that
+    rewrites `Host`, add the public origin to `--cors-origin`.
 
     **Errors.** Every 4xx/5xx body is `{"error": {"code", "message"}}` with a
     stable `code` (see the `ErrorCode` schema) and a message naming the field or
@@ -197,14 +214,20 @@ paths:
       tags: [sessions]
       operationId: listSessions
       summary: List sessions, oldest first.
+      description: |
+        Every session: in full (without its latest estimate) with
+        `--read-access public`; only its `SessionSummary` with `--read-access token`.
       responses:
         "200":
-          description: Every session (without its latest estimate).
+          description: Every session (without its latest estimate; a `SessionSummary` with `--read-access token`).
           content:
             application/json:
               schema:
                 type: array
-                items: {$ref: "#/components/schemas/Session"}
+                items:
+                  anyOf:
+                    - $ref: "#/components/schemas/Session"
+                    - $ref: "#/components/schemas/SessionSummary"
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
   /v1/simulations:
@@ -247,6 +270,10 @@ paths:
       tags: [sessions]
       operationId: getSession
       summary: A session, its counters and its latest estimate.
+      description: With `--read-access token`, needs the session's token (as a write does).
+      security: [{}, {bearer: []}, {tokenQuery: []}]
+      parameters:
+        - $ref: "#/components/parameters/TokenQuery"
       responses:
         "200":
           description: The session.
@@ -319,7 +346,10 @@ paths:
       tags: [sessions]
       operationId: getEstimates
       summary: Recent estimates from the session's bounded history (`--history`).
+      description: With `--read-access token`, needs the session's token (as a write does).
+      security: [{}, {bearer: []}, {tokenQuery: []}]
       parameters:
+        - $ref: "#/components/parameters/TokenQuery"
         - name: since
           in: query
           required: false
@@ -357,14 +387,11 @@ paths:
         changes nothing; the socket stays open. Binary frames get an
         `unsupported_frame` error. Frames over `--max-frame-bytes` get
         `payload_too_large`. The server pings every `--ping-interval` and answers
-        pings. Estimator sessions only (`read_only_session` otherwise).
+        pings. Estimator sessions only (`read_only_session` otherwise). An
+        upgrade from a foreign `Origin` is refused (403).
       security: [{bearer: []}, {tokenQuery: []}]
       parameters:
-        - name: token
-          in: query
-          required: false
-          description: The session token, for clients that cannot set headers.
-          schema: {type: string}
+        - $ref: "#/components/parameters/TokenQuery"
       responses:
         "101":
           description: Switching protocols (WebSocket). Frames as described above.
@@ -388,6 +415,11 @@ paths:
         `{"lagged": n}` (n estimates skipped) and continues with the oldest
         still buffered; it never slows the producer or other subscribers.
         Frames sent by the subscriber are ignored (pongs count as liveness).
+        With `--read-access token`, needs the session's token (`?token=` from
+        a browser). An upgrade from a foreign `Origin` is refused (403).
+      security: [{}, {bearer: []}, {tokenQuery: []}]
+      parameters:
+        - $ref: "#/components/parameters/TokenQuery"
       responses:
         "101":
           description: Switching protocols (WebSocket). Text frames of `Estimate` or `Lagged`.
@@ -428,6 +460,12 @@ components:
       required: true
       description: Session id (16 hex characters).
       schema: {type: string}
+    TokenQuery:
+      name: token
+      in: query
+      required: false
+      description: The session token, for clients that cannot set headers (browsers' WebSockets).
+      schema: {type: string}
   responses:
     BadRequest:
       description: "`invalid_json` (body or NDJSON line not JSON) or `invalid_request` (wrong fields, bad query parameter)."
@@ -435,12 +473,12 @@ components:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     Unauthorized:
-      description: "`unauthorized`: no session token (writes), or no API key where one is required."
+      description: "`unauthorized`: no session token (writes; reads with `--read-access token`), or no API key where one is required."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     Forbidden:
-      description: "`forbidden`: the token is not this session's, or the API key is wrong."
+      description: "`forbidden`: the token is not this session's, the API key is wrong, or (WebSocket upgrades) the `Origin` is neither the server's own nor a `--cors-origin`."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
@@ -814,6 +852,25 @@ components:
         producers: {type: integer, minimum: 0, description: Open producer WebSockets.}
         subscribers: {type: integer, minimum: 0, description: Open subscriber WebSockets.}
         simulation: {$ref: "#/components/schemas/SimulationInfo"}
+        links:
+          type: object
+          required: [self, samples, estimates, stream, subscribe]
+          properties:
+            self: {type: string}
+            samples: {type: string}
+            estimates: {type: string}
+            stream: {type: string}
+            subscribe: {type: string}
+    SessionSummary:
+      type: object
+      description: What `GET /v1/sessions` shows of a session with `--read-access token`.
+      required: [id, kind, created_at, status, links]
+      additionalProperties: false
+      properties:
+        id: {type: string, pattern: "^[0-9a-f]{16}$"}
+        kind: {type: string, enum: [estimator, simulation]}
+        created_at: {type: string, format: date-time}
+        status: {type: string, enum: [running, finished, fallen, interrupted]}
         links:
           type: object
           required: [self, samples, estimates, stream, subscribe]

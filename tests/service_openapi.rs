@@ -214,3 +214,43 @@ async fn responses_validate_against_the_schemas() {
     assert!(!validator(&spec, "Estimate").is_valid(&bad_estimate));
     assert!(!validator(&spec, "Model").is_valid(&json!({"kind": "hts", "foo": 1})));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn read_access_token_responses_validate_against_the_schemas() {
+    let spec = spec();
+    let s = start(sved::service::Config {
+        read_access: sved::service::ReadAccess::Token,
+        ..common::config()
+    })
+    .await;
+    let (id, token) = s.create(&common::linear_model()).await;
+    let (_, list) = s.get_json("/v1/sessions").await;
+    let list = list.as_array().unwrap();
+    assert_eq!(list.len(), 1);
+    assert_valid(&spec, "SessionSummary", &list[0]);
+    assert!(!validator(&spec, "Session").is_valid(&list[0]));
+    for path in [
+        format!("/v1/sessions/{id}"),
+        format!("/v1/sessions/{id}/estimates"),
+    ] {
+        let (st, e) = s.get_json(&path).await;
+        assert_eq!(st, 401, "{path}");
+        assert_valid(&spec, "Error", &e);
+        let (st, e) = s.get_json(&format!("{path}?token=x")).await;
+        assert_eq!(st, 403, "{path}");
+        assert_valid(&spec, "Error", &e);
+    }
+    let (st, detail) = s
+        .get_json(&format!("/v1/sessions/{id}?token={token}"))
+        .await;
+    assert_eq!(st, 200);
+    assert_valid(&spec, "SessionDetail", &detail);
+    s.stop().await;
+    // A full session is not a summary (the two branches of the list's anyOf differ).
+    let s = start(common::config()).await;
+    s.create(&common::linear_model()).await;
+    let (_, list) = s.get_json("/v1/sessions").await;
+    assert_valid(&spec, "Session", &list[0]);
+    assert!(!validator(&spec, "SessionSummary").is_valid(&list[0]));
+    s.stop().await;
+}

@@ -54,7 +54,8 @@ pub struct ServeArgs {
     pub api_key: Option<String>,
     /// Who may read a session (GET /v1/sessions/{id}, its estimates, its
     /// /subscribe WebSocket): `public` (anyone), or `token` (the session's
-    /// token, as for writes; the session list then shows only ids and kinds).
+    /// token, as for writes; the session list then shows only id, kind,
+    /// created_at, status and links).
     #[arg(long, env = "SVED_READ_ACCESS", value_enum, default_value_t = ReadAccess::Public)]
     pub read_access: ReadAccess,
     /// Allow pages from this origin (scheme://host[:port]) to call the API

@@ -11,6 +11,11 @@ const COLORS = { truth: "#1f77b4", centre: "#d62728", bound: "#222", mmae: "#2ca
 
 const $ = (id) => document.getElementById(id);
 const state = { current: null, main: null, compare: null, lagged: 0, dirty: false };
+// Tokens of the simulations this page started: with --read-access token a
+// session is read with its token (ignored when reads are public).
+const tokens = new Map();
+const withToken = (id, path) =>
+  tokens.has(id) ? `${path}${path.includes("?") ? "&" : "?"}token=${tokens.get(id)}` : path;
 
 function newSeries(id) {
   return { id, t: [], th: [], thd: [], cth: [], cthd: [], lo0: [], hi0: [], lo1: [], hi1: [],
@@ -76,7 +81,7 @@ async function loadSessions(select) {
 
 function subscribe(series) {
   const proto = location.protocol === "https:" ? "wss" : "ws";
-  const ws = new WebSocket(`${proto}://${location.host}/v1/sessions/${series.id}/subscribe`);
+  const ws = new WebSocket(`${proto}://${location.host}${withToken(series.id, `/v1/sessions/${series.id}/subscribe`)}`);
   ws.onmessage = (ev) => {
     let msg;
     try { msg = JSON.parse(ev.data); } catch { return; }
@@ -95,7 +100,7 @@ function subscribe(series) {
 
 async function backfill(series) {
   try {
-    const body = await api(`/v1/sessions/${series.id}/estimates?limit=${MAX_POINTS}`);
+    const body = await api(withToken(series.id, `/v1/sessions/${series.id}/estimates?limit=${MAX_POINTS}`));
     const list = Array.isArray(body) ? body : (body.estimates || []);
     for (const e of list) push(series, e);
     state.dirty = true;
@@ -132,11 +137,13 @@ function simulationBody(identification, seed) {
 }
 
 async function startSimulation(identification, seed) {
-  return api("/v1/simulations", {
+  const s = await api("/v1/simulations", {
     method: "POST",
     headers: { "Content-Type": "application/json" },
     body: JSON.stringify(simulationBody(identification, seed)),
   });
+  if (s && s.id && s.token) tokens.set(s.id, s.token);
+  return s;
 }
 
 // ---------------------------------------------------------------- drawing
