@@ -176,8 +176,10 @@ async fn a_failing_store_answers_503_applies_nothing_and_the_server_stays_up() {
     assert_eq!((st, list.as_array().unwrap().len()), (200, 1));
     let (st, body) = post(&http, &s, &id, "wrong", &data[10..11]).await;
     assert_eq!((st, code(&body)), (403, "forbidden"));
+    // The session's estimator ran ahead of its log: it takes nothing more,
+    // not even a sample it would otherwise call stale.
     let (st, body) = post(&http, &s, &id, &token, &data[..1]).await;
-    assert_eq!((st, code(&body)), (409, "stale_sample"));
+    assert_eq!((st, code(&body)), (503, "storage_unavailable"), "{body}");
     // redb refuses every later transaction after an I/O error ("Previous I/O
     // error occurred"), even once the disk has room again, until the server
     // restarts: every write is 503 and applies nothing, reads still answer.

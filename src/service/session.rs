@@ -2,12 +2,13 @@
 //! broadcast of pre-serialized estimates, and its counters.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU8, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Instant, SystemTime};
 
 use axum::extract::ws::Utf8Bytes;
 use serde_json::{Value, json};
-use tokio::sync::{Mutex, broadcast, watch};
+use tokio::sync::{Mutex, broadcast, oneshot, watch};
 
 use super::auth::TokenHash;
 use super::error::ApiError;
@@ -106,6 +107,51 @@ struct State {
     seq: u64,
     /// Samples applied since the last snapshot (durable sessions).
     since_snapshot: u64,
+    /// Batches applied and handed to the log, not yet logged (oldest first).
+    pending: VecDeque<Pending>,
+    /// A batch could not be logged: the session takes no more samples.
+    failed: bool,
+}
+
+/// A batch whose estimates wait for the log before readers see them.
+struct Pending {
+    seq: u64,
+    times: Vec<f64>,
+    out: Vec<EstimateJson>,
+}
+
+/// A batch applied by [`Session::apply_pipelined`].
+pub struct Applied {
+    out: Vec<EstimateJson>,
+    acknowledged: Option<oneshot::Receiver<Result<(), ApiError>>>,
+}
+
+impl Applied {
+    fn ready(out: Vec<EstimateJson>) -> Self {
+        Self {
+            out,
+            acknowledged: None,
+        }
+    }
+
+    /// Whether the estimates are acknowledged already (not durable).
+    pub fn is_ready(&self) -> bool {
+        self.acknowledged.is_none()
+    }
+
+    /// The estimates, once the batch is acknowledged (logged, if durable).
+    pub async fn acknowledged(self) -> Result<Vec<EstimateJson>, ApiError> {
+        match self.acknowledged {
+            None => Ok(self.out),
+            Some(rx) => match rx.await {
+                Ok(Ok(())) => Ok(self.out),
+                Ok(Err(e)) => Err(e),
+                Err(_) => Err(ApiError::StorageUnavailable(
+                    "the batch was not logged (the server is stopping)".into(),
+                )),
+            },
+        }
+    }
 }
 
 /// A session's state read back from the store (see [`Session::restored`]).
@@ -203,6 +249,8 @@ impl Session {
                 json_size: 1024,
                 seq: 0,
                 since_snapshot: 0,
+                pending: VecDeque::new(),
+                failed: false,
             }),
             tx,
             closed: watch::channel(false).0,
@@ -287,14 +335,27 @@ impl Session {
         Ok(())
     }
 
+    /// The session as it is once every batch handed to the log is logged
+    /// (a snapshot is queued behind them).
     fn snapshot_of(&self, st: &State) -> SnapshotData {
+        let pending = st
+            .pending
+            .iter()
+            .flat_map(|b| b.times.iter().copied().zip(b.out.iter().cloned()));
+        let mut history: Vec<(f64, EstimateJson)> =
+            st.history.iter().cloned().chain(pending).collect();
+        history.drain(..history.len().saturating_sub(self.history_cap));
+        let last = st.pending.back();
+        let pending_samples: usize = st.pending.iter().map(|b| b.times.len()).sum();
         SnapshotData {
             est: st.est.state(),
-            history: st.history.iter().cloned().collect(),
-            last_t: st.last_t,
-            latest: st.latest.clone(),
+            history,
+            last_t: last.and_then(|b| b.times.last().copied()).or(st.last_t),
+            latest: last
+                .and_then(|b| b.out.last().cloned())
+                .or_else(|| st.latest.clone()),
             seq: st.seq,
-            samples: self.samples(),
+            samples: self.samples() + pending_samples as u64,
             rejected: self.rejected.load(Ordering::Relaxed),
             status: self.status(),
         }
@@ -389,29 +450,49 @@ impl Session {
     /// Applies a batch in order, all or nothing. A rejected batch changes
     /// nothing; its error names the sample index when `indexed`.
     /// `truth` (simulator sessions) adds the true state to each estimate.
+    /// Resolves once the batch is acknowledged (durable sessions: logged).
     pub async fn apply(
-        &self,
+        self: &Arc<Self>,
         samples: &[Sample],
         truth: Option<&[[f64; 2]]>,
         indexed: bool,
-        metrics: &Metrics,
+        metrics: &Arc<Metrics>,
     ) -> Result<Vec<EstimateJson>, ApiError> {
+        self.apply_pipelined(samples, truth, indexed, metrics)
+            .await?
+            .acknowledged()
+            .await
+    }
+
+    /// [`Session::apply`] in two stages, so that a producer socket can
+    /// estimate its next frame while this one is being logged: the batch is
+    /// estimated and, for a durable session, handed to the log; the returned
+    /// [`Applied`] resolves to its estimates once the log has it. Readers
+    /// (history, subscribers, `last_t`, counters) see a batch only then.
+    pub async fn apply_pipelined(
+        self: &Arc<Self>,
+        samples: &[Sample],
+        truth: Option<&[[f64; 2]]>,
+        indexed: bool,
+        metrics: &Arc<Metrics>,
+    ) -> Result<Applied, ApiError> {
         if samples.is_empty() {
-            return Ok(Vec::new());
+            return Ok(Applied::ready(Vec::new()));
         }
         let mut guard = self.state.lock().await;
         let state = &mut *guard;
-        let result = if samples.len() == 1 && self.store.is_none() {
-            // A single step changes nothing on error: no copy needed.
-            run(
-                &mut state.est,
-                &mut state.json_size,
-                samples,
-                truth,
-                indexed,
-                metrics,
-            )
-            .map(|out| (out, None))
+        if state.failed {
+            // Its estimator is ahead of its log: nothing can be applied to it.
+            return Err(ApiError::StorageUnavailable(
+                "an earlier batch of this session could not be logged; it takes no \
+                 samples until the server restarts and restores it from the store"
+                    .into(),
+            ));
+        }
+        // A single step that fails changes nothing: no copy needed for it.
+        let result = if samples.len() == 1 {
+            let est = &mut state.est;
+            run(est, &mut state.json_size, samples, truth, indexed, metrics).map(|o| (o, None))
         } else {
             let mut work = state.est.clone();
             let r = run(
@@ -424,58 +505,100 @@ impl Session {
             );
             r.map(|out| (out, Some(work)))
         };
-        let out = match result {
-            Ok((out, work)) => {
-                if let Some(store) = &self.store {
-                    // Write ahead: logged (fsync) before anything changes.
-                    let seq = state.seq + 1;
-                    let batch = super::durable::batch_json(samples, truth);
-                    let start = Instant::now();
-                    store
-                        .append(&self.id, seq, batch)
-                        .await
-                        .map_err(|e| ApiError::StorageUnavailable(e.0))?;
-                    metrics.commit.observe(start.elapsed());
-                    state.seq = seq;
-                }
-                if let Some(work) = work {
-                    state.est = work;
-                }
-                out
-            }
+        let (out, work) = match result {
+            Ok(r) => r,
             Err(e) => {
                 self.reject();
                 return Err(e);
             }
         };
-        for (s, json) in samples.iter().zip(&out) {
+        if let Some(work) = work {
+            state.est = work;
+        }
+        let batch = Pending {
+            seq: state.seq + 1,
+            times: samples.iter().map(|s| s.t).collect(),
+            out: out.clone(),
+        };
+        let Some(store) = &self.store else {
+            self.publish(state, batch);
+            drop(guard);
+            metrics.samples(self.kind, samples.len() as u64);
+            self.touch();
+            return Ok(Applied::ready(out));
+        };
+        // Write ahead: what readers see changes only once the log has it.
+        let seq = batch.seq;
+        state.seq = seq;
+        let logged = store.append_later(&self.id, seq, super::durable::batch_json(samples, truth));
+        state.pending.push_back(batch);
+        state.since_snapshot += samples.len() as u64;
+        if state.since_snapshot >= self.snapshot_every {
+            // Queued behind the batch: it covers what the log will hold.
+            state.since_snapshot = 0;
+            let data = self.snapshot_of(state);
+            store.snapshot_later(&self.id, data.seq, super::durable::snapshot_json(&data));
+        }
+        drop(guard);
+        let (ack, acknowledged) = oneshot::channel();
+        let session = self.clone();
+        let metrics = metrics.clone();
+        let (n, start) = (samples.len() as u64, Instant::now());
+        // Published by a task of its own, so that a producer that goes away
+        // before its answer does not leave a logged batch unpublished.
+        tokio::spawn(async move {
+            let result = match logged.await {
+                Ok(Ok(())) => Ok(()),
+                Ok(Err(e)) => Err(e.0),
+                Err(_) => Err("the store writer stopped".to_string()),
+            };
+            metrics.commit.observe(start.elapsed());
+            let mut state = session.state.lock().await;
+            let result = match result {
+                Ok(()) => {
+                    while state.pending.front().is_some_and(|b| b.seq <= seq) {
+                        let b = state.pending.pop_front().expect("front checked");
+                        session.publish(&mut state, b);
+                    }
+                    metrics.samples(session.kind, n);
+                    Ok(())
+                }
+                Err(e) => {
+                    // Later batches of this session are refused by the log too.
+                    state.failed = true;
+                    state.pending.retain(|b| b.seq < seq);
+                    Err(ApiError::StorageUnavailable(e))
+                }
+            };
+            drop(state);
+            session.touch();
+            let _ = ack.send(result);
+        });
+        Ok(Applied {
+            out,
+            acknowledged: Some(acknowledged),
+        })
+    }
+
+    /// Makes an applied (and, if durable, logged) batch visible: history,
+    /// subscribers, `last_t`, the latest estimate and the sample counter.
+    fn publish(&self, state: &mut State, batch: Pending) {
+        for (t, json) in batch.times.iter().zip(&batch.out) {
             if self.history_cap > 0 {
                 if state.history.len() >= self.history_cap {
                     state.history.pop_front();
                 }
-                state.history.push_back((s.t, json.clone()));
+                state.history.push_back((*t, json.clone()));
             }
             // No subscriber is not an error.
             let _ = self.tx.send(json.clone());
         }
-        if let (Some(s), Some(e)) = (samples.last(), out.last()) {
-            state.last_t = Some(s.t);
+        if let (Some(t), Some(e)) = (batch.times.last(), batch.out.last()) {
+            state.last_t = Some(*t);
             state.latest = Some(e.clone());
         }
         self.samples
-            .fetch_add(samples.len() as u64, Ordering::Relaxed);
-        if let Some(store) = &self.store {
-            state.since_snapshot += samples.len() as u64;
-            if state.since_snapshot >= self.snapshot_every {
-                state.since_snapshot = 0;
-                let data = self.snapshot_of(state);
-                store.snapshot_later(&self.id, data.seq, super::durable::snapshot_json(&data));
-            }
-        }
-        drop(guard);
-        metrics.samples(self.kind, samples.len() as u64);
-        self.touch();
-        Ok(out)
+            .fetch_add(batch.times.len() as u64, Ordering::Relaxed);
     }
 
     /// Estimates with `t > since` (the first `limit`), or the latest `limit`.

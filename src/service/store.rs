@@ -72,6 +72,14 @@ enum Cmd {
 }
 
 impl Cmd {
+    /// The session a log write is for (appends and snapshots).
+    fn session(&self) -> Option<&str> {
+        match self {
+            Cmd::Append { id, .. } | Cmd::Snapshot { id, .. } => Some(id),
+            _ => None,
+        }
+    }
+
     fn size(&self) -> usize {
         match self {
             Cmd::Create { record, .. } => record.len(),
@@ -267,12 +275,32 @@ impl Store {
     /// Appends batch `seq` of session `id` to the log; resolves once durable.
     /// Batches of a session whose record is gone (deleted) are dropped.
     pub async fn append(&self, id: &str, seq: u64, batch: Vec<u8>) -> Result<(), StoreError> {
-        self.call(Cmd::Append {
-            id: id.to_string(),
-            seq,
-            batch,
-        })
-        .await
+        self.append_later(id, seq, batch)
+            .await
+            .unwrap_or_else(|_| Err(StoreError("the store writer stopped".into())))
+    }
+
+    /// [`Store::append`] without waiting: the receiver gets the outcome once
+    /// the batch is durable (or refused; closed if the store has stopped).
+    /// After a failed commit, later batches of the same sessions are refused,
+    /// so that the log never has a gap.
+    pub fn append_later(
+        &self,
+        id: &str,
+        seq: u64,
+        batch: Vec<u8>,
+    ) -> oneshot::Receiver<Result<(), StoreError>> {
+        let (ack, done) = oneshot::channel();
+        // Dropped unsent if the store is closed: the receiver then says so.
+        self.send(
+            Cmd::Append {
+                id: id.to_string(),
+                seq,
+                batch,
+            },
+            Some(ack),
+        );
+        done
     }
 
     /// Stores a snapshot covering the log up to `seq` and deletes those log
@@ -331,6 +359,8 @@ impl Store {
 /// `live`: the sessions with a record (kept in memory, so that an append
 /// needs no look-up in the database).
 fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration, mut live: HashSet<String>) {
+    // Sessions with a batch that failed to commit.
+    let mut failed = HashSet::new();
     let mut stop = false;
     while !stop {
         let first = match rx.recv() {
@@ -365,7 +395,13 @@ fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration, mut live: H
                 Err(false) => break,
             }
         }
-        let result = commit(&db, &group, &mut live).map_err(|e| {
+        // Batches of a session whose earlier batch failed are refused, not
+        // logged: the log must not have a gap.
+        let refused: Vec<bool> = group
+            .iter()
+            .map(|(c, _)| c.session().is_some_and(|id| failed.contains(id)))
+            .collect();
+        let result = commit(&db, &group, &refused, &mut live).map_err(|e| {
             // What the failed transaction did to `live` is undone from the database.
             if let Ok(ids) = live_ids(&db) {
                 live = ids;
@@ -373,9 +409,26 @@ fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration, mut live: H
             tracing::error!(error = %e, commands = group.len(), "store commit failed");
             StoreError::of("store commit", e)
         });
-        for (_, ack) in group {
+        for (c, _) in &group {
+            match c {
+                Cmd::Delete { id } => {
+                    failed.remove(id);
+                }
+                Cmd::Append { id, .. } | Cmd::Snapshot { id, .. } if result.is_err() => {
+                    failed.insert(id.clone());
+                }
+                _ => {}
+            }
+        }
+        for ((_, ack), refused) in group.into_iter().zip(refused) {
             if let Some(ack) = ack {
-                let _ = ack.send(result.clone());
+                let _ = ack.send(if refused {
+                    Err(StoreError(
+                        "an earlier batch of this session could not be logged".into(),
+                    ))
+                } else {
+                    result.clone()
+                });
             }
         }
     }
@@ -387,6 +440,7 @@ fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration, mut live: H
 fn commit(
     db: &Database,
     group: &[(Cmd, Option<Ack>)],
+    refused: &[bool],
     live: &mut HashSet<String>,
 ) -> Result<(), redb::Error> {
     let mut txn = db.begin_write()?;
@@ -395,7 +449,10 @@ fn commit(
         let mut sessions = txn.open_table(SESSIONS)?;
         let mut log = txn.open_table(LOG)?;
         let mut snapshots = txn.open_table(SNAPSHOTS)?;
-        for (cmd, _) in group {
+        for ((cmd, _), &refused) in group.iter().zip(refused) {
+            if refused {
+                continue;
+            }
             match cmd {
                 Cmd::Create { id, record } => {
                     sessions.insert(id.as_str(), record.as_slice())?;

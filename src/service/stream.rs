@@ -12,17 +12,18 @@ use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 use futures_util::StreamExt;
+use futures_util::stream::FuturesOrdered;
 use tracing::Instrument;
 
 use super::auth::authorize;
 use super::batch::{Frame, parse_frame};
 use super::error::ApiError;
 use super::http::{SessionId, json_array};
-use super::metrics::Role;
-use super::session::{Kind, Session};
+use super::metrics::{Metrics, Role};
+use super::session::{Applied, Kind, Session};
 use super::state::App;
 use super::ws::{
-    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, close, close_code_for, error_frame,
+    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, Sink, close, close_code_for, error_frame,
     hard_frame_limit, send_within, upgrade, write_limit,
 };
 
@@ -67,33 +68,94 @@ pub async fn stream(
         .on_upgrade(move |socket| run(app, session, socket, slot)))
 }
 
-/// The answer to one text frame.
-async fn answer(app: &App, session: &Session, text: &str) -> Utf8Bytes {
+/// Most frames of one socket estimated ahead of their answers: a durable
+/// session answers a frame once it is logged, and meanwhile estimates the
+/// next ones, so that the log's commits overlap the estimation.
+const PIPELINE: usize = 16;
+
+/// One frame's answer: ready, or waiting for its batch to be logged.
+enum Answer {
+    Ready(Utf8Bytes),
+    Logged {
+        applied: Applied,
+        many: bool,
+        metrics: Arc<Metrics>,
+    },
+}
+
+impl Answer {
+    /// The answer frame, once the batch is acknowledged.
+    async fn resolve(self, received: Instant) -> (Utf8Bytes, Instant) {
+        let text = match self {
+            Answer::Ready(text) => text,
+            Answer::Logged {
+                applied,
+                many,
+                metrics,
+            } => match applied.acknowledged().await {
+                Ok(out) => reply(out, many),
+                Err(e) => error_frame(&metrics, &e),
+            },
+        };
+        (text, received)
+    }
+}
+
+/// Estimates in the frame's shape: an array for an array, else one.
+fn reply(out: Vec<Utf8Bytes>, many: bool) -> Utf8Bytes {
+    if many {
+        json_array(&out).into()
+    } else {
+        out.into_iter()
+            .next()
+            .unwrap_or_else(|| Utf8Bytes::from_static("null"))
+    }
+}
+
+/// Estimates one text frame.
+async fn answer(app: &App, session: &Arc<Session>, text: &str) -> Answer {
     if text.len() > app.config.max_frame_bytes {
         let e = ApiError::PayloadTooLarge {
             what: "frame",
             max: app.config.max_frame_bytes,
         };
-        return error_frame(&app.metrics, &e);
+        return Answer::Ready(error_frame(&app.metrics, &e));
     }
     let frame = match parse_frame(text, app.config.max_batch) {
         Ok(f) => f,
         Err(e) => {
             session.reject();
-            return error_frame(&app.metrics, &e);
+            return Answer::Ready(error_frame(&app.metrics, &e));
         }
     };
     let many = matches!(frame, Frame::Many(_));
     match session
-        .apply(frame.samples(), None, many, &app.metrics)
+        .apply_pipelined(frame.samples(), None, many, &app.metrics)
         .await
     {
-        Ok(out) if many => json_array(&out).into(),
-        Ok(out) => out
-            .into_iter()
-            .next()
-            .unwrap_or_else(|| Utf8Bytes::from_static("null")),
-        Err(e) => error_frame(&app.metrics, &e),
+        Ok(applied) if applied.is_ready() => match applied.acknowledged().await {
+            Ok(out) => Answer::Ready(reply(out, many)),
+            Err(e) => Answer::Ready(error_frame(&app.metrics, &e)),
+        },
+        Ok(applied) => Answer::Logged {
+            applied,
+            many,
+            metrics: app.metrics.clone(),
+        },
+        Err(e) => Answer::Ready(error_frame(&app.metrics, &e)),
+    }
+}
+
+/// Sends the answers still in flight, in order.
+async fn drain<F: Future<Output = (Utf8Bytes, Instant)>>(
+    sink: &mut Sink,
+    inflight: &mut FuturesOrdered<F>,
+    limit: std::time::Duration,
+) {
+    while let Some((text, _)) = inflight.next().await {
+        if !send_within(sink, Message::Text(text), limit).await {
+            return;
+        }
     }
 }
 
@@ -117,44 +179,61 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
         tokio::pin!(deleted, stopping);
         let mut keep = KeepAlive::new(app.config.ping_interval);
         let limit = write_limit(app.config.ping_interval);
+        // Answers waiting for their batches to be logged, in frame order.
+        let mut inflight = FuturesOrdered::new();
         loop {
             tokio::select! {
                 biased;
-                // Checked first: a frame in flight is answered, then the socket closes.
+                // Checked first: frames in flight are answered, then the socket closes.
                 _ = &mut deleted => {
+                    drain(&mut sink, &mut inflight, limit).await;
                     close(&mut sink, CLOSE_NORMAL, "session deleted").await;
                     break;
                 }
                 _ = &mut stopping => {
+                    drain(&mut sink, &mut inflight, limit).await;
                     close(&mut sink, CLOSE_AWAY, "server shutting down").await;
                     break;
                 }
-                msg = stream.next() => {
+                Some((text, received)) = inflight.next(), if !inflight.is_empty() => {
+                    let received: Instant = received;
+                    if !send_within(&mut sink, Message::Text(text), limit).await {
+                        tracing::debug!("producer not reading its answers: dropped");
+                        break;
+                    }
+                    app.metrics.latency_ws.observe(received.elapsed());
+                }
+                msg = stream.next(), if inflight.len() < PIPELINE => {
                     let Some(msg) = msg else { break };
                     keep.seen();
-                    match msg {
-                        Ok(Message::Text(text)) => {
-                            let start = Instant::now();
-                            let reply = answer(&app, &session, text.as_str()).await;
-                            if !send_within(&mut sink, Message::Text(reply), limit).await {
-                                tracing::debug!("producer not reading its answers: dropped");
-                                break;
-                            }
-                            app.metrics.latency_ws.observe(start.elapsed());
-                        }
+                    let received = Instant::now();
+                    let answer = match msg {
+                        Ok(Message::Text(text)) => answer(&app, &session, text.as_str()).await,
                         Ok(Message::Binary(_)) => {
-                            let reply = error_frame(&app.metrics, &ApiError::UnsupportedFrame);
-                            if !send_within(&mut sink, Message::Text(reply), limit).await {
-                                break;
-                            }
+                            Answer::Ready(error_frame(&app.metrics, &ApiError::UnsupportedFrame))
                         }
-                        Ok(Message::Ping(_) | Message::Pong(_)) => {}
-                        Ok(Message::Close(_)) => break,
+                        Ok(Message::Ping(_) | Message::Pong(_)) => continue,
+                        Ok(Message::Close(_)) => {
+                            drain(&mut sink, &mut inflight, limit).await;
+                            break;
+                        }
                         Err(e) => {
                             tracing::debug!(error = %e, "producer read error");
+                            drain(&mut sink, &mut inflight, limit).await;
                             close(&mut sink, close_code_for(&e), "unreadable frame").await;
                             break;
                         }
+                    };
+                    match answer {
+                        // Nothing ahead of it: answered at once.
+                        Answer::Ready(text) if inflight.is_empty() => {
+                            if !send_within(&mut sink, Message::Text(text), limit).await {
+                                tracing::debug!("producer not reading its answers: dropped");
+                                break;
+                            }
+                            app.metrics.latency_ws.observe(received.elapsed());
+                        }
+                        answer => inflight.push_back(answer.resolve(received)),
                     }
                 }
                 _ = keep.tick() => {
