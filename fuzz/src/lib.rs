@@ -43,7 +43,7 @@ pub fn check_estimate_json(text: &str) {
 /// A little-endian reader over the fuzzer's bytes.
 pub struct Bytes<'a>(pub &'a [u8]);
 
-impl Bytes<'_> {
+impl<'a> Bytes<'a> {
     /// The next byte (0 when exhausted).
     pub fn u8(&mut self) -> u8 {
         match self.0.split_first() {
@@ -55,14 +55,26 @@ impl Bytes<'_> {
         }
     }
 
-    /// The next finite f64 (non-finite bit patterns are mapped to finite ones).
-    pub fn f64(&mut self) -> f64 {
+    /// The next f64 as it is: NaN and infinities included.
+    pub fn raw_f64(&mut self) -> f64 {
         let mut b = [0u8; 8];
         for x in &mut b {
             *x = self.u8();
         }
-        let v = f64::from_le_bytes(b);
+        f64::from_le_bytes(b)
+    }
+
+    /// The next finite f64 (non-finite bit patterns are mapped to finite ones).
+    pub fn f64(&mut self) -> f64 {
+        let v = self.raw_f64();
         if v.is_finite() { v } else { f64::MAX.copysign(v) }
+    }
+
+    /// The next `n` bytes (fewer when exhausted).
+    pub fn take(&mut self, n: usize) -> &'a [u8] {
+        let (head, rest) = self.0.split_at(n.min(self.0.len()));
+        self.0 = rest;
+        head
     }
 
     /// Whether bytes are left.
