@@ -15,10 +15,26 @@ pub struct Discrete<const N: usize, const M: usize> {
     pub qd: SMatrix<f64, N, N>,
 }
 
+/// Largest Frobenius norm of a matrix handed to nalgebra's `exp`: its
+/// scaling and squaring needs the 10th power finite (beyond, the squaring
+/// count overflows to u64::MAX and `exp` never returns), and an exponential
+/// that large has overflowed anyway.
+const MAX_EXP_NORM: f64 = 1e30;
+
+/// exp(m), or all NaN when m is too large for it to be represented.
+fn exp_or_nan(m: DMatrix<f64>) -> DMatrix<f64> {
+    if m.norm() <= MAX_EXP_NORM {
+        m.exp()
+    } else {
+        DMatrix::from_element(m.nrows(), m.ncols(), f64::NAN)
+    }
+}
+
 /// Discretises x' = A x + B2 u + B1 w, E[w w'] = W delta, over `dt`.
 /// `bwb` is B1 W B1'. Phi and Gamma come from exp([[A, B2], [0, 0]] dt);
 /// Qd from Van Loan: exp([[-A, BWB'], [0, A']] dt) = [[., F12], [0, F22]],
-/// Phi = F22', Qd = F22' F12.
+/// Phi = F22', Qd = F22' F12. An interval whose exponentials cannot be
+/// represented (|A dt| or |B1 W B1' dt| above 1e30) gives NaN matrices.
 pub fn zoh<const N: usize, const M: usize>(
     a: &SMatrix<f64, N, N>,
     b2: &SMatrix<f64, N, M>,
@@ -28,7 +44,7 @@ pub fn zoh<const N: usize, const M: usize>(
     let mut ab = DMatrix::<f64>::zeros(N + M, N + M);
     ab.view_mut((0, 0), (N, N)).copy_from(&(a * dt));
     ab.view_mut((0, N), (N, M)).copy_from(&(b2 * dt));
-    let e = ab.exp();
+    let e = exp_or_nan(ab);
     let phi: SMatrix<f64, N, N> = e.fixed_view::<N, N>(0, 0).into_owned();
     let gamma: SMatrix<f64, N, M> = e.fixed_view::<N, M>(0, N).into_owned();
 
@@ -36,7 +52,7 @@ pub fn zoh<const N: usize, const M: usize>(
     vl.view_mut((0, 0), (N, N)).copy_from(&(-a * dt));
     vl.view_mut((0, N), (N, N)).copy_from(&(bwb * dt));
     vl.view_mut((N, N), (N, N)).copy_from(&(a.transpose() * dt));
-    let f = vl.exp();
+    let f = exp_or_nan(vl);
     let f12: SMatrix<f64, N, N> = f.fixed_view::<N, N>(0, N).into_owned();
     let f22: SMatrix<f64, N, N> = f.fixed_view::<N, N>(N, N).into_owned();
     let mut qd = f22.transpose() * f12;
