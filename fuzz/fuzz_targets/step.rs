@@ -26,9 +26,9 @@ use sved::wire::{Control, Estimate, ModelSpec};
 use sved_fuzz::{Bytes, check_estimate_json};
 
 /// Integration steps allowed per interval: far below the server's 200,000 so
-/// that a stiff model with a huge step costs milliseconds, not seconds; the
+/// that a stiff model or a huge step costs well under a millisecond; the
 /// refusal path is the same.
-const MAX_STEPS: u32 = 2_000;
+const MAX_STEPS: u32 = 200;
 
 /// A number from two bytes: a signed mantissa and a decimal exponent in
 /// [-12, 12], so that ordinary magnitudes are likely.
@@ -181,12 +181,13 @@ fuzz_target!(|data: &[u8]| {
         let u_len = if hostile { usize::from(b.u8() % 3) } else { nu };
         let u = (flags & 32 != 0).then(|| Control((0..u_len).map(|_| value(&mut b)).collect()));
         let s = sved::wire::Sample { t, y, u };
-        let before = estimate_json(&est);
+        let before = est.clone();
         match est.step(&s.measurement()) {
             Ok(()) => assert_eq!(est.t().to_bits(), t.to_bits(), "t did not move to the sample's"),
             Err(e) => {
                 let _ = e.to_string();
-                assert_eq!(before, estimate_json(&est), "a refused sample changed the estimator");
+                let (a, b) = (estimate_json(&before), estimate_json(&est));
+                assert_eq!(a, b, "a refused sample changed the estimator");
             }
         }
         check_estimate_json(&estimate_json(&est));
