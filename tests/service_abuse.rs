@@ -321,3 +321,36 @@ async fn a_thousand_idle_connections_and_memory_per_session() {
     assert!(per_session < 1024.0, "{per_session} KiB per session");
     assert!(per_conn < 512.0, "{per_conn} KiB per idle connection");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_batch_of_long_gaps_is_refused_before_it_holds_a_worker_for_long() {
+    let s = start(common::config()).await;
+    let (id, token) = s.create(&linear_model()).await;
+    let (st, _) = s.post_samples(&id, &token, &linear_samples(2)).await;
+    assert_eq!(st, 200);
+    // Gaps of 1,900 s: about 190,000 RK4 steps each (max step 10 ms), under
+    // the per-interval limit; eight of them are over the batch's budget.
+    let mut far = linear_samples(8);
+    for (k, s) in far.iter_mut().enumerate() {
+        s.t = 1_900.0 * (k + 1) as f64;
+    }
+    let started = Instant::now();
+    let (st, body) = s.post_samples(&id, &token, &far).await;
+    let took = started.elapsed();
+    assert_eq!((st, code(&body)), (422, "invalid_sample"), "{body}");
+    let msg = body["error"]["message"].as_str().unwrap();
+    assert!(
+        msg.contains("integration steps") && msg.contains("smaller batches"),
+        "{msg}"
+    );
+    println!("a refused batch of long gaps took {took:?}");
+    // Nothing of it was applied; in small batches the same samples go in.
+    let (_, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
+    assert_eq!(v["samples"], 2, "{v}");
+    for chunk in far.chunks(2) {
+        let (st, body) = s.post_samples(&id, &token, chunk).await;
+        assert_eq!(st, 200, "{body}");
+    }
+    let (_, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
+    assert_eq!(v["samples"], 10, "{v}");
+}

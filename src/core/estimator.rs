@@ -75,6 +75,12 @@ impl Estimator {
 
     /// Applies one sample; on error nothing changes.
     pub fn step(&mut self, s: &Measurement) -> Result<(), StepError> {
+        self.step_counted(s).map(|_| ())
+    }
+
+    /// [`Estimator::step`], returning the RK4 steps the interval took (what
+    /// the sample cost: a caller can bound the work of a batch with it).
+    pub fn step_counted(&mut self, s: &Measurement) -> Result<u32, StepError> {
         match self {
             Estimator::Hts(e) => e.step(s),
             Estimator::Linear(e) => e.step(s),
@@ -349,7 +355,7 @@ impl HtsEstimator {
         self.ident.as_ref().map(|i| &i.mmae)
     }
 
-    fn step(&mut self, s: &Measurement) -> Result<(), StepError> {
+    fn step(&mut self, s: &Measurement) -> Result<u32, StepError> {
         let dt = check_time(s.t, self.t)?;
         let mask = check_y(s.y, 2)?;
         let u_new = match s.u {
@@ -368,7 +374,7 @@ impl HtsEstimator {
             kg: Vector2::new(b.k_alpha * b.k_beta * self.u, 0.0),
             gg: (b.k_beta * self.u).powi(2),
         };
-        sve.propagate(&self.params, &input, dt, &self.model.integrator)?;
+        let steps = sve.propagate(&self.params, &input, dt, &self.model.integrator)?;
         let y0 = Vector2::new(
             s.y.first().copied().flatten().unwrap_or(0.0),
             s.y.get(1).copied().flatten().unwrap_or(0.0),
@@ -393,7 +399,7 @@ impl HtsEstimator {
         }
         self.t = s.t;
         self.u = u_new;
-        Ok(())
+        Ok(steps)
     }
 }
 
@@ -452,7 +458,7 @@ impl LinearEstimator {
         w
     }
 
-    fn step(&mut self, s: &Measurement) -> Result<(), StepError> {
+    fn step(&mut self, s: &Measurement) -> Result<u32, StepError> {
         let m = &self.model;
         let dt = check_time(s.t, self.t)?;
         let mask = check_y(s.y, m.outputs())?;
@@ -470,7 +476,7 @@ impl LinearEstimator {
             kg: &self.kg * &self.u,
             gg: self.u.dot(&(&self.gg * &self.u)),
         };
-        sve.propagate(&self.params, &input, dt, &m.integrator)?;
+        let steps = sve.propagate(&self.params, &input, dt, &m.integrator)?;
         let p = m.outputs();
         let y0 = DVector::from_fn(p, |i, _| s.y.get(i).copied().flatten().unwrap_or(0.0));
         let w = self.weight(mask);
@@ -490,7 +496,7 @@ impl LinearEstimator {
         self.sve = sve;
         self.t = s.t;
         self.u = u_new;
-        Ok(())
+        Ok(steps)
     }
 }
 

@@ -148,16 +148,17 @@ where
         self.verifiable && self.d + self.rho >= 0.0
     }
 
-    /// Integrates (8), (10) and (12) over `dt` seconds with u held constant.
+    /// Integrates (8), (10) and (12) over `dt` seconds with u held constant;
+    /// returns the number of RK4 steps taken.
     pub fn propagate(
         &mut self,
         params: &SveParams<N>,
         input: &IntervalInput<N>,
         dt: f64,
         integrator: &Integrator,
-    ) -> Result<(), SveError> {
+    ) -> Result<u32, SveError> {
         if !self.verifiable || dt <= 0.0 {
-            return Ok(());
+            return Ok(0);
         }
         let mut elapsed = 0.0;
         let mut steps = 0u32;
@@ -189,10 +190,10 @@ where
             steps += 1;
             if !self.p_is_sound() {
                 self.escape();
-                return Ok(());
+                return Ok(steps);
             }
         }
-        Ok(())
+        Ok(steps)
     }
 
     /// One classical Runge-Kutta step of the joint ODE for (P, xhat, rho).

@@ -676,6 +676,11 @@ fn step_error(e: StepError, i: usize, indexed: bool) -> ApiError {
     }
 }
 
+/// Most RK4 steps one batch may take (half a second of one core on the
+/// general linear path): a batch of long gaps cannot hold a worker for
+/// minutes. One sample is bounded by `max_steps_per_interval` (200,000).
+pub const BATCH_STEP_BUDGET: u64 = 500_000;
+
 /// Steps `est` through `samples`, serializing each estimate.
 fn run(
     est: &mut Estimator,
@@ -686,10 +691,21 @@ fn run(
     metrics: &Metrics,
 ) -> Result<Vec<EstimateJson>, ApiError> {
     let mut out = Vec::with_capacity(samples.len());
+    let mut steps = 0u64;
     for (i, s) in samples.iter().enumerate() {
         let start = Instant::now();
-        est.step(&s.measurement())
-            .map_err(|e| step_error(e, i, indexed))?;
+        steps += u64::from(
+            est.step_counted(&s.measurement())
+                .map_err(|e| step_error(e, i, indexed))?,
+        );
+        // A batch runs on a copy (one sample is bounded by the integrator's
+        // own per-interval limit): refusing it here changes nothing.
+        if steps > BATCH_STEP_BUDGET && samples.len() > 1 {
+            return Err(ApiError::InvalidSample(format!(
+                "sample {i}: the batch needs more than {BATCH_STEP_BUDGET} integration steps \
+                 (long gaps between samples, or a stiff model); send it in smaller batches"
+            )));
+        }
         // One allocation, sized like the previous estimate (sizes barely change).
         let mut buf = String::with_capacity(*size_hint + 64);
         write_estimate(est, truth.and_then(|t| t.get(i)).map(|x| &x[..]), &mut buf);
