@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
-from conftest import API_KEY, Server, synthetic_samples, wait_until
+import pytest
+from conftest import API_KEY, Server, start_server, synthetic_samples, wait_until
 
 import sved
 
@@ -74,3 +76,24 @@ def test_lagged_notices_as_items(aux_server: Server) -> None:
 
 def test_lagged_notices_to_a_callback(aux_server: Server) -> None:
     _lagging(aux_server, on_lagged=True)
+
+
+def test_token_only_reads_use_the_sessions_token(tmp_path: Path) -> None:
+    server = start_server(tmp_path, "--read-access", "token")
+    try:
+        with sved.Client(server.url) as client:
+            s = client.create_session(sved.hts_model())
+            with s.subscribe(timeout=30) as sub:
+                out = s.post_samples(synthetic_samples(3))
+                assert [next(sub) for _ in range(3)] == out
+            assert s.info()["samples"] == 3
+            assert s.history() == out
+            again = client.session(s.id, s.token)
+            assert again.history(limit=1) == out[-1:]
+            # Without the token, reading is refused.
+            with pytest.raises(sved.ServerError) as e:
+                client.session(s.id)
+            assert (e.value.status, e.value.code) == (401, "unauthorized")
+            s.delete()
+    finally:
+        server.stop()

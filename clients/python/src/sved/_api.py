@@ -126,9 +126,9 @@ def list_sessions() -> Call[list[dict[str, Any]]]:
     return cast(Call[list[dict[str, Any]]], Call("GET", "/v1/sessions", _array("sessions")))
 
 
-def get_session(session_id: str) -> Call[dict[str, Any]]:
-    """``GET /v1/sessions/{id}``."""
-    return Call("GET", session_path(session_id), _object("session"))
+def get_session(session_id: str, token: str | None = None) -> Call[dict[str, Any]]:
+    """``GET /v1/sessions/{id}`` (the token is needed under ``--read-access token``)."""
+    return Call("GET", session_path(session_id), _object("session"), token=token)
 
 
 def delete_session(session_id: str, token: str | None) -> Call[None]:
@@ -136,7 +136,9 @@ def delete_session(session_id: str, token: str | None) -> Call[None]:
     return Call("DELETE", session_path(session_id), _nothing, token=token)
 
 
-def history(session_id: str, since: float | None, limit: int | None) -> Call[list[Estimate]]:
+def history(
+    session_id: str, since: float | None, limit: int | None, token: str | None = None
+) -> Call[list[Estimate]]:
     """``GET /v1/sessions/{id}/estimates?since=&limit=``."""
     params: dict[str, Any] = {}
     if since is not None:
@@ -144,7 +146,7 @@ def history(session_id: str, since: float | None, limit: int | None) -> Call[lis
     if limit is not None:
         params["limit"] = int(limit)
     parse = cast(Callable[[bytes], list[Estimate]], _array("estimates"))
-    return Call("GET", session_path(session_id, "/estimates"), parse, params=params)
+    return Call("GET", session_path(session_id, "/estimates"), parse, token=token, params=params)
 
 
 def post_samples(

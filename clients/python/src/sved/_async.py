@@ -163,7 +163,7 @@ class AsyncClient:
 
     async def session(self, session_id: str, token: str | None = None) -> AsyncSession:
         """A handle on an existing session; see :meth:`Client.session`."""
-        view = await self._call(_api.get_session(session_id))
+        view = await self._call(_api.get_session(session_id, token))
         return AsyncSession(self, view, token)
 
     async def delete(self, session: AsyncSession | str, token: str | None = None) -> None:
@@ -196,13 +196,13 @@ class AsyncSession(SessionView):
 
     async def info(self) -> dict[str, Any]:
         """``GET /v1/sessions/{id}``; see :meth:`Session.info`."""
-        view = await self._client._call(_api.get_session(self.id))
+        view = await self._client._call(_api.get_session(self.id, self.token))
         self.data = dict(view)
         return view
 
     async def history(self, since: float | None = None, limit: int | None = None) -> list[Estimate]:
         """Recent estimates; see :meth:`Session.history`."""
-        return await self._client._call(_api.history(self.id, since, limit))
+        return await self._client._call(_api.history(self.id, since, limit, self.token))
 
     async def post_samples(
         self, samples: Iterable[Sample], *, ndjson: bool = False
@@ -318,7 +318,7 @@ class AsyncSession(SessionView):
         ``async with session.subscribe() as sub:`` or
         ``sub = await session.subscribe()``; then ``async for item in sub``.
         """
-        return AsyncSubscription(self._client, self.id, on_lagged, timeout)
+        return AsyncSubscription(self._client, self.id, on_lagged, timeout, self.token)
 
     async def delete(self) -> None:
         """Ends the session (needs the token)."""
@@ -346,9 +346,11 @@ class AsyncSubscription(SubscriptionState, Generic[T]):
         session_id: str,
         on_lagged: Callable[[int], object] | None,
         timeout: float | None,
+        token: str | None = None,
     ) -> None:
         super().__init__(session_id, on_lagged)
         self._client = client
+        self._token = token
         self._timeout = timeout
         self._ws: ClientConnection | None = None
 
@@ -356,7 +358,7 @@ class AsyncSubscription(SubscriptionState, Generic[T]):
         """Opens the socket (once); the subscription is live when this returns."""
         if self._ws is None:
             self._ws = await self._client._ws_connect(
-                session_path(self._session_id, "/subscribe"), None
+                session_path(self._session_id, "/subscribe"), self._token
             )
         return self
 

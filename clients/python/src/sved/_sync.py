@@ -197,12 +197,13 @@ class Client:
         Args:
             session_id: The session's id.
             token: Its write token, if you have it (needed for samples,
-                streams and delete; reading and subscribing need none).
+                streams and delete; reading and subscribing need it only
+                on a server run with ``--read-access token``).
 
         Raises:
             ServerError: ``not_found`` (404) if there is no such session.
         """
-        view = self._call(_api.get_session(session_id))
+        view = self._call(_api.get_session(session_id, token))
         return Session(self, view, token)
 
     def delete(self, session: Session | str, token: str | None = None) -> None:
@@ -235,7 +236,7 @@ class Session(SessionView):
     def info(self) -> dict[str, Any]:
         """``GET /v1/sessions/{id}``: model, counters (``samples``,
         ``last_t``, ...), status and the ``latest`` estimate."""
-        view = self._client._call(_api.get_session(self.id))
+        view = self._client._call(_api.get_session(self.id, self.token))
         self.data = dict(view)
         return view
 
@@ -247,7 +248,7 @@ class Session(SessionView):
             since: Only estimates with ``t > since`` (the first ``limit`` of them).
             limit: At most this many (without ``since``: the latest ``limit``).
         """
-        return self._client._call(_api.history(self.id, since, limit))
+        return self._client._call(_api.history(self.id, since, limit, self.token))
 
     def post_samples(self, samples: Iterable[Sample], *, ndjson: bool = False) -> list[Estimate]:
         """Processes a batch of samples over HTTP (``POST .../samples``), in
@@ -384,7 +385,8 @@ class Session(SessionView):
         self, on_lagged: Callable[[int], object] | None = None, *, timeout: float | None = None
     ) -> Subscription[Any]:
         """Subscribes to every estimate the session produces, from any
-        producer (``WS .../subscribe``). Needs no token.
+        producer (``WS .../subscribe``). Sends the session's token, if the
+        handle has one (needed under ``--read-access token``).
 
         The subscription is live when this returns: nothing produced after
         that is missed (unless the subscriber falls behind).
@@ -400,7 +402,7 @@ class Session(SessionView):
             A :class:`Subscription`: iterate it for estimates (and ``Lagged``
             notices); use it as a context manager or ``close()`` it.
         """
-        ws = self._client._ws_connect(session_path(self.id, "/subscribe"), None)
+        ws = self._client._ws_connect(session_path(self.id, "/subscribe"), self.token)
         return Subscription(ws, self.id, on_lagged, timeout)
 
     def delete(self) -> None:
