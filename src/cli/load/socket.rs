@@ -6,7 +6,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use futures_util::{SinkExt, StreamExt};
-use tokio::sync::{Semaphore, mpsc, watch};
+use std::collections::VecDeque;
+
+use tokio::sync::watch;
 use tokio::time::Instant;
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
@@ -49,113 +51,118 @@ fn intended(start: Instant, interval: Duration, k: usize) -> Instant {
     start + interval.mul_f64(k as f64)
 }
 
+/// Longest wait for an answer before the socket is declared stuck.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
+
 /// Streams the plan's frames on one socket and reads the answers in order.
+/// One task does both, without splitting the socket: a paced frame is sent
+/// at its intended time (one timer, reset per frame) and latency counts from
+/// that time; unpaced, up to `window` frames are in flight.
 pub async fn produce(
-    ws: Ws,
+    mut ws: Ws,
     plan: Arc<Plan>,
     run_start: Instant,
     start: Instant,
     end: Instant,
     window: usize,
 ) -> SocketResult {
-    let (mut tx, mut rx) = ws.split();
-    let (times_tx, mut times_rx) = mpsc::unbounded_channel::<Instant>();
-    let permits = Arc::new(Semaphore::new(window.max(1)));
-    let sender = {
-        let plan = plan.clone();
-        let permits = permits.clone();
-        async move {
-            let mut lag = Samples::default();
-            let (mut frames, mut samples) = (0u64, 0u64);
-            for (k, frame) in plan.frames.iter().enumerate() {
-                let due = match plan.interval {
-                    Some(iv) => {
-                        let due = intended(start, iv, k);
-                        tokio::time::sleep_until(due).await;
-                        due
-                    }
-                    None => {
-                        if Instant::now() >= end {
-                            break;
-                        }
-                        match permits.acquire().await {
-                            Ok(p) => p.forget(),
-                            Err(_) => break,
-                        }
-                        Instant::now()
-                    }
-                };
-                lag.push(Instant::now().saturating_duration_since(due));
-                if times_tx.send(due).is_err() {
-                    break;
-                }
-                if let Err(e) = tx.send(Message::Text(frame.clone())).await {
-                    return (lag, frames, samples, Some(format!("send: {e}")), tx);
-                }
-                frames += 1;
-                samples += plan.sizes[k];
-            }
-            (lag, frames, samples, None, tx)
+    let mut r = SocketResult::default();
+    let mut lag = Samples::default();
+    // Intended send times of the frames sent and not yet answered.
+    let mut dues: VecDeque<Instant> = VecDeque::with_capacity(window.max(4));
+    let (mut next, mut answered) = (0usize, 0usize);
+    let window = window.max(1);
+    let first = plan.interval.map_or(start, |iv| intended(start, iv, 0));
+    let mut tick = std::pin::pin!(tokio::time::sleep_until(first));
+    // Re-armed only when it fires: no timer operation per answer.
+    let mut last_progress = Instant::now();
+    let mut stuck = std::pin::pin!(tokio::time::sleep_until(last_progress + ANSWER_TIMEOUT));
+    loop {
+        let more = next < plan.frames.len();
+        let may_send = more
+            && match plan.interval {
+                Some(_) => true,
+                None => dues.len() < window && Instant::now() < end,
+            };
+        if !may_send && dues.is_empty() {
+            break;
         }
-    };
-    let receiver = async {
-        let mut r = SocketResult::default();
-        let mut k = 0usize;
-        while let Some(due) = times_rx.recv().await {
-            let msg = match tokio::time::timeout(Duration::from_secs(30), rx.next()).await {
-                Err(_) => {
+        let paced = plan.interval.is_some();
+        let send_due = tokio::select! {
+            biased;
+            msg = ws.next(), if !dues.is_empty() => {
+                let msg = match msg {
+                    None => {
+                        r.failure = Some("socket closed".into());
+                        break;
+                    }
+                    Some(Err(e)) => {
+                        r.failure = Some(format!("receive: {e}"));
+                        break;
+                    }
+                    Some(Ok(m)) => m,
+                };
+                match msg {
+                    Message::Text(t) => {
+                        let now = Instant::now();
+                        let due = dues.pop_front().expect("an answer is awaited");
+                        let latency = now.saturating_duration_since(due);
+                        r.latency.push(latency);
+                        let second = due.saturating_duration_since(run_start).as_secs() as usize;
+                        if r.by_second.len() <= second {
+                            r.by_second.resize_with(second + 1, Samples::default);
+                        }
+                        r.by_second[second].push(latency);
+                        r.frames_answered += 1;
+                        if t.as_str().starts_with("{\"error\"") {
+                            r.errors += 1;
+                        } else {
+                            r.samples_answered += plan.sizes[answered];
+                        }
+                        answered += 1;
+                        r.last_answer = Some(now);
+                        last_progress = now;
+                    }
+                    Message::Close(_) => {
+                        r.failure = Some("closed by the server".into());
+                        break;
+                    }
+                    _ => {}
+                }
+                None
+            }
+            () = &mut stuck, if !dues.is_empty() => {
+                if last_progress.elapsed() >= ANSWER_TIMEOUT {
                     r.failure = Some("no answer for 30 s".into());
                     break;
                 }
-                Ok(None) => {
-                    r.failure = Some("socket closed".into());
-                    break;
-                }
-                Ok(Some(Err(e))) => {
-                    r.failure = Some(format!("receive: {e}"));
-                    break;
-                }
-                Ok(Some(Ok(m))) => m,
-            };
-            let now = Instant::now();
-            match msg {
-                Message::Text(t) => {
-                    let latency = now.saturating_duration_since(due);
-                    r.latency.push(latency);
-                    let second = due.saturating_duration_since(run_start).as_secs() as usize;
-                    if r.by_second.len() <= second {
-                        r.by_second.resize_with(second + 1, Samples::default);
-                    }
-                    r.by_second[second].push(latency);
-                    r.frames_answered += 1;
-                    if t.as_str().starts_with("{\"error\"") {
-                        r.errors += 1;
-                    } else {
-                        r.samples_answered += plan.sizes[k];
-                    }
-                    r.last_answer = Some(now);
-                    k += 1;
-                    permits.add_permits(1);
-                }
-                Message::Close(_) => {
-                    r.failure = Some("closed by the server".into());
-                    break;
-                }
-                _ => {}
+                stuck.as_mut().reset(last_progress + ANSWER_TIMEOUT);
+                None
             }
+            () = &mut tick, if may_send && paced => Some(intended(start, plan.interval.unwrap_or_default(), next)),
+            () = std::future::ready(()), if may_send && !paced => Some(Instant::now()),
+        };
+        let Some(due) = send_due else { continue };
+        lag.push(Instant::now().saturating_duration_since(due));
+        if dues.is_empty() {
+            last_progress = Instant::now();
         }
-        // Unblock a sender waiting for a window slot.
-        permits.close();
-        r
-    };
-    let ((lag, frames, samples, send_failure, mut tx), mut r) = tokio::join!(sender, receiver);
-    let _ = tx.close().await;
-    r.lag = lag;
-    r.frames_sent = frames;
-    r.samples_sent = samples;
-    if r.failure.is_none() {
-        r.failure = send_failure;
+        dues.push_back(due);
+        if let Err(e) = ws.send(Message::Text(plan.frames[next].clone())).await {
+            r.failure = Some(format!("send: {e}"));
+            break;
+        }
+        r.frames_sent += 1;
+        r.samples_sent += plan.sizes[next];
+        next += 1;
+        if let Some(iv) = plan.interval
+            && next < plan.frames.len()
+        {
+            tick.as_mut().reset(intended(start, iv, next));
+        }
     }
+    let _ = ws.close(None).await;
+    r.lag = lag;
     r
 }
 
