@@ -431,3 +431,55 @@ fn a_corrupt_store_is_a_startup_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("store"), "{err}");
 }
+
+/// Durable sessions pipeline a producer's frames (the next ones are estimated
+/// while earlier ones are logged): many frames sent before any answer is
+/// read come back in order, a bad frame among them answered in its place,
+/// the estimates equal `sved replay`, and readers see only logged batches.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pipelined_frames_are_answered_in_order_and_equal_replay() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = sved::service::Config {
+        data_dir: Some(dir.path().to_path_buf()),
+        ..common::config()
+    };
+    let s = common::start(config).await;
+    let model = common::hts_model();
+    let (id, token) = s.create(&model).await;
+    let data = common::samples(400, 3);
+    let mut ws = s
+        .ws(&format!("/v1/sessions/{id}/stream?token={token}"))
+        .await;
+    // 40 frames of 10, a bad frame after the 20th; nothing read meanwhile.
+    for (k, chunk) in data.chunks(10).enumerate() {
+        common::send_text(&mut ws, serde_json::to_string(chunk).unwrap()).await;
+        if k == 19 {
+            common::send_text(&mut ws, "[{\"t\": \"soon\"}]".into()).await;
+        }
+        if k == 29 {
+            // A single stale sample (answered with a bare error) in the stream.
+            let one = &data[5];
+            common::send_text(&mut ws, serde_json::to_string(one).unwrap()).await;
+        }
+    }
+    let mut got: Vec<Value> = Vec::new();
+    for k in 0..42 {
+        let frame = common::next_json(&mut ws).await;
+        match k {
+            20 => assert_eq!(common::code(&frame), "invalid_sample", "{frame}"),
+            31 => assert_eq!(common::code(&frame), "stale_sample", "{frame}"),
+            _ => got.extend(frame.as_array().expect("an array").iter().cloned()),
+        }
+    }
+    let want = common::replay(&model, &data);
+    assert_eq!(got.len(), want.len());
+    assert_eq!(got, want, "pipelined estimates differ from replay");
+    let (_, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
+    assert_eq!(v["samples"], 400, "{v}");
+    assert_eq!(v["last_t"], json!(data[399].t), "{v}");
+    let (_, history) = s
+        .get_json(&format!("/v1/sessions/{id}/estimates?limit=5"))
+        .await;
+    assert_eq!(history.as_array().unwrap()[..], want[395..]);
+    s.stop().await;
+}
