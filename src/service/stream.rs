@@ -23,8 +23,8 @@ use super::metrics::{Metrics, Role};
 use super::session::{Applied, Kind, Session};
 use super::state::App;
 use super::ws::{
-    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, Sink, close, close_code_for, error_frame,
-    hard_frame_limit, send_within, upgrade, write_limit,
+    CLOSE_AWAY, KeepAlive, READ_BUFFER, Sink, close, close_code_for, error_frame, hard_frame_limit,
+    send_within, session_end, upgrade, write_limit,
 };
 
 /// Counts a producer on its session while alive.
@@ -167,16 +167,9 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
         let _conn = app.metrics.connection(Role::Producer);
         tracing::debug!("producer connected");
         let (mut sink, mut stream) = socket.split();
-        let mut closed = session.closed();
-        let mut shutdown = app.shutdown_signal();
-        if *closed.borrow() || *shutdown.borrow() {
-            close(&mut sink, CLOSE_AWAY, "session closed").await;
-            return;
-        }
-        // Made once, not per frame: each `changed()` registers with its channel.
-        let deleted = closed.changed();
-        let stopping = shutdown.changed();
-        tokio::pin!(deleted, stopping);
+        // Made once, not per frame: it registers with both channels.
+        let end = session_end(session.closed(), app.shutdown_signal());
+        tokio::pin!(end);
         let mut keep = KeepAlive::new(app.config.ping_interval);
         let limit = write_limit(app.config.ping_interval);
         // Answers waiting for their batches to be logged, in frame order.
@@ -185,14 +178,9 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
             tokio::select! {
                 biased;
                 // Checked first: frames in flight are answered, then the socket closes.
-                _ = &mut deleted => {
+                why = &mut end => {
                     drain(&mut sink, &mut inflight, limit).await;
-                    close(&mut sink, CLOSE_NORMAL, "session deleted").await;
-                    break;
-                }
-                _ = &mut stopping => {
-                    drain(&mut sink, &mut inflight, limit).await;
-                    close(&mut sink, CLOSE_AWAY, "server shutting down").await;
+                    why.close(&mut sink).await;
                     break;
                 }
                 Some((text, received)) = inflight.next(), if !inflight.is_empty() => {

@@ -21,8 +21,7 @@ use super::metrics::Role;
 use super::session::{EstimateJson, Session};
 use super::state::App;
 use super::ws::{
-    CLOSE_AWAY, CLOSE_NORMAL, KeepAlive, READ_BUFFER, Sink, close, send_within, upgrade,
-    write_limit,
+    CLOSE_AWAY, KeepAlive, READ_BUFFER, Sink, close, send_within, session_end, upgrade, write_limit,
 };
 
 /// Most estimates written before one flush.
@@ -102,27 +101,16 @@ async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: 
         let _conn = app.metrics.connection(Role::Subscriber);
         tracing::debug!("subscriber connected");
         let (mut sink, mut stream) = socket.split();
-        let mut closed = session.closed();
-        let mut shutdown = app.shutdown_signal();
-        if *closed.borrow() || *shutdown.borrow() {
-            close(&mut sink, CLOSE_AWAY, "session closed").await;
-            return;
-        }
-        // Made once, not per frame: each `changed()` registers with its channel.
-        let deleted = closed.changed();
-        let stopping = shutdown.changed();
-        tokio::pin!(deleted, stopping);
+        // Made once, not per estimate: it registers with both channels.
+        let end = session_end(session.closed(), app.shutdown_signal());
+        tokio::pin!(end);
         let mut keep = KeepAlive::new(app.config.ping_interval);
         let limit = write_limit(app.config.ping_interval);
         loop {
             tokio::select! {
                 biased;
-                _ = &mut deleted => {
-                    close(&mut sink, CLOSE_NORMAL, "session deleted").await;
-                    break;
-                }
-                _ = &mut stopping => {
-                    close(&mut sink, CLOSE_AWAY, "server shutting down").await;
+                why = &mut end => {
+                    why.close(&mut sink).await;
                     break;
                 }
                 r = rx.recv() => {

@@ -8,6 +8,7 @@ use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgr
 use axum::http::{HeaderMap, Uri, header};
 use futures_util::stream::SplitSink;
 use futures_util::{FutureExt, SinkExt};
+use tokio::sync::watch;
 use tokio::time::{Instant, Interval, MissedTickBehavior};
 
 use super::error::ApiError;
@@ -192,6 +193,46 @@ impl KeepAlive {
     /// Whether the peer has been silent too long.
     pub fn expired(&self) -> bool {
         self.last_seen.elapsed() > self.period.saturating_mul(3)
+    }
+}
+
+/// Why a socket's session ends under it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// The session was deleted.
+    Deleted,
+    /// The server is shutting down.
+    Stopping,
+}
+
+impl End {
+    /// Sends the close frame that says so.
+    pub async fn close(self, sink: &mut Sink) {
+        match self {
+            End::Deleted => close(sink, CLOSE_NORMAL, "session deleted").await,
+            End::Stopping => close(sink, CLOSE_AWAY, "server shutting down").await,
+        }
+    }
+}
+
+/// Resolves when the session is deleted (`closed`) or the server stops
+/// (`shutdown`), at once if either has happened already. Made once per
+/// socket and polled by its loop: both sockets' roles end the same way.
+pub async fn session_end(
+    mut closed: watch::Receiver<bool>,
+    mut shutdown: watch::Receiver<bool>,
+) -> End {
+    if *shutdown.borrow_and_update() {
+        return End::Stopping;
+    }
+    if *closed.borrow_and_update() {
+        return End::Deleted;
+    }
+    // Either sender dropped counts as the end too.
+    tokio::select! {
+        biased;
+        _ = shutdown.changed() => End::Stopping,
+        _ = closed.changed() => End::Deleted,
     }
 }
 
