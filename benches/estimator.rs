@@ -23,7 +23,8 @@ fn samples() -> Vec<Row> {
     .collect()
 }
 
-fn run(model: &Model, data: &[Row]) -> f64 {
+/// `data` through a fresh estimator, `write` after each sample.
+fn run_writing(model: &Model, data: &[Row], mut write: impl FnMut(&Estimator)) -> f64 {
     let mut est = Estimator::new(model);
     for (t, y, u) in data {
         est.step(&Measurement {
@@ -32,6 +33,7 @@ fn run(model: &Model, data: &[Row]) -> f64 {
             u: Some(u),
         })
         .unwrap();
+        write(&est);
     }
     est.sve_view().rho
 }
@@ -43,43 +45,27 @@ fn bench(c: &mut Criterion) {
     let plain = Model::Hts(HtsModel::paper());
     let ident = Model::Hts(HtsModel::paper_with_identification());
     g.bench_function("sve_constant_bounds", |b| {
-        b.iter(|| run(black_box(&plain), black_box(&data)))
+        b.iter(|| run_writing(black_box(&plain), black_box(&data), |_| {}))
     });
     g.bench_function("sve_mmae_identification", |b| {
-        b.iter(|| run(black_box(&ident), black_box(&data)))
+        b.iter(|| run_writing(black_box(&ident), black_box(&data), |_| {}))
     });
     g.bench_function("identification_plus_serde_estimate", |b| {
+        let mut buf = Vec::with_capacity(1 << 11);
         b.iter(|| {
-            let mut est = Estimator::new(&ident);
-            let mut buf = Vec::with_capacity(1 << 10);
-            for (t, y, u) in &data {
-                est.step(&Measurement {
-                    t: *t,
-                    y,
-                    u: Some(u),
-                })
-                .unwrap();
+            run_writing(&ident, &data, |est| {
                 buf.clear();
-                serde_json::to_writer(&mut buf, &Estimate::of(&est)).unwrap();
-            }
-            buf.len()
+                serde_json::to_writer(&mut buf, &Estimate::of(est)).unwrap();
+            })
         })
     });
     g.bench_function("identification_plus_estimate_json", |b| {
+        let mut buf = String::with_capacity(1 << 11);
         b.iter(|| {
-            let mut est = Estimator::new(&ident);
-            let mut buf = String::with_capacity(1 << 11);
-            for (t, y, u) in &data {
-                est.step(&Measurement {
-                    t: *t,
-                    y,
-                    u: Some(u),
-                })
-                .unwrap();
+            run_writing(&ident, &data, |est| {
                 buf.clear();
-                write_estimate(&est, None, &mut buf);
-            }
-            buf.len()
+                write_estimate(est, None, &mut buf);
+            })
         })
     });
     g.finish();

@@ -6,10 +6,9 @@
 
 mod common;
 
-use std::io::BufRead;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::Duration;
 
 use common::{code, linear_model, linear_samples};
@@ -37,9 +36,7 @@ impl Sved {
         ])
         .arg(dir)
         .args(["--max-batch", "1000000", "--max-body-bytes", "268435456"])
-        .env("RUST_LOG", "error")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null());
+        .env("RUST_LOG", "error");
         // SAFETY: signal() is async-signal-safe; nothing else runs in the child.
         unsafe {
             cmd.pre_exec(|| {
@@ -47,17 +44,7 @@ impl Sved {
                 Ok(())
             });
         }
-        let mut child = cmd.spawn().expect("start sved");
-        let mut line = String::new();
-        std::io::BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let base = line
-            .split_whitespace()
-            .last()
-            .expect("address line")
-            .trim_end_matches('/')
-            .to_string();
+        let (child, base) = common::spawn_server(&mut cmd);
         Self { child, base }
     }
 

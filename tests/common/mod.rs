@@ -247,28 +247,36 @@ pub struct ServerProcess {
     pub addr: String,
 }
 
+/// Spawns `cmd` (a `sved serve --listen 127.0.0.1:0 ...`, stderr discarded)
+/// and reads the address it prints: the child and `http://127.0.0.1:PORT`.
+pub fn spawn_server(cmd: &mut std::process::Command) -> (std::process::Child, String) {
+    let mut child = cmd
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start sved");
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    // "sved 0.1.0 serving; dashboard: http://127.0.0.1:PORT/"
+    let base = line
+        .split_whitespace()
+        .last()
+        .expect("address line")
+        .trim_end_matches('/')
+        .to_string();
+    (child, base)
+}
+
 impl ServerProcess {
     /// Starts `sved serve --no-demo` with `args`.
     pub fn start(args: &[&str]) -> Self {
-        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sved"))
-            .args(["serve", "--no-demo", "--listen", "127.0.0.1:0"])
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sved"));
+        cmd.args(["serve", "--no-demo", "--listen", "127.0.0.1:0"])
             .args(args)
-            .env("RUST_LOG", "warn")
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .expect("start sved");
-        let mut line = String::new();
-        std::io::BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        // "sved 0.1.0 serving; dashboard: http://127.0.0.1:PORT/"
-        let base = line
-            .split_whitespace()
-            .last()
-            .expect("address line")
-            .trim_end_matches('/')
-            .to_string();
+            .env("RUST_LOG", "warn");
+        let (child, base) = spawn_server(&mut cmd);
         let addr = base.trim_start_matches("http://").to_string();
         Self { child, base, addr }
     }
