@@ -19,7 +19,7 @@ fn args(url: String) -> LoadArgs {
         json: false,
         keep: false,
         timeline: false,
-        threads: 0,
+        threads: 1,
     }
 }
 

@@ -9,6 +9,7 @@
 //! server. With `--subscribers S`, S consumers on the first session check that
 //! each of them receives every estimate.
 
+mod client;
 mod http;
 mod plan;
 mod report;
@@ -25,10 +26,11 @@ use futures_util::StreamExt;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
+use client::{Client, connect};
 use http::{Target, request};
 use plan::{model_json, plan, replay_rate};
 pub use report::{Report, SubscriberReport};
-use socket::{Ws, connect, produce, subscribe};
+use socket::{produce, subscribe};
 use stats::{Samples, Summary};
 
 /// Arguments of `sved load`.
@@ -74,8 +76,10 @@ pub struct LoadArgs {
     /// Also print latency percentiles for each second of the run.
     #[arg(long)]
     pub timeline: bool,
-    /// Worker threads of the generator (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// Threads of the generator: 1 runs every socket on one thread (the
+    /// leanest, leaving the other cores to the server); N > 1 a work-stealing
+    /// runtime of N threads; 0 one thread per core.
+    #[arg(long, default_value_t = 1)]
     pub threads: usize,
 }
 
@@ -143,27 +147,29 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut subscriber_sockets = Vec::new();
     if a.subscribers > 0 {
-        let url = target.ws(&format!(
+        let path = format!(
             "/v1/sessions/{}/subscribe?x=1{}",
             sessions[0].id,
             key_query(a)
-        ));
+        );
         subscriber_sockets = futures_util::stream::iter(0..a.subscribers)
-            .map(|_| connect(url.clone()))
+            .map(|_| connect(&target.authority, &path, plan.key))
             .buffer_unordered(32)
             .collect::<Vec<_>>()
             .await
             .into_iter()
             .collect::<Result<_>>()?;
     }
-    let producers: Vec<Ws> = futures_util::stream::iter(&sessions)
+    let producers: Vec<Client> = futures_util::stream::iter(&sessions)
         .map(|s| {
-            connect(target.ws(&format!(
+            let path = format!(
                 "/v1/sessions/{}/stream?token={}{}",
                 s.id,
                 s.token,
                 key_query(a)
-            )))
+            );
+            let (authority, key) = (&target.authority, plan.key);
+            async move { connect(authority, &path, key).await }
         })
         .buffered(64)
         .collect::<Vec<_>>()
@@ -314,8 +320,12 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
 
 /// Runs `sved load`.
 pub fn command(a: LoadArgs) -> Result<()> {
-    let mut builder = tokio::runtime::Builder::new_multi_thread();
-    if a.threads > 0 {
+    let mut builder = if a.threads == 1 {
+        tokio::runtime::Builder::new_current_thread()
+    } else {
+        tokio::runtime::Builder::new_multi_thread()
+    };
+    if a.threads > 1 {
         builder.worker_threads(a.threads);
     }
     let runtime = builder

@@ -29,11 +29,6 @@ impl Target {
         };
         Ok(Self { authority })
     }
-
-    /// `ws://host:port{path}`.
-    pub fn ws(&self, path: &str) -> String {
-        format!("ws://{}{path}", self.authority)
-    }
 }
 
 /// Sends one request; returns (status, body).

@@ -4,16 +4,20 @@
 use std::time::Duration;
 
 use anyhow::{Result, bail};
-use tokio_tungstenite::tungstenite::Utf8Bytes;
 
 use super::LoadArgs;
+use super::client::text_frame;
 use crate::core::simulation::{Simulation, SimulationConfig};
 use crate::wire::{Control, Sample};
 
 /// The frames of a run, shared by every session.
 pub struct Plan {
-    /// The frames, in order.
-    pub frames: Vec<Utf8Bytes>,
+    /// The frames in order, encoded once as masked WebSocket text frames.
+    pub frames: Vec<Vec<u8>>,
+    /// The masking key of every client frame. One key for the run: masking
+    /// guards browsers' proxies, not a load generator, and the server accepts
+    /// any key (RFC 6455 section 5.3).
+    pub key: [u8; 4],
     /// Samples in each frame.
     pub sizes: Vec<u64>,
     /// Frame period (paced), or None (unpaced).
@@ -58,6 +62,7 @@ pub fn plan(a: &LoadArgs) -> Result<Plan> {
     if samples.len() < n {
         bail!("the simulation stopped after {} samples", samples.len());
     }
+    let key: [u8; 4] = rand::random();
     let mut frames = Vec::new();
     let mut sizes = Vec::new();
     for chunk in samples.chunks(a.batch) {
@@ -66,12 +71,13 @@ pub fn plan(a: &LoadArgs) -> Result<Plan> {
         } else {
             serde_json::to_string(chunk)?
         };
-        frames.push(Utf8Bytes::from(text));
+        frames.push(text_frame(text.as_bytes(), key));
         sizes.push(chunk.len() as u64);
     }
     let interval = (a.rate > 0.0).then(|| Duration::from_secs_f64(a.batch as f64 / a.rate));
     Ok(Plan {
         frames,
+        key,
         sizes,
         interval,
         samples,

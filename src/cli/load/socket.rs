@@ -1,34 +1,16 @@
 //! One producer socket (paced sender and in-order receiver) and one
 //! subscriber socket.
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
-use futures_util::{SinkExt, StreamExt};
-use std::collections::VecDeque;
-
 use tokio::sync::watch;
 use tokio::time::Instant;
-use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 
+use super::client::{Client, Message};
 use super::plan::Plan;
 use super::stats::Samples;
-
-/// A client WebSocket.
-pub type Ws =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-/// Opens a WebSocket with TCP_NODELAY.
-pub async fn connect(url: String) -> Result<Ws> {
-    // A small read buffer: tungstenite zero-fills all of it before each read.
-    let config = WebSocketConfig::default().read_buffer_size(8 << 10);
-    let (ws, _) = tokio_tungstenite::connect_async_with_config(&url, Some(config), true)
-        .await
-        .with_context(|| format!("connecting {url}"))?;
-    Ok(ws)
-}
 
 #[derive(Default)]
 /// What one producer socket saw.
@@ -46,20 +28,21 @@ pub struct SocketResult {
 }
 
 /// Intended send time of frame `k` of a session starting at `start`.
-/// Intended send time of frame `k`.
 fn intended(start: Instant, interval: Duration, k: usize) -> Instant {
     start + interval.mul_f64(k as f64)
 }
 
 /// Longest wait for an answer before the socket is declared stuck.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
+/// Longest wait for the server's close frame at the end.
+const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// Streams the plan's frames on one socket and reads the answers in order.
 /// One task does both, without splitting the socket: a paced frame is sent
 /// at its intended time (one timer, reset per frame) and latency counts from
 /// that time; unpaced, up to `window` frames are in flight.
 pub async fn produce(
-    mut ws: Ws,
+    mut ws: Client,
     plan: Arc<Plan>,
     run_start: Instant,
     start: Instant,
@@ -91,44 +74,39 @@ pub async fn produce(
         let send_due = tokio::select! {
             biased;
             msg = ws.next(), if !dues.is_empty() => {
-                let msg = match msg {
-                    None => {
-                        r.failure = Some("socket closed".into());
-                        break;
-                    }
-                    Some(Err(e)) => {
-                        r.failure = Some(format!("receive: {e}"));
-                        break;
-                    }
-                    Some(Ok(m)) => m,
-                };
-                match msg {
-                    Message::Text(t) => {
-                        let now = Instant::now();
-                        let due = dues.pop_front().expect("an answer is awaited");
-                        let latency = now.saturating_duration_since(due);
-                        r.latency.push(latency);
-                        let second = due.saturating_duration_since(run_start).as_secs() as usize;
-                        if r.by_second.len() <= second {
-                            r.by_second.resize_with(second + 1, Samples::default);
-                        }
-                        r.by_second[second].push(latency);
-                        r.frames_answered += 1;
-                        if t.as_str().starts_with("{\"error\"") {
-                            r.errors += 1;
-                        } else {
-                            r.samples_answered += plan.sizes[answered];
-                        }
-                        answered += 1;
-                        r.last_answer = Some(now);
-                        last_progress = now;
-                    }
-                    Message::Close(_) => {
+                let text = match msg {
+                    Ok(Some(Message::Text(t))) => t,
+                    Ok(Some(Message::Close)) => {
                         r.failure = Some("closed by the server".into());
                         break;
                     }
-                    _ => {}
+                    Ok(None) => {
+                        r.failure = Some("socket closed".into());
+                        break;
+                    }
+                    Err(e) => {
+                        r.failure = Some(format!("receive: {e:#}"));
+                        break;
+                    }
+                };
+                let now = Instant::now();
+                let due = dues.pop_front().expect("an answer is awaited");
+                let latency = now.saturating_duration_since(due);
+                r.latency.push(latency);
+                let second = due.saturating_duration_since(run_start).as_secs() as usize;
+                if r.by_second.len() <= second {
+                    r.by_second.resize_with(second + 1, Samples::default);
                 }
+                r.by_second[second].push(latency);
+                r.frames_answered += 1;
+                if text.starts_with(b"{\"error\"") {
+                    r.errors += 1;
+                } else {
+                    r.samples_answered += plan.sizes[answered];
+                }
+                answered += 1;
+                r.last_answer = Some(now);
+                last_progress = now;
                 None
             }
             () = &mut stuck, if !dues.is_empty() => {
@@ -148,8 +126,8 @@ pub async fn produce(
             last_progress = Instant::now();
         }
         dues.push_back(due);
-        if let Err(e) = ws.send(Message::Text(plan.frames[next].clone())).await {
-            r.failure = Some(format!("send: {e}"));
+        if let Err(e) = ws.send(&plan.frames[next]).await {
+            r.failure = Some(format!("send: {e:#}"));
             break;
         }
         r.frames_sent += 1;
@@ -161,7 +139,9 @@ pub async fn produce(
             tick.as_mut().reset(intended(start, iv, next));
         }
     }
-    let _ = ws.close(None).await;
+    if r.failure.is_none() {
+        let _ = tokio::time::timeout(CLOSE_TIMEOUT, ws.close()).await;
+    }
     r.lag = lag;
     r
 }
@@ -199,7 +179,7 @@ fn leading_number(text: &str) -> (f64, Option<u64>) {
 
 /// Reads estimates until `expected` or the stop signal.
 pub async fn subscribe(
-    mut ws: Ws,
+    mut ws: Client,
     plan: Arc<Plan>,
     start: Instant,
     expected: u64,
@@ -219,14 +199,11 @@ pub async fn subscribe(
             m = ws.next() => m,
             _ = stop.changed() => break,
         };
-        let Some(Ok(Message::Text(text))) = msg else {
-            if matches!(msg, Some(Ok(_))) {
-                continue;
-            }
+        let Ok(Some(Message::Text(text))) = msg else {
             break;
         };
         let now = Instant::now();
-        let (t, lagged) = leading_number(text.as_str());
+        let (t, lagged) = leading_number(std::str::from_utf8(text).unwrap_or_default());
         if let Some(n) = lagged {
             r.lagged += n;
             index += n;
@@ -243,7 +220,7 @@ pub async fn subscribe(
         r.received += 1;
         index += 1;
     }
-    let _ = ws.close(None).await;
+    let _ = tokio::time::timeout(CLOSE_TIMEOUT, ws.close()).await;
     r
 }
 

@@ -1,0 +1,484 @@
+//! A lean WebSocket client (RFC 6455) for the load generator: the opening
+//! handshake, frames encoded once when the run is planned, and a reader that
+//! parses frames in place from one reusable buffer. The generator shares the
+//! machine with the server it measures, so its own cost per frame is kept to
+//! the two system calls (one write, one read) it cannot avoid.
+
+use anyhow::{Context, Result, bail};
+use futures_util::FutureExt;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::net::TcpStream;
+use tokio_tungstenite::tungstenite::handshake::client::generate_key;
+use tokio_tungstenite::tungstenite::handshake::derive_accept_key;
+
+/// Longest message accepted from the server.
+const MAX_MESSAGE: usize = 64 << 20;
+/// Longest handshake response head.
+const MAX_HEAD: usize = 16 << 10;
+/// Free space kept in the read buffer before each read.
+const READ_CHUNK: usize = 64 << 10;
+
+const TEXT: u8 = 0x1;
+const BINARY: u8 = 0x2;
+const CONTINUATION: u8 = 0x0;
+const CLOSE: u8 = 0x8;
+const PING: u8 = 0x9;
+const PONG: u8 = 0xA;
+
+/// A client frame (FIN set, masked with `key`, RFC 6455 section 5.3) of
+/// `opcode` carrying `payload`.
+pub fn frame(opcode: u8, payload: &[u8], key: [u8; 4]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(payload.len() + 14);
+    out.push(0x80 | opcode);
+    match payload.len() {
+        n @ 0..=125 => out.push(0x80 | n as u8),
+        n @ 126..=0xFFFF => {
+            out.push(0x80 | 126);
+            out.extend_from_slice(&(n as u16).to_be_bytes());
+        }
+        n => {
+            out.push(0x80 | 127);
+            out.extend_from_slice(&(n as u64).to_be_bytes());
+        }
+    }
+    out.extend_from_slice(&key);
+    out.extend(payload.iter().zip(key.iter().cycle()).map(|(b, k)| b ^ k));
+    out
+}
+
+/// A masked text frame: what the plan pre-encodes for every sample frame.
+pub fn text_frame(payload: &[u8], key: [u8; 4]) -> Vec<u8> {
+    frame(TEXT, payload, key)
+}
+
+/// A frame header read from the server.
+#[derive(Debug, PartialEq, Eq)]
+struct Header {
+    fin: bool,
+    opcode: u8,
+    /// Header bytes (2, 4 or 10: server frames are not masked).
+    size: usize,
+    /// Payload bytes.
+    len: usize,
+}
+
+/// Parses the header at the start of `b`; `None` until it is complete.
+fn header(b: &[u8]) -> Result<Option<Header>> {
+    let [b0, b1, ..] = *b else { return Ok(None) };
+    if b0 & 0x70 != 0 {
+        bail!("frame with reserved bits set (no extension was negotiated)");
+    }
+    if b1 & 0x80 != 0 {
+        bail!("masked frame from the server (RFC 6455 section 5.1)");
+    }
+    let (size, len) = match b1 & 0x7F {
+        126 => match b.get(2..4) {
+            Some(l) => (4, u16::from_be_bytes([l[0], l[1]]) as usize),
+            None => return Ok(None),
+        },
+        127 => match b.get(2..10) {
+            Some(l) => {
+                let n = u64::from_be_bytes(l.try_into().expect("8 bytes"));
+                (10, usize::try_from(n).unwrap_or(usize::MAX))
+            }
+            None => return Ok(None),
+        },
+        n => (2, n as usize),
+    };
+    let opcode = b0 & 0x0F;
+    let fin = b0 & 0x80 != 0;
+    if opcode >= CLOSE && (!fin || len > 125) {
+        bail!("control frame fragmented or over 125 bytes");
+    }
+    if len > MAX_MESSAGE {
+        bail!("frame of {len} bytes (limit {MAX_MESSAGE})");
+    }
+    Ok(Some(Header {
+        fin,
+        opcode,
+        size,
+        len,
+    }))
+}
+
+/// What the server sent.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Message<'a> {
+    /// A whole text (or binary) message.
+    Text(&'a [u8]),
+    /// The server closed the WebSocket.
+    Close,
+}
+
+/// Where the next message's payload is.
+enum Found {
+    Buffer(std::ops::Range<usize>),
+    Assembled,
+    Close,
+}
+
+/// One client WebSocket.
+pub struct Client<S = TcpStream> {
+    io: S,
+    /// Received bytes; those from `start` are not parsed yet.
+    buf: Vec<u8>,
+    start: usize,
+    /// A fragmented message being assembled, and whether it is complete
+    /// (returned, to be cleared on the next call).
+    partial: Vec<u8>,
+    assembling: bool,
+    assembled: bool,
+    /// Control frames (pong, close reply) not yet written.
+    out: Vec<u8>,
+    key: [u8; 4],
+}
+
+/// Opens `ws://{authority}{path}` with TCP_NODELAY.
+pub async fn connect(authority: &str, path: &str, key: [u8; 4]) -> Result<Client> {
+    let tcp = TcpStream::connect(authority)
+        .await
+        .with_context(|| format!("connecting to {authority}"))?;
+    tcp.set_nodelay(true)?;
+    Client::handshake(tcp, authority, path, key)
+        .await
+        .with_context(|| format!("opening ws://{authority}{path}"))
+}
+
+impl<S: AsyncRead + AsyncWrite + Unpin> Client<S> {
+    /// The opening handshake (RFC 6455 section 4.1) on a connected stream.
+    pub async fn handshake(mut io: S, host: &str, path: &str, key: [u8; 4]) -> Result<Self> {
+        let nonce = generate_key();
+        let request = format!(
+            "GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n\
+             Connection: Upgrade\r\nSec-WebSocket-Key: {nonce}\r\n\
+             Sec-WebSocket-Version: 13\r\n\r\n"
+        );
+        io.write_all(request.as_bytes()).await?;
+        let mut buf = Vec::with_capacity(READ_CHUNK);
+        let end = loop {
+            if let Some(i) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
+                break i + 4;
+            }
+            if buf.len() > MAX_HEAD {
+                bail!("handshake response head over {MAX_HEAD} bytes");
+            }
+            if io.read_buf(&mut buf).await? == 0 {
+                bail!("connection closed during the handshake");
+            }
+        };
+        let head = String::from_utf8_lossy(&buf[..end]).into_owned();
+        let status = head.lines().next().unwrap_or_default();
+        if status.split_whitespace().nth(1) != Some("101") {
+            let body = String::from_utf8_lossy(&buf[end..]);
+            bail!("upgrade refused: {status} {}", body.trim());
+        }
+        let accept = head.lines().find_map(|l| {
+            let (name, value) = l.split_once(':')?;
+            name.trim()
+                .eq_ignore_ascii_case("sec-websocket-accept")
+                .then(|| value.trim().to_string())
+        });
+        if accept.as_deref() != Some(derive_accept_key(nonce.as_bytes()).as_str()) {
+            bail!("bad Sec-WebSocket-Accept in the handshake response");
+        }
+        Ok(Self {
+            io,
+            buf,
+            start: end,
+            partial: Vec::new(),
+            assembling: false,
+            assembled: false,
+            out: Vec::new(),
+            key,
+        })
+    }
+
+    /// Writes one pre-encoded frame (after any pending control reply).
+    pub async fn send(&mut self, frame: &[u8]) -> Result<()> {
+        if !self.out.is_empty() {
+            self.io.write_all(&self.out).await?;
+            self.out.clear();
+        }
+        self.io.write_all(frame).await?;
+        Ok(())
+    }
+
+    /// Writes pending control replies if the socket takes them now; never
+    /// waits, so `next` stays cancel-safe (what is not written stays queued).
+    fn flush_control(&mut self) -> Result<()> {
+        while !self.out.is_empty() {
+            match self.io.write(&self.out).now_or_never() {
+                Some(Ok(0)) => bail!("connection closed"),
+                Some(Ok(n)) => drop(self.out.drain(..n)),
+                Some(Err(e)) => return Err(e.into()),
+                None => break,
+            }
+        }
+        Ok(())
+    }
+
+    /// The next message; `None` at the end of the stream. Pings are answered,
+    /// fragments assembled. Cancel-safe: all progress is kept in `self`.
+    pub async fn next(&mut self) -> Result<Option<Message<'_>>> {
+        if self.assembled {
+            self.partial.clear();
+            self.assembled = false;
+        }
+        let found = loop {
+            self.flush_control()?;
+            if let Some(h) = header(&self.buf[self.start..])? {
+                let total = h.size + h.len;
+                if self.buf.len() - self.start >= total {
+                    let payload = self.start + h.size..self.start + total;
+                    self.start += total;
+                    if let Some(found) = self.take(h, payload)? {
+                        break found;
+                    }
+                    continue;
+                }
+            }
+            // More bytes are needed: keep the unparsed tail, read after it.
+            if self.start > 0 {
+                self.buf.drain(..self.start);
+                self.start = 0;
+            }
+            if self.buf.capacity() - self.buf.len() < READ_CHUNK / 4 {
+                self.buf.reserve(READ_CHUNK);
+            }
+            if self.io.read_buf(&mut self.buf).await? == 0 {
+                if self.buf.is_empty() && !self.assembling {
+                    return Ok(None);
+                }
+                bail!("connection closed inside a frame");
+            }
+        };
+        Ok(Some(match found {
+            Found::Buffer(range) => Message::Text(&self.buf[range]),
+            Found::Assembled => Message::Text(&self.partial),
+            Found::Close => Message::Close,
+        }))
+    }
+
+    /// Acts on one complete frame; `Some` when it ends a message.
+    fn take(&mut self, h: Header, payload: std::ops::Range<usize>) -> Result<Option<Found>> {
+        match (h.opcode, self.assembling) {
+            (TEXT | BINARY, false) if h.fin => Ok(Some(Found::Buffer(payload))),
+            (TEXT | BINARY, false) => {
+                self.partial.extend_from_slice(&self.buf[payload]);
+                self.assembling = true;
+                Ok(None)
+            }
+            (CONTINUATION, true) => {
+                if self.partial.len() + payload.len() > MAX_MESSAGE {
+                    bail!("fragmented message over {MAX_MESSAGE} bytes");
+                }
+                self.partial.extend_from_slice(&self.buf[payload]);
+                if h.fin {
+                    self.assembling = false;
+                    self.assembled = true;
+                    return Ok(Some(Found::Assembled));
+                }
+                Ok(None)
+            }
+            (TEXT | BINARY, true) | (CONTINUATION, false) => {
+                bail!("data frame out of sequence (opcode {})", h.opcode)
+            }
+            (PING, _) => {
+                let reply = frame(PONG, &self.buf[payload], self.key);
+                self.out.extend_from_slice(&reply);
+                Ok(None)
+            }
+            (PONG, _) => Ok(None),
+            (CLOSE, _) => {
+                // Echo the status code (RFC 6455 section 5.5.1).
+                let code = self
+                    .buf
+                    .get(payload)
+                    .and_then(|p| p.get(..2))
+                    .unwrap_or(&[]);
+                let reply = frame(CLOSE, code, self.key);
+                self.out.extend_from_slice(&reply);
+                self.flush_control()?;
+                Ok(Some(Found::Close))
+            }
+            (op, _) => bail!("unknown opcode {op}"),
+        }
+    }
+
+    /// The closing handshake: sends a close frame (1000, normal closure) and
+    /// reads until the server's close frame or the end of the stream.
+    pub async fn close(mut self) -> Result<()> {
+        let close = frame(CLOSE, &1000u16.to_be_bytes(), self.key);
+        self.send(&close).await?;
+        while let Some(m) = self.next().await? {
+            if m == Message::Close {
+                break;
+            }
+        }
+        self.io.shutdown().await?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt, DuplexStream, duplex};
+
+    /// An unmasked server frame.
+    fn server_frame(first: u8, payload: &[u8]) -> Vec<u8> {
+        let mut f = vec![first];
+        match payload.len() {
+            n @ 0..=125 => f.push(n as u8),
+            n @ 126..=0xFFFF => {
+                f.push(126);
+                f.extend_from_slice(&(n as u16).to_be_bytes());
+            }
+            n => {
+                f.push(127);
+                f.extend_from_slice(&(n as u64).to_be_bytes());
+            }
+        }
+        f.extend_from_slice(payload);
+        f
+    }
+
+    /// Unmasks a client frame: (opcode, payload).
+    fn unmask(f: &[u8]) -> (u8, Vec<u8>) {
+        assert_eq!(f[0] & 0x80, 0x80, "FIN");
+        assert_eq!(f[1] & 0x80, 0x80, "masked");
+        let (size, len) = match f[1] & 0x7F {
+            126 => (4, u16::from_be_bytes([f[2], f[3]]) as usize),
+            127 => (
+                10,
+                u64::from_be_bytes(f[2..10].try_into().unwrap()) as usize,
+            ),
+            n => (2, n as usize),
+        };
+        let key = &f[size..size + 4];
+        assert_eq!(f.len(), size + 4 + len);
+        let p = f[size + 4..]
+            .iter()
+            .enumerate()
+            .map(|(i, b)| b ^ key[i % 4])
+            .collect();
+        (f[0] & 0x0F, p)
+    }
+
+    #[test]
+    fn client_frames_are_masked_with_the_right_length_encoding() {
+        for n in [0, 1, 125, 126, 1000, 0xFFFF, 0x10000] {
+            let payload: Vec<u8> = (0..n).map(|i| (i % 251) as u8).collect();
+            let f = text_frame(&payload, [1, 2, 3, 4]);
+            assert_eq!(unmask(&f), (TEXT, payload), "length {n}");
+        }
+    }
+
+    #[test]
+    fn headers_need_all_their_bytes_and_reject_what_a_server_must_not_send() {
+        let f = server_frame(0x81, &[b'x'; 300]);
+        assert_eq!(header(&f[..3]).unwrap(), None);
+        let h = header(&f).unwrap().unwrap();
+        assert_eq!((h.fin, h.opcode, h.size, h.len), (true, TEXT, 4, 300));
+        assert!(header(&[0x81, 0x85]).is_err(), "masked");
+        assert!(header(&[0xC1, 0x05]).is_err(), "RSV1");
+        assert!(header(&[0x09, 0x00]).is_err(), "fragmented ping");
+        let mut big = vec![0x82, 127];
+        big.extend_from_slice(&u64::MAX.to_be_bytes());
+        assert!(header(&big).is_err(), "over the limit");
+    }
+
+    /// A client over an in-memory pipe, past a scripted handshake.
+    async fn pair() -> (Client<DuplexStream>, DuplexStream) {
+        let (a, mut b) = duplex(1 << 20);
+        let server = tokio::spawn(async move {
+            let mut req = Vec::new();
+            while !req.ends_with(b"\r\n\r\n") {
+                let mut byte = [0u8; 1];
+                b.read_exact(&mut byte).await.unwrap();
+                req.push(byte[0]);
+            }
+            let req = String::from_utf8(req).unwrap();
+            let nonce = req
+                .lines()
+                .find_map(|l| l.strip_prefix("Sec-WebSocket-Key: "))
+                .unwrap();
+            let resp = format!(
+                "HTTP/1.1 101 Switching Protocols\r\nupgrade: websocket\r\n\
+                 connection: upgrade\r\nsec-websocket-accept: {}\r\n\r\n",
+                derive_accept_key(nonce.as_bytes())
+            );
+            b.write_all(resp.as_bytes()).await.unwrap();
+            b
+        });
+        let c = Client::handshake(a, "h", "/p", [9, 8, 7, 6]).await.unwrap();
+        (c, server.await.unwrap())
+    }
+
+    #[tokio::test]
+    async fn messages_split_anywhere_fragments_and_pings_come_out_whole() {
+        let (mut c, mut s) = pair().await;
+        let big = vec![b'a'; 70_000];
+        let mut wire = server_frame(0x81, b"{\"t\":1}");
+        wire.extend(server_frame(0x89, b"hi"));
+        wire.extend(server_frame(0x01, b"{\"t\":"));
+        wire.extend(server_frame(0x8A, b""));
+        wire.extend(server_frame(0x80, b"2}"));
+        wire.extend(server_frame(0x81, &big));
+        // Delivered a few bytes at a time.
+        let writer = tokio::spawn(async move {
+            for chunk in wire.chunks(7) {
+                s.write_all(chunk).await.unwrap();
+            }
+            s
+        });
+        assert_eq!(c.next().await.unwrap(), Some(Message::Text(b"{\"t\":1}")));
+        assert_eq!(c.next().await.unwrap(), Some(Message::Text(b"{\"t\":2}")));
+        assert_eq!(c.next().await.unwrap(), Some(Message::Text(&big[..])));
+        let mut s = writer.await.unwrap();
+        // The ping was answered with a masked pong carrying its payload.
+        let mut pong = [0u8; 8];
+        s.read_exact(&mut pong).await.unwrap();
+        assert_eq!(unmask(&pong), (PONG, b"hi".to_vec()));
+        drop(s);
+        assert_eq!(c.next().await.unwrap(), None);
+    }
+
+    #[tokio::test]
+    async fn a_server_close_is_echoed_and_ends_the_stream() {
+        let (mut c, mut s) = pair().await;
+        s.write_all(&server_frame(0x88, &1001u16.to_be_bytes()))
+            .await
+            .unwrap();
+        assert_eq!(c.next().await.unwrap(), Some(Message::Close));
+        let mut reply = [0u8; 8];
+        s.read_exact(&mut reply).await.unwrap();
+        assert_eq!(unmask(&reply), (CLOSE, 1001u16.to_be_bytes().to_vec()));
+    }
+
+    #[tokio::test]
+    async fn a_refused_upgrade_names_the_status_and_body() {
+        let (a, mut b) = duplex(1 << 16);
+        tokio::spawn(async move {
+            let mut req = [0u8; 256];
+            let _ = b.read(&mut req).await;
+            b.write_all(b"HTTP/1.1 404 Not Found\r\ncontent-length: 9\r\n\r\nno such\n")
+                .await
+                .unwrap();
+            b
+        });
+        let e = Client::handshake(a, "h", "/p", [0; 4]).await.err().unwrap();
+        let e = e.to_string();
+        assert!(e.contains("404") && e.contains("no such"), "{e}");
+    }
+
+    #[tokio::test]
+    async fn a_stream_cut_inside_a_frame_is_an_error() {
+        let (mut c, mut s) = pair().await;
+        s.write_all(&server_frame(0x81, b"abcdef")[..4])
+            .await
+            .unwrap();
+        drop(s);
+        assert!(c.next().await.is_err());
+    }
+}
