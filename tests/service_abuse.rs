@@ -9,7 +9,8 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::{
-    ServerProcess, Ws, code, hts_model, linear_model, linear_samples, next_json, send_text, start,
+    ServerProcess, Ws, code, get_json, hts_model, linear_model, linear_samples, next_json,
+    send_text, start,
 };
 use futures_util::{SinkExt, StreamExt};
 use serde_json::Value;
@@ -262,14 +263,7 @@ async fn a_thousand_idle_connections_and_memory_per_session() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let rss2 = server.rss_kib();
     // The server is healthy and another session is served.
-    let h: Value = http
-        .get(url("/healthz"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, h) = get_json(&http, &url("/healthz")).await;
     assert_eq!(h["status"], "ok");
     assert_eq!(h["tasks"], N);
     let (mut prod, _) = tokio_tungstenite::connect_async(format!(
@@ -296,14 +290,7 @@ async fn a_thousand_idle_connections_and_memory_per_session() {
     }
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
-        let h: Value = http
-            .get(url("/healthz"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let (_, h) = get_json(&http, &url("/healthz")).await;
         if h["tasks"] == 0 && h["sessions"] == 1 {
             break;
         }

@@ -8,7 +8,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{ServerProcess, hts_model, next_json, samples, send_text};
+use common::{ServerProcess, get_json, hts_model, next_json, samples, send_text};
 use serde_json::{Value, json};
 
 fn soak_secs() -> f64 {
@@ -104,14 +104,7 @@ async fn soak_sessions_come_and_go_without_leaks() {
     // Everything ends: sessions, sockets, tasks.
     let deadline = Instant::now() + Duration::from_secs(30);
     let (h, metrics) = loop {
-        let h: Value = http
-            .get(url("/healthz"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let (_, h) = get_json(&http, &url("/healthz")).await;
         let m = http
             .get(url("/metrics"))
             .send()
@@ -128,14 +121,7 @@ async fn soak_sessions_come_and_go_without_leaks() {
         assert!(Instant::now() < deadline, "left over: {h}\n{m}");
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
-    let list: Value = http
-        .get(url("/v1/sessions"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, list) = get_json(&http, &url("/v1/sessions")).await;
     assert_eq!(list, json!([]));
     assert_eq!(gauge(&metrics, "sved_sessions{kind=\"estimator\"}"), 0.0);
     assert_eq!(h["status"], "ok");

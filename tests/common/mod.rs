@@ -22,6 +22,14 @@ use sved::wire::{Control, ModelSpec, Sample};
 /// A client WebSocket.
 pub type Ws = WebSocketStream<MaybeTlsStream<TcpStream>>;
 
+/// GET the JSON document at `url` with `http`: the status and the parsed body.
+/// Shared by [`Server::get_json`] and the tests of a [`ServerProcess`].
+pub async fn get_json(http: &reqwest::Client, url: &str) -> (u16, Value) {
+    let r = http.get(url).send().await.expect("get");
+    let status = r.status().as_u16();
+    (status, r.json().await.expect("json body"))
+}
+
 /// A server running in this process.
 pub struct Server {
     /// Where it listens.
@@ -103,9 +111,7 @@ impl Server {
 
     /// GET a JSON document.
     pub async fn get_json(&self, path: &str) -> (u16, Value) {
-        let r = self.http.get(self.url(path)).send().await.expect("get");
-        let status = r.status().as_u16();
-        (status, r.json().await.expect("json body"))
+        get_json(&self.http, &self.url(path)).await
     }
 
     /// POST samples as a JSON array.

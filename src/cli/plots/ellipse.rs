@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::Result;
 use plotters::prelude::*;
 
-use super::{AXIS_FONT, FONT, TICK_FONT, TITLE_FONT};
+use super::{AXIS_FONT, FONT, TICK_FONT, TITLE_FONT, draw_legend};
 use crate::wire::Estimate;
 
 /// Points on the boundary of a 2-D set.
@@ -167,14 +167,7 @@ pub fn draw(path: &Path, constant: &[Estimate], identified: &[Estimate], mass: f
             .label("true state")
             .legend(|(x, y)| Circle::new((x + 15, y), 5, BLACK.filled()));
     }
-    chart
-        .configure_series_labels()
-        .position(legend)
-        .legend_area_size(40)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, TICK_FONT))
-        .draw()?;
+    draw_legend(&mut chart, legend)?;
     root.present()?;
     Ok(())
 }

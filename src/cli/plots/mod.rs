@@ -13,6 +13,9 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use anyhow::{Result, bail};
+use plotters::chart::{ChartContext, SeriesLabelPosition};
+use plotters::coord::CoordTranslate;
+use plotters::prelude::{BLACK, Color, DrawingBackend, WHITE};
 use plotters::style::FontStyle;
 
 use crate::wire::Estimate;
@@ -59,6 +62,27 @@ pub fn register_font() -> Result<()> {
     if !ok {
         bail!("the embedded DejaVu Sans font could not be loaded");
     }
+    Ok(())
+}
+
+/// Draws the series legend at `position` in the style all figures share (set once, here).
+pub fn draw_legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    CT: CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .legend_area_size(40)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, TICK_FONT))
+        .draw()?;
     Ok(())
 }
 

@@ -9,7 +9,7 @@ use anyhow::Result;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
-use super::{AXIS_FONT, FONT, SIZE, TICK_FONT, TITLE_FONT};
+use super::{AXIS_FONT, FONT, SIZE, TICK_FONT, TITLE_FONT, draw_legend};
 
 /// Fraction of the y range added on top per legend row.
 const LEGEND_ROW: f64 = 0.06;
@@ -217,14 +217,7 @@ pub fn draw(path: &Path, fig: &TimeFigure) -> Result<()> {
             }
         }
     }
-    chart
-        .configure_series_labels()
-        .position(fig.legend.clone())
-        .legend_area_size(40)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, TICK_FONT))
-        .draw()?;
+    draw_legend(&mut chart, fig.legend.clone())?;
     root.present()?;
     Ok(())
 }
