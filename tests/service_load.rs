@@ -20,6 +20,7 @@ fn args(url: String) -> LoadArgs {
         keep: false,
         timeline: false,
         threads: 1,
+        tick: 1.0,
     }
 }
 

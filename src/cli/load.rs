@@ -10,27 +10,26 @@
 //! each of them receives every estimate.
 
 mod client;
+mod driver;
 mod http;
 mod plan;
 mod report;
 mod server_metrics;
-mod socket;
 mod stats;
 
 use std::sync::Arc;
-use std::time::Duration;
+use std::sync::atomic::AtomicUsize;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use futures_util::StreamExt;
-use tokio::sync::watch;
-use tokio::time::Instant;
 
-use client::{Client, connect};
+use client::connect;
+use driver::{Conn, Run, Shard, drive};
 use http::{Target, request};
 use plan::{model_json, plan, replay_rate};
 pub use report::{Report, SubscriberReport};
-use socket::{produce, subscribe};
 use stats::{Samples, Summary};
 
 /// Arguments of `sved load`.
@@ -76,11 +75,15 @@ pub struct LoadArgs {
     /// Also print latency percentiles for each second of the run.
     #[arg(long)]
     pub timeline: bool,
-    /// Threads of the generator: 1 runs every socket on one thread (the
-    /// leanest, leaving the other cores to the server); N > 1 a work-stealing
-    /// runtime of N threads; 0 one thread per core.
+    /// Threads driving the sockets, each a share of them (0: one per core).
+    /// One leaves the most CPU to a server on the same machine.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Paced runs: read answers and send frames every TICK ms, so that the
+    /// generator wakes once per tick rather than once per answer (latency is
+    /// overstated by at most one tick); 0 wakes on each answer.
+    #[arg(long, default_value_t = 1.0)]
+    pub tick: f64,
 }
 
 struct Session {
@@ -125,6 +128,12 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     if !(a.duration > 0.0 && a.duration <= 86_400.0) {
         bail!("--duration must be in (0, 86400] s");
     }
+    if !(0.0..=1000.0).contains(&a.tick) {
+        bail!("--tick must be in [0, 1000] ms");
+    }
+    if a.threads > 1024 {
+        bail!("--threads must be at most 1024");
+    }
     let target = Target::parse(&a.url)?;
     let identification = !a.no_identification;
     let plan = Arc::new(plan(a)?);
@@ -144,7 +153,6 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         .await
         .into_iter()
         .collect::<Result<_>>()?;
-    let (stop_tx, stop_rx) = watch::channel(false);
     let mut subscriber_sockets = Vec::new();
     if a.subscribers > 0 {
         let path = format!(
@@ -160,7 +168,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
             .into_iter()
             .collect::<Result<_>>()?;
     }
-    let producers: Vec<Client> = futures_util::stream::iter(&sessions)
+    let producers: Vec<_> = futures_util::stream::iter(&sessions)
         .map(|s| {
             let path = format!(
                 "/v1/sessions/{}/stream?token={}{}",
@@ -178,42 +186,71 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         .collect::<Result<_>>()?;
 
     let before = server_metrics::scrape(&target, &key_headers(a)).await.ok();
-    // Sessions start staggered over one frame period.
+    // Sessions start staggered over one frame period, dealt round-robin to
+    // the shards (each keeps them in start order).
     let start = Instant::now() + Duration::from_millis(1000);
     let end = start + Duration::from_secs_f64(a.duration);
     let n = a.sessions;
-    let subscriber_start = start;
-    let expected = plan.samples.len() as u64;
-    let subs: Vec<_> = subscriber_sockets
-        .into_iter()
-        .map(|ws| {
-            tokio::spawn(subscribe(
-                ws,
-                plan.clone(),
-                subscriber_start,
-                expected,
-                stop_rx.clone(),
-            ))
+    let threads = match a.threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        t => t,
+    }
+    .min(n + a.subscribers);
+    let mut shards: Vec<Shard> = (0..threads).map(|_| Shard::default()).collect();
+    for (i, (tcp, reader)) in producers.into_iter().enumerate() {
+        let offset = plan
+            .interval
+            .map(|iv| iv.mul_f64(i as f64 / n as f64))
+            .unwrap_or_default();
+        shards[i % threads]
+            .producers
+            .push((Conn::new(tcp, reader), start + offset));
+    }
+    for (i, (tcp, reader)) in subscriber_sockets.into_iter().enumerate() {
+        shards[i % threads].subscribers.push(Conn::new(tcp, reader));
+    }
+    let run = Arc::new(Run {
+        plan: plan.clone(),
+        start,
+        end,
+        window: a.window.max(1),
+        tick: Duration::from_secs_f64(a.tick / 1000.0),
+        expected: plan.samples.len() as u64,
+        producers_left: Arc::new(AtomicUsize::new(n)),
+    });
+    let outcomes = tokio::task::spawn_blocking(move || {
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = shards
+                .into_iter()
+                .map(|shard| {
+                    let run = &run;
+                    scope.spawn(move || drive(shard, run))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a driver thread panicked")))
+                })
+                .collect::<Result<Vec<_>>>()
         })
-        .collect();
-    let tasks: Vec<_> = producers
-        .into_iter()
-        .enumerate()
-        .map(|(i, ws)| {
-            let offset = plan
-                .interval
-                .map(|iv| iv.mul_f64(i as f64 / n as f64))
-                .unwrap_or_default();
-            tokio::spawn(produce(
-                ws,
-                plan.clone(),
-                start,
-                start + offset,
-                end,
-                a.window,
-            ))
-        })
-        .collect();
+    })
+    .await
+    .context("driver threads")??;
+    let mut producer_results = Vec::new();
+    let mut subscriber_results = Vec::new();
+    for (p, s) in outcomes {
+        producer_results.push(p);
+        subscriber_results.extend(s);
+    }
+    // Back in session order: result i of shard j is session i * threads + j.
+    let mut ordered = Vec::with_capacity(n);
+    for i in 0..n {
+        ordered.push(std::mem::take(
+            &mut producer_results[i % threads][i / threads],
+        ));
+    }
 
     let mut latency = Samples::default();
     let mut lag = Samples::default();
@@ -240,8 +277,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     };
     let mut last = start;
     let mut first_session_answered = 0;
-    for (i, t) in tasks.into_iter().enumerate() {
-        let r = t.await.context("producer task")?;
+    for (i, r) in ordered.into_iter().enumerate() {
         if i == 0 {
             first_session_answered = r.samples_answered;
         }
@@ -277,15 +313,9 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         report.server = Some(server_metrics::between(b, &after));
     }
 
-    if !subs.is_empty() {
-        // Estimates still in flight get a few seconds.
-        let stopper = tokio::spawn(async move {
-            tokio::time::sleep(Duration::from_secs(10)).await;
-            let _ = stop_tx.send(true);
-        });
-        let count = subs.len();
+    if !subscriber_results.is_empty() {
         let mut sr = SubscriberReport {
-            count,
+            count: subscriber_results.len(),
             expected: first_session_answered,
             complete: 0,
             min_received: u64::MAX,
@@ -293,8 +323,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
             latency: Summary::default(),
         };
         let mut sub_latency = Samples::default();
-        for s in subs {
-            let r = s.await.context("subscriber task")?;
+        for r in subscriber_results {
             if r.received == sr.expected && r.lagged == 0 && r.in_order {
                 sr.complete += 1;
             }
@@ -302,7 +331,6 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
             sr.lagged += r.lagged;
             sub_latency.extend(r.latency);
         }
-        stopper.abort();
         sr.latency = sub_latency.summary();
         report.subscribers = Some(sr);
     }
@@ -320,15 +348,9 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
 
 /// Runs `sved load`.
 pub fn command(a: LoadArgs) -> Result<()> {
-    let mut builder = if a.threads == 1 {
-        tokio::runtime::Builder::new_current_thread()
-    } else {
-        tokio::runtime::Builder::new_multi_thread()
-    };
-    if a.threads > 1 {
-        builder.worker_threads(a.threads);
-    }
-    let runtime = builder
+    // Set-up and the control requests only: the sockets are driven by
+    // threads of their own (`driver`).
+    let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("starting the runtime")?;

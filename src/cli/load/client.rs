@@ -5,7 +5,6 @@
 //! the two system calls (one write, one read) it cannot avoid.
 
 use anyhow::{Context, Result, bail};
-use futures_util::FutureExt;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::handshake::client::generate_key;
@@ -16,7 +15,7 @@ const MAX_MESSAGE: usize = 64 << 20;
 /// Longest handshake response head.
 const MAX_HEAD: usize = 16 << 10;
 /// Free space kept in the read buffer before each read.
-const READ_CHUNK: usize = 64 << 10;
+const READ_CHUNK: usize = 16 << 10;
 
 const TEXT: u8 = 0x1;
 const BINARY: u8 = 0x2;
@@ -117,139 +116,104 @@ enum Found {
     Close,
 }
 
-/// One client WebSocket.
-pub struct Client<S = TcpStream> {
-    io: S,
-    /// Received bytes; those from `start` are not parsed yet.
+/// The receiving half of a client WebSocket, without I/O: bytes go in with
+/// [`Reader::read_from`] (or [`Reader::push`]), messages come out of
+/// [`Reader::next`]; control replies (pong, close) are queued in `replies`
+/// for the socket's writer.
+pub struct Reader {
+    /// Initialized storage; the unparsed bytes are `buf[start..end]`.
     buf: Vec<u8>,
     start: usize,
+    end: usize,
     /// A fragmented message being assembled, and whether it is complete
     /// (returned, to be cleared on the next call).
     partial: Vec<u8>,
     assembling: bool,
     assembled: bool,
-    /// Control frames (pong, close reply) not yet written.
-    out: Vec<u8>,
+    /// Control frames to write back, masked with `key`.
+    pub replies: Vec<u8>,
     key: [u8; 4],
 }
 
-/// Opens `ws://{authority}{path}` with TCP_NODELAY.
-pub async fn connect(authority: &str, path: &str, key: [u8; 4]) -> Result<Client> {
-    let tcp = TcpStream::connect(authority)
-        .await
-        .with_context(|| format!("connecting to {authority}"))?;
-    tcp.set_nodelay(true)?;
-    Client::handshake(tcp, authority, path, key)
-        .await
-        .with_context(|| format!("opening ws://{authority}{path}"))
-}
-
-impl<S: AsyncRead + AsyncWrite + Unpin> Client<S> {
-    /// The opening handshake (RFC 6455 section 4.1) on a connected stream.
-    pub async fn handshake(mut io: S, host: &str, path: &str, key: [u8; 4]) -> Result<Self> {
-        let nonce = generate_key();
-        let request = format!(
-            "GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n\
-             Connection: Upgrade\r\nSec-WebSocket-Key: {nonce}\r\n\
-             Sec-WebSocket-Version: 13\r\n\r\n"
-        );
-        io.write_all(request.as_bytes()).await?;
-        let mut buf = Vec::with_capacity(READ_CHUNK);
-        let end = loop {
-            if let Some(i) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
-                break i + 4;
-            }
-            if buf.len() > MAX_HEAD {
-                bail!("handshake response head over {MAX_HEAD} bytes");
-            }
-            if io.read_buf(&mut buf).await? == 0 {
-                bail!("connection closed during the handshake");
-            }
-        };
-        let head = String::from_utf8_lossy(&buf[..end]).into_owned();
-        let status = head.lines().next().unwrap_or_default();
-        if status.split_whitespace().nth(1) != Some("101") {
-            let body = String::from_utf8_lossy(&buf[end..]);
-            bail!("upgrade refused: {status} {}", body.trim());
-        }
-        let accept = head.lines().find_map(|l| {
-            let (name, value) = l.split_once(':')?;
-            name.trim()
-                .eq_ignore_ascii_case("sec-websocket-accept")
-                .then(|| value.trim().to_string())
-        });
-        if accept.as_deref() != Some(derive_accept_key(nonce.as_bytes()).as_str()) {
-            bail!("bad Sec-WebSocket-Accept in the handshake response");
-        }
-        Ok(Self {
-            io,
-            buf,
-            start: end,
+impl Reader {
+    /// A reader whose first bytes (after the handshake) are `leftover`.
+    pub fn new(leftover: &[u8], key: [u8; 4]) -> Self {
+        let mut r = Self {
+            buf: Vec::new(),
+            start: 0,
+            end: 0,
             partial: Vec::new(),
             assembling: false,
             assembled: false,
-            out: Vec::new(),
+            replies: Vec::new(),
             key,
-        })
+        };
+        r.push(leftover);
+        r
     }
 
-    /// Writes one pre-encoded frame (after any pending control reply).
-    pub async fn send(&mut self, frame: &[u8]) -> Result<()> {
-        if !self.out.is_empty() {
-            self.io.write_all(&self.out).await?;
-            self.out.clear();
+    /// Appends received bytes.
+    pub fn push(&mut self, bytes: &[u8]) {
+        self.make_room(bytes.len());
+        self.buf[self.end..self.end + bytes.len()].copy_from_slice(bytes);
+        self.end += bytes.len();
+    }
+
+    /// Reads once from `io` into the buffer: the bytes read (0 at the end of
+    /// the stream) and whether the read filled all the room it had (then the
+    /// socket may hold more).
+    pub fn read_from(&mut self, io: &mut impl std::io::Read) -> std::io::Result<(usize, bool)> {
+        self.make_room(READ_CHUNK / 4);
+        let room = self.buf.len() - self.end;
+        let n = io.read(&mut self.buf[self.end..])?;
+        self.end += n;
+        Ok((n, n == room))
+    }
+
+    /// Keeps at least `need` bytes of room after the unparsed bytes, moving
+    /// them to the front or growing the buffer (zero-filled once, not per read).
+    fn make_room(&mut self, need: usize) {
+        if self.start == self.end {
+            (self.start, self.end) = (0, 0);
         }
-        self.io.write_all(frame).await?;
-        Ok(())
-    }
-
-    /// Writes pending control replies if the socket takes them now; never
-    /// waits, so `next` stays cancel-safe (what is not written stays queued).
-    fn flush_control(&mut self) -> Result<()> {
-        while !self.out.is_empty() {
-            match self.io.write(&self.out).now_or_never() {
-                Some(Ok(0)) => bail!("connection closed"),
-                Some(Ok(n)) => drop(self.out.drain(..n)),
-                Some(Err(e)) => return Err(e.into()),
-                None => break,
-            }
+        if self.buf.len() - self.end >= need {
+            return;
         }
-        Ok(())
+        if self.start > 0 {
+            self.buf.copy_within(self.start..self.end, 0);
+            self.end -= self.start;
+            self.start = 0;
+        }
+        if self.buf.len() - self.end < need {
+            let grow = need.max(self.buf.len()).max(READ_CHUNK);
+            self.buf.resize(self.buf.len() + grow, 0);
+        }
     }
 
-    /// The next message; `None` at the end of the stream. Pings are answered,
-    /// fragments assembled. Cancel-safe: all progress is kept in `self`.
-    pub async fn next(&mut self) -> Result<Option<Message<'_>>> {
+    /// Whether a frame is cut short (bytes pending that make no message).
+    pub fn mid_frame(&self) -> bool {
+        self.start < self.end || self.assembling
+    }
+
+    /// The next complete message in the buffer, if any. Pings are answered
+    /// (a pong queued in `replies`), fragments assembled.
+    pub fn next(&mut self) -> Result<Option<Message<'_>>> {
         if self.assembled {
             self.partial.clear();
             self.assembled = false;
         }
         let found = loop {
-            self.flush_control()?;
-            if let Some(h) = header(&self.buf[self.start..])? {
-                let total = h.size + h.len;
-                if self.buf.len() - self.start >= total {
-                    let payload = self.start + h.size..self.start + total;
-                    self.start += total;
-                    if let Some(found) = self.take(h, payload)? {
-                        break found;
-                    }
-                    continue;
-                }
+            let Some(h) = header(&self.buf[self.start..self.end])? else {
+                return Ok(None);
+            };
+            let total = h.size + h.len;
+            if self.end - self.start < total {
+                return Ok(None);
             }
-            // More bytes are needed: keep the unparsed tail, read after it.
-            if self.start > 0 {
-                self.buf.drain(..self.start);
-                self.start = 0;
-            }
-            if self.buf.capacity() - self.buf.len() < READ_CHUNK / 4 {
-                self.buf.reserve(READ_CHUNK);
-            }
-            if self.io.read_buf(&mut self.buf).await? == 0 {
-                if self.buf.is_empty() && !self.assembling {
-                    return Ok(None);
-                }
-                bail!("connection closed inside a frame");
+            let payload = self.start + h.size..self.start + total;
+            self.start += total;
+            if let Some(found) = self.take(h, payload)? {
+                break found;
             }
         };
         Ok(Some(match found {
@@ -285,7 +249,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Client<S> {
             }
             (PING, _) => {
                 let reply = frame(PONG, &self.buf[payload], self.key);
-                self.out.extend_from_slice(&reply);
+                self.replies.extend_from_slice(&reply);
                 Ok(None)
             }
             (PONG, _) => Ok(None),
@@ -297,27 +261,78 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Client<S> {
                     .and_then(|p| p.get(..2))
                     .unwrap_or(&[]);
                 let reply = frame(CLOSE, code, self.key);
-                self.out.extend_from_slice(&reply);
-                self.flush_control()?;
+                self.replies.extend_from_slice(&reply);
                 Ok(Some(Found::Close))
             }
             (op, _) => bail!("unknown opcode {op}"),
         }
     }
+}
 
-    /// The closing handshake: sends a close frame (1000, normal closure) and
-    /// reads until the server's close frame or the end of the stream.
-    pub async fn close(mut self) -> Result<()> {
-        let close = frame(CLOSE, &1000u16.to_be_bytes(), self.key);
-        self.send(&close).await?;
-        while let Some(m) = self.next().await? {
-            if m == Message::Close {
-                break;
-            }
+/// A close frame (1000, normal closure) masked with `key`.
+pub fn close_frame(key: [u8; 4]) -> Vec<u8> {
+    frame(CLOSE, &1000u16.to_be_bytes(), key)
+}
+
+/// Opens `ws://{authority}{path}` with TCP_NODELAY: the connected socket (in
+/// non-blocking mode) and a reader holding what followed the handshake.
+pub async fn connect(
+    authority: &str,
+    path: &str,
+    key: [u8; 4],
+) -> Result<(std::net::TcpStream, Reader)> {
+    let mut tcp = TcpStream::connect(authority)
+        .await
+        .with_context(|| format!("connecting to {authority}"))?;
+    tcp.set_nodelay(true)?;
+    let leftover = handshake(&mut tcp, authority, path)
+        .await
+        .with_context(|| format!("opening ws://{authority}{path}"))?;
+    Ok((tcp.into_std()?, Reader::new(&leftover, key)))
+}
+
+/// The opening handshake (RFC 6455 section 4.1) on a connected stream: the
+/// bytes received after the response head.
+pub async fn handshake<S: AsyncRead + AsyncWrite + Unpin>(
+    io: &mut S,
+    host: &str,
+    path: &str,
+) -> Result<Vec<u8>> {
+    let nonce = generate_key();
+    let request = format!(
+        "GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n\
+         Connection: Upgrade\r\nSec-WebSocket-Key: {nonce}\r\n\
+         Sec-WebSocket-Version: 13\r\n\r\n"
+    );
+    io.write_all(request.as_bytes()).await?;
+    let mut buf = Vec::with_capacity(4096);
+    let end = loop {
+        if let Some(i) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
+            break i + 4;
         }
-        self.io.shutdown().await?;
-        Ok(())
+        if buf.len() > MAX_HEAD {
+            bail!("handshake response head over {MAX_HEAD} bytes");
+        }
+        if io.read_buf(&mut buf).await? == 0 {
+            bail!("connection closed during the handshake");
+        }
+    };
+    let head = String::from_utf8_lossy(&buf[..end]).into_owned();
+    let status = head.lines().next().unwrap_or_default();
+    if status.split_whitespace().nth(1) != Some("101") {
+        let body = String::from_utf8_lossy(&buf[end..]);
+        bail!("upgrade refused: {status} {}", body.trim());
     }
+    let accept = head.lines().find_map(|l| {
+        let (name, value) = l.split_once(':')?;
+        name.trim()
+            .eq_ignore_ascii_case("sec-websocket-accept")
+            .then(|| value.trim().to_string())
+    });
+    if accept.as_deref() != Some(derive_accept_key(nonce.as_bytes()).as_str()) {
+        bail!("bad Sec-WebSocket-Accept in the handshake response");
+    }
+    Ok(buf.split_off(end))
 }
 
 #[cfg(test)]
@@ -388,36 +403,8 @@ mod tests {
         assert!(header(&big).is_err(), "over the limit");
     }
 
-    /// A client over an in-memory pipe, past a scripted handshake.
-    async fn pair() -> (Client<DuplexStream>, DuplexStream) {
-        let (a, mut b) = duplex(1 << 20);
-        let server = tokio::spawn(async move {
-            let mut req = Vec::new();
-            while !req.ends_with(b"\r\n\r\n") {
-                let mut byte = [0u8; 1];
-                b.read_exact(&mut byte).await.unwrap();
-                req.push(byte[0]);
-            }
-            let req = String::from_utf8(req).unwrap();
-            let nonce = req
-                .lines()
-                .find_map(|l| l.strip_prefix("Sec-WebSocket-Key: "))
-                .unwrap();
-            let resp = format!(
-                "HTTP/1.1 101 Switching Protocols\r\nupgrade: websocket\r\n\
-                 connection: upgrade\r\nsec-websocket-accept: {}\r\n\r\n",
-                derive_accept_key(nonce.as_bytes())
-            );
-            b.write_all(resp.as_bytes()).await.unwrap();
-            b
-        });
-        let c = Client::handshake(a, "h", "/p", [9, 8, 7, 6]).await.unwrap();
-        (c, server.await.unwrap())
-    }
-
-    #[tokio::test]
-    async fn messages_split_anywhere_fragments_and_pings_come_out_whole() {
-        let (mut c, mut s) = pair().await;
+    #[test]
+    fn messages_split_anywhere_fragments_and_pings_come_out_whole() {
         let big = vec![b'a'; 70_000];
         let mut wire = server_frame(0x81, b"{\"t\":1}");
         wire.extend(server_frame(0x89, b"hi"));
@@ -425,40 +412,102 @@ mod tests {
         wire.extend(server_frame(0x8A, b""));
         wire.extend(server_frame(0x80, b"2}"));
         wire.extend(server_frame(0x81, &big));
-        // Delivered a few bytes at a time.
-        let writer = tokio::spawn(async move {
-            for chunk in wire.chunks(7) {
-                s.write_all(chunk).await.unwrap();
+        let mut r = Reader::new(&wire[..3], [9, 8, 7, 6]);
+        let mut got = Vec::new();
+        // Delivered a few bytes at a time, through read_from.
+        let mut rest = &wire[3..];
+        loop {
+            while let Some(m) = r.next().unwrap() {
+                match m {
+                    Message::Text(t) => got.push(t.to_vec()),
+                    Message::Close => panic!("no close was sent"),
+                }
             }
-            s
-        });
-        assert_eq!(c.next().await.unwrap(), Some(Message::Text(b"{\"t\":1}")));
-        assert_eq!(c.next().await.unwrap(), Some(Message::Text(b"{\"t\":2}")));
-        assert_eq!(c.next().await.unwrap(), Some(Message::Text(&big[..])));
-        let mut s = writer.await.unwrap();
+            if rest.is_empty() {
+                break;
+            }
+            let mut chunk = &rest[..rest.len().min(7)];
+            let (n, _) = r.read_from(&mut chunk).unwrap();
+            rest = &rest[n..];
+        }
+        assert_eq!(got, vec![b"{\"t\":1}".to_vec(), b"{\"t\":2}".to_vec(), big]);
+        assert!(!r.mid_frame());
         // The ping was answered with a masked pong carrying its payload.
-        let mut pong = [0u8; 8];
-        s.read_exact(&mut pong).await.unwrap();
-        assert_eq!(unmask(&pong), (PONG, b"hi".to_vec()));
-        drop(s);
-        assert_eq!(c.next().await.unwrap(), None);
+        assert_eq!(unmask(&r.replies), (PONG, b"hi".to_vec()));
+    }
+
+    #[test]
+    fn a_server_close_is_echoed() {
+        let mut r = Reader::new(&server_frame(0x88, &1001u16.to_be_bytes()), [1; 4]);
+        assert_eq!(r.next().unwrap(), Some(Message::Close));
+        assert_eq!(unmask(&r.replies), (CLOSE, 1001u16.to_be_bytes().to_vec()));
+        assert_eq!(
+            unmask(&close_frame([3; 4])),
+            (CLOSE, 1000u16.to_be_bytes().to_vec())
+        );
+    }
+
+    #[test]
+    fn a_frame_cut_short_is_pending_and_a_stray_continuation_is_an_error() {
+        let mut r = Reader::new(&server_frame(0x81, b"abcdef")[..4], [0; 4]);
+        assert_eq!(r.next().unwrap(), None);
+        assert!(r.mid_frame());
+        let mut r = Reader::new(&server_frame(0x80, b"x"), [0; 4]);
+        assert!(r.next().is_err());
+    }
+
+    #[test]
+    fn a_full_read_says_the_socket_may_hold_more() {
+        let mut r = Reader::new(b"", [0; 4]);
+        let data = vec![0x81u8; 1 << 20];
+        let (n, full) = r.read_from(&mut &data[..]).unwrap();
+        assert!(full && n < data.len());
+        let (n, full) = r.read_from(&mut &data[..10]).unwrap();
+        assert!(!full && n == 10);
+    }
+
+    /// A scripted server end of the handshake on an in-memory pipe.
+    async fn accept(mut b: DuplexStream, extra: &'static [u8]) {
+        let mut req = Vec::new();
+        while !req.ends_with(b"\r\n\r\n") {
+            let mut byte = [0u8; 1];
+            b.read_exact(&mut byte).await.unwrap();
+            req.push(byte[0]);
+        }
+        let req = String::from_utf8(req).unwrap();
+        assert!(req.starts_with("GET /p HTTP/1.1\r\nHost: h\r\n"), "{req}");
+        let nonce = req
+            .lines()
+            .find_map(|l| l.strip_prefix("Sec-WebSocket-Key: "))
+            .unwrap();
+        let resp = format!(
+            "HTTP/1.1 101 Switching Protocols\r\nupgrade: websocket\r\n\
+             connection: upgrade\r\nsec-websocket-accept: {}\r\n\r\n",
+            derive_accept_key(nonce.as_bytes())
+        );
+        b.write_all(resp.as_bytes()).await.unwrap();
+        b.write_all(extra).await.unwrap();
+        // Held open until the client is done.
+        let _ = b.read(&mut [0u8; 1]).await;
     }
 
     #[tokio::test]
-    async fn a_server_close_is_echoed_and_ends_the_stream() {
-        let (mut c, mut s) = pair().await;
-        s.write_all(&server_frame(0x88, &1001u16.to_be_bytes()))
-            .await
-            .unwrap();
-        assert_eq!(c.next().await.unwrap(), Some(Message::Close));
-        let mut reply = [0u8; 8];
-        s.read_exact(&mut reply).await.unwrap();
-        assert_eq!(unmask(&reply), (CLOSE, 1001u16.to_be_bytes().to_vec()));
+    async fn the_handshake_checks_the_accept_key_and_keeps_what_follows() {
+        let (mut a, b) = duplex(1 << 16);
+        let server = tokio::spawn(accept(b, b"\x81\x01x"));
+        let mut leftover = handshake(&mut a, "h", "/p").await.unwrap();
+        while leftover.len() < 3 {
+            a.read_buf(&mut leftover).await.unwrap();
+        }
+        let mut r = Reader::new(&leftover, [0; 4]);
+        assert_eq!(r.next().unwrap(), Some(Message::Text(b"x")));
+        drop(a);
+        server.await.unwrap();
     }
 
     #[tokio::test]
     async fn a_refused_upgrade_names_the_status_and_body() {
-        let (a, mut b) = duplex(1 << 16);
+        let (mut a, mut b) = duplex(1 << 16);
         tokio::spawn(async move {
             let mut req = [0u8; 256];
             let _ = b.read(&mut req).await;
@@ -467,18 +516,30 @@ mod tests {
                 .unwrap();
             b
         });
-        let e = Client::handshake(a, "h", "/p", [0; 4]).await.err().unwrap();
-        let e = e.to_string();
+        let e = handshake(&mut a, "h", "/p")
+            .await
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("404") && e.contains("no such"), "{e}");
     }
 
     #[tokio::test]
-    async fn a_stream_cut_inside_a_frame_is_an_error() {
-        let (mut c, mut s) = pair().await;
-        s.write_all(&server_frame(0x81, b"abcdef")[..4])
+    async fn a_wrong_accept_key_is_refused() {
+        let (mut a, mut b) = duplex(1 << 16);
+        tokio::spawn(async move {
+            let mut req = [0u8; 512];
+            let _ = b.read(&mut req).await;
+            b.write_all(b"HTTP/1.1 101 OK\r\nsec-websocket-accept: nope\r\n\r\n")
+                .await
+                .unwrap();
+            b
+        });
+        let e = handshake(&mut a, "h", "/p")
             .await
-            .unwrap();
-        drop(s);
-        assert!(c.next().await.is_err());
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("Sec-WebSocket-Accept"), "{e}");
     }
 }

@@ -1,0 +1,526 @@
+//! The run itself: the producer and subscriber sockets of a shard on one
+//! thread, polled with mio.
+//!
+//! A paced run wakes on a tick (`--tick`, 1 ms by default): at each tick the
+//! thread sends the frames now due and reads every answer that has arrived,
+//! so a thousand sockets cost one wake-up per tick, not one per answer (on a
+//! machine shared with the server, wake-ups are most of what a frame costs).
+//! Answers are timed when they are read, so a latency is overstated by at
+//! most one tick and never understated. An unpaced run, or `--tick 0`, waits
+//! on the sockets themselves and handles each answer as it comes.
+
+use std::collections::VecDeque;
+use std::io::{ErrorKind, Write};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use mio::net::TcpStream;
+use mio::{Events, Interest, Poll, Token};
+
+use super::client::{Message, Reader, close_frame};
+use super::plan::Plan;
+use super::stats::Samples;
+
+/// Longest wait for an answer before the socket is declared stuck.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
+/// Longest wait for the server's close frame at the end.
+const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
+/// How long subscribers may still receive after the last producer is done.
+const SUBSCRIBER_GRACE: Duration = Duration::from_secs(10);
+/// Readiness events taken per poll.
+const EVENTS: usize = 1024;
+/// Period of the stuck-socket and end-of-run checks.
+const HOUSEKEEPING: Duration = Duration::from_millis(100);
+
+/// What one producer socket saw.
+#[derive(Default)]
+pub struct SocketResult {
+    pub latency: Samples,
+    pub by_second: Vec<Samples>,
+    pub lag: Samples,
+    pub frames_sent: u64,
+    pub samples_sent: u64,
+    pub frames_answered: u64,
+    pub samples_answered: u64,
+    pub errors: u64,
+    pub last_answer: Option<Instant>,
+    pub failure: Option<String>,
+}
+
+/// What one subscriber saw.
+pub struct SubscriberResult {
+    pub received: u64,
+    pub lagged: u64,
+    pub in_order: bool,
+    pub latency: Samples,
+}
+
+/// An open WebSocket: the socket, its reader and the bytes the kernel has
+/// not taken yet.
+pub struct Conn {
+    tcp: TcpStream,
+    reader: Reader,
+    out: Vec<u8>,
+}
+
+impl Conn {
+    /// A connected socket (non-blocking) and what followed its handshake.
+    pub fn new(tcp: std::net::TcpStream, reader: Reader) -> Self {
+        Self {
+            tcp: TcpStream::from_std(tcp),
+            reader,
+            out: Vec::new(),
+        }
+    }
+
+    /// Writes `frame` after whatever is queued; what the kernel does not take
+    /// now is queued (and written when the socket is writable again).
+    fn send(&mut self, frame: &[u8]) -> std::io::Result<()> {
+        if self.out.is_empty() && self.reader.replies.is_empty() {
+            let n = write_some(&mut self.tcp, frame)?;
+            self.out.extend_from_slice(&frame[n..]);
+            Ok(())
+        } else {
+            self.out.extend_from_slice(frame);
+            self.flush()
+        }
+    }
+
+    /// Writes queued bytes (and the reader's control replies) while the
+    /// socket takes them.
+    fn flush(&mut self) -> std::io::Result<()> {
+        if !self.reader.replies.is_empty() {
+            self.out.append(&mut self.reader.replies);
+        }
+        let n = write_some(&mut self.tcp, &self.out)?;
+        self.out.drain(..n);
+        Ok(())
+    }
+
+    /// Reads all that has arrived; true at the end of the stream.
+    fn fill(&mut self) -> std::io::Result<bool> {
+        loop {
+            match self.reader.read_from(&mut self.tcp) {
+                Ok((0, _)) => return Ok(true),
+                Ok((_, true)) => continue,
+                // A short read drained the socket (edge-triggered readiness).
+                Ok((_, false)) => return Ok(false),
+                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(false),
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            }
+        }
+    }
+}
+
+/// Writes as much of `bytes` as the socket takes now.
+fn write_some(tcp: &mut TcpStream, bytes: &[u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < bytes.len() {
+        match tcp.write(&bytes[n..]) {
+            Ok(0) => return Err(ErrorKind::WriteZero.into()),
+            Ok(k) => n += k,
+            Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+/// Where a socket is in its life.
+#[derive(PartialEq, Eq)]
+enum Phase {
+    Running,
+    /// Close frame sent at this time; waiting for the server's.
+    Closing(Instant),
+    Done,
+}
+
+/// One producer: sends the plan's frames, reads the answers in order.
+struct Producer {
+    conn: Conn,
+    /// Intended time of this session's first frame.
+    start: Instant,
+    next: usize,
+    answered: usize,
+    /// Intended send times of the frames sent and not yet answered.
+    dues: VecDeque<Instant>,
+    last_progress: Instant,
+    phase: Phase,
+    r: SocketResult,
+}
+
+impl Producer {
+    fn fail(&mut self, why: String) {
+        if self.r.failure.is_none() {
+            self.r.failure = Some(why);
+        }
+        self.phase = Phase::Done;
+    }
+
+    /// Sends frame `next`, intended at `due`.
+    fn send_next(&mut self, plan: &Plan, due: Instant) {
+        let now = Instant::now();
+        self.r.lag.push(now.saturating_duration_since(due));
+        if self.dues.is_empty() {
+            self.last_progress = now;
+        }
+        if let Err(e) = self.conn.send(&plan.frames[self.next]) {
+            return self.fail(format!("send: {e}"));
+        }
+        self.dues.push_back(due);
+        self.r.frames_sent += 1;
+        self.r.samples_sent += plan.sizes[self.next];
+        self.next += 1;
+    }
+
+    /// Unpaced: keeps `window` frames in flight until `end`.
+    fn fill_window(&mut self, plan: &Plan, end: Instant, window: usize) {
+        while self.phase == Phase::Running
+            && self.next < plan.frames.len()
+            && self.dues.len() < window
+            && Instant::now() < end
+        {
+            self.send_next(plan, Instant::now());
+        }
+    }
+
+    /// Reads and accounts the answers that have arrived.
+    fn on_readable(&mut self, plan: &Plan, run_start: Instant) {
+        let eof = match self.conn.fill() {
+            Ok(eof) => eof,
+            Err(e) => return self.fail(format!("receive: {e}")),
+        };
+        let now = Instant::now();
+        loop {
+            let text = match self.conn.reader.next() {
+                Ok(Some(Message::Text(t))) => t,
+                Ok(Some(Message::Close)) => {
+                    if self.phase == Phase::Running {
+                        self.fail("closed by the server".into());
+                    }
+                    self.phase = Phase::Done;
+                    let _ = self.conn.flush();
+                    return;
+                }
+                Ok(None) => break,
+                Err(e) => return self.fail(format!("receive: {e:#}")),
+            };
+            let Some(due) = self.dues.pop_front() else {
+                return self.fail("an answer to no frame".into());
+            };
+            let error = text.starts_with(b"{\"error\"");
+            let latency = now.saturating_duration_since(due);
+            self.r.latency.push(latency);
+            let second = due.saturating_duration_since(run_start).as_secs() as usize;
+            if self.r.by_second.len() <= second {
+                self.r.by_second.resize_with(second + 1, Samples::default);
+            }
+            self.r.by_second[second].push(latency);
+            self.r.frames_answered += 1;
+            if error {
+                self.r.errors += 1;
+            } else {
+                self.r.samples_answered += plan.sizes[self.answered];
+            }
+            self.answered += 1;
+            self.r.last_answer = Some(now);
+            self.last_progress = now;
+        }
+        if let Err(e) = self.conn.flush() {
+            return self.fail(format!("send: {e}"));
+        }
+        if eof {
+            match self.phase {
+                Phase::Running if self.conn.reader.mid_frame() => {
+                    self.fail("socket closed inside a frame".into())
+                }
+                Phase::Running => self.fail("socket closed".into()),
+                _ => self.phase = Phase::Done,
+            }
+        }
+    }
+
+    /// Starts the closing handshake once every frame is sent and answered.
+    fn maybe_close(&mut self, plan: &Plan, end: Instant, paced: bool) {
+        let sent_all = self.next >= plan.frames.len() || (!paced && Instant::now() >= end);
+        if self.phase == Phase::Running && sent_all && self.dues.is_empty() {
+            match self.conn.send(&close_frame(plan.key)) {
+                Ok(()) => self.phase = Phase::Closing(Instant::now()),
+                Err(_) => self.phase = Phase::Done,
+            }
+        }
+    }
+
+    /// The stuck-socket and close timeouts.
+    fn housekeeping(&mut self, now: Instant) {
+        match self.phase {
+            Phase::Running
+                if !self.dues.is_empty() && now - self.last_progress >= ANSWER_TIMEOUT =>
+            {
+                self.fail("no answer for 30 s".into())
+            }
+            Phase::Closing(since) if now - since >= CLOSE_TIMEOUT => self.phase = Phase::Done,
+            _ => {}
+        }
+    }
+}
+
+/// One subscriber: counts the estimates and checks their order.
+struct Subscriber {
+    conn: Conn,
+    index: u64,
+    last_t: f64,
+    done: bool,
+    r: SubscriberResult,
+}
+
+impl Subscriber {
+    fn on_readable(&mut self, plan: &Plan, start: Instant, expected: u64) {
+        let eof = self.conn.fill();
+        let now = Instant::now();
+        let batch = plan.sizes.first().copied().unwrap_or(1).max(1);
+        while self.index < expected {
+            let Ok(Some(Message::Text(text))) = self.conn.reader.next() else {
+                break;
+            };
+            let (t, lagged) = leading_number(std::str::from_utf8(text).unwrap_or_default());
+            if let Some(n) = lagged {
+                self.r.lagged += n;
+                self.index += n;
+                continue;
+            }
+            if t.is_nan() || t < self.last_t {
+                self.r.in_order = false;
+            }
+            self.last_t = t;
+            if let Some(iv) = plan.interval {
+                let due = start + iv.mul_f64((self.index / batch) as f64);
+                self.r.latency.push(now.saturating_duration_since(due));
+            }
+            self.r.received += 1;
+            self.index += 1;
+        }
+        let _ = self.conn.flush();
+        if self.index >= expected || !matches!(eof, Ok(false)) {
+            self.done = true;
+        }
+    }
+}
+
+/// The sockets one thread drives. Producers are in the order of their
+/// sessions' start offsets, so frames fall due round-robin.
+#[derive(Default)]
+pub struct Shard {
+    pub producers: Vec<(Conn, Instant)>,
+    pub subscribers: Vec<Conn>,
+}
+
+/// How a shard runs.
+pub struct Run {
+    pub plan: Arc<Plan>,
+    /// The run's start (second 0 of the timeline).
+    pub start: Instant,
+    /// Unpaced runs stop sending here.
+    pub end: Instant,
+    pub window: usize,
+    /// Paced runs: wake every `tick` (zero: wake on the sockets).
+    pub tick: Duration,
+    /// Estimates each subscriber must receive.
+    pub expected: u64,
+    /// Producers not done yet, over all shards.
+    pub producers_left: Arc<AtomicUsize>,
+}
+
+/// Drives a shard to the end of the run.
+pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<SubscriberResult>)> {
+    let plan = &*run.plan;
+    let paced = plan.interval.is_some();
+    let poll_ticks = paced && !run.tick.is_zero();
+    let mut poll = Poll::new().context("creating the poller")?;
+    let now = Instant::now();
+    let mut producers: Vec<Producer> = shard
+        .producers
+        .into_iter()
+        .map(|(conn, start)| Producer {
+            conn,
+            start,
+            next: 0,
+            answered: 0,
+            dues: VecDeque::new(),
+            last_progress: now,
+            phase: Phase::Running,
+            r: SocketResult::default(),
+        })
+        .collect();
+    let mut subscribers: Vec<Subscriber> = shard
+        .subscribers
+        .into_iter()
+        .map(|conn| Subscriber {
+            conn,
+            index: 0,
+            last_t: f64::NEG_INFINITY,
+            done: false,
+            r: SubscriberResult {
+                received: 0,
+                lagged: 0,
+                in_order: true,
+                latency: Samples::default(),
+            },
+        })
+        .collect();
+    let np = producers.len();
+    let both = Interest::READABLE | Interest::WRITABLE;
+    for (i, p) in producers.iter_mut().enumerate() {
+        poll.registry().register(&mut p.conn.tcp, Token(i), both)?;
+    }
+    for (i, s) in subscribers.iter_mut().enumerate() {
+        poll.registry()
+            .register(&mut s.conn.tcp, Token(np + i), both)?;
+    }
+    // Paced: the next frame due is frame `k` of producer `i`, round-robin.
+    let (mut k, mut i) = (0usize, 0usize);
+    let interval = plan.interval.unwrap_or_default();
+    let due = |k: usize, start: Instant| start + interval.mul_f64(k as f64);
+    let mut events = Events::with_capacity(EVENTS);
+    let mut next_tick = run.start;
+    let mut last_housekeeping = now;
+    let mut mine_done = false;
+    let mut grace_end: Option<Instant> = None;
+    if !paced {
+        for p in &mut producers {
+            p.fill_window(plan, run.end, run.window);
+        }
+    }
+    loop {
+        let now = Instant::now();
+        if paced {
+            while k < plan.frames.len() && np > 0 && due(k, producers[i].start) <= now {
+                let p = &mut producers[i];
+                if p.phase == Phase::Running && p.next == k {
+                    p.send_next(plan, due(k, p.start));
+                }
+                i += 1;
+                if i == np {
+                    (i, k) = (0, k + 1);
+                }
+            }
+        }
+        let timeout = if poll_ticks {
+            while next_tick <= now {
+                next_tick += run.tick;
+            }
+            std::thread::sleep(next_tick - now);
+            Duration::ZERO
+        } else if paced && k < plan.frames.len() && np > 0 {
+            due(k, producers[i].start).saturating_duration_since(now)
+        } else {
+            HOUSEKEEPING
+        };
+        let mut timeout = timeout.min(HOUSEKEEPING);
+        loop {
+            match poll.poll(&mut events, Some(timeout)) {
+                Ok(()) => {}
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e).context("polling the sockets"),
+            }
+            let mut count = 0;
+            for ev in events.iter() {
+                count += 1;
+                let t = ev.token().0;
+                if let Some(p) = producers.get_mut(t) {
+                    if p.phase == Phase::Done {
+                        continue;
+                    }
+                    if ev.is_writable()
+                        && let Err(e) = p.conn.flush()
+                    {
+                        p.fail(format!("send: {e}"));
+                        continue;
+                    }
+                    if ev.is_readable() || ev.is_read_closed() || ev.is_error() {
+                        p.on_readable(plan, run.start);
+                    }
+                    if !paced {
+                        p.fill_window(plan, run.end, run.window);
+                    }
+                    p.maybe_close(plan, run.end, paced);
+                } else if let Some(s) = subscribers.get_mut(t - np)
+                    && !s.done
+                {
+                    s.on_readable(plan, run.start, run.expected);
+                }
+            }
+            // A full set of events may have left others ready: take them now.
+            if count < EVENTS {
+                break;
+            }
+            timeout = Duration::ZERO;
+        }
+        let now = Instant::now();
+        if now - last_housekeeping < HOUSEKEEPING {
+            continue;
+        }
+        last_housekeeping = now;
+        for p in &mut producers {
+            p.maybe_close(plan, run.end, paced);
+            p.housekeeping(now);
+        }
+        if !mine_done && producers.iter().all(|p| p.phase == Phase::Done) {
+            mine_done = true;
+            run.producers_left.fetch_sub(np, Ordering::AcqRel);
+        }
+        if mine_done && run.producers_left.load(Ordering::Acquire) == 0 {
+            let grace = *grace_end.get_or_insert(now + SUBSCRIBER_GRACE);
+            if now >= grace || subscribers.iter().all(|s| s.done) {
+                break;
+            }
+        }
+    }
+    for s in &mut subscribers {
+        let _ = s.conn.send(&close_frame(plan.key));
+    }
+    Ok((
+        producers.into_iter().map(|p| p.r).collect(),
+        subscribers.into_iter().map(|s| s.r).collect(),
+    ))
+}
+
+/// The `t` of an estimate (`{"t": ...` first, as the server writes it), or the
+/// `n` of `{"lagged": n}`, without parsing the whole object.
+fn leading_number(text: &str) -> (f64, Option<u64>) {
+    let number = |rest: &str| {
+        let end = rest.find([',', '}']).unwrap_or(rest.len());
+        rest[..end].trim().to_string()
+    };
+    if let Some(rest) = text.strip_prefix("{\"lagged\":") {
+        return (f64::NAN, number(rest).parse().ok());
+    }
+    if let Some(rest) = text.strip_prefix("{\"t\":") {
+        return (number(rest).parse().unwrap_or(f64::NAN), None);
+    }
+    let v: serde_json::Value = serde_json::from_str(text).unwrap_or_default();
+    match v.get("lagged").and_then(|n| n.as_u64()) {
+        Some(n) => (f64::NAN, Some(n)),
+        None => (
+            v.get("t").and_then(|t| t.as_f64()).unwrap_or(f64::NAN),
+            None,
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::leading_number;
+
+    #[test]
+    fn reads_t_and_lagged() {
+        assert_eq!(leading_number(r#"{"t":0.25,"centre":[1]}"#), (0.25, None));
+        assert_eq!(leading_number(r#"{"lagged":7}"#).1, Some(7));
+        assert_eq!(leading_number(r#"{"centre":[1],"t":2}"#), (2.0, None));
+        assert!(leading_number("nonsense").0.is_nan());
+    }
+}
