@@ -35,7 +35,7 @@ use stats::{Samples, Summary};
 /// Arguments of `sved load`.
 #[derive(Args, Debug, Clone)]
 pub struct LoadArgs {
-    /// The server.
+    /// The server: http://HOST:PORT, or unix:PATH (`sved serve --listen unix:PATH`).
     #[arg(long, env = "SVED_URL", default_value = "http://127.0.0.1:8080")]
     pub url: String,
     /// Sessions, one producer socket each.
@@ -161,7 +161,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
             key_query(a)
         );
         subscriber_sockets = futures_util::stream::iter(0..a.subscribers)
-            .map(|_| connect(&target.authority, &path, plan.key))
+            .map(|_| connect(&target, &path, plan.key))
             .buffer_unordered(32)
             .collect::<Vec<_>>()
             .await
@@ -176,8 +176,8 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
                 s.token,
                 key_query(a)
             );
-            let (authority, key) = (&target.authority, plan.key);
-            async move { connect(authority, &path, key).await }
+            let (target, key) = (&target, plan.key);
+            async move { connect(target, &path, key).await }
         })
         .buffered(64)
         .collect::<Vec<_>>()

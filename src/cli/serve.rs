@@ -7,12 +7,13 @@ use clap::{ArgAction, Args, Parser};
 use tracing_subscriber::EnvFilter;
 
 use crate::service::config::ReadAccess;
-use crate::service::{self, Config};
+use crate::service::{self, Config, Listener};
 
 /// Arguments of `sved serve`; every flag also reads an `SVED_...` variable.
 #[derive(Args, Debug, Clone)]
 pub struct ServeArgs {
-    /// Address to listen on.
+    /// Address to listen on: HOST:PORT, or unix:PATH for a Unix socket
+    /// (clients on the same machine; a stale socket file is replaced).
     #[arg(long, env = "SVED_LISTEN", default_value = "127.0.0.1:8080")]
     pub listen: String,
     /// Most sessions held at once (both kinds).
@@ -158,6 +159,26 @@ fn init_logs(json: bool) {
     };
 }
 
+/// Binds `HOST:PORT` or `unix:PATH`. A socket file left at PATH by an
+/// earlier run is removed first (not one a live server listens on, nor any
+/// other kind of file).
+async fn bind(listen: &str) -> Result<Listener> {
+    let Some(path) = listen.strip_prefix("unix:") else {
+        return Ok(tokio::net::TcpListener::bind(listen).await?.into());
+    };
+    if let Ok(meta) = std::fs::symlink_metadata(path) {
+        use std::os::unix::fs::FileTypeExt;
+        if !meta.file_type().is_socket() {
+            anyhow::bail!("{path} exists and is not a socket");
+        }
+        if std::os::unix::net::UnixStream::connect(path).is_ok() {
+            anyhow::bail!("{path}: another server is listening there");
+        }
+        std::fs::remove_file(path)?;
+    }
+    Ok(tokio::net::UnixListener::bind(path)?.into())
+}
+
 /// Runs `sved serve`.
 pub fn command(a: ServeArgs) -> Result<()> {
     init_logs(a.log_json);
@@ -171,20 +192,63 @@ pub fn command(a: ServeArgs) -> Result<()> {
         .build()
         .context("starting the runtime")?;
     let result = runtime.block_on(async move {
-        let listener = tokio::net::TcpListener::bind(&a.listen)
+        let listener = bind(&a.listen)
             .await
             .with_context(|| format!("listening on {}", a.listen))?;
-        let addr = listener.local_addr()?;
+        let (addr, dashboard) = match &listener {
+            Listener::Tcp(l) => {
+                let addr = l.local_addr()?.to_string();
+                (addr.clone(), format!("http://{addr}/"))
+            }
+            Listener::Unix(_) => (
+                a.listen.clone(),
+                format!("{} (curl --unix-socket)", a.listen),
+            ),
+        };
         println!(
-            "sved {} serving; dashboard: http://{addr}/",
+            "sved {} serving; dashboard: {dashboard}",
             env!("CARGO_PKG_VERSION")
         );
         tracing::info!(%addr, demo = config.demo, data_dir = ?config.data_dir, "listening");
         service::serve(config, listener).await?;
+        if let Some(path) = a.listen.strip_prefix("unix:") {
+            let _ = std::fs::remove_file(path);
+        }
         tracing::info!("stopped");
         Ok(())
     });
     // Everything has closed; do not wait for idle blocking threads.
     runtime.shutdown_timeout(Duration::from_millis(100));
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::bind;
+
+    #[tokio::test]
+    async fn a_unix_socket_replaces_a_stale_file_but_not_a_live_server_or_a_file() {
+        let dir = std::env::temp_dir().join(format!("sved-bind-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("s.sock");
+        let listen = format!("unix:{}", path.display());
+        // Left by a server that is gone: replaced.
+        drop(std::os::unix::net::UnixListener::bind(&path).unwrap());
+        let live = bind(&listen).await.expect("stale socket replaced");
+        // A server listens there now: refused, and its socket is untouched.
+        let e = bind(&listen).await.err().expect("live socket refused");
+        assert!(e.to_string().contains("another server"), "{e}");
+        assert!(path.exists());
+        drop(live);
+        // Not a socket: refused, and the file is kept.
+        let file = dir.join("f");
+        std::fs::write(&file, "keep").unwrap();
+        let e = bind(&format!("unix:{}", file.display()))
+            .await
+            .err()
+            .expect("file refused");
+        assert!(e.to_string().contains("not a socket"), "{e}");
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -33,7 +33,7 @@ pub mod ws;
 use std::future::Future;
 
 use axum::serve::ListenerExt;
-use tokio::net::TcpListener;
+use tokio::net::{TcpListener, UnixListener};
 
 pub use config::{Config, ReadAccess};
 pub use error::{ApiError, ErrorCode};
@@ -42,8 +42,28 @@ pub use state::App;
 
 use simulation::SimulationRequest;
 
+/// Where the service accepts connections: a TCP address, or a Unix socket
+/// for clients on the same machine (no TCP stack between them and the
+/// estimator: the cheapest transport for a co-located client or proxy).
+pub enum Listener {
+    Tcp(TcpListener),
+    Unix(UnixListener),
+}
+
+impl From<TcpListener> for Listener {
+    fn from(l: TcpListener) -> Self {
+        Self::Tcp(l)
+    }
+}
+
+impl From<UnixListener> for Listener {
+    fn from(l: UnixListener) -> Self {
+        Self::Unix(l)
+    }
+}
+
 /// Serves on `listener` until SIGINT or SIGTERM.
-pub async fn serve(config: Config, listener: TcpListener) -> std::io::Result<()> {
+pub async fn serve(config: Config, listener: impl Into<Listener>) -> std::io::Result<()> {
     serve_with_shutdown(config, listener, shutdown_signal()).await
 }
 
@@ -52,7 +72,7 @@ pub async fn serve(config: Config, listener: TcpListener) -> std::io::Result<()>
 /// WebSocket with a close frame (1001) and waits up to `shutdown_grace`.
 pub async fn serve_with_shutdown(
     config: Config,
-    listener: TcpListener,
+    listener: impl Into<Listener>,
     signal: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     let app = if config.data_dir.is_some() {
@@ -60,13 +80,13 @@ pub async fn serve_with_shutdown(
     } else {
         App::new(config)
     };
-    run(app, listener, signal).await
+    run(app, listener.into(), signal).await
 }
 
 /// [`serve_with_shutdown`] with a state made by the caller.
 pub async fn run(
     app: App,
-    listener: TcpListener,
+    listener: Listener,
     signal: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     if app.config.demo {
@@ -76,20 +96,31 @@ pub async fn run(
         }
     }
     tokio::spawn(expiry::run(app.clone()));
-    // Nagle's algorithm would hold paced answers back by a frame interval.
-    let listener = listener.tap_io(|tcp| {
-        if let Err(e) = tcp.set_nodelay(true) {
-            tracing::warn!(error = %e, "TCP_NODELAY not set");
-        }
-    });
     let on_signal = app.clone();
-    axum::serve(listener, router(app.clone()))
-        .with_graceful_shutdown(async move {
-            signal.await;
-            tracing::info!("shutting down");
-            on_signal.begin_shutdown();
-        })
-        .await?;
+    let stop = async move {
+        signal.await;
+        tracing::info!("shutting down");
+        on_signal.begin_shutdown();
+    };
+    let routes = router(app.clone());
+    match listener {
+        Listener::Tcp(listener) => {
+            // Nagle's algorithm would hold paced answers back by a frame interval.
+            let listener = listener.tap_io(|tcp| {
+                if let Err(e) = tcp.set_nodelay(true) {
+                    tracing::warn!(error = %e, "TCP_NODELAY not set");
+                }
+            });
+            axum::serve(listener, routes)
+                .with_graceful_shutdown(stop)
+                .await?
+        }
+        Listener::Unix(listener) => {
+            axum::serve(listener, routes)
+                .with_graceful_shutdown(stop)
+                .await?
+        }
+    }
     app.begin_shutdown();
     if !app.wait_for_tasks(app.config.shutdown_grace).await {
         tracing::warn!("some sockets were still open at the end of the grace period");

@@ -6,7 +6,8 @@
 
 use anyhow::{Context, Result, bail};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
-use tokio::net::TcpStream;
+
+use super::http::{Stream, Target};
 use tokio_tungstenite::tungstenite::handshake::client::generate_key;
 use tokio_tungstenite::tungstenite::handshake::derive_accept_key;
 
@@ -274,21 +275,24 @@ pub fn close_frame(key: [u8; 4]) -> Vec<u8> {
     frame(CLOSE, &1000u16.to_be_bytes(), key)
 }
 
-/// Opens `ws://{authority}{path}` with TCP_NODELAY: the connected socket (in
-/// non-blocking mode) and a reader holding what followed the handshake.
-pub async fn connect(
-    authority: &str,
-    path: &str,
-    key: [u8; 4],
-) -> Result<(std::net::TcpStream, Reader)> {
-    let mut tcp = TcpStream::connect(authority)
+/// A connected socket in non-blocking mode, handed to the driver.
+pub enum Socket {
+    Tcp(std::net::TcpStream),
+    Unix(std::os::unix::net::UnixStream),
+}
+
+/// Opens the WebSocket at `path` on the server: the socket and a reader
+/// holding what followed the handshake.
+pub async fn connect(target: &Target, path: &str, key: [u8; 4]) -> Result<(Socket, Reader)> {
+    let mut stream = Stream::connect(target).await?;
+    let leftover = handshake(&mut stream, &target.host, path)
         .await
-        .with_context(|| format!("connecting to {authority}"))?;
-    tcp.set_nodelay(true)?;
-    let leftover = handshake(&mut tcp, authority, path)
-        .await
-        .with_context(|| format!("opening ws://{authority}{path}"))?;
-    Ok((tcp.into_std()?, Reader::new(&leftover, key)))
+        .with_context(|| format!("opening the WebSocket {path}"))?;
+    let socket = match stream {
+        Stream::Tcp(s) => Socket::Tcp(s.into_std()?),
+        Stream::Unix(s) => Socket::Unix(s.into_std()?),
+    };
+    Ok((socket, Reader::new(&leftover, key)))
 }
 
 /// The opening handshake (RFC 6455 section 4.1) on a connected stream: the

@@ -16,10 +16,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use mio::net::TcpStream;
-use mio::{Events, Interest, Poll, Token};
+use mio::event::Source;
+use mio::net::{TcpStream, UnixStream};
+use mio::{Events, Interest, Poll, Registry, Token};
 
-use super::client::{Message, Reader, close_frame};
+use super::client::{Message, Reader, Socket, close_frame};
 use super::plan::Plan;
 use super::stats::Samples;
 
@@ -57,19 +58,74 @@ pub struct SubscriberResult {
     pub latency: Samples,
 }
 
+/// A socket registered with the poller, of either kind.
+enum Stream {
+    Tcp(TcpStream),
+    Unix(UnixStream),
+}
+
+impl std::io::Read for Stream {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        match self {
+            Self::Tcp(s) => s.read(buf),
+            Self::Unix(s) => s.read(buf),
+        }
+    }
+}
+
+impl Write for Stream {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self {
+            Self::Tcp(s) => s.write(buf),
+            Self::Unix(s) => s.write(buf),
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Source for Stream {
+    fn register(&mut self, r: &Registry, t: Token, i: Interest) -> std::io::Result<()> {
+        match self {
+            Self::Tcp(s) => s.register(r, t, i),
+            Self::Unix(s) => s.register(r, t, i),
+        }
+    }
+
+    fn reregister(&mut self, r: &Registry, t: Token, i: Interest) -> std::io::Result<()> {
+        match self {
+            Self::Tcp(s) => s.reregister(r, t, i),
+            Self::Unix(s) => s.reregister(r, t, i),
+        }
+    }
+
+    fn deregister(&mut self, r: &Registry) -> std::io::Result<()> {
+        match self {
+            Self::Tcp(s) => s.deregister(r),
+            Self::Unix(s) => s.deregister(r),
+        }
+    }
+}
+
 /// An open WebSocket: the socket, its reader and the bytes the kernel has
 /// not taken yet.
 pub struct Conn {
-    tcp: TcpStream,
+    io: Stream,
     reader: Reader,
     out: Vec<u8>,
 }
 
 impl Conn {
     /// A connected socket (non-blocking) and what followed its handshake.
-    pub fn new(tcp: std::net::TcpStream, reader: Reader) -> Self {
+    pub fn new(socket: Socket, reader: Reader) -> Self {
+        let io = match socket {
+            Socket::Tcp(s) => Stream::Tcp(TcpStream::from_std(s)),
+            Socket::Unix(s) => Stream::Unix(UnixStream::from_std(s)),
+        };
         Self {
-            tcp: TcpStream::from_std(tcp),
+            io,
             reader,
             out: Vec::new(),
         }
@@ -79,7 +135,7 @@ impl Conn {
     /// now is queued (and written when the socket is writable again).
     fn send(&mut self, frame: &[u8]) -> std::io::Result<()> {
         if self.out.is_empty() && self.reader.replies.is_empty() {
-            let n = write_some(&mut self.tcp, frame)?;
+            let n = write_some(&mut self.io, frame)?;
             self.out.extend_from_slice(&frame[n..]);
             Ok(())
         } else {
@@ -94,7 +150,7 @@ impl Conn {
         if !self.reader.replies.is_empty() {
             self.out.append(&mut self.reader.replies);
         }
-        let n = write_some(&mut self.tcp, &self.out)?;
+        let n = write_some(&mut self.io, &self.out)?;
         self.out.drain(..n);
         Ok(())
     }
@@ -102,7 +158,7 @@ impl Conn {
     /// Reads all that has arrived; true at the end of the stream.
     fn fill(&mut self) -> std::io::Result<bool> {
         loop {
-            match self.reader.read_from(&mut self.tcp) {
+            match self.reader.read_from(&mut self.io) {
                 Ok((0, _)) => return Ok(true),
                 Ok((_, true)) => continue,
                 // A short read drained the socket (edge-triggered readiness).
@@ -116,7 +172,7 @@ impl Conn {
 }
 
 /// Writes as much of `bytes` as the socket takes now.
-fn write_some(tcp: &mut TcpStream, bytes: &[u8]) -> std::io::Result<usize> {
+fn write_some(tcp: &mut impl Write, bytes: &[u8]) -> std::io::Result<usize> {
     let mut n = 0;
     while n < bytes.len() {
         match tcp.write(&bytes[n..]) {
@@ -375,11 +431,11 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
     let np = producers.len();
     let both = Interest::READABLE | Interest::WRITABLE;
     for (i, p) in producers.iter_mut().enumerate() {
-        poll.registry().register(&mut p.conn.tcp, Token(i), both)?;
+        poll.registry().register(&mut p.conn.io, Token(i), both)?;
     }
     for (i, s) in subscribers.iter_mut().enumerate() {
         poll.registry()
-            .register(&mut s.conn.tcp, Token(np + i), both)?;
+            .register(&mut s.conn.io, Token(np + i), both)?;
     }
     // Paced: the next frame due is frame `k` of producer `i`, round-robin.
     let (mut k, mut i) = (0usize, 0usize);

@@ -1,0 +1,111 @@
+//! The service on a Unix socket: HTTP, the producer WebSocket (estimates
+//! equal to `sved replay`) and the load generator's both roles, all over
+//! `unix:PATH` instead of TCP.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::Value;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{UnixListener, UnixStream};
+use tokio::sync::oneshot;
+use tokio_tungstenite::tungstenite::Message;
+
+use sved::cli::load::{LoadArgs, run};
+
+/// A socket path of this test's own.
+fn socket_path(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("sved-test-{}-{name}.sock", std::process::id()))
+}
+
+/// One HTTP/1.1 request over the socket: (status, JSON body).
+async fn http(path: &Path, method: &str, uri: &str, body: &str) -> (u16, Value) {
+    let mut s = UnixStream::connect(path).await.expect("connect");
+    let req = format!(
+        "{method} {uri} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\
+         Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    s.write_all(req.as_bytes()).await.expect("write");
+    let mut raw = String::new();
+    s.read_to_string(&mut raw).await.expect("read");
+    let (head, body) = raw.split_once("\r\n\r\n").expect("head");
+    let status = head.split_whitespace().nth(1).unwrap().parse().unwrap();
+    (status, serde_json::from_str(body).expect("json body"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn http_websocket_and_load_over_a_unix_socket() {
+    let path = socket_path("all");
+    let _ = std::fs::remove_file(&path);
+    let listener = UnixListener::bind(&path).expect("bind");
+    let (stop, stopped) = oneshot::channel::<()>();
+    let server = tokio::spawn(sved::service::serve_with_shutdown(
+        common::config(),
+        listener,
+        async move {
+            let _ = stopped.await;
+        },
+    ));
+
+    let (status, health) = http(&path, "GET", "/healthz", "").await;
+    assert_eq!((status, health["status"].as_str()), (200, Some("ok")));
+
+    // A session fed over the producer WebSocket answers what replay gives.
+    let model = common::hts_model();
+    let body = serde_json::json!({ "model": model }).to_string();
+    let (status, created) = http(&path, "POST", "/v1/sessions", &body).await;
+    assert_eq!(status, 201, "{created}");
+    let (id, token) = (
+        created["id"].as_str().unwrap(),
+        created["token"].as_str().unwrap(),
+    );
+    let stream = UnixStream::connect(&path).await.expect("connect");
+    let url = format!("ws://localhost/v1/sessions/{id}/stream?token={token}");
+    let (mut ws, _) = tokio_tungstenite::client_async(url, stream)
+        .await
+        .expect("upgrade");
+    let samples = common::samples(50, 3);
+    let mut got = Vec::new();
+    for s in &samples {
+        ws.send(Message::Text(serde_json::to_string(s).unwrap().into()))
+            .await
+            .unwrap();
+        let Some(Ok(Message::Text(t))) = ws.next().await else {
+            panic!("no answer");
+        };
+        got.push(serde_json::from_str::<Value>(t.as_str()).unwrap());
+    }
+    assert_eq!(got, common::replay(&model, &samples));
+    let _ = ws.close(None).await;
+
+    // The load generator, both roles, over the same socket.
+    let a = LoadArgs {
+        url: format!("unix:{}", path.display()),
+        sessions: 3,
+        rate: 100.0,
+        batch: 2,
+        duration: 1.0,
+        subscribers: 2,
+        window: 2,
+        samples: 100,
+        no_identification: false,
+        api_key: None,
+        json: false,
+        keep: false,
+        timeline: false,
+        threads: 2,
+        tick: 1.0,
+    };
+    let r = run(&a).await.expect("load run");
+    assert!(r.clean(), "{r:?}");
+    assert_eq!((r.samples_sent, r.samples_answered), (300, 300));
+    let subs = r.subscribers.as_ref().expect("subscribers");
+    assert_eq!((subs.count, subs.complete, subs.expected), (2, 2, 100));
+
+    let _ = stop.send(());
+    server.await.unwrap().expect("clean shutdown");
+    let _ = std::fs::remove_file(&path);
+}
