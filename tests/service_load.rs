@@ -38,6 +38,15 @@ async fn paced_run_with_subscribers_is_clean() {
     assert_eq!(r.frames_sent, 60);
     let subs = r.subscribers.as_ref().expect("subscribers");
     assert_eq!((subs.count, subs.complete, subs.expected), (3, 3, 100));
+    if std::path::Path::new("/proc/self/stat").exists() {
+        // Where the CPU went: the generator's own share and the server's, as
+        // its /metrics reports it (one process here, so the server's covers both).
+        let cpu = r.cpu.expect("cpu use");
+        assert!(cpu.generator_us_per_frame >= 0.0 && cpu.generator_cores >= 0.0);
+        let server = cpu.server_us_per_frame.expect("server CPU from /metrics");
+        assert!(server >= cpu.generator_us_per_frame, "{cpu:?}");
+        assert!(cpu.machine_busy.is_some_and(|b| (0.0..=1.0).contains(&b)));
+    }
     // The sessions were deleted at the end.
     let (_, list) = s.get_json("/v1/sessions").await;
     assert_eq!(list.as_array().map(Vec::len), Some(0));

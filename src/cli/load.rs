@@ -29,7 +29,10 @@ use client::connect;
 use driver::{Conn, Run, Shard, drive};
 use http::{Target, request};
 use plan::{model_json, plan, replay_rate};
-pub use report::{Report, SubscriberReport};
+pub use report::{CpuUse, Report, SubscriberReport};
+use server_metrics::ServerLatency;
+
+use crate::service::process;
 use stats::{Samples, Summary};
 
 /// Arguments of `sved load`.
@@ -117,6 +120,38 @@ async fn create_session(a: &LoadArgs, t: &Target, body: &str) -> Result<Session>
     })
 }
 
+/// A point of the run: (wall time, own CPU seconds, machine (busy, total)).
+type CpuMark = (Instant, Option<f64>, Option<(f64, f64)>);
+
+/// Where the CPU went between two marks: per frame answered, in cores, and
+/// the machine's busy share (with the server's CPU when it reports it).
+fn cpu_use(
+    before: CpuMark,
+    after: CpuMark,
+    frames: u64,
+    server: Option<&ServerLatency>,
+) -> Option<CpuUse> {
+    let wall = after.0.saturating_duration_since(before.0).as_secs_f64();
+    let own = after.1? - before.1?;
+    if wall <= 0.0 || frames == 0 {
+        return None;
+    }
+    let per_frame = |cpu: f64| cpu / frames as f64 * 1e6;
+    let server_cpu = server.and_then(|s| s.cpu_seconds);
+    let machine_busy = match (before.2, after.2) {
+        (Some((b0, t0)), Some((b1, t1))) if t1 > t0 => Some((b1 - b0) / (t1 - t0)),
+        _ => None,
+    };
+    Some(CpuUse {
+        generator_us_per_frame: per_frame(own),
+        generator_cores: own / wall,
+        server_us_per_frame: server_cpu.map(per_frame),
+        server_cores: server_cpu.map(|c| c / wall),
+        machine_busy,
+        cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    })
+}
+
 /// Runs the load and returns its report.
 pub async fn run(a: &LoadArgs) -> Result<Report> {
     if a.sessions == 0 || a.batch == 0 {
@@ -186,6 +221,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         .collect::<Result<_>>()?;
 
     let before = server_metrics::scrape(&target, &key_headers(a)).await.ok();
+    let cpu_before = (Instant::now(), process::cpu_seconds(), process::machine());
     // Sessions start staggered over one frame period, dealt round-robin to
     // the shards (each keeps them in start order).
     let start = Instant::now() + Duration::from_millis(1000);
@@ -238,6 +274,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     })
     .await
     .context("driver threads")??;
+    let cpu_after = (Instant::now(), process::cpu_seconds(), process::machine());
     let mut producer_results = Vec::new();
     let mut subscriber_results = Vec::new();
     for (p, s) in outcomes {
@@ -272,6 +309,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         send_lag: Summary::default(),
         timeline: Vec::new(),
         server: None,
+        cpu: None,
         subscribers: None,
         replay_rate: replay,
     };
@@ -312,6 +350,8 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     ) {
         report.server = Some(server_metrics::between(b, &after));
     }
+    let frames = report.frames_sent - report.missing_frames;
+    report.cpu = cpu_use(cpu_before, cpu_after, frames, report.server.as_ref());
 
     if !subscriber_results.is_empty() {
         let mut sr = SubscriberReport {

@@ -216,6 +216,22 @@ impl Metrics {
             "sved_http_requests_total {}",
             self.requests.load(Ordering::Relaxed)
         );
+        if let Some(cpu) = super::process::cpu_seconds() {
+            let _ = writeln!(
+                o,
+                "# HELP process_cpu_seconds_total User and system CPU time of the server."
+            );
+            let _ = writeln!(o, "# TYPE process_cpu_seconds_total counter");
+            let _ = writeln!(o, "process_cpu_seconds_total {cpu}");
+        }
+        if let Some(rss) = super::process::resident_bytes() {
+            let _ = writeln!(
+                o,
+                "# HELP process_resident_memory_bytes Resident memory of the server."
+            );
+            let _ = writeln!(o, "# TYPE process_resident_memory_bytes gauge");
+            let _ = writeln!(o, "process_resident_memory_bytes {rss}");
+        }
         o
     }
 }
@@ -250,5 +266,9 @@ mod tests {
         assert!(text.contains("sved_sample_processing_seconds_count 3"));
         assert!(text.contains("sved_errors_total{code=\"stale_sample\"} 1"));
         assert!(text.contains("sved_sessions{kind=\"estimator\"} 2"));
+        if std::path::Path::new("/proc/self/stat").exists() {
+            assert!(text.contains("\nprocess_cpu_seconds_total "), "{text}");
+            assert!(text.contains("\nprocess_resident_memory_bytes "), "{text}");
+        }
     }
 }

@@ -18,6 +18,7 @@ pub mod expiry;
 pub mod extract;
 pub mod http;
 pub mod metrics;
+pub mod process;
 pub mod query;
 pub mod registry;
 pub mod routes;

@@ -58,6 +58,9 @@ pub struct Report {
     pub timeline: Vec<Summary>,
     /// The server's own frame latency (read to answer written) over the run.
     pub server: Option<ServerLatency>,
+    /// Where the CPU went (Linux `/proc`; the server's share from its
+    /// `/metrics`).
+    pub cpu: Option<CpuUse>,
     /// Subscribers (with `--subscribers`).
     pub subscribers: Option<SubscriberReport>,
     /// In-process `replay` rate of the same samples (unpaced runs), samples/s.
@@ -75,6 +78,19 @@ impl Report {
                 .as_ref()
                 .is_none_or(|s| s.complete == s.count)
     }
+}
+
+/// CPU spent during the run, per frame answered and in cores.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct CpuUse {
+    pub generator_us_per_frame: f64,
+    pub generator_cores: f64,
+    pub server_us_per_frame: Option<f64>,
+    pub server_cores: Option<f64>,
+    /// Busy share of this machine's cores (every process on it).
+    pub machine_busy: Option<f64>,
+    /// Cores of this machine.
+    pub cores: usize,
 }
 
 /// Prints the report as text.
@@ -114,6 +130,20 @@ pub fn print(a: &LoadArgs, r: &Report) {
         println!(
             "  server     (frame read -> answer written, {} frames)  p50 <= {} ms  p99 <= {} ms",
             s.frames, s.p50, s.p99
+        );
+    }
+    if let Some(c) = &r.cpu {
+        let server = match (c.server_us_per_frame, c.server_cores) {
+            (Some(f), Some(n)) => format!("server {f:.1} µs/frame ({n:.2} cores), "),
+            _ => String::new(),
+        };
+        let machine = c
+            .machine_busy
+            .map(|b| format!("; this machine {:.0} % busy ({} cores)", b * 100.0, c.cores))
+            .unwrap_or_default();
+        println!(
+            "  cpu        {server}generator {:.1} µs/frame ({:.2} cores){machine}",
+            c.generator_us_per_frame, c.generator_cores
         );
     }
     if a.timeline {

@@ -1,7 +1,8 @@
 //! The server's own view of a run: its frame-latency histogram
-//! (`sved_batch_latency_seconds{transport="websocket"}`), read from `/metrics`
-//! before and after, so that a tail on the wire is told apart from one in the
-//! server.
+//! (`sved_batch_latency_seconds{transport="websocket"}`) and its CPU time
+//! (`process_cpu_seconds_total`), read from `/metrics` before and after, so
+//! that a tail on the wire is told apart from one in the server, and the
+//! server's CPU per frame is known.
 
 use anyhow::Result;
 use serde::Serialize;
@@ -11,10 +12,26 @@ use super::http::{Target, request};
 /// Cumulative bucket counts: (upper bound s, count).
 pub type Buckets = Vec<(f64, u64)>;
 
-/// Reads the WebSocket frame-latency buckets from `/metrics`.
-pub async fn scrape(target: &Target, headers: &[(&str, &str)]) -> Result<Buckets> {
+/// What one read of `/metrics` gives.
+pub struct Scrape {
+    pub buckets: Buckets,
+    /// The server's CPU seconds, if it reports them.
+    pub cpu_seconds: Option<f64>,
+}
+
+/// Reads `/metrics`.
+pub async fn scrape(target: &Target, headers: &[(&str, &str)]) -> Result<Scrape> {
     let (_, text) = request(target, "GET", "/metrics", headers, "").await?;
+    Ok(parse(&text))
+}
+
+/// The frame-latency buckets and the CPU time in a `/metrics` text.
+fn parse(text: &str) -> Scrape {
     let prefix = "sved_batch_latency_seconds_bucket{transport=\"websocket\",le=\"";
+    let cpu_seconds = text
+        .lines()
+        .find_map(|l| l.strip_prefix("process_cpu_seconds_total "))
+        .and_then(|v| v.trim().parse().ok());
     let mut out = Vec::new();
     for line in text.lines() {
         let Some(rest) = line.strip_prefix(prefix) else {
@@ -30,7 +47,10 @@ pub async fn scrape(target: &Target, headers: &[(&str, &str)]) -> Result<Buckets
         };
         out.push((le, count.trim().parse().unwrap_or(0)));
     }
-    Ok(out)
+    Scrape {
+        buckets: out,
+        cpu_seconds,
+    }
 }
 
 /// Server-side frame latency over the run, ms (bucket upper bounds).
@@ -42,10 +62,18 @@ pub struct ServerLatency {
     pub p50: f64,
     /// 99th percentile is at most this.
     pub p99: f64,
+    /// The server's CPU seconds over the run, if it reports them.
+    pub cpu_seconds: Option<f64>,
 }
 
-/// The percentiles of the frames counted between `before` and `after`.
-pub fn between(before: &Buckets, after: &Buckets) -> ServerLatency {
+/// The percentiles of the frames counted between `before` and `after`, and
+/// the CPU time spent meanwhile.
+pub fn between(before: &Scrape, after: &Scrape) -> ServerLatency {
+    let cpu_seconds = match (before.cpu_seconds, after.cpu_seconds) {
+        (Some(b), Some(a)) => Some(a - b),
+        _ => None,
+    };
+    let (before, after) = (&before.buckets, &after.buckets);
     let delta: Vec<(f64, u64)> = after
         .iter()
         .map(|(le, n)| {
@@ -70,5 +98,28 @@ pub fn between(before: &Buckets, after: &Buckets) -> ServerLatency {
         frames: total,
         p50: q(0.5),
         p99: q(0.99),
+        cpu_seconds,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_buckets_and_cpu_and_takes_differences() {
+        let text = |n: u64, cpu: f64| {
+            format!(
+                "sved_batch_latency_seconds_bucket{{transport=\"websocket\",le=\"0.001\"}} {n}\n\
+                 sved_batch_latency_seconds_bucket{{transport=\"websocket\",le=\"+Inf\"}} {}\n\
+                 process_cpu_seconds_total {cpu}\n",
+                n + 1
+            )
+        };
+        let (b, a) = (parse(&text(10, 1.5)), parse(&text(110, 4.0)));
+        let d = between(&b, &a);
+        assert_eq!((d.frames, d.p50, d.p99), (100, 1.0, 1.0));
+        assert_eq!(d.cpu_seconds, Some(2.5));
+        assert_eq!(parse("x 1").cpu_seconds, None);
     }
 }

@@ -1,0 +1,86 @@
+//! What the operating system says of this process and machine (Linux `/proc`):
+//! CPU time and resident memory for `/metrics` (`process_cpu_seconds_total`,
+//! `process_resident_memory_bytes`, the names Prometheus clients use), and the
+//! machine's busy time, which `sved load` reads to say what limits a figure.
+//! Elsewhere, or if `/proc` cannot be read, these are `None`.
+
+/// `/proc` reports times in USER_HZ, which the kernel ABI fixes at 100.
+const USER_HZ: f64 = 100.0;
+
+/// CPU seconds (user + system, all threads, exited ones included) of the
+/// process whose `/proc/PID/stat` text is `stat`.
+fn cpu_seconds_of(stat: &str) -> Option<f64> {
+    // The command name (field 2) may hold spaces and parentheses: fields
+    // are counted after its closing parenthesis; utime and stime are 14, 15.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: f64 = fields.next()?.parse().ok()?;
+    let stime: f64 = fields.next()?.parse().ok()?;
+    Some((utime + stime) / USER_HZ)
+}
+
+/// CPU seconds this process has used.
+pub fn cpu_seconds() -> Option<f64> {
+    cpu_seconds_of(&std::fs::read_to_string("/proc/self/stat").ok()?)
+}
+
+/// Resident memory of this process, bytes (`VmRSS` of `/proc/self/status`).
+pub fn resident_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// The machine's CPU time so far, seconds over all cores: (busy, total),
+/// from the first line of `/proc/stat` text (idle and iowait are not busy;
+/// steal is, as far as this machine can tell).
+fn machine_of(stat: &str) -> Option<(f64, f64)> {
+    let line = stat.lines().next()?.strip_prefix("cpu ")?;
+    let v: Vec<f64> = line
+        .split_whitespace()
+        .take(8)
+        .map(|x| x.parse().ok())
+        .collect::<Option<_>>()?;
+    if v.len() < 5 {
+        return None;
+    }
+    let total: f64 = v.iter().sum();
+    let idle = v[3] + v[4];
+    Some(((total - idle) / USER_HZ, total / USER_HZ))
+}
+
+/// The machine's (busy, total) CPU seconds so far, over all cores.
+pub fn machine() -> Option<(f64, f64)> {
+    machine_of(&std::fs::read_to_string("/proc/stat").ok()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_time_is_read_after_a_command_name_with_spaces_and_parentheses() {
+        let stat = "4242 (a (b) c) S 1 4242 4242 0 -1 4194560 100 0 0 0 250 75 0 0 20 0 3 0";
+        assert_eq!(cpu_seconds_of(stat), Some(3.25));
+        assert_eq!(cpu_seconds_of("garbage"), None);
+    }
+
+    #[test]
+    fn machine_busy_leaves_out_idle_and_iowait() {
+        let stat = "cpu  100 10 50 800 40 0 20 5 0 0\ncpu0 1 2 3 4 5 6 7 8 9 10\n";
+        // user nice system idle iowait irq softirq steal
+        assert_eq!(machine_of(stat), Some((1.85, 10.25)));
+        assert_eq!(machine_of("intr 1 2 3"), None);
+    }
+
+    #[test]
+    fn this_process_reads_its_own_numbers() {
+        if std::path::Path::new("/proc/self/stat").exists() {
+            assert!(cpu_seconds().is_some_and(|s| s >= 0.0));
+            assert!(resident_bytes().is_some_and(|b| b > 0));
+            let (busy, total) = machine().expect("/proc/stat");
+            assert!(0.0 <= busy && busy <= total);
+        }
+    }
+}
