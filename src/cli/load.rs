@@ -126,12 +126,17 @@ type CpuMark = (Instant, Option<f64>, Option<(f64, f64)>);
 /// Where the CPU went between two marks: per frame answered, in cores, and
 /// the machine's busy share (with the server's CPU when it reports it).
 fn cpu_use(
+    start: Instant,
     before: CpuMark,
     after: CpuMark,
     frames: u64,
     server: Option<&ServerLatency>,
 ) -> Option<CpuUse> {
-    let wall = after.0.saturating_duration_since(before.0).as_secs_f64();
+    // From the run's start (the lead-in before it is idle) to the drivers' end.
+    let wall = after
+        .0
+        .saturating_duration_since(before.0.max(start))
+        .as_secs_f64();
     let own = after.1? - before.1?;
     if wall <= 0.0 || frames == 0 {
         return None;
@@ -243,7 +248,9 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
             .push((Conn::new(tcp, reader), start + offset));
     }
     for (i, (tcp, reader)) in subscriber_sockets.into_iter().enumerate() {
-        shards[i % threads].subscribers.push(Conn::new(tcp, reader));
+        shards[(n + i) % threads]
+            .subscribers
+            .push(Conn::new(tcp, reader));
     }
     let run = Arc::new(Run {
         plan: plan.clone(),
@@ -351,7 +358,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         report.server = Some(server_metrics::between(b, &after));
     }
     let frames = report.frames_sent - report.missing_frames;
-    report.cpu = cpu_use(cpu_before, cpu_after, frames, report.server.as_ref());
+    report.cpu = cpu_use(start, cpu_before, cpu_after, frames, report.server.as_ref());
 
     if !subscriber_results.is_empty() {
         let mut sr = SubscriberReport {

@@ -171,10 +171,15 @@ async fn bind(listen: &str) -> Result<Listener> {
         if !meta.file_type().is_socket() {
             anyhow::bail!("{path} exists and is not a socket");
         }
-        if std::os::unix::net::UnixStream::connect(path).is_ok() {
-            anyhow::bail!("{path}: another server is listening there");
+        // Only a refused connection says nobody listens (not a permission
+        // error, which may hide another user's live server).
+        match std::os::unix::net::UnixStream::connect(path) {
+            Ok(_) => anyhow::bail!("{path}: another server is listening there"),
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
+                std::fs::remove_file(path)?
+            }
+            Err(e) => anyhow::bail!("{path}: cannot tell whether a server listens there: {e}"),
         }
-        std::fs::remove_file(path)?;
     }
     Ok(tokio::net::UnixListener::bind(path)?.into())
 }

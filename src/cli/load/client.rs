@@ -133,6 +133,9 @@ pub struct Reader {
     assembled: bool,
     /// Control frames to write back, masked with `key`.
     pub replies: Vec<u8>,
+    /// Set once this side has sent its close frame: the server's close then
+    /// ends the handshake and is not echoed.
+    pub closing: bool,
     key: [u8; 4],
 }
 
@@ -147,6 +150,7 @@ impl Reader {
             assembling: false,
             assembled: false,
             replies: Vec::new(),
+            closing: false,
             key,
         };
         r.push(leftover);
@@ -254,8 +258,10 @@ impl Reader {
                 Ok(None)
             }
             (PONG, _) => Ok(None),
+            (CLOSE, _) if self.closing => Ok(Some(Found::Close)),
             (CLOSE, _) => {
                 // Echo the status code (RFC 6455 section 5.5.1).
+                self.closing = true;
                 let code = self
                     .buf
                     .get(payload)
@@ -449,6 +455,11 @@ mod tests {
             unmask(&close_frame([3; 4])),
             (CLOSE, 1000u16.to_be_bytes().to_vec())
         );
+        // The answer to a close this side sent first is not echoed.
+        let mut r = Reader::new(&server_frame(0x88, &1000u16.to_be_bytes()), [1; 4]);
+        r.closing = true;
+        assert_eq!(r.next().unwrap(), Some(Message::Close));
+        assert!(r.replies.is_empty());
     }
 
     #[test]

@@ -304,6 +304,7 @@ impl Producer {
     fn maybe_close(&mut self, plan: &Plan, end: Instant, paced: bool) {
         let sent_all = self.next >= plan.frames.len() || (!paced && Instant::now() >= end);
         if self.phase == Phase::Running && sent_all && self.dues.is_empty() {
+            self.conn.reader.closing = true;
             match self.conn.send(&close_frame(plan.key)) {
                 Ok(()) => self.phase = Phase::Closing(Instant::now()),
                 Err(_) => self.phase = Phase::Done,
@@ -340,8 +341,13 @@ impl Subscriber {
         let now = Instant::now();
         let batch = plan.sizes.first().copied().unwrap_or(1).max(1);
         while self.index < expected {
-            let Ok(Some(Message::Text(text))) = self.conn.reader.next() else {
-                break;
+            let text = match self.conn.reader.next() {
+                Ok(Some(Message::Text(text))) => text,
+                Ok(Some(Message::Close)) | Err(_) => {
+                    self.done = true;
+                    break;
+                }
+                Ok(None) => break,
             };
             let (t, lagged) = leading_number(std::str::from_utf8(text).unwrap_or_default());
             if let Some(n) = lagged {
@@ -391,8 +397,36 @@ pub struct Run {
     pub producers_left: Arc<AtomicUsize>,
 }
 
+/// A shard's producers in [`Run::producers_left`] until released.
+struct Counted<'a> {
+    left: &'a AtomicUsize,
+    mine: usize,
+    done: std::cell::Cell<bool>,
+}
+
+impl Counted<'_> {
+    fn release(&self) {
+        if !self.done.replace(true) {
+            self.left.fetch_sub(self.mine, Ordering::AcqRel);
+        }
+    }
+}
+
+impl Drop for Counted<'_> {
+    fn drop(&mut self) {
+        self.release();
+    }
+}
+
 /// Drives a shard to the end of the run.
 pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<SubscriberResult>)> {
+    // However this shard ends (done, an error, a panic), its producers stop
+    // counting, so that the other shards' subscribers are not waited for.
+    let counted = Counted {
+        left: &run.producers_left,
+        mine: shard.producers.len(),
+        done: std::cell::Cell::new(false),
+    };
     let plan = &*run.plan;
     let paced = plan.interval.is_some();
     let poll_ticks = paced && !run.tick.is_zero();
@@ -447,6 +481,7 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
     let mut mine_done = false;
     let mut grace_end: Option<Instant> = None;
     if !paced {
+        std::thread::sleep(run.start.saturating_duration_since(Instant::now()));
         for p in &mut producers {
             p.fill_window(plan, run.end, run.window);
         }
@@ -527,7 +562,7 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
         }
         if !mine_done && producers.iter().all(|p| p.phase == Phase::Done) {
             mine_done = true;
-            run.producers_left.fetch_sub(np, Ordering::AcqRel);
+            counted.release();
         }
         if mine_done && run.producers_left.load(Ordering::Acquire) == 0 {
             let grace = *grace_end.get_or_insert(now + SUBSCRIBER_GRACE);
