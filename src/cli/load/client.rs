@@ -520,41 +520,31 @@ mod tests {
         server.await.unwrap();
     }
 
-    #[tokio::test]
-    async fn a_refused_upgrade_names_the_status_and_body() {
+    /// The error of a handshake whose response is `reply`.
+    async fn refused(reply: &'static [u8]) -> String {
         let (mut a, mut b) = duplex(1 << 16);
         tokio::spawn(async move {
-            let mut req = [0u8; 256];
+            let mut req = [0u8; 512];
             let _ = b.read(&mut req).await;
-            b.write_all(b"HTTP/1.1 404 Not Found\r\ncontent-length: 9\r\n\r\nno such\n")
-                .await
-                .unwrap();
+            b.write_all(reply).await.unwrap();
             b
         });
-        let e = handshake(&mut a, "h", "/p")
+        handshake(&mut a, "h", "/p")
             .await
             .err()
-            .unwrap()
-            .to_string();
+            .expect("the handshake fails")
+            .to_string()
+    }
+
+    #[tokio::test]
+    async fn a_refused_upgrade_names_the_status_and_body() {
+        let e = refused(b"HTTP/1.1 404 Not Found\r\ncontent-length: 9\r\n\r\nno such\n").await;
         assert!(e.contains("404") && e.contains("no such"), "{e}");
     }
 
     #[tokio::test]
     async fn a_wrong_accept_key_is_refused() {
-        let (mut a, mut b) = duplex(1 << 16);
-        tokio::spawn(async move {
-            let mut req = [0u8; 512];
-            let _ = b.read(&mut req).await;
-            b.write_all(b"HTTP/1.1 101 OK\r\nsec-websocket-accept: nope\r\n\r\n")
-                .await
-                .unwrap();
-            b
-        });
-        let e = handshake(&mut a, "h", "/p")
-            .await
-            .err()
-            .unwrap()
-            .to_string();
+        let e = refused(b"HTTP/1.1 101 OK\r\nsec-websocket-accept: nope\r\n\r\n").await;
         assert!(e.contains("Sec-WebSocket-Accept"), "{e}");
     }
 }
