@@ -531,8 +531,7 @@ mod tests {
         });
         handshake(&mut a, "h", "/p")
             .await
-            .err()
-            .expect("the handshake fails")
+            .expect_err("the handshake fails")
             .to_string()
     }
 
