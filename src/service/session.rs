@@ -22,6 +22,15 @@ use crate::wire::{ModelSpec, Sample, write_estimate};
 /// subscriber (reference-counted: serialized once).
 pub type EstimateJson = Utf8Bytes;
 
+/// Why a session's sockets end under them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// The session was deleted.
+    Deleted,
+    /// The server is shutting down.
+    Stopping,
+}
+
 /// The two kinds of session.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kind {
@@ -214,7 +223,7 @@ pub struct Session {
     history_cap: usize,
     state: Mutex<State>,
     tx: broadcast::Sender<EstimateJson>,
-    closed: watch::Sender<bool>,
+    ended: watch::Sender<Option<End>>,
     epoch: Instant,
     samples: AtomicU64,
     rejected: AtomicU64,
@@ -253,7 +262,7 @@ impl Session {
                 failed: false,
             }),
             tx,
-            closed: watch::channel(false).0,
+            ended: watch::channel(None).0,
             epoch: Instant::now(),
             samples: AtomicU64::new(0),
             rejected: AtomicU64::new(0),
@@ -391,14 +400,28 @@ impl Session {
         self.tx.subscribe()
     }
 
-    /// A receiver that changes to `true` when the session is deleted.
-    pub fn closed(&self) -> watch::Receiver<bool> {
-        self.closed.subscribe()
+    /// A receiver that changes to why the session's sockets and simulation
+    /// end: deletion or server shutdown. One per-session signal, so that a
+    /// socket's loop polls nothing shared with every other socket.
+    pub fn ended(&self) -> watch::Receiver<Option<End>> {
+        self.ended.subscribe()
     }
 
     /// Marks the session deleted: its sockets close and its simulation stops.
     pub fn close(&self) {
-        self.closed.send_replace(true);
+        self.ended.send_replace(Some(End::Deleted));
+    }
+
+    /// Tells the session's sockets and simulation that the server is
+    /// stopping (a deleted session stays deleted).
+    pub fn stop(&self) {
+        self.ended.send_if_modified(|e| {
+            let first = e.is_none();
+            if first {
+                *e = Some(End::Stopping);
+            }
+            first
+        });
     }
 
     /// Records activity now (samples, sockets opening or closing).
@@ -515,17 +538,17 @@ impl Session {
         if let Some(work) = work {
             state.est = work;
         }
-        let batch = Pending {
-            seq: state.seq + 1,
-            times: samples.iter().map(|s| s.t).collect(),
-            out: out.clone(),
-        };
         let Some(store) = &self.store else {
-            self.publish(state, batch);
+            self.publish(state, samples.iter().map(|s| s.t), &out);
             drop(guard);
             metrics.samples(self.kind, samples.len() as u64);
             self.touch();
             return Ok(Applied::ready(out));
+        };
+        let batch = Pending {
+            seq: state.seq + 1,
+            times: samples.iter().map(|s| s.t).collect(),
+            out: out.clone(),
         };
         // Write ahead: what readers see changes only once the log has it.
         let seq = batch.seq;
@@ -558,7 +581,7 @@ impl Session {
                 Ok(()) => {
                     while state.pending.front().is_some_and(|b| b.seq <= seq) {
                         let b = state.pending.pop_front().expect("front checked");
-                        session.publish(&mut state, b);
+                        session.publish(&mut state, b.times.iter().copied(), &b.out);
                     }
                     metrics.samples(session.kind, n);
                     Ok(())
@@ -582,23 +605,29 @@ impl Session {
 
     /// Makes an applied (and, if durable, logged) batch visible: history,
     /// subscribers, `last_t`, the latest estimate and the sample counter.
-    fn publish(&self, state: &mut State, batch: Pending) {
-        for (t, json) in batch.times.iter().zip(&batch.out) {
+    /// `times` are the samples' times, one per estimate of `out`.
+    fn publish(&self, state: &mut State, times: impl Iterator<Item = f64>, out: &[EstimateJson]) {
+        // Nobody listening is the common case: no copy is made for nobody.
+        let listened = self.tx.receiver_count() > 0;
+        let mut last_t = None;
+        for (t, json) in times.zip(out) {
             if self.history_cap > 0 {
                 if state.history.len() >= self.history_cap {
                     state.history.pop_front();
                 }
-                state.history.push_back((*t, json.clone()));
+                state.history.push_back((t, json.clone()));
             }
-            // No subscriber is not an error.
-            let _ = self.tx.send(json.clone());
+            if listened {
+                // A subscriber that left meanwhile is not an error.
+                let _ = self.tx.send(json.clone());
+            }
+            last_t = Some(t);
         }
-        if let (Some(t), Some(e)) = (batch.times.last(), batch.out.last()) {
-            state.last_t = Some(*t);
+        if let (Some(t), Some(e)) = (last_t, out.last()) {
+            state.last_t = Some(t);
             state.latest = Some(e.clone());
         }
-        self.samples
-            .fetch_add(batch.times.len() as u64, Ordering::Relaxed);
+        self.samples.fetch_add(out.len() as u64, Ordering::Relaxed);
     }
 
     /// Estimates with `t > since` (the first `limit`), or the latest `limit`.

@@ -236,7 +236,7 @@ pub async fn drive(app: App, session: Arc<Session>, config: SimulationConfig, sp
     let span = tracing::info_span!("simulation", session = %session.id);
     async move {
         let _task = app.task();
-        let mut closed = session.closed();
+        let mut closed = session.ended();
         let mut shutdown = app.shutdown_signal();
         let mut sim = Simulation::new(config);
         let start = tokio::time::Instant::now();
@@ -246,7 +246,7 @@ pub async fn drive(app: App, session: Arc<Session>, config: SimulationConfig, sp
             "simulation started"
         );
         while let Some(step) = sim.step() {
-            if *closed.borrow() || *shutdown.borrow() {
+            if closed.borrow().is_some() || *shutdown.borrow() {
                 tracing::info!(t = step.t, "simulation stopped");
                 return;
             }

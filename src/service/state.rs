@@ -70,9 +70,13 @@ impl App {
         *self.shutdown.borrow()
     }
 
-    /// Tells every socket and simulation to finish.
+    /// Tells every socket and simulation to finish: the flag first, then
+    /// each session (a session added after the flag sees the flag).
     pub fn begin_shutdown(&self) {
         self.shutdown.send_replace(true);
+        for s in self.registry.list() {
+            s.stop();
+        }
     }
 
     /// Counts a socket or simulation task as running until the guard drops.

@@ -168,7 +168,7 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
         tracing::debug!("producer connected");
         let (mut sink, mut stream) = socket.split();
         // Made once, not per frame: it registers with both channels.
-        let end = session_end(session.closed(), app.shutdown_signal());
+        let end = session_end(&app, &session);
         tokio::pin!(end);
         let mut keep = KeepAlive::new(app.config.ping_interval);
         let limit = write_limit(app.config.ping_interval);

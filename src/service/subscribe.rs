@@ -102,7 +102,7 @@ async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: 
         tracing::debug!("subscriber connected");
         let (mut sink, mut stream) = socket.split();
         // Made once, not per estimate: it registers with both channels.
-        let end = session_end(session.closed(), app.shutdown_signal());
+        let end = session_end(&app, &session);
         tokio::pin!(end);
         let mut keep = KeepAlive::new(app.config.ping_interval);
         let limit = write_limit(app.config.ping_interval);

@@ -8,11 +8,12 @@ use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgr
 use axum::http::{HeaderMap, Uri, header};
 use futures_util::stream::SplitSink;
 use futures_util::{FutureExt, SinkExt};
-use tokio::sync::watch;
 use tokio::time::{Instant, Interval, MissedTickBehavior};
 
 use super::error::ApiError;
 use super::metrics::Metrics;
+use super::session::{End, Session};
+use super::state::App;
 
 /// The sending half of a socket.
 pub type Sink = SplitSink<WebSocket, Message>;
@@ -196,15 +197,6 @@ impl KeepAlive {
     }
 }
 
-/// Why a socket's session ends under it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum End {
-    /// The session was deleted.
-    Deleted,
-    /// The server is shutting down.
-    Stopping,
-}
-
 impl End {
     /// Sends the close frame that says so.
     pub async fn close(self, sink: &mut Sink) {
@@ -215,24 +207,23 @@ impl End {
     }
 }
 
-/// Resolves when the session is deleted (`closed`) or the server stops
-/// (`shutdown`), at once if either has happened already. Made once per
-/// socket and polled by its loop: both sockets' roles end the same way.
-pub async fn session_end(
-    mut closed: watch::Receiver<bool>,
-    mut shutdown: watch::Receiver<bool>,
-) -> End {
-    if *shutdown.borrow_and_update() {
+/// Resolves when the session is deleted or the server stops, at once if
+/// either has happened already. Made once per socket and polled by its loop:
+/// both sockets' roles end the same way. Shutdown reaches the socket through
+/// its session ([`Session::stop`]); the flag covers a socket opened after.
+pub async fn session_end(app: &App, session: &Session) -> End {
+    let mut ended = session.ended();
+    if app.shutting_down() {
         return End::Stopping;
     }
-    if *closed.borrow_and_update() {
-        return End::Deleted;
-    }
-    // Either sender dropped counts as the end too.
-    tokio::select! {
-        biased;
-        _ = shutdown.changed() => End::Stopping,
-        _ = closed.changed() => End::Deleted,
+    loop {
+        if let Some(why) = *ended.borrow_and_update() {
+            return why;
+        }
+        // The session dropped its sender: it is gone.
+        if ended.changed().await.is_err() {
+            return End::Deleted;
+        }
     }
 }
 

@@ -115,6 +115,8 @@ pub struct Conn {
     io: Stream,
     reader: Reader,
     out: Vec<u8>,
+    /// Registered for writability too (only while bytes are queued).
+    writable: bool,
 }
 
 impl Conn {
@@ -128,7 +130,26 @@ impl Conn {
             io,
             reader,
             out: Vec::new(),
+            writable: false,
         }
+    }
+
+    /// Asks for writability events only while bytes wait for the kernel: a
+    /// socket registered for them gets one each time the server reads (the
+    /// kernel reports send space freed), which costs both sides a callback
+    /// and the poller an event per frame.
+    fn update_interest(&mut self, r: &Registry, t: Token) -> std::io::Result<()> {
+        let want = !self.out.is_empty() || !self.reader.replies.is_empty();
+        if want != self.writable {
+            let i = if want {
+                Interest::READABLE | Interest::WRITABLE
+            } else {
+                Interest::READABLE
+            };
+            self.io.reregister(r, t, i)?;
+            self.writable = want;
+        }
+        Ok(())
     }
 
     /// Writes `frame` after whatever is queued; what the kernel does not take
@@ -231,6 +252,15 @@ impl Producer {
         self.r.frames_sent += 1;
         self.r.samples_sent += plan.sizes[self.next];
         self.next += 1;
+    }
+
+    /// See [`Conn::update_interest`]; a failure ends the socket.
+    fn update_interest(&mut self, r: &Registry, t: Token) {
+        if self.phase != Phase::Done
+            && let Err(e) = self.conn.update_interest(r, t)
+        {
+            self.fail(format!("poll: {e}"));
+        }
     }
 
     /// Unpaced: keeps `window` frames in flight until `end`.
@@ -463,13 +493,15 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
         })
         .collect();
     let np = producers.len();
-    let both = Interest::READABLE | Interest::WRITABLE;
     for (i, p) in producers.iter_mut().enumerate() {
-        poll.registry().register(&mut p.conn.io, Token(i), both)?;
+        poll.registry()
+            .register(&mut p.conn.io, Token(i), Interest::READABLE)?;
+        p.conn.update_interest(poll.registry(), Token(i))?;
     }
     for (i, s) in subscribers.iter_mut().enumerate() {
         poll.registry()
-            .register(&mut s.conn.io, Token(np + i), both)?;
+            .register(&mut s.conn.io, Token(np + i), Interest::READABLE)?;
+        s.conn.update_interest(poll.registry(), Token(np + i))?;
     }
     // Paced: the next frame due is frame `k` of producer `i`, round-robin.
     let (mut k, mut i) = (0usize, 0usize);
@@ -482,8 +514,9 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
     let mut grace_end: Option<Instant> = None;
     if !paced {
         std::thread::sleep(run.start.saturating_duration_since(Instant::now()));
-        for p in &mut producers {
+        for (i, p) in producers.iter_mut().enumerate() {
             p.fill_window(plan, run.end, run.window);
+            p.update_interest(poll.registry(), Token(i));
         }
     }
     loop {
@@ -493,6 +526,7 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
                 let p = &mut producers[i];
                 if p.phase == Phase::Running && p.next == k {
                     p.send_next(plan, due(k, p.start));
+                    p.update_interest(poll.registry(), Token(i));
                 }
                 i += 1;
                 if i == np {
@@ -539,10 +573,14 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
                         p.fill_window(plan, run.end, run.window);
                     }
                     p.maybe_close(plan, run.end, paced);
+                    p.update_interest(poll.registry(), Token(t));
                 } else if let Some(s) = subscribers.get_mut(t - np)
                     && !s.done
                 {
                     s.on_readable(plan, run.start, run.expected);
+                    if s.conn.update_interest(poll.registry(), Token(t)).is_err() {
+                        s.done = true;
+                    }
                 }
             }
             // A full set of events may have left others ready: take them now.
@@ -556,9 +594,10 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
             continue;
         }
         last_housekeeping = now;
-        for p in &mut producers {
+        for (i, p) in producers.iter_mut().enumerate() {
             p.maybe_close(plan, run.end, paced);
             p.housekeeping(now);
+            p.update_interest(poll.registry(), Token(i));
         }
         if !mine_done && producers.iter().all(|p| p.phase == Phase::Done) {
             mine_done = true;
