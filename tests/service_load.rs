@@ -46,6 +46,8 @@ async fn paced_run_with_subscribers_is_clean() {
         let server = cpu.server_us_per_frame.expect("server CPU from /metrics");
         assert!(server >= cpu.generator_us_per_frame, "{cpu:?}");
         assert!(cpu.machine_busy.is_some_and(|b| (0.0..=1.0).contains(&b)));
+        // Said beside the figures: whether the generator's own waits are in them.
+        assert!(cpu.generator_scheduling.is_some(), "{cpu:?}");
     }
     // The sessions were deleted at the end.
     let (_, list) = s.get_json("/v1/sessions").await;

@@ -154,6 +154,7 @@ fn cpu_use(
         server_cores: server_cpu.map(|c| c / wall),
         machine_busy,
         cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        generator_scheduling: crate::service::process::scheduling(),
     })
 }
 

@@ -1,7 +1,8 @@
 //! What the operating system says of this process and machine (Linux `/proc`):
 //! CPU time and resident memory for `/metrics` (`process_cpu_seconds_total`,
 //! `process_resident_memory_bytes`, the names Prometheus clients use), and the
-//! machine's busy time, which `sved load` reads to say what limits a figure.
+//! machine's busy time and this process's scheduling policy, which `sved
+//! load` reads to say what limits a figure.
 //! Elsewhere, or if `/proc` cannot be read, these are `None`.
 
 /// `/proc` reports times in USER_HZ, which the kernel ABI fixes at 100.
@@ -55,6 +56,37 @@ pub fn machine() -> Option<(f64, f64)> {
     machine_of(&std::fs::read_to_string("/proc/stat").ok()?)
 }
 
+/// The scheduling policy of the process whose `/proc/PID/stat` text is
+/// `stat`: `normal`, `batch`, `idle`, or `SCHED_FIFO`/`SCHED_RR` with its
+/// real-time priority (fields 41 and 40, `man 5 proc`).
+fn scheduling_of(stat: &str) -> Option<String> {
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let mut fields = rest.split_whitespace().skip(37);
+    let priority: u32 = fields.next()?.parse().ok()?;
+    let policy: u32 = fields.next()?.parse().ok()?;
+    Some(match policy {
+        0 => "normal".into(),
+        1 => format!("SCHED_FIFO {priority}"),
+        2 => format!("SCHED_RR {priority}"),
+        3 => "batch".into(),
+        5 => "idle".into(),
+        6 => "deadline".into(),
+        p => format!("policy {p}"),
+    })
+}
+
+/// This process's scheduling policy (see [`scheduling_of`]); threads
+/// inherit it from the process started under `chrt`.
+pub fn scheduling() -> Option<String> {
+    scheduling_of(&std::fs::read_to_string("/proc/self/stat").ok()?)
+}
+
+/// Whether a policy named by [`scheduling`] is a real-time one, which runs
+/// before any normal thread that wants the same core.
+pub fn is_realtime(policy: &str) -> bool {
+    policy.starts_with("SCHED_FIFO") || policy.starts_with("SCHED_RR")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,8 +107,28 @@ mod tests {
     }
 
     #[test]
+    fn scheduling_policy_and_priority_are_fields_41_and_40() {
+        // 52 fields; after the name: state is 3, rt_priority 40, policy 41.
+        let fields = |priority: u32, policy: u32| {
+            let mut v: Vec<String> = (4..=52).map(|k| k.to_string()).collect();
+            v[40 - 4] = priority.to_string();
+            v[41 - 4] = policy.to_string();
+            format!("77 (x) y) S {}", v.join(" "))
+        };
+        assert_eq!(scheduling_of(&fields(0, 0)).as_deref(), Some("normal"));
+        assert_eq!(
+            scheduling_of(&fields(10, 1)).as_deref(),
+            Some("SCHED_FIFO 10")
+        );
+        assert_eq!(scheduling_of(&fields(3, 2)).as_deref(), Some("SCHED_RR 3"));
+        assert!(is_realtime("SCHED_FIFO 10") && !is_realtime("normal"));
+        assert_eq!(scheduling_of("77 (x) S 1 2"), None);
+    }
+
+    #[test]
     fn this_process_reads_its_own_numbers() {
         if std::path::Path::new("/proc/self/stat").exists() {
+            assert!(scheduling().is_some());
             assert!(cpu_seconds().is_some_and(|s| s >= 0.0));
             assert!(resident_bytes().is_some_and(|b| b > 0));
             let (busy, total) = machine().expect("/proc/stat");

@@ -243,6 +243,63 @@ mod tests {
         }
     }
 
+    fn written(write: impl FnOnce(&mut super::Json)) -> String {
+        let mut out = String::from("x");
+        let mut w = super::Json {
+            out: &mut out,
+            digits: zmij::Buffer::new(),
+        };
+        write(&mut w);
+        out
+    }
+
+    #[test]
+    fn numbers_of_every_length_as_serde_writes_them() {
+        let edge = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.5,
+            5e-324,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+            f64::MIN,
+            -1.2345678901234567e-308,
+            123456789012345680.0,
+            0.1 + 0.2,
+            f64::NAN,
+            f64::INFINITY,
+        ];
+        for v in edge {
+            let expected = format!("x{}", serde_json::to_string(&v).unwrap());
+            assert_eq!(written(|w| w.num(v)), expected, "{v:e}");
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn any_number_as_serde_writes_it(bits in proptest::prelude::any::<u64>()) {
+            let v = f64::from_bits(bits);
+            let expected = format!("x{}", serde_json::to_string(&v).unwrap());
+            proptest::prop_assert_eq!(written(|w| w.num(v)), expected);
+        }
+
+        #[test]
+        fn matrices_as_serde_writes_them(
+            n in 1usize..6,
+            entries in proptest::collection::vec(-1e3f64..1e3, 36),
+            symmetric in proptest::prelude::any::<bool>(),
+        ) {
+            let at = |i: usize, j: usize| {
+                let (i, j) = if symmetric && j < i { (j, i) } else { (i, j) };
+                entries[i * 6 + j]
+            };
+            let rows: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| at(i, j)).collect()).collect();
+            let expected = format!("x{}", serde_json::to_string(&rows).unwrap());
+            proptest::prop_assert_eq!(written(|w| w.rows(n, at)), expected);
+        }
+    }
+
     #[test]
     fn matches_serde_on_an_escaped_set() {
         // p' = 1 + 100 p^2 escapes in finite time: every set number is null.

@@ -81,7 +81,7 @@ impl Report {
 }
 
 /// CPU spent during the run, per frame answered and in cores.
-#[derive(Clone, Copy, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize)]
 pub struct CpuUse {
     pub generator_us_per_frame: f64,
     pub generator_cores: f64,
@@ -91,6 +91,18 @@ pub struct CpuUse {
     pub machine_busy: Option<f64>,
     /// Cores of this machine.
     pub cores: usize,
+    /// The generator's scheduling policy (`normal`, `SCHED_FIFO 1`, ...).
+    pub generator_scheduling: Option<String>,
+}
+
+/// What the generator's scheduling means for the latency it reports.
+fn scheduling_note(policy: &str) -> &'static str {
+    if crate::service::process::is_realtime(policy) {
+        "it runs as soon as it is due, so its own waits for a core are not in the latency"
+    } else {
+        "it shares the cores with the server, and its waits for one count in the latency \
+         (send lag shows them; `chrt -f 1 sved load ...` leaves them out)"
+    }
 }
 
 /// Prints the report as text.
@@ -145,6 +157,12 @@ pub fn print(a: &LoadArgs, r: &Report) {
             "  cpu        {server}generator {:.1} µs/frame ({:.2} cores){machine}",
             c.generator_us_per_frame, c.generator_cores
         );
+        if let Some(policy) = &c.generator_scheduling {
+            println!(
+                "  scheduling generator {policy}: {}",
+                scheduling_note(policy)
+            );
+        }
     }
     if a.timeline {
         for (i, s) in r.timeline.iter().enumerate() {
