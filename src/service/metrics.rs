@@ -1,8 +1,9 @@
 //! Counters and histograms, rendered in the Prometheus text format by hand.
-//! Everything is a relaxed atomic: nothing here takes a lock.
+//! Everything is a relaxed atomic: nothing here takes a lock; what the
+//! per-sample path adds to is sharded per thread.
 
 use std::fmt::Write;
-use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicI64, AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
 
 use super::error::ErrorCode;
@@ -14,12 +15,64 @@ const BUCKETS: [f64; 20] = [
     0.25, 0.5, 1.0, 2.5, 5.0, 10.0,
 ];
 
-/// A fixed-bucket histogram of durations.
+/// Shards per metric written on the per-sample path.
+const SHARDS: usize = 8;
+
+/// One shard, a cache line pair of its own.
 #[derive(Default)]
-pub struct Histogram {
+#[repr(align(128))]
+struct Padded<T>(T);
+
+/// A metric in shards: each thread adds to its own, so that the workers do
+/// not pull one cache line back and forth for every sample (at 100k samples/s
+/// on two cores a shared line moved a few times per sample); readers sum.
+struct Sharded<T>([Padded<T>; SHARDS]);
+
+impl<T: Default> Default for Sharded<T> {
+    fn default() -> Self {
+        Self(std::array::from_fn(|_| Padded::default()))
+    }
+}
+
+impl<T> Sharded<T> {
+    /// This thread's shard (threads are dealt shards round-robin).
+    fn mine(&self) -> &T {
+        static NEXT: AtomicUsize = AtomicUsize::new(0);
+        thread_local! {
+            static MINE: usize = NEXT.fetch_add(1, Ordering::Relaxed) % SHARDS;
+        }
+        &self.0[MINE.with(|i| *i)].0
+    }
+
+    fn all(&self) -> impl Iterator<Item = &T> {
+        self.0.iter().map(|p| &p.0)
+    }
+}
+
+/// A counter added to on the per-sample path.
+#[derive(Default)]
+struct Counter(Sharded<AtomicU64>);
+
+impl Counter {
+    fn add(&self, n: u64) {
+        self.0.mine().fetch_add(n, Ordering::Relaxed);
+    }
+
+    fn get(&self) -> u64 {
+        self.0.all().map(|c| c.load(Ordering::Relaxed)).sum()
+    }
+}
+
+/// A histogram's counts in one shard.
+#[derive(Default)]
+struct Buckets {
     counts: [AtomicU64; BUCKETS.len() + 1],
     sum_ns: AtomicU64,
 }
+
+/// A fixed-bucket histogram of durations.
+#[derive(Default)]
+pub struct Histogram(Sharded<Buckets>);
 
 impl Histogram {
     /// Records one duration.
@@ -29,24 +82,34 @@ impl Histogram {
             .iter()
             .position(|b| s <= *b)
             .unwrap_or(BUCKETS.len());
-        self.counts[i].fetch_add(1, Ordering::Relaxed);
-        self.sum_ns
+        let b = self.0.mine();
+        b.counts[i].fetch_add(1, Ordering::Relaxed);
+        b.sum_ns
             .fetch_add(d.as_nanos().min(u64::MAX as u128) as u64, Ordering::Relaxed);
+    }
+
+    /// Observations in bucket `i`, over the shards.
+    fn count(&self, i: usize) -> u64 {
+        self.0
+            .all()
+            .map(|b| b.counts[i].load(Ordering::Relaxed))
+            .sum()
     }
 
     fn render(&self, out: &mut String, name: &str, labels: &str) {
         let sep = if labels.is_empty() { "" } else { "," };
         let mut cumulative = 0;
         for (i, b) in BUCKETS.iter().enumerate() {
-            cumulative += self.counts[i].load(Ordering::Relaxed);
+            cumulative += self.count(i);
             let _ = writeln!(out, "{name}_bucket{{{labels}{sep}le=\"{b}\"}} {cumulative}");
         }
-        cumulative += self.counts[BUCKETS.len()].load(Ordering::Relaxed);
+        cumulative += self.count(BUCKETS.len());
         let _ = writeln!(
             out,
             "{name}_bucket{{{labels}{sep}le=\"+Inf\"}} {cumulative}"
         );
-        let sum = self.sum_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        let sum_ns: u64 = self.0.all().map(|b| b.sum_ns.load(Ordering::Relaxed)).sum();
+        let sum = sum_ns as f64 * 1e-9;
         let braces = if labels.is_empty() {
             String::new()
         } else {
@@ -69,8 +132,8 @@ pub enum Role {
 /// The server's metrics.
 #[derive(Default)]
 pub struct Metrics {
-    samples_estimator: AtomicU64,
-    samples_simulation: AtomicU64,
+    samples_estimator: Counter,
+    samples_simulation: Counter,
     /// Time to step, describe and serialize one sample.
     pub processing: Histogram,
     /// Request received to answer written, HTTP sample batches.
@@ -93,7 +156,7 @@ impl Metrics {
             Kind::Estimator => &self.samples_estimator,
             Kind::Simulation => &self.samples_simulation,
         }
-        .fetch_add(n, Ordering::Relaxed);
+        .add(n);
     }
 
     /// Counts an error answered (HTTP or WebSocket frame).
@@ -139,11 +202,7 @@ impl Metrics {
             ("estimator", &self.samples_estimator),
             ("simulation", &self.samples_simulation),
         ] {
-            let _ = writeln!(
-                o,
-                "sved_samples_total{{kind=\"{k}\"}} {}",
-                c.load(Ordering::Relaxed)
-            );
+            let _ = writeln!(o, "sved_samples_total{{kind=\"{k}\"}} {}", c.get());
         }
         let _ = writeln!(
             o,
@@ -266,6 +325,32 @@ mod tests {
         assert!(text.contains("sved_sample_processing_seconds_count 3"));
         assert!(text.contains("sved_errors_total{code=\"stale_sample\"} 1"));
         assert!(text.contains("sved_sessions{kind=\"estimator\"} 2"));
+        // Observed on many threads (more than the shards): all summed.
+        std::thread::scope(|s| {
+            for _ in 0..2 * SHARDS {
+                s.spawn(|| {
+                    m.latency_ws.observe(Duration::from_micros(20));
+                    m.samples(Kind::Estimator, 5);
+                });
+            }
+        });
+        let text = m.render((0, 0));
+        let n = 2 * SHARDS;
+        assert!(
+            text.contains(&format!(
+                "sved_batch_latency_seconds_bucket{{transport=\"websocket\",le=\"0.000025\"}} {n}"
+            )),
+            "{text}"
+        );
+        assert!(text.contains(&format!(
+            "sved_samples_total{{kind=\"estimator\"}} {}",
+            5 * n
+        )));
+        let sum = format!(
+            "sved_batch_latency_seconds_sum{{transport=\"websocket\"}} {}",
+            n as f64 * 20e-6
+        );
+        assert!(text.contains(&sum), "{text}");
         if std::path::Path::new("/proc/self/stat").exists() {
             assert!(text.contains("\nprocess_cpu_seconds_total "), "{text}");
             assert!(text.contains("\nprocess_resident_memory_bytes "), "{text}");
