@@ -111,7 +111,6 @@ struct State {
     history: VecDeque<(f64, EstimateJson)>,
     last_t: Option<f64>,
     latest: Option<EstimateJson>,
-    json_size: usize,
     /// Seq of the last batch logged (durable sessions).
     seq: u64,
     /// Samples applied since the last snapshot (durable sessions).
@@ -255,7 +254,6 @@ impl Session {
                 history: VecDeque::with_capacity(init.history.min(1024)),
                 last_t: None,
                 latest: None,
-                json_size: 1024,
                 seq: 0,
                 since_snapshot: 0,
                 pending: VecDeque::new(),
@@ -317,14 +315,7 @@ impl Session {
     ) -> Result<(), ApiError> {
         let cap = self.history_cap;
         let st = self.state.get_mut();
-        let out = run(
-            &mut st.est,
-            &mut st.json_size,
-            samples,
-            truth,
-            true,
-            &Metrics::default(),
-        )?;
+        let out = run(&mut st.est, samples, truth, true, &Metrics::default())?;
         for (s, json) in samples.iter().zip(&out) {
             if cap > 0 {
                 if st.history.len() >= cap {
@@ -515,17 +506,10 @@ impl Session {
         // A single step that fails changes nothing: no copy needed for it.
         let result = if samples.len() == 1 {
             let est = &mut state.est;
-            run(est, &mut state.json_size, samples, truth, indexed, metrics).map(|o| (o, None))
+            run(est, samples, truth, indexed, metrics).map(|o| (o, None))
         } else {
             let mut work = state.est.clone();
-            let r = run(
-                &mut work,
-                &mut state.json_size,
-                samples,
-                truth,
-                indexed,
-                metrics,
-            );
+            let r = run(&mut work, samples, truth, indexed, metrics);
             r.map(|out| (out, Some(work)))
         };
         let (out, work) = match result {
@@ -710,10 +694,18 @@ fn step_error(e: StepError, i: usize, indexed: bool) -> ApiError {
 /// minutes. One sample is bounded by `max_steps_per_interval` (200,000).
 pub const BATCH_STEP_BUDGET: u64 = 500_000;
 
+thread_local! {
+    /// Where each estimate is written before its exact-size copy is made:
+    /// a buffer that stays in cache. Written straight into a new allocation,
+    /// the estimate's small writes land on memory freed from some session's
+    /// history long ago (cold); profiles of 1,000 sessions put that at a
+    /// quarter of the writer's time.
+    static SCRATCH: std::cell::RefCell<String> = std::cell::RefCell::new(String::with_capacity(4096));
+}
+
 /// Steps `est` through `samples`, serializing each estimate.
 fn run(
     est: &mut Estimator,
-    size_hint: &mut usize,
     samples: &[Sample],
     truth: Option<&[[f64; 2]]>,
     indexed: bool,
@@ -735,11 +727,11 @@ fn run(
                  (long gaps between samples, or a stiff model); send it in smaller batches"
             )));
         }
-        // One allocation, sized like the previous estimate (sizes barely change).
-        let mut buf = String::with_capacity(*size_hint + 64);
-        write_estimate(est, truth.and_then(|t| t.get(i)).map(|x| &x[..]), &mut buf);
-        *size_hint = buf.len();
-        let json = Utf8Bytes::from(buf);
+        let json = SCRATCH.with_borrow_mut(|buf| {
+            buf.clear();
+            write_estimate(est, truth.and_then(|t| t.get(i)).map(|x| &x[..]), buf);
+            Utf8Bytes::from(String::from(buf.as_str()))
+        });
         out.push(json);
         metrics.processing.observe(start.elapsed());
     }
