@@ -167,7 +167,7 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
         let _conn = app.metrics.connection(Role::Producer);
         tracing::debug!("producer connected");
         let (mut sink, mut stream) = socket.split();
-        // Made once, not per frame: it registers with both channels.
+        // Made once, not per frame: it registers with the session's end signal.
         let end = session_end(&app, &session);
         tokio::pin!(end);
         let mut keep = KeepAlive::new(app.config.ping_interval);

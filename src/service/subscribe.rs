@@ -101,7 +101,7 @@ async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: 
         let _conn = app.metrics.connection(Role::Subscriber);
         tracing::debug!("subscriber connected");
         let (mut sink, mut stream) = socket.split();
-        // Made once, not per estimate: it registers with both channels.
+        // Made once, not per estimate: it registers with the session's end signal.
         let end = session_end(&app, &session);
         tokio::pin!(end);
         let mut keep = KeepAlive::new(app.config.ping_interval);
