@@ -8,15 +8,19 @@
 /// `/proc` reports times in USER_HZ, which the kernel ABI fixes at 100.
 const USER_HZ: f64 = 100.0;
 
-/// CPU seconds (user + system, all threads, exited ones included) of the
-/// process whose `/proc/PID/stat` text is `stat`.
-fn cpu_seconds_of(stat: &str) -> Option<f64> {
-    // The command name (field 2) may hold spaces and parentheses: fields
-    // are counted after its closing parenthesis; utime and stime are 14, 15.
+/// Field `k` (numbered from 1 as in `man 5 proc`; 3 or more) of a
+/// `/proc/PID/stat` text, parsed. The command name (field 2) may hold spaces
+/// and parentheses: fields are counted after its closing parenthesis.
+fn stat_field<T: std::str::FromStr>(stat: &str, k: usize) -> Option<T> {
     let rest = &stat[stat.rfind(')')? + 1..];
-    let mut fields = rest.split_whitespace().skip(11);
-    let utime: f64 = fields.next()?.parse().ok()?;
-    let stime: f64 = fields.next()?.parse().ok()?;
+    rest.split_whitespace().nth(k.checked_sub(3)?)?.parse().ok()
+}
+
+/// CPU seconds (user + system, all threads, exited ones included) of the
+/// process whose `/proc/PID/stat` text is `stat` (utime and stime: fields 14, 15).
+fn cpu_seconds_of(stat: &str) -> Option<f64> {
+    let utime: f64 = stat_field(stat, 14)?;
+    let stime: f64 = stat_field(stat, 15)?;
     Some((utime + stime) / USER_HZ)
 }
 
@@ -60,10 +64,8 @@ pub fn machine() -> Option<(f64, f64)> {
 /// `stat`: `normal`, `batch`, `idle`, or `SCHED_FIFO`/`SCHED_RR` with its
 /// real-time priority (fields 41 and 40, `man 5 proc`).
 fn scheduling_of(stat: &str) -> Option<String> {
-    let rest = &stat[stat.rfind(')')? + 1..];
-    let mut fields = rest.split_whitespace().skip(37);
-    let priority: u32 = fields.next()?.parse().ok()?;
-    let policy: u32 = fields.next()?.parse().ok()?;
+    let priority: u32 = stat_field(stat, 40)?;
+    let policy: u32 = stat_field(stat, 41)?;
     Some(match policy {
         0 => "normal".into(),
         1 => format!("SCHED_FIFO {priority}"),
