@@ -154,7 +154,7 @@ fn cpu_use(
         server_cores: server_cpu.map(|c| c / wall),
         machine_busy,
         cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
-        generator_scheduling: crate::service::process::scheduling(),
+        generator_scheduling: process::scheduling(),
     })
 }
 
@@ -239,19 +239,19 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     }
     .min(n + a.subscribers);
     let mut shards: Vec<Shard> = (0..threads).map(|_| Shard::default()).collect();
-    for (i, (tcp, reader)) in producers.into_iter().enumerate() {
+    for (i, (stream, reader)) in producers.into_iter().enumerate() {
         let offset = plan
             .interval
             .map(|iv| iv.mul_f64(i as f64 / n as f64))
             .unwrap_or_default();
         shards[i % threads]
             .producers
-            .push((Conn::new(tcp, reader), start + offset));
+            .push((Conn::new(stream, reader)?, start + offset));
     }
-    for (i, (tcp, reader)) in subscriber_sockets.into_iter().enumerate() {
+    for (i, (stream, reader)) in subscriber_sockets.into_iter().enumerate() {
         shards[(n + i) % threads]
             .subscribers
-            .push(Conn::new(tcp, reader));
+            .push(Conn::new(stream, reader)?);
     }
     let run = Arc::new(Run {
         plan: plan.clone(),

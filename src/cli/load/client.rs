@@ -281,24 +281,14 @@ pub fn close_frame(key: [u8; 4]) -> Vec<u8> {
     frame(CLOSE, &1000u16.to_be_bytes(), key)
 }
 
-/// A connected socket in non-blocking mode, handed to the driver.
-pub enum Socket {
-    Tcp(std::net::TcpStream),
-    Unix(std::os::unix::net::UnixStream),
-}
-
-/// Opens the WebSocket at `path` on the server: the socket and a reader
+/// Opens the WebSocket at `path` on the server: the stream and a reader
 /// holding what followed the handshake.
-pub async fn connect(target: &Target, path: &str, key: [u8; 4]) -> Result<(Socket, Reader)> {
+pub async fn connect(target: &Target, path: &str, key: [u8; 4]) -> Result<(Stream, Reader)> {
     let mut stream = Stream::connect(target).await?;
     let leftover = handshake(&mut stream, &target.host, path)
         .await
         .with_context(|| format!("opening the WebSocket {path}"))?;
-    let socket = match stream {
-        Stream::Tcp(s) => Socket::Tcp(s.into_std()?),
-        Stream::Unix(s) => Socket::Unix(s.into_std()?),
-    };
-    Ok((socket, Reader::new(&leftover, key)))
+    Ok((stream, Reader::new(&leftover, key)))
 }
 
 /// The opening handshake (RFC 6455 section 4.1) on a connected stream: the

@@ -20,7 +20,8 @@ use mio::event::Source;
 use mio::net::{TcpStream, UnixStream};
 use mio::{Events, Interest, Poll, Registry, Token};
 
-use super::client::{Message, Reader, Socket, close_frame};
+use super::client::{Message, Reader, close_frame};
+use super::http;
 use super::plan::Plan;
 use super::stats::Samples;
 
@@ -121,17 +122,18 @@ pub struct Conn {
 
 impl Conn {
     /// A connected socket (non-blocking) and what followed its handshake.
-    pub fn new(socket: Socket, reader: Reader) -> Self {
-        let io = match socket {
-            Socket::Tcp(s) => Stream::Tcp(TcpStream::from_std(s)),
-            Socket::Unix(s) => Stream::Unix(UnixStream::from_std(s)),
+    pub fn new(stream: http::Stream, reader: Reader) -> std::io::Result<Self> {
+        // Taken off the runtime's poller (non-blocking still) onto the driver's.
+        let io = match stream {
+            http::Stream::Tcp(s) => Stream::Tcp(TcpStream::from_std(s.into_std()?)),
+            http::Stream::Unix(s) => Stream::Unix(UnixStream::from_std(s.into_std()?)),
         };
-        Self {
+        Ok(Self {
             io,
             reader,
             out: Vec::new(),
             writable: false,
-        }
+        })
     }
 
     /// Asks for writability events only while bytes wait for the kernel: a
@@ -193,10 +195,10 @@ impl Conn {
 }
 
 /// Writes as much of `bytes` as the socket takes now.
-fn write_some(tcp: &mut impl Write, bytes: &[u8]) -> std::io::Result<usize> {
+fn write_some(io: &mut impl Write, bytes: &[u8]) -> std::io::Result<usize> {
     let mut n = 0;
     while n < bytes.len() {
-        match tcp.write(&bytes[n..]) {
+        match io.write(&bytes[n..]) {
             Ok(0) => return Err(ErrorKind::WriteZero.into()),
             Ok(k) => n += k,
             Err(e) if e.kind() == ErrorKind::WouldBlock => break,
