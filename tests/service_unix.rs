@@ -1,6 +1,8 @@
 //! The service on a Unix socket: HTTP, the producer WebSocket (estimates
 //! equal to `sved replay`) and the load generator's both roles, all over
-//! `unix:PATH` instead of TCP.
+//! `unix:PATH` instead of TCP; a subscriber that stops reading over a Unix
+//! socket (the server's writes to it block) stalls nobody and, once it reads
+//! again, is told what it missed and gets the rest.
 
 mod common;
 
@@ -14,6 +16,7 @@ use tokio::sync::oneshot;
 use tokio_tungstenite::tungstenite::Message;
 
 use sved::cli::load::{LoadArgs, run};
+use sved::service::Config;
 
 /// A socket path of this test's own.
 fn socket_path(name: &str) -> PathBuf {
@@ -104,6 +107,120 @@ async fn http_websocket_and_load_over_a_unix_socket() {
     assert_eq!((r.samples_sent, r.samples_answered), (300, 300));
     let subs = r.subscribers.as_ref().expect("subscribers");
     assert_eq!((subs.count, subs.complete, subs.expected), (2, 2, 100));
+
+    let _ = stop.send(());
+    server.await.unwrap().expect("clean shutdown");
+    let _ = std::fs::remove_file(&path);
+}
+
+/// Starts the server on a socket of its own: (path, stop, server task).
+async fn start(
+    name: &str,
+    config: Config,
+) -> (
+    PathBuf,
+    oneshot::Sender<()>,
+    tokio::task::JoinHandle<std::io::Result<()>>,
+) {
+    let path = socket_path(name);
+    let _ = std::fs::remove_file(&path);
+    let listener = UnixListener::bind(&path).expect("bind");
+    let (stop, stopped) = oneshot::channel::<()>();
+    let server = tokio::spawn(sved::service::serve_with_shutdown(
+        config,
+        listener,
+        async move {
+            let _ = stopped.await;
+        },
+    ));
+    (path, stop, server)
+}
+
+type Ws = tokio_tungstenite::WebSocketStream<UnixStream>;
+
+async fn ws(path: &Path, uri: &str) -> Ws {
+    let stream = UnixStream::connect(path).await.expect("connect");
+    let (ws, _) = tokio_tungstenite::client_async(format!("ws://localhost{uri}"), stream)
+        .await
+        .expect("upgrade");
+    ws
+}
+
+async fn next_json(ws: &mut Ws) -> Value {
+    loop {
+        match ws.next().await {
+            Some(Ok(Message::Text(t))) => return serde_json::from_str(t.as_str()).unwrap(),
+            Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
+            other => panic!("expected a text frame, got {other:?}"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_subscriber_that_stops_reading_over_a_unix_socket_stalls_nobody() {
+    let config = Config {
+        subscriber_buffer: 256,
+        ..common::config()
+    };
+    let (path, stop, server) = start("slow", config).await;
+    let model = common::hts_model();
+    let body = serde_json::json!({ "model": model }).to_string();
+    let (status, created) = http(&path, "POST", "/v1/sessions", &body).await;
+    assert_eq!(status, 201, "{created}");
+    let (id, token) = (
+        created["id"].as_str().unwrap(),
+        created["token"].as_str().unwrap(),
+    );
+    let sub = format!("/v1/sessions/{id}/subscribe");
+    let mut slow = ws(&path, &sub).await;
+    let mut fast = ws(&path, &sub).await;
+    let mut prod = ws(&path, &format!("/v1/sessions/{id}/stream?token={token}")).await;
+    // About 15 MB of estimates: far more than a Unix socket buffers, so the
+    // server's writes to the slow subscriber block, and stay blocked.
+    let data = common::samples(12_000, 7);
+    let run = async {
+        for c in data.chunks(100) {
+            prod.send(Message::Text(serde_json::to_string(c).unwrap().into()))
+                .await
+                .unwrap();
+            let v = next_json(&mut prod).await;
+            assert_eq!(v.as_array().map(Vec::len), Some(c.len()), "{v}");
+            for x in c {
+                let e = next_json(&mut fast).await;
+                assert_eq!(e["t"], x.t, "fast subscriber in order, nothing missed");
+            }
+        }
+    };
+    tokio::time::timeout(std::time::Duration::from_secs(120), run)
+        .await
+        .expect("the producer and the fast subscriber are not stalled");
+
+    // Reading again, the slow one gets what was queued, is told it lagged,
+    // and then the latest estimates: its blocked writes resumed.
+    let last = data.last().unwrap().t;
+    let (mut lagged, mut estimates) = (0u64, 0u64);
+    let drain = async {
+        loop {
+            let v = next_json(&mut slow).await;
+            if let Some(n) = v.get("lagged") {
+                lagged += n.as_u64().unwrap();
+                continue;
+            }
+            estimates += 1;
+            if v["t"] == last {
+                break;
+            }
+        }
+    };
+    tokio::time::timeout(std::time::Duration::from_secs(60), drain)
+        .await
+        .expect("the slow subscriber gets the last estimate once it reads");
+    assert!(lagged > 0, "told it lagged");
+    assert_eq!(
+        lagged + estimates,
+        data.len() as u64,
+        "every estimate either delivered or counted as missed"
+    );
 
     let _ = stop.send(());
     server.await.unwrap().expect("clean shutdown");

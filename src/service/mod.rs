@@ -7,6 +7,7 @@
 //!   the task that drives the HTS simulator into a session; [`expiry`]: idle sessions.
 //! - [`batch`], [`extract`], [`query`]: input, with errors that say where;
 //!   [`error`]: the error codes; [`auth`]: ids, tokens, API key.
+//! - [`uds`]: Unix-socket connections registered for readability only.
 //! - [`metrics`]: Prometheus text; [`config`]: limits; [`state`]: shared state.
 
 pub mod auth;
@@ -29,6 +30,7 @@ pub mod store;
 pub mod stream;
 pub mod subscribe;
 pub mod time;
+pub mod uds;
 pub mod ws;
 
 use std::future::Future;
@@ -117,7 +119,8 @@ pub async fn run(
                 .await?
         }
         Listener::Unix(listener) => {
-            axum::serve(listener, routes)
+            // Writable interest only while a write waits (see `uds`).
+            axum::serve(uds::Accept(listener), routes)
                 .with_graceful_shutdown(stop)
                 .await?
         }
