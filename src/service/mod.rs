@@ -4,7 +4,8 @@
 //! - [`routes`]: the router and its middleware; [`http`], [`stream`],
 //!   [`subscribe`]: the handlers; [`ws`]: what the WebSocket roles share.
 //! - [`session`], [`registry`]: sessions, each with its own lock; [`simulation`]:
-//!   the task that drives the HTS simulator into a session; [`expiry`]: idle sessions.
+//!   the task that drives the HTS simulator into a session; [`expiry`]: idle sessions;
+//!   [`end`]: the signal a session's sockets end on.
 //! - [`batch`], [`extract`], [`query`]: input, with errors that say where;
 //!   [`error`]: the error codes; [`auth`]: ids, tokens, API key.
 //! - [`uds`]: Unix-socket connections registered for readability only.
@@ -14,6 +15,7 @@ pub mod auth;
 pub mod batch;
 pub mod config;
 pub mod durable;
+pub mod end;
 pub mod error;
 pub mod expiry;
 pub mod extract;

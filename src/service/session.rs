@@ -8,9 +8,10 @@ use std::time::{Instant, SystemTime};
 
 use axum::extract::ws::Utf8Bytes;
 use serde_json::{Value, json};
-use tokio::sync::{Mutex, broadcast, oneshot, watch};
+use tokio::sync::{Mutex, broadcast, oneshot};
 
 use super::auth::TokenHash;
+use super::end::{EndSignal, Ended};
 use super::error::ApiError;
 use super::metrics::Metrics;
 use super::store::{Store, StoreError};
@@ -21,15 +22,6 @@ use crate::wire::{ModelSpec, Sample, write_estimate};
 /// One serialized Estimate, shared by the answer, the history and every
 /// subscriber (reference-counted: serialized once).
 pub type EstimateJson = Utf8Bytes;
-
-/// Why a session's sockets end under them.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum End {
-    /// The session was deleted.
-    Deleted,
-    /// The server is shutting down.
-    Stopping,
-}
 
 /// The two kinds of session.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -222,7 +214,7 @@ pub struct Session {
     history_cap: usize,
     state: Mutex<State>,
     tx: broadcast::Sender<EstimateJson>,
-    ended: watch::Sender<Option<End>>,
+    ended: Arc<EndSignal>,
     epoch: Instant,
     samples: AtomicU64,
     rejected: AtomicU64,
@@ -260,7 +252,7 @@ impl Session {
                 failed: false,
             }),
             tx,
-            ended: watch::channel(None).0,
+            ended: Arc::default(),
             epoch: Instant::now(),
             samples: AtomicU64::new(0),
             rejected: AtomicU64::new(0),
@@ -391,28 +383,22 @@ impl Session {
         self.tx.subscribe()
     }
 
-    /// A receiver that changes to why the session's sockets and simulation
-    /// end: deletion or server shutdown. One per-session signal, so that a
-    /// socket's loop polls nothing shared with every other socket.
-    pub fn ended(&self) -> watch::Receiver<Option<End>> {
-        self.ended.subscribe()
+    /// Resolves to why the session's sockets and simulation end: deletion
+    /// or server shutdown. A per-session signal, so that a socket's loop
+    /// polls nothing shared with every other socket.
+    pub fn ended(&self) -> Ended {
+        self.ended.wait()
     }
 
     /// Marks the session deleted: its sockets close and its simulation stops.
     pub fn close(&self) {
-        self.ended.send_replace(Some(End::Deleted));
+        self.ended.delete();
     }
 
     /// Tells the session's sockets and simulation that the server is
     /// stopping (a deleted session stays deleted).
     pub fn stop(&self) {
-        self.ended.send_if_modified(|e| {
-            let first = e.is_none();
-            if first {
-                *e = Some(End::Stopping);
-            }
-            first
-        });
+        self.ended.stop();
     }
 
     /// Records activity now (samples, sockets opening or closing).

@@ -246,7 +246,7 @@ pub async fn drive(app: App, session: Arc<Session>, config: SimulationConfig, sp
             "simulation started"
         );
         while let Some(step) = sim.step() {
-            if closed.borrow().is_some() || *shutdown.borrow() {
+            if closed.get().is_some() || *shutdown.borrow() {
                 tracing::info!(t = step.t, "simulation stopped");
                 return;
             }
@@ -255,7 +255,7 @@ pub async fn drive(app: App, session: Arc<Session>, config: SimulationConfig, sp
                 let due = start.checked_add(offset).unwrap_or(start);
                 tokio::select! {
                     _ = tokio::time::sleep_until(due) => {}
-                    _ = closed.changed() => continue,
+                    _ = &mut closed => continue,
                     _ = shutdown.changed() => continue,
                 }
             } else if step.index % YIELD_EVERY == 0 {

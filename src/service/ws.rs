@@ -10,9 +10,10 @@ use futures_util::stream::SplitSink;
 use futures_util::{FutureExt, SinkExt};
 use tokio::time::{Instant, Interval, MissedTickBehavior};
 
+use super::end::End;
 use super::error::ApiError;
 use super::metrics::Metrics;
-use super::session::{End, Session};
+use super::session::Session;
 use super::state::App;
 
 /// The sending half of a socket.
@@ -212,19 +213,12 @@ impl End {
 /// both sockets' roles end the same way. Shutdown reaches the socket through
 /// its session ([`Session::stop`]); the flag covers a socket opened after.
 pub async fn session_end(app: &App, session: &Session) -> End {
-    let mut ended = session.ended();
+    // Waiting first, then the flag: a stop between the two reaches the waiter.
+    let ended = session.ended();
     if app.shutting_down() {
         return End::Stopping;
     }
-    loop {
-        if let Some(why) = *ended.borrow_and_update() {
-            return why;
-        }
-        // The session dropped its sender: it is gone.
-        if ended.changed().await.is_err() {
-            return End::Deleted;
-        }
-    }
+    ended.await
 }
 
 /// Bytes read from a socket at a time. tungstenite zero-fills its whole read
