@@ -10,7 +10,7 @@
 //! while a write is blocked, through a duplicate of its descriptor
 //! registered for that alone (epoll registers descriptors, not sockets).
 
-use std::io::{self, IoSlice, Read, Write};
+use std::io::{self, IoSlice, Write};
 use std::net::Shutdown;
 use std::os::fd::{AsFd, OwnedFd};
 use std::os::unix::net::UnixStream;
@@ -21,10 +21,6 @@ use tokio::io::unix::AsyncFd;
 use tokio::io::{AsyncRead, AsyncWrite, Interest, ReadBuf};
 use tokio::net::UnixListener;
 use tokio::net::unix::SocketAddr;
-
-/// Most bytes one read asks for: what it zero-fills first (a caller may hand
-/// over a large uninitialised buffer; tungstenite's is initialised already).
-const READ_MAX: usize = 64 << 10;
 
 /// Types that own their descriptor: it stays open, and the same, for as
 /// long as the value lives.
@@ -102,9 +98,14 @@ impl AsyncRead for Conn {
         let this = self.get_mut();
         loop {
             let mut guard = ready!(this.sock.poll_read_ready(cx))?;
-            let want = buf.remaining().min(READ_MAX);
-            let dst = buf.initialize_unfilled_to(want);
-            match guard.try_io(|s| s.get_ref().read(dst)) {
+            // SAFETY: only `recv` writes to these bytes, and it never writes
+            // uninitialised ones (socket2's promise); none is de-initialised.
+            // Read into uninitialised memory: hyper hands every read a buffer
+            // it calls uninitialised, and zero-filling 8 KiB per frame first
+            // cost 2 % of the server's time.
+            let dst = unsafe { buf.unfilled_mut() };
+            let want = dst.len();
+            match guard.try_io(|s| socket2::SockRef::from(s.get_ref()).recv(dst)) {
                 Ok(Ok(n)) => {
                     // A short read drained the socket: no need to find that
                     // out with one more read (tokio's own streams do the same;
@@ -112,6 +113,8 @@ impl AsyncRead for Conn {
                     if n < want {
                         guard.clear_ready();
                     }
+                    // SAFETY: `recv` initialised the first `n` bytes.
+                    unsafe { buf.assume_init(n) };
                     buf.advance(n);
                     return Poll::Ready(Ok(()));
                 }
@@ -179,6 +182,7 @@ impl axum::serve::Listener for Accept {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Read;
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
     fn pair() -> (Conn, UnixStream) {
@@ -197,6 +201,11 @@ mod tests {
         let mut back = [0u8; 4];
         peer.read_exact(&mut back).unwrap();
         assert_eq!(&back, b"pong");
+        // Into uninitialised spare capacity, as hyper reads.
+        peer.write_all(b"uninit").unwrap();
+        let mut spare = Vec::with_capacity(64);
+        let n = conn.read_buf(&mut spare).await.unwrap();
+        assert_eq!((n, &spare[..]), (6, &b"uninit"[..]));
         conn.shutdown().await.unwrap();
         assert_eq!(peer.read(&mut back).unwrap(), 0, "EOF after shutdown");
     }
