@@ -148,7 +148,7 @@ async fn answer(app: &App, session: &Arc<Session>, text: &str) -> Answer {
 
 /// Sends the answers still in flight, in order.
 async fn drain<F: Future<Output = (Utf8Bytes, Instant)>>(
-    sink: &mut Sink,
+    sink: &mut impl Sink,
     inflight: &mut FuturesOrdered<F>,
     limit: std::time::Duration,
 ) {
@@ -159,14 +159,15 @@ async fn drain<F: Future<Output = (Utf8Bytes, Instant)>>(
     }
 }
 
-async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerSlot) {
+/// The producer's loop. This task alone reads and writes the socket, so it
+/// is not split (split halves share it through a lock, taken on every poll).
+async fn run(app: App, session: Arc<Session>, mut socket: WebSocket, slot: ProducerSlot) {
     let span = tracing::info_span!("producer", session = %session.id);
     async move {
         let _slot = slot;
         let _task = app.task();
         let _conn = app.metrics.connection(Role::Producer);
         tracing::debug!("producer connected");
-        let (mut sink, mut stream) = socket.split();
         // Made once, not per frame: it registers with the session's end signal.
         let end = session_end(&app, &session);
         tokio::pin!(end);
@@ -179,19 +180,19 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
                 biased;
                 // Checked first: frames in flight are answered, then the socket closes.
                 why = &mut end => {
-                    drain(&mut sink, &mut inflight, limit).await;
-                    why.close(&mut sink).await;
+                    drain(&mut socket, &mut inflight, limit).await;
+                    why.close(&mut socket).await;
                     break;
                 }
                 Some((text, received)) = inflight.next(), if !inflight.is_empty() => {
                     let received: Instant = received;
-                    if !send_within(&mut sink, Message::Text(text), limit).await {
+                    if !send_within(&mut socket, Message::Text(text), limit).await {
                         tracing::debug!("producer not reading its answers: dropped");
                         break;
                     }
                     app.metrics.latency_ws.observe(received.elapsed());
                 }
-                msg = stream.next(), if inflight.len() < PIPELINE => {
+                msg = socket.recv(), if inflight.len() < PIPELINE => {
                     let Some(msg) = msg else { break };
                     keep.seen();
                     let received = Instant::now();
@@ -202,20 +203,20 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
                         }
                         Ok(Message::Ping(_) | Message::Pong(_)) => continue,
                         Ok(Message::Close(_)) => {
-                            drain(&mut sink, &mut inflight, limit).await;
+                            drain(&mut socket, &mut inflight, limit).await;
                             break;
                         }
                         Err(e) => {
                             tracing::debug!(error = %e, "producer read error");
-                            drain(&mut sink, &mut inflight, limit).await;
-                            close(&mut sink, close_code_for(&e), "unreadable frame").await;
+                            drain(&mut socket, &mut inflight, limit).await;
+                            close(&mut socket, close_code_for(&e), "unreadable frame").await;
                             break;
                         }
                     };
                     match answer {
                         // Nothing ahead of it: answered at once.
                         Answer::Ready(text) if inflight.is_empty() => {
-                            if !send_within(&mut sink, Message::Text(text), limit).await {
+                            if !send_within(&mut socket, Message::Text(text), limit).await {
                                 tracing::debug!("producer not reading its answers: dropped");
                                 break;
                             }
@@ -226,10 +227,10 @@ async fn run(app: App, session: Arc<Session>, socket: WebSocket, slot: ProducerS
                 }
                 _ = keep.tick() => {
                     if keep.expired() {
-                        close(&mut sink, CLOSE_AWAY, "keep-alive timeout").await;
+                        close(&mut socket, CLOSE_AWAY, "keep-alive timeout").await;
                         break;
                     }
-                    if !send_within(&mut sink, Message::Ping(Default::default()), limit).await {
+                    if !send_within(&mut socket, Message::Ping(Default::default()), limit).await {
                         break;
                     }
                 }

@@ -77,7 +77,7 @@ fn lagged(app: &App, n: u64) -> Message {
 /// Writes `first` and whatever else is already waiting, then flushes once.
 async fn forward(
     app: &App,
-    sink: &mut Sink,
+    sink: &mut impl Sink,
     rx: &mut Receiver<EstimateJson>,
     first: Message,
 ) -> Result<(), axum::Error> {

@@ -4,9 +4,8 @@
 use std::time::Duration;
 
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
-use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocketUpgrade};
 use axum::http::{HeaderMap, Uri, header};
-use futures_util::stream::SplitSink;
 use futures_util::{FutureExt, SinkExt};
 use tokio::time::{Instant, Interval, MissedTickBehavior};
 
@@ -16,8 +15,11 @@ use super::metrics::Metrics;
 use super::session::Session;
 use super::state::App;
 
-/// The sending half of a socket.
-pub type Sink = SplitSink<WebSocket, Message>;
+/// What frames are sent on: a whole socket (the producer's: one task reads
+/// and writes it, no lock between halves) or its sending half.
+pub trait Sink: futures_util::Sink<Message, Error = axum::Error> + Unpin {}
+
+impl<S: futures_util::Sink<Message, Error = axum::Error> + Unpin> Sink for S {}
 
 /// Close code: normal closure (the session was deleted).
 pub const CLOSE_NORMAL: u16 = 1000;
@@ -117,7 +119,7 @@ pub const CLOSE_LIMIT: Duration = Duration::from_secs(5);
 
 /// Sends a close frame and closes the sink (errors ignored: the peer may be
 /// gone; given up after [`CLOSE_LIMIT`] if it does not read).
-pub async fn close(sink: &mut Sink, code: u16, reason: &'static str) {
+pub async fn close(sink: &mut impl Sink, code: u16, reason: &'static str) {
     let frame = CloseFrame {
         code,
         reason: Utf8Bytes::from_static(reason),
@@ -152,7 +154,7 @@ pub fn write_limit(ping_interval: Duration) -> Duration {
 
 /// Sends `msg` unless the write blocks longer than `limit`; false if the
 /// peer is gone or not reading.
-pub async fn send_within(sink: &mut Sink, msg: Message, limit: Duration) -> bool {
+pub async fn send_within(sink: &mut impl Sink, msg: Message, limit: Duration) -> bool {
     let mut send = std::pin::pin!(sink.send(msg));
     // Most writes complete at once: no timer is armed for them (a timer per
     // frame costs more than the rest of the write).
@@ -200,7 +202,7 @@ impl KeepAlive {
 
 impl End {
     /// Sends the close frame that says so.
-    pub async fn close(self, sink: &mut Sink) {
+    pub async fn close(self, sink: &mut impl Sink) {
         match self {
             End::Deleted => close(sink, CLOSE_NORMAL, "session deleted").await,
             End::Stopping => close(sink, CLOSE_AWAY, "server shutting down").await,
