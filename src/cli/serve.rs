@@ -59,7 +59,7 @@ pub struct ServeArgs {
     /// created_at, status and links).
     #[arg(long, env = "SVED_READ_ACCESS", value_enum, default_value_t = ReadAccess::Public)]
     pub read_access: ReadAccess,
-    /// Allow pages from this origin (scheme://host[:port]) to call the API
+    /// Allow pages from this origin (`scheme://host[:port]`) to call the API
     /// (CORS) and to open its WebSockets; repeat or comma-separate for
     /// several, `*` for any. Default: only the dashboard this server serves
     /// (same origin).

@@ -77,7 +77,7 @@ fn scheduling_of(stat: &str) -> Option<String> {
     })
 }
 
-/// This process's scheduling policy (see [`scheduling_of`]); threads
+/// This process's scheduling policy (see `scheduling_of`); threads
 /// inherit it from the process started under `chrt`.
 pub fn scheduling() -> Option<String> {
     scheduling_of(&std::fs::read_to_string("/proc/self/stat").ok()?)

@@ -14,7 +14,7 @@ pub struct Sample {
     /// y_j; absent or null = no measurement, a null entry = that output missing.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub y: Option<Vec<Option<f64>>>,
-    /// Control applied from t_j on; absent = unchanged. A bare number means [u].
+    /// Control applied from t_j on; absent = unchanged. A bare number means `[u]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub u: Option<Control>,
 }
