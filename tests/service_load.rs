@@ -71,3 +71,38 @@ async fn unpaced_run_reports_the_replay_rate() {
     assert!(r.replay_rate.is_some_and(|x| x > 0.0));
     s.stop().await;
 }
+
+/// An unpaced run stopped by its duration sends fewer samples than planned:
+/// its subscribers then expect the ones the session got, and the run ends
+/// once they have them instead of waiting out the 10 s grace for the rest.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unpaced_subscribers_expect_what_was_sent() {
+    let s = common::start(common::config()).await;
+    let a = LoadArgs {
+        sessions: 1,
+        rate: 0.0,
+        batch: 50,
+        duration: 0.3,
+        samples: 300_000,
+        subscribers: 2,
+        ..args(s.base.clone())
+    };
+    let began = std::time::Instant::now();
+    let r = run(&a).await.expect("load run");
+    let took = began.elapsed();
+    assert!(r.clean(), "{r:?}");
+    assert!(
+        r.samples_answered > 0 && r.samples_answered < 300_000,
+        "stopped by its duration: {r:?}"
+    );
+    let subs = r.subscribers.as_ref().expect("subscribers");
+    assert_eq!(
+        (subs.count, subs.complete, subs.expected),
+        (2, 2, r.samples_answered)
+    );
+    assert!(
+        took < std::time::Duration::from_secs(8),
+        "the subscribers stopped waiting once they had every estimate (run took {took:?})"
+    );
+    s.stop().await;
+}

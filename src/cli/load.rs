@@ -18,7 +18,7 @@ mod server_metrics;
 mod stats;
 
 use std::sync::Arc;
-use std::sync::atomic::AtomicUsize;
+use std::sync::atomic::{AtomicU64, AtomicUsize};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -239,6 +239,8 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     }
     .min(n + a.subscribers);
     let mut shards: Vec<Shard> = (0..threads).map(|_| Shard::default()).collect();
+    // Session 0, the one subscribed to, is the first producer of shard 0.
+    shards[0].first_session = n > 0;
     for (i, (stream, reader)) in producers.into_iter().enumerate() {
         let offset = plan
             .interval
@@ -260,6 +262,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         window: a.window.max(1),
         tick: Duration::from_secs_f64(a.tick / 1000.0),
         expected: plan.samples.len() as u64,
+        first_answered: Arc::new(AtomicU64::new(u64::MAX)),
         producers_left: Arc::new(AtomicUsize::new(n)),
     });
     let outcomes = tokio::task::spawn_blocking(move || {

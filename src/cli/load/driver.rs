@@ -12,7 +12,7 @@
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Write};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -411,6 +411,8 @@ impl Subscriber {
 pub struct Shard {
     pub producers: Vec<(Conn, Instant)>,
     pub subscribers: Vec<Conn>,
+    /// Its first producer is the first session's, the one subscribed to.
+    pub first_session: bool,
 }
 
 /// How a shard runs.
@@ -423,10 +425,22 @@ pub struct Run {
     pub window: usize,
     /// Paced runs: wake every `tick` (zero: wake on the sockets).
     pub tick: Duration,
-    /// Estimates each subscriber must receive.
+    /// Estimates each subscriber must receive, at most.
     pub expected: u64,
+    /// Samples the first session's producer had answered, once it is done
+    /// (`u64::MAX` until then): an unpaced run sends fewer than planned, and
+    /// its subscribers then expect just those, not the grace period's end.
+    pub first_answered: Arc<AtomicU64>,
     /// Producers not done yet, over all shards.
     pub producers_left: Arc<AtomicUsize>,
+}
+
+impl Run {
+    /// Estimates each subscriber is to receive, as far as known now.
+    fn expected_now(&self) -> u64 {
+        self.expected
+            .min(self.first_answered.load(Ordering::Acquire))
+    }
 }
 
 /// A shard's producers in [`Run::producers_left`] until released.
@@ -579,7 +593,7 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
                 } else if let Some(s) = subscribers.get_mut(t - np)
                     && !s.done
                 {
-                    s.on_readable(plan, run.start, run.expected);
+                    s.on_readable(plan, run.start, run.expected_now());
                     if s.conn.update_interest(poll.registry(), Token(t)).is_err() {
                         s.done = true;
                     }
@@ -601,13 +615,21 @@ pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<Subscrib
             p.housekeeping(now);
             p.update_interest(poll.registry(), Token(i));
         }
+        if shard.first_session
+            && let Some(first) = producers.first()
+            && first.phase == Phase::Done
+        {
+            run.first_answered
+                .fetch_min(first.r.samples_answered, Ordering::AcqRel);
+        }
         if !mine_done && producers.iter().all(|p| p.phase == Phase::Done) {
             mine_done = true;
             counted.release();
         }
         if mine_done && run.producers_left.load(Ordering::Acquire) == 0 {
             let grace = *grace_end.get_or_insert(now + SUBSCRIBER_GRACE);
-            if now >= grace || subscribers.iter().all(|s| s.done) {
+            let expected = run.expected_now();
+            if now >= grace || subscribers.iter().all(|s| s.done || s.index >= expected) {
                 break;
             }
         }
