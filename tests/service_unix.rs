@@ -41,48 +41,28 @@ async fn http(path: &Path, method: &str, uri: &str, body: &str) -> (u16, Value) 
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn http_websocket_and_load_over_a_unix_socket() {
-    let path = socket_path("all");
-    let _ = std::fs::remove_file(&path);
-    let listener = UnixListener::bind(&path).expect("bind");
-    let (stop, stopped) = oneshot::channel::<()>();
-    let server = tokio::spawn(sved::service::serve_with_shutdown(
-        common::config(),
-        listener,
-        async move {
-            let _ = stopped.await;
-        },
-    ));
+    let (path, stop, server) = start("all", common::config()).await;
 
     let (status, health) = http(&path, "GET", "/healthz", "").await;
     assert_eq!((status, health["status"].as_str()), (200, Some("ok")));
 
     // A session fed over the producer WebSocket answers what replay gives.
     let model = common::hts_model();
-    let body = serde_json::json!({ "model": model }).to_string();
-    let (status, created) = http(&path, "POST", "/v1/sessions", &body).await;
-    assert_eq!(status, 201, "{created}");
-    let (id, token) = (
-        created["id"].as_str().unwrap(),
-        created["token"].as_str().unwrap(),
-    );
-    let stream = UnixStream::connect(&path).await.expect("connect");
-    let url = format!("ws://localhost/v1/sessions/{id}/stream?token={token}");
-    let (mut ws, _) = tokio_tungstenite::client_async(url, stream)
-        .await
-        .expect("upgrade");
+    let (id, token) = create(&path, &model).await;
+    let mut prod = ws(&path, &format!("/v1/sessions/{id}/stream?token={token}")).await;
     let samples = common::samples(50, 3);
     let mut got = Vec::new();
     for s in &samples {
-        ws.send(Message::Text(serde_json::to_string(s).unwrap().into()))
+        prod.send(Message::Text(serde_json::to_string(s).unwrap().into()))
             .await
             .unwrap();
-        let Some(Ok(Message::Text(t))) = ws.next().await else {
+        let Some(Ok(Message::Text(t))) = prod.next().await else {
             panic!("no answer");
         };
         got.push(serde_json::from_str::<Value>(t.as_str()).unwrap());
     }
     assert_eq!(got, common::replay(&model, &samples));
-    let _ = ws.close(None).await;
+    let _ = prod.close(None).await;
 
     // The load generator, both roles, over the same socket.
     let a = LoadArgs {
@@ -136,6 +116,15 @@ async fn start(
     (path, stop, server)
 }
 
+/// Creates a session of `model`: (id, token).
+async fn create(path: &Path, model: &Value) -> (String, String) {
+    let body = serde_json::json!({ "model": model }).to_string();
+    let (status, created) = http(path, "POST", "/v1/sessions", &body).await;
+    assert_eq!(status, 201, "{created}");
+    let field = |k: &str| created[k].as_str().unwrap().to_string();
+    (field("id"), field("token"))
+}
+
 type Ws = tokio_tungstenite::WebSocketStream<UnixStream>;
 
 async fn ws(path: &Path, uri: &str) -> Ws {
@@ -164,13 +153,7 @@ async fn a_subscriber_that_stops_reading_over_a_unix_socket_stalls_nobody() {
     };
     let (path, stop, server) = start("slow", config).await;
     let model = common::hts_model();
-    let body = serde_json::json!({ "model": model }).to_string();
-    let (status, created) = http(&path, "POST", "/v1/sessions", &body).await;
-    assert_eq!(status, 201, "{created}");
-    let (id, token) = (
-        created["id"].as_str().unwrap(),
-        created["token"].as_str().unwrap(),
-    );
+    let (id, token) = create(&path, &model).await;
     let sub = format!("/v1/sessions/{id}/subscribe");
     let mut slow = ws(&path, &sub).await;
     let mut fast = ws(&path, &sub).await;
