@@ -27,6 +27,7 @@ pub mod registry;
 pub mod routes;
 pub mod session;
 pub mod simulation;
+pub mod socket;
 pub mod state;
 pub mod store;
 pub mod stream;

@@ -7,8 +7,7 @@ use std::sync::atomic::Ordering;
 use std::time::Instant;
 
 use axum::extract::State;
-use axum::extract::ws::rejection::WebSocketUpgradeRejection;
-use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::Utf8Bytes;
 use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 use futures_util::StreamExt;
@@ -21,11 +20,10 @@ use super::error::ApiError;
 use super::http::{SessionId, json_array};
 use super::metrics::{Metrics, Role};
 use super::session::{Applied, Kind, Session};
+use super::socket::{RecvError, ServerSocket, Upgrade};
 use super::state::App;
-use super::ws::{
-    CLOSE_AWAY, KeepAlive, READ_BUFFER, Sink, close, close_code_for, error_frame, hard_frame_limit,
-    send_within, session_end, upgrade, write_limit,
-};
+use super::ws::{KeepAlive, error_frame, hard_frame_limit, session_end, write_limit};
+use crate::wire::websocket::{CLOSE_AWAY, CLOSE_INVALID_DATA, Message};
 
 /// Counts a producer on its session while alive.
 struct ProducerSlot(Arc<Session>);
@@ -51,21 +49,18 @@ pub async fn stream(
     SessionId(id): SessionId,
     headers: HeaderMap,
     uri: Uri,
-    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+    ws: Result<Upgrade, ApiError>,
 ) -> Result<Response, ApiError> {
     let session = app.registry.get(&id)?;
     authorize(session.token(), &headers, &uri)?;
     if session.kind == Kind::Simulation {
         return Err(ApiError::ReadOnlySession(id));
     }
-    let ws = upgrade(ws)?;
+    let ws = ws?;
     let slot = ProducerSlot::take(&session);
     let hard = hard_frame_limit(app.config.max_frame_bytes);
-    Ok(ws
-        .read_buffer_size(READ_BUFFER)
-        .max_message_size(hard)
-        .max_frame_size(hard)
-        .on_upgrade(move |socket| run(app, session, socket, slot)))
+    let limit = write_limit(app.config.ping_interval);
+    Ok(ws.on_upgrade(hard, limit, move |socket| run(app, session, socket, slot)))
 }
 
 /// Most frames of one socket estimated ahead of their answers: a durable
@@ -148,20 +143,18 @@ async fn answer(app: &App, session: &Arc<Session>, text: &str) -> Answer {
 
 /// Sends the answers still in flight, in order.
 async fn drain<F: Future<Output = (Utf8Bytes, Instant)>>(
-    sink: &mut impl Sink,
+    socket: &mut ServerSocket,
     inflight: &mut FuturesOrdered<F>,
-    limit: std::time::Duration,
 ) {
     while let Some((text, _)) = inflight.next().await {
-        if !send_within(sink, Message::Text(text), limit).await {
+        if !socket.send_text(&text).await {
             return;
         }
     }
 }
 
-/// The producer's loop. This task alone reads and writes the socket, so it
-/// is not split (split halves share it through a lock, taken on every poll).
-async fn run(app: App, session: Arc<Session>, mut socket: WebSocket, slot: ProducerSlot) {
+/// The producer's loop: this task alone reads and writes the socket.
+async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: ProducerSlot) {
     let span = tracing::info_span!("producer", session = %session.id);
     async move {
         let _slot = slot;
@@ -172,53 +165,58 @@ async fn run(app: App, session: Arc<Session>, mut socket: WebSocket, slot: Produ
         let end = session_end(&app, &session);
         tokio::pin!(end);
         let mut keep = KeepAlive::new(app.config.ping_interval);
-        let limit = write_limit(app.config.ping_interval);
         // Answers waiting for their batches to be logged, in frame order.
         let mut inflight = FuturesOrdered::new();
-        loop {
+        let (code, reason) = loop {
             tokio::select! {
                 biased;
                 // Checked first: frames in flight are answered, then the socket closes.
                 why = &mut end => {
-                    drain(&mut socket, &mut inflight, limit).await;
-                    why.close(&mut socket).await;
-                    break;
+                    drain(&mut socket, &mut inflight).await;
+                    break why.close_frame();
                 }
                 Some((text, received)) = inflight.next(), if !inflight.is_empty() => {
-                    let received: Instant = received;
-                    if !send_within(&mut socket, Message::Text(text), limit).await {
+                    let (text, received): (Utf8Bytes, Instant) = (text, received);
+                    if !socket.send_text(&text).await {
                         tracing::debug!("producer not reading its answers: dropped");
-                        break;
+                        return;
                     }
                     app.metrics.latency_ws.observe(received.elapsed());
                 }
                 msg = socket.recv(), if inflight.len() < PIPELINE => {
-                    let Some(msg) = msg else { break };
-                    keep.seen();
                     let received = Instant::now();
                     let answer = match msg {
-                        Ok(Message::Text(text)) => answer(&app, &session, text.as_str()).await,
-                        Ok(Message::Binary(_)) => {
+                        Ok(Some(Message::Text(text))) => match std::str::from_utf8(text) {
+                            Ok(text) => answer(&app, &session, text).await,
+                            Err(_) => {
+                                drain(&mut socket, &mut inflight).await;
+                                break (CLOSE_INVALID_DATA, "text frame is not UTF-8");
+                            }
+                        },
+                        Ok(Some(Message::Binary(_))) => {
                             Answer::Ready(error_frame(&app.metrics, &ApiError::UnsupportedFrame))
                         }
-                        Ok(Message::Ping(_) | Message::Pong(_)) => continue,
-                        Ok(Message::Close(_)) => {
-                            drain(&mut socket, &mut inflight, limit).await;
-                            break;
+                        // The reader has queued the echo of the peer's close.
+                        Ok(Some(Message::Close(_))) => {
+                            drain(&mut socket, &mut inflight).await;
+                            break (CLOSE_AWAY, "");
                         }
-                        Err(e) => {
-                            tracing::debug!(error = %e, "producer read error");
-                            drain(&mut socket, &mut inflight, limit).await;
-                            close(&mut socket, close_code_for(&e), "unreadable frame").await;
-                            break;
+                        Ok(None) | Err(RecvError::Io(_)) => {
+                            tracing::debug!("producer gone");
+                            return;
+                        }
+                        Err(RecvError::Frame(e)) => {
+                            tracing::debug!(error = %e, "producer sent a bad frame");
+                            drain(&mut socket, &mut inflight).await;
+                            break (e.close_code(), "unreadable frame");
                         }
                     };
                     match answer {
                         // Nothing ahead of it: answered at once.
                         Answer::Ready(text) if inflight.is_empty() => {
-                            if !send_within(&mut socket, Message::Text(text), limit).await {
+                            if !socket.send_text(&text).await {
                                 tracing::debug!("producer not reading its answers: dropped");
-                                break;
+                                return;
                             }
                             app.metrics.latency_ws.observe(received.elapsed());
                         }
@@ -226,16 +224,16 @@ async fn run(app: App, session: Arc<Session>, mut socket: WebSocket, slot: Produ
                     }
                 }
                 _ = keep.tick() => {
-                    if keep.expired() {
-                        close(&mut socket, CLOSE_AWAY, "keep-alive timeout").await;
-                        break;
+                    if keep.expired(socket.heard()) {
+                        break (CLOSE_AWAY, "keep-alive timeout");
                     }
-                    if !send_within(&mut socket, Message::Ping(Default::default()), limit).await {
-                        break;
+                    if !socket.ping().await {
+                        return;
                     }
                 }
             }
-        }
+        };
+        socket.close(code, reason).await;
         tracing::debug!("producer disconnected");
     }
     .instrument(span)

@@ -6,11 +6,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 use axum::extract::State;
-use axum::extract::ws::rejection::WebSocketUpgradeRejection;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
-use futures_util::{SinkExt, StreamExt};
 use tokio::sync::broadcast::Receiver;
 use tokio::sync::broadcast::error::{RecvError, TryRecvError};
 use tracing::Instrument;
@@ -19,10 +16,10 @@ use super::error::ApiError;
 use super::http::{SessionId, authorize_read_of};
 use super::metrics::Role;
 use super::session::{EstimateJson, Session};
+use super::socket::{RecvError as SocketError, ServerSocket, Upgrade};
 use super::state::App;
-use super::ws::{
-    CLOSE_AWAY, KeepAlive, READ_BUFFER, Sink, close, send_within, session_end, upgrade, write_limit,
-};
+use super::ws::{KeepAlive, session_end, write_limit};
+use crate::wire::websocket::{CLOSE_AWAY, Message};
 
 /// Most estimates written before one flush.
 const MAX_COALESCE: usize = 64;
@@ -56,43 +53,42 @@ pub async fn subscribe(
     SessionId(id): SessionId,
     headers: HeaderMap,
     uri: Uri,
-    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+    ws: Result<Upgrade, ApiError>,
 ) -> Result<Response, ApiError> {
     let session = app.registry.get(&id)?;
     authorize_read_of(&app, &session, &headers, &uri)?;
-    let ws = upgrade(ws)?;
+    let ws = ws?;
     let slot = SubscriberSlot::take(&session, app.config.max_subscribers)?;
     let rx = session.subscribe();
-    Ok(ws
-        .read_buffer_size(READ_BUFFER)
-        .max_message_size(64 << 10)
-        .on_upgrade(move |socket| run(app, socket, rx, slot)))
+    let limit = write_limit(app.config.ping_interval);
+    Ok(ws.on_upgrade(64 << 10, limit, move |socket| run(app, socket, rx, slot)))
 }
 
-fn lagged(app: &App, n: u64) -> Message {
+/// Queues `{"lagged": n}`, counted in the metrics.
+fn lagged(app: &App, socket: &mut ServerSocket, n: u64) {
     app.metrics.lagged(n);
-    Message::Text(format!("{{\"lagged\":{n}}}").into())
+    socket.queue_text(&format!("{{\"lagged\":{n}}}"));
 }
 
-/// Writes `first` and whatever else is already waiting, then flushes once.
-async fn forward(
-    app: &App,
-    sink: &mut impl Sink,
-    rx: &mut Receiver<EstimateJson>,
-    first: Message,
-) -> Result<(), axum::Error> {
-    sink.feed(first).await?;
+/// Writes what is queued and whatever else is already waiting, at most
+/// [`MAX_COALESCE`] estimates, in one write.
+async fn forward(app: &App, socket: &mut ServerSocket, rx: &mut Receiver<EstimateJson>) -> bool {
     for _ in 0..MAX_COALESCE {
         match rx.try_recv() {
-            Ok(json) => sink.feed(Message::Text(json)).await?,
-            Err(TryRecvError::Lagged(n)) => sink.feed(lagged(app, n)).await?,
+            Ok(json) => socket.queue_text(&json),
+            Err(TryRecvError::Lagged(n)) => lagged(app, socket, n),
             Err(TryRecvError::Empty | TryRecvError::Closed) => break,
         }
     }
-    sink.flush().await
+    socket.flush().await
 }
 
-async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: SubscriberSlot) {
+async fn run(
+    app: App,
+    mut socket: ServerSocket,
+    mut rx: Receiver<EstimateJson>,
+    slot: SubscriberSlot,
+) {
     let session = slot.0.clone();
     let span = tracing::info_span!("subscriber", session = %session.id);
     async move {
@@ -100,46 +96,43 @@ async fn run(app: App, socket: WebSocket, mut rx: Receiver<EstimateJson>, slot: 
         let _task = app.task();
         let _conn = app.metrics.connection(Role::Subscriber);
         tracing::debug!("subscriber connected");
-        let (mut sink, mut stream) = socket.split();
         // Made once, not per estimate: it registers with the session's end signal.
         let end = session_end(&app, &session);
         tokio::pin!(end);
         let mut keep = KeepAlive::new(app.config.ping_interval);
-        let limit = write_limit(app.config.ping_interval);
-        loop {
+        let (code, reason) = loop {
             tokio::select! {
                 biased;
-                why = &mut end => {
-                    why.close(&mut sink).await;
-                    break;
-                }
+                why = &mut end => break why.close_frame(),
                 r = rx.recv() => {
-                    let first = match r {
-                        Ok(json) => Message::Text(json),
-                        Err(RecvError::Lagged(n)) => lagged(&app, n),
-                        Err(RecvError::Closed) => break,
-                    };
-                    let sent = tokio::time::timeout(limit, forward(&app, &mut sink, &mut rx, first));
-                    if !matches!(sent.await, Ok(Ok(()))) {
+                    match r {
+                        Ok(json) => socket.queue_text(&json),
+                        Err(RecvError::Lagged(n)) => lagged(&app, &mut socket, n),
+                        Err(RecvError::Closed) => break (CLOSE_AWAY, "session ended"),
+                    }
+                    if !forward(&app, &mut socket, &mut rx).await {
                         tracing::debug!("subscriber not reading: dropped");
-                        break;
+                        return;
                     }
                 }
-                msg = stream.next() => match msg {
-                    None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
-                    Some(Ok(_)) => keep.seen(),
+                msg = socket.recv() => match msg {
+                    // The reader has queued the echo of the peer's close.
+                    Ok(Some(Message::Close(_))) => break (CLOSE_AWAY, ""),
+                    Ok(Some(_)) => {}
+                    Ok(None) | Err(SocketError::Io(_)) => return,
+                    Err(SocketError::Frame(e)) => break (e.close_code(), "unreadable frame"),
                 },
                 _ = keep.tick() => {
-                    if keep.expired() {
-                        close(&mut sink, CLOSE_AWAY, "keep-alive timeout").await;
-                        break;
+                    if keep.expired(socket.heard()) {
+                        break (CLOSE_AWAY, "keep-alive timeout");
                     }
-                    if !send_within(&mut sink, Message::Ping(Default::default()), limit).await {
-                        break;
+                    if !socket.ping().await {
+                        return;
                     }
                 }
             }
-        }
+        };
+        socket.close(code, reason).await;
         tracing::debug!("subscriber disconnected");
     }
     .instrument(span)

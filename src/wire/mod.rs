@@ -6,6 +6,7 @@ pub mod estimate;
 pub mod estimate_json;
 pub mod model;
 pub mod sample;
+pub mod websocket;
 
 pub use estimate::{Estimate, IdentificationOut};
 pub use estimate_json::write_estimate;

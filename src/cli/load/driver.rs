@@ -20,10 +20,11 @@ use mio::event::Source;
 use mio::net::{TcpStream, UnixStream};
 use mio::{Events, Interest, Poll, Registry, Token};
 
-use super::client::{Message, Reader, close_frame};
+use super::client::close_frame;
 use super::http;
 use super::plan::Plan;
 use super::stats::Samples;
+use crate::wire::websocket::{Message, Reader};
 
 /// Longest wait for an answer before the socket is declared stuck.
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
@@ -284,9 +285,9 @@ impl Producer {
         };
         let now = Instant::now();
         loop {
-            let text = match self.conn.reader.next() {
-                Ok(Some(Message::Text(t))) => t,
-                Ok(Some(Message::Close)) => {
+            let text = match self.conn.reader.next_message() {
+                Ok(Some(Message::Text(t) | Message::Binary(t))) => t,
+                Ok(Some(Message::Close(_))) => {
                     if self.phase == Phase::Running {
                         self.fail("closed by the server".into());
                     }
@@ -373,9 +374,9 @@ impl Subscriber {
         let now = Instant::now();
         let batch = plan.sizes.first().copied().unwrap_or(1).max(1);
         while self.index < expected {
-            let text = match self.conn.reader.next() {
-                Ok(Some(Message::Text(text))) => text,
-                Ok(Some(Message::Close)) | Err(_) => {
+            let text = match self.conn.reader.next_message() {
+                Ok(Some(Message::Text(text) | Message::Binary(text))) => text,
+                Ok(Some(Message::Close(_))) | Err(_) => {
                     self.done = true;
                     break;
                 }
