@@ -1,5 +1,6 @@
 //! Both WebSocket roles at once, error frames, slow subscribers, keep-alive,
-//! shutdown.
+//! shutdown, and the server end's RFC 6455 behaviour (pings, fragments,
+//! masking, the close handshake, refused upgrades).
 
 mod common;
 
@@ -301,4 +302,172 @@ async fn shutdown_closes_sockets_with_close_frame() {
     drop(sub);
     drop(prod);
     stop.await.unwrap();
+}
+
+/// Opens `path` over a raw TCP connection (handshake written by hand), so
+/// that a test can send frames no WebSocket client library would.
+async fn raw_ws(s: &common::Server, path: &str) -> tokio::net::TcpStream {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut tcp = tokio::net::TcpStream::connect(s.addr).await.unwrap();
+    let req = format!(
+        "GET {path} HTTP/1.1\r\nHost: {}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
+        s.addr
+    );
+    tcp.write_all(req.as_bytes()).await.unwrap();
+    let mut head = Vec::new();
+    while !head.ends_with(b"\r\n\r\n") {
+        let mut b = [0u8; 1];
+        tcp.read_exact(&mut b).await.unwrap();
+        head.push(b[0]);
+    }
+    let head = String::from_utf8(head).unwrap();
+    assert!(head.starts_with("HTTP/1.1 101"), "{head}");
+    // RFC 6455 section 1.3's worked example of the accept key.
+    assert!(
+        head.to_ascii_lowercase()
+            .contains("sec-websocket-accept: s3pplmbitxaq9kygzzhzrbk+xoo="),
+        "{head}"
+    );
+    tcp
+}
+
+/// The close code of the first close frame the server sends on `tcp`.
+async fn raw_close_code(tcp: &mut tokio::net::TcpStream) -> Option<u16> {
+    use sved::wire::websocket::{Message as Frame, Reader, Role};
+    use tokio::io::AsyncReadExt;
+    let mut r = Reader::new(Role::Client { key: [0; 4] }, 1 << 20, &[]);
+    loop {
+        if let Some(m) = r.next_message().unwrap() {
+            if let Frame::Close(code) = m {
+                return code;
+            }
+            continue;
+        }
+        let n = tcp.read(r.spare()).await.unwrap();
+        assert!(n > 0, "closed without a close frame");
+        r.filled(n);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_server_end_follows_rfc_6455() {
+    use sved::wire::websocket::{self, Role, TEXT};
+    use tokio::io::AsyncWriteExt;
+    let s = start(common::config()).await;
+    let (id, token) = s.create(&hts_model()).await;
+    let path = format!("/v1/sessions/{id}/stream?token={token}");
+
+    // A client's ping is answered with a pong carrying its payload.
+    let mut prod = s.ws(&path).await;
+    prod.send(Message::Ping(b"are you there".to_vec().into()))
+        .await
+        .unwrap();
+    let pong = loop {
+        match prod.next().await {
+            Some(Ok(Message::Pong(p))) => break p,
+            Some(Ok(Message::Ping(_))) => continue,
+            other => panic!("expected a pong: {other:?}"),
+        }
+    };
+    assert_eq!(&pong[..], b"are you there");
+
+    // A Sample split over three fragments is answered like a whole one.
+    let sample = r#"{"t": 0.01, "y": [0.3, 0.0], "u": [1.5]}"#.as_bytes();
+    let (a, rest) = sample.split_at(10);
+    let (b, c) = rest.split_at(12);
+    let key = [7, 1, 8, 2];
+    let mut frames = Vec::new();
+    websocket::encode(TEXT, a, Role::Client { key }, &mut frames);
+    // FIN cleared on all but the last fragment.
+    frames[0] &= 0x7F;
+    let mid = frames.len();
+    websocket::encode(
+        websocket::CONTINUATION,
+        b,
+        Role::Client { key },
+        &mut frames,
+    );
+    frames[mid] &= 0x7F;
+    websocket::encode(
+        websocket::CONTINUATION,
+        c,
+        Role::Client { key },
+        &mut frames,
+    );
+    let mut tcp = raw_ws(&s, &path).await;
+    tcp.write_all(&frames).await.unwrap();
+    // The answer arrives as one text frame; the second socket then goes on
+    // as the first did (same session, t = 0.01 again is a stale sample).
+    let mut r = websocket::Reader::new(Role::Client { key }, 1 << 20, &[]);
+    let answer = loop {
+        if let Some(websocket::Message::Text(t)) = r.next_message().unwrap() {
+            break serde_json::from_slice::<Value>(t).unwrap();
+        }
+        use tokio::io::AsyncReadExt;
+        let n = tcp.read(r.spare()).await.unwrap();
+        assert!(n > 0);
+        r.filled(n);
+    };
+    assert_eq!(answer["t"], 0.01, "{answer}");
+    assert!(answer["centre"].is_array(), "{answer}");
+
+    // A client frame without a mask fails the connection with 1002.
+    let mut unmasked = Vec::new();
+    websocket::encode(TEXT, sample, Role::Server, &mut unmasked);
+    tcp.write_all(&unmasked).await.unwrap();
+    assert_eq!(raw_close_code(&mut tcp).await, Some(1002));
+
+    // A client's close is echoed with its code, and the stream then ends.
+    let mut prod = s.ws(&path).await;
+    prod.send(Message::Close(Some(
+        tokio_tungstenite::tungstenite::protocol::CloseFrame {
+            code: CloseCode::Library(4000),
+            reason: "done".into(),
+        },
+    )))
+    .await
+    .unwrap();
+    let echo = loop {
+        match prod.next().await {
+            Some(Ok(Message::Close(f))) => break f,
+            Some(Ok(_)) => continue,
+            other => panic!("expected the close echo: {other:?}"),
+        }
+    };
+    assert_eq!(echo.map(|f| f.code), Some(CloseCode::Library(4000)));
+    assert!(
+        prod.next().await.is_none(),
+        "the stream ends after the echo"
+    );
+
+    // Upgrades that are not WebSocket handshakes: 426 with the reason.
+    for (name, value, why) in [
+        ("sec-websocket-version", "8", "Version"),
+        ("upgrade", "h2c", "Upgrade"),
+    ] {
+        let mut headers = reqwest::header::HeaderMap::new();
+        for (n, v) in [
+            ("connection", "upgrade"),
+            ("upgrade", "websocket"),
+            ("sec-websocket-version", "13"),
+            ("sec-websocket-key", "dGhlIHNhbXBsZSBub25jZQ=="),
+            (name, value),
+        ] {
+            headers.insert(n, v.parse().unwrap());
+        }
+        let r = s
+            .http
+            .get(s.url(&path))
+            .headers(headers)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 426);
+        let v: Value = r.json().await.unwrap();
+        assert_eq!(code(&v), "upgrade_required", "{v}");
+        let msg = v["error"]["message"].as_str().unwrap();
+        assert!(msg.contains(why), "{msg}");
+    }
+    s.stop().await;
 }
