@@ -676,4 +676,136 @@ mod tests {
         assert!(std::str::from_utf8(&p[2..]).is_ok());
         assert_eq!(&p[..2], &1000u16.to_be_bytes());
     }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        /// One message to send: opcode, payload, fragment sizes, and
+        /// whether a ping goes between its fragments.
+        fn message() -> impl Strategy<Value = (u8, Vec<u8>, Vec<usize>, bool)> {
+            let payload = prop_oneof![
+                4 => prop::collection::vec(any::<u8>(), 0..200),
+                1 => prop::collection::vec(any::<u8>(), 0..70_000),
+            ];
+            (
+                prop_oneof![Just(TEXT), Just(BINARY)],
+                payload,
+                prop::collection::vec(1usize..5_000, 0..4),
+                any::<bool>(),
+            )
+        }
+
+        /// Encodes `m` by `role`, fragmented at the given sizes.
+        fn encode_message(m: &(u8, Vec<u8>, Vec<usize>, bool), role: Role, out: &mut Vec<u8>) {
+            let (opcode, payload, cuts, ping) = m;
+            let mut rest = &payload[..];
+            let mut first = true;
+            for &n in cuts {
+                if n >= rest.len() {
+                    break;
+                }
+                let (piece, tail) = rest.split_at(n);
+                let at = out.len();
+                encode(if first { *opcode } else { CONTINUATION }, piece, role, out);
+                out[at] &= 0x7F;
+                if *ping {
+                    encode(PING, b"p", role, out);
+                }
+                first = false;
+                rest = tail;
+            }
+            encode(if first { *opcode } else { CONTINUATION }, rest, role, out);
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+            #[test]
+            fn what_one_end_sends_the_other_reads_however_it_is_cut(
+                messages in prop::collection::vec(message(), 1..6),
+                chunks in prop::collection::vec(1usize..9_000, 1..20),
+                client_sends in any::<bool>(),
+            ) {
+                let (send, read) = if client_sends {
+                    (Role::Client { key: [3, 1, 4, 1] }, Role::Server)
+                } else {
+                    (Role::Server, Role::Client { key: [2, 7, 1, 8] })
+                };
+                let mut wire = Vec::new();
+                for m in &messages {
+                    encode_message(m, send, &mut wire);
+                }
+                let mut r = Reader::new(read, 1 << 20, &[]);
+                let mut got = Vec::new();
+                let mut rest = &wire[..];
+                let mut i = 0;
+                loop {
+                    while let Some(m) = r.next_message().unwrap() {
+                        match m {
+                            Message::Text(t) => got.push((TEXT, t.to_vec())),
+                            Message::Binary(b) => got.push((BINARY, b.to_vec())),
+                            Message::Close(_) => panic!("no close was sent"),
+                        }
+                    }
+                    if rest.is_empty() {
+                        break;
+                    }
+                    let n = chunks[i % chunks.len()].min(rest.len());
+                    i += 1;
+                    let spare = r.spare();
+                    let n = n.min(spare.len());
+                    spare[..n].copy_from_slice(&rest[..n]);
+                    r.filled(n);
+                    rest = &rest[n..];
+                }
+                let want: Vec<_> = messages.iter().map(|(o, p, _, _)| (*o, p.clone())).collect();
+                prop_assert_eq!(got, want);
+                prop_assert!(!r.mid_frame());
+                // One pong per ping, each a whole frame.
+                let pings = messages
+                    .iter()
+                    .map(|(_, p, cuts, ping)| {
+                        let mut left = p.len();
+                        let mut n = 0;
+                        for &c in cuts {
+                            if c >= left { break; }
+                            left -= c;
+                            n += usize::from(*ping);
+                        }
+                        n
+                    })
+                    .sum::<usize>();
+                let mut pongs = Reader::new(send, 1 << 20, &r.replies);
+                prop_assert_eq!(pongs.next_message().unwrap(), None);
+                prop_assert!(!pongs.mid_frame());
+                let pong_len = if read == Role::Server { 3 } else { 7 };
+                prop_assert_eq!(r.replies.len(), pings * pong_len);
+            }
+
+            #[test]
+            fn random_bytes_never_panic(
+                bytes in prop::collection::vec(any::<u8>(), 0..2_000),
+                chunk in 1usize..300,
+                server in any::<bool>(),
+            ) {
+                let role = if server { Role::Server } else { Role::Client { key: [0; 4] } };
+                let mut r = Reader::new(role, 1_000, &[]);
+                'feed: for piece in bytes.chunks(chunk) {
+                    r.push(piece);
+                    loop {
+                        match r.next_message() {
+                            Ok(Some(_)) => continue,
+                            Ok(None) => break,
+                            // A refusal ends the connection: nothing more is read.
+                            Err(e) => {
+                                prop_assert!([CLOSE_PROTOCOL, CLOSE_TOO_BIG].contains(&e.close_code()));
+                                break 'feed;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
