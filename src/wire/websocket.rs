@@ -497,6 +497,30 @@ mod tests {
         out
     }
 
+    /// Feeds `wire` to `r` in reads of the sizes in `chunks` (cycled; each
+    /// read at most what [`Reader::read_from`] has room for): every message,
+    /// as (opcode, payload).
+    fn read_all(r: &mut Reader, wire: &[u8], chunks: &[usize]) -> Vec<(u8, Vec<u8>)> {
+        let mut got = Vec::new();
+        let mut rest = wire;
+        for &size in chunks.iter().cycle() {
+            while let Some(m) = r.next_message().unwrap() {
+                match m {
+                    Message::Text(t) => got.push((TEXT, t.to_vec())),
+                    Message::Binary(b) => got.push((BINARY, b.to_vec())),
+                    Message::Close(_) => panic!("no close was sent"),
+                }
+            }
+            if rest.is_empty() {
+                break;
+            }
+            let mut chunk = &rest[..rest.len().min(size)];
+            let (n, _) = r.read_from(&mut chunk).unwrap();
+            rest = &rest[n..];
+        }
+        got
+    }
+
     #[test]
     fn frames_carry_their_payload_with_the_right_length_encoding_and_mask() {
         for n in [0, 1, 7, 8, 9, 125, 126, 1000, 0xFFFF, 0x10000] {
@@ -522,24 +546,8 @@ mod tests {
             wire.extend(frame(0x82, &[1, 2, 3], send));
             wire.extend(frame(0x81, &big, send));
             let mut r = Reader::new(read, MAX, &wire[..3]);
-            let mut got = Vec::new();
-            let mut rest = &wire[3..];
-            loop {
-                while let Some(m) = r.next_message().unwrap() {
-                    match m {
-                        Message::Text(t) => got.push((TEXT, t.to_vec())),
-                        Message::Binary(b) => got.push((BINARY, b.to_vec())),
-                        Message::Close(_) => panic!("no close was sent"),
-                    }
-                }
-                if rest.is_empty() {
-                    break;
-                }
-                // Delivered 7 bytes at a time.
-                let mut chunk = &rest[..rest.len().min(7)];
-                let (n, _) = r.read_from(&mut chunk).unwrap();
-                rest = &rest[n..];
-            }
+            // Delivered 7 bytes at a time.
+            let got = read_all(&mut r, &wire[3..], &[7]);
             let want = vec![
                 (TEXT, b"{\"t\":1}".to_vec()),
                 (TEXT, b"{\"t\":2}".to_vec()),
@@ -737,28 +745,7 @@ mod tests {
                     encode_message(m, send, &mut wire);
                 }
                 let mut r = Reader::new(read, 1 << 20, &[]);
-                let mut got = Vec::new();
-                let mut rest = &wire[..];
-                let mut i = 0;
-                loop {
-                    while let Some(m) = r.next_message().unwrap() {
-                        match m {
-                            Message::Text(t) => got.push((TEXT, t.to_vec())),
-                            Message::Binary(b) => got.push((BINARY, b.to_vec())),
-                            Message::Close(_) => panic!("no close was sent"),
-                        }
-                    }
-                    if rest.is_empty() {
-                        break;
-                    }
-                    let n = chunks[i % chunks.len()].min(rest.len());
-                    i += 1;
-                    let spare = r.spare();
-                    let n = n.min(spare.len());
-                    spare[..n].copy_from_slice(&rest[..n]);
-                    r.filled(n);
-                    rest = &rest[n..];
-                }
+                let got = read_all(&mut r, &wire, &chunks);
                 let want: Vec<_> = messages.iter().map(|(o, p, _, _)| (*o, p.clone())).collect();
                 prop_assert_eq!(got, want);
                 prop_assert!(!r.mid_frame());
