@@ -49,6 +49,11 @@ async fn paced_run_with_subscribers_is_clean() {
         // Said beside the figures: whether the generator's own waits are in them.
         assert!(cpu.generator_scheduling.is_some(), "{cpu:?}");
     }
+    // And the machine's speed at the time: the in-process cost of a sample
+    // (HTS with identification: between 0.1 and 100 µs on any machine).
+    let m = r.reference.as_ref().expect("reference");
+    assert!((0.1..100.0).contains(&m.before_us), "{m:?}");
+    assert!((0.1..100.0).contains(&m.after_us), "{m:?}");
     // The sessions were deleted at the end.
     let (_, list) = s.get_json("/v1/sessions").await;
     assert_eq!(list.as_array().map(Vec::len), Some(0));

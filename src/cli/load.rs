@@ -28,8 +28,8 @@ use futures_util::StreamExt;
 use client::connect;
 use driver::{Conn, Run, Shard, drive};
 use http::{Target, request};
-use plan::{model_json, plan, replay_rate};
-pub use report::{CpuUse, Report, SubscriberReport};
+use plan::{model_json, plan, reference_cost, replay_rate};
+pub use report::{CpuUse, Reference, Report, SubscriberReport};
 use server_metrics::ServerLatency;
 
 use crate::service::process;
@@ -183,6 +183,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     } else {
         None
     };
+    let reference_before = reference_cost(&plan, identification)?;
 
     // Sessions, then sockets.
     let body =
@@ -323,6 +324,7 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         cpu: None,
         subscribers: None,
         replay_rate: replay,
+        reference: None,
     };
     let mut last = start;
     let mut first_session_answered = 0;
@@ -363,6 +365,11 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     }
     let frames = report.frames_sent - report.missing_frames;
     report.cpu = cpu_use(start, cpu_before, cpu_after, frames, report.server.as_ref());
+    // Timed after the CPU marks, so that it is not in the run's figures.
+    report.reference = Some(Reference {
+        before_us: reference_before,
+        after_us: reference_cost(&plan, identification)?,
+    });
 
     if !subscriber_results.is_empty() {
         let mut sr = SubscriberReport {

@@ -97,3 +97,52 @@ pub fn replay_rate(p: &Plan, identification: bool) -> Result<f64> {
     let n = crate::cli::replay::replay(&model, &input[..], std::io::sink())?;
     Ok(n as f64 / start.elapsed().as_secs_f64())
 }
+
+/// Samples the in-process reference is timed on.
+const REFERENCE_SAMPLES: usize = 20_000;
+/// Estimators it deals them to, round-robin, as a server deals frames to its
+/// sessions: their states do not all fit in the caches, so the reference
+/// pays for memory as the server does, not only for arithmetic.
+const REFERENCE_ESTIMATORS: usize = 1_000;
+/// Passes timed; the fastest is the figure (a pass is about 40 ms).
+const REFERENCE_PASSES: usize = 5;
+/// Samples each estimator has had before the timing starts.
+const REFERENCE_WARM_UP: usize = 500;
+
+/// What one sample costs in process on this machine now, µs: the server's
+/// work per sample (the estimator's step and the Estimate JSON, no I/O, no
+/// parsing) for the plan's samples dealt round-robin to 1,000 estimators
+/// past their start-up, the best of five passes. The same binary's figures swing with the
+/// virtual machine's speed from one hour to the next; measured beside a run,
+/// this says which speed the run had.
+pub fn reference_cost(p: &Plan, identification: bool) -> Result<f64> {
+    let spec: crate::wire::ModelSpec = serde_json::from_value(model_json(identification))?;
+    let model = spec.validate()?;
+    // Past the start-up transient first, as the server's sessions are.
+    let warm = p.samples.len().saturating_sub(1).min(REFERENCE_WARM_UP);
+    let per = REFERENCE_SAMPLES / REFERENCE_ESTIMATORS;
+    let samples = &p.samples[warm..p.samples.len().min(warm + per)];
+    if samples.is_empty() {
+        anyhow::bail!("no samples to time");
+    }
+    let mut fresh = crate::core::Estimator::new(&model);
+    for s in &p.samples[..warm] {
+        fresh.step(&s.measurement())?;
+    }
+    let mut json = String::with_capacity(4096);
+    let mut best = f64::INFINITY;
+    for _ in 0..REFERENCE_PASSES {
+        let mut bank = vec![fresh.clone(); REFERENCE_ESTIMATORS];
+        let start = std::time::Instant::now();
+        for s in samples {
+            for est in &mut bank {
+                est.step(&s.measurement())?;
+                json.clear();
+                crate::wire::write_estimate(est, None, &mut json);
+                std::hint::black_box(&json);
+            }
+        }
+        best = best.min(start.elapsed().as_secs_f64());
+    }
+    Ok(best / (samples.len() * REFERENCE_ESTIMATORS) as f64 * 1e6)
+}

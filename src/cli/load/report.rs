@@ -65,6 +65,19 @@ pub struct Report {
     pub subscribers: Option<SubscriberReport>,
     /// In-process `replay` rate of the same samples (unpaced runs), samples/s.
     pub replay_rate: Option<f64>,
+    /// This machine's speed beside the run.
+    pub reference: Option<Reference>,
+}
+
+/// What one sample costs in process (estimator step and Estimate JSON, no
+/// I/O), µs, timed just before and just after the run: the machine's speed
+/// at the time, by which runs of different hours compare.
+#[derive(Clone, Debug, Serialize)]
+pub struct Reference {
+    /// Before the run, µs per sample.
+    pub before_us: f64,
+    /// After the run, µs per sample.
+    pub after_us: f64,
 }
 
 impl Report {
@@ -180,6 +193,13 @@ pub fn print(a: &LoadArgs, r: &Report) {
                 s.latency
             );
         }
+    }
+    if let Some(m) = &r.reference {
+        println!(
+            "  machine    in-process step + estimate JSON {:.2} µs/sample before the run, {:.2} after: \
+             this machine's speed at the time (it varies by hour; compare runs by it)",
+            m.before_us, m.after_us
+        );
     }
     if let Some(rr) = r.replay_rate {
         println!(
