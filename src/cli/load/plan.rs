@@ -101,8 +101,7 @@ pub fn replay_rate(p: &Plan, identification: bool) -> Result<f64> {
 /// Samples the in-process reference is timed on.
 const REFERENCE_SAMPLES: usize = 20_000;
 /// Estimators it deals them to, round-robin, as a server deals frames to its
-/// sessions: their states do not all fit in the caches, so the reference
-/// pays for memory as the server does, not only for arithmetic.
+/// sessions (each step then starts from another estimator's state).
 const REFERENCE_ESTIMATORS: usize = 1_000;
 /// Passes timed; the fastest is the figure (a pass is about 40 ms).
 const REFERENCE_PASSES: usize = 5;
@@ -112,9 +111,9 @@ const REFERENCE_WARM_UP: usize = 500;
 /// What one sample costs in process on this machine now, µs: the server's
 /// work per sample (the estimator's step and the Estimate JSON, no I/O, no
 /// parsing) for the plan's samples dealt round-robin to 1,000 estimators
-/// past their start-up, the best of five passes. The same binary's figures swing with the
-/// virtual machine's speed from one hour to the next; measured beside a run,
-/// this says which speed the run had.
+/// past their start-up, the best of five passes. The same binary's figures
+/// swing with the virtual machine's speed from one hour to the next;
+/// measured beside a run, this says which speed the run had.
 pub fn reference_cost(p: &Plan, identification: bool) -> Result<f64> {
     let spec: crate::wire::ModelSpec = serde_json::from_value(model_json(identification))?;
     let model = spec.validate()?;
