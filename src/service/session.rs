@@ -6,9 +6,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU8, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Instant, SystemTime};
 
-use axum::extract::ws::Utf8Bytes;
 use serde_json::{Value, json};
 use tokio::sync::{Mutex, broadcast, oneshot};
+use tokio_tungstenite::tungstenite::Utf8Bytes;
 
 use super::auth::TokenHash;
 use super::end::{EndSignal, Ended};

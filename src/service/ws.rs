@@ -3,9 +3,9 @@
 
 use std::time::Duration;
 
-use axum::extract::ws::Utf8Bytes;
 use axum::http::{HeaderMap, Uri, header};
 use tokio::time::{Instant, Interval, MissedTickBehavior};
+use tokio_tungstenite::tungstenite::Utf8Bytes;
 
 use super::end::End;
 use super::error::ApiError;
