@@ -82,7 +82,14 @@ async fn unpaced_run_reports_the_replay_rate() {
 /// once they have them instead of waiting out the 10 s grace for the rest.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unpaced_subscribers_expect_what_was_sent() {
-    let s = common::start(common::config()).await;
+    // A buffer no run of 0.3 s can outrun: a subscriber that falls behind an
+    // unpaced producer is rightly told `lagged` (the producer is never slowed),
+    // and this test is about what the subscribers expect, not about lag.
+    let config = sved::service::Config {
+        subscriber_buffer: 1 << 19,
+        ..common::config()
+    };
+    let s = common::start(config).await;
     let a = LoadArgs {
         sessions: 1,
         rate: 0.0,
