@@ -262,3 +262,23 @@ fn default_integrator_matches_tight_reference_at_the_range_ends() {
         compare(HtsModel::paper_with_identification(), 100.0),
     );
 }
+
+/// The step rule bounds the flow's rate by |P K'K| rather than |P| |K'K|:
+/// the paper's P0 is large (370) only in the velocity, which K does not see,
+/// so the first interval needs a few steps, not the 401 the looser bound
+/// asked for (a 25-fold cost on every session's first sample). The
+/// accuracy tests above start from that P0, so they cover this interval.
+#[test]
+fn the_first_interval_from_p0_takes_a_few_steps() {
+    for model in [HtsModel::paper(), HtsModel::paper_with_identification()] {
+        let mut est = Estimator::new(&Model::Hts(model));
+        let steps = est
+            .step_counted(&Measurement {
+                t: 0.01,
+                y: &[Some(0.3), Some(0.0)],
+                u: Some(&[0.0]),
+            })
+            .unwrap();
+        assert!((1..=10).contains(&steps), "{steps} RK4 steps");
+    }
+}

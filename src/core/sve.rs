@@ -21,9 +21,8 @@ where
     pub s: OMatrix<f64, N, N>,
     /// K'K, the continuous uncertainty-output weight of (8).
     pub t: OMatrix<f64, N, N>,
-    /// Frobenius norms of A and K'K, for step-size control.
+    /// Frobenius norm of A, for step-size control.
     a_norm: f64,
-    t_norm: f64,
 }
 
 impl<N: Dim> SveParams<N>
@@ -33,14 +32,7 @@ where
     /// Bundles A, B1 Q^-1 B1' and K'K.
     pub fn new(a: OMatrix<f64, N, N>, s: OMatrix<f64, N, N>, t: OMatrix<f64, N, N>) -> Self {
         let a_norm = a.norm();
-        let t_norm = t.norm();
-        Self {
-            a,
-            s,
-            t,
-            a_norm,
-            t_norm,
-        }
+        Self { a, s, t, a_norm }
     }
 }
 
@@ -74,7 +66,8 @@ where
 }
 
 /// Integrator settings: classical RK4 with a step limited both absolutely and
-/// by the local rate of the flow, `h <= step_factor / (2 (|A| + |P| |K'K|))`.
+/// by the local rate of the flow (8), `h <= step_factor / (2 (|A| + |P K'K|))`:
+/// the linearisation of (8) about P is dP -> A dP + dP A' + dP K'K P + P K'K dP.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Integrator {
     /// Largest step in seconds.
@@ -169,7 +162,10 @@ where
                     limit: integrator.max_steps_per_interval,
                 });
             }
-            let rate = 2.0 * (params.a_norm + self.p.norm() * params.t_norm);
+            // The rate of (8) about P: |P K'K| bounds its quadratic term's
+            // linearisation, and is far below |P| |K'K| when P is large only
+            // where K does not look (the HTS's P0: 401 steps against 8).
+            let rate = 2.0 * (params.a_norm + (&self.p * &params.t).norm());
             let mut h = integrator.max_step;
             if rate * h > integrator.step_factor {
                 h = integrator.step_factor / rate;
