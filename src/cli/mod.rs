@@ -1,5 +1,6 @@
 //! The command line: `replay`, `simulate`, `serve`, `load`, `probe`.
 
+pub mod affinity;
 pub mod load;
 pub mod plots;
 pub mod probe;

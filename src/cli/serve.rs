@@ -1,11 +1,13 @@
 //! `sved serve` (also bare `sved`): the HTTP and WebSocket service.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{ArgAction, Args, Parser};
 use tracing_subscriber::EnvFilter;
 
+use super::affinity::WorkerPins;
 use crate::service::config::ReadAccess;
 use crate::service::{self, Config, Listener};
 
@@ -89,6 +91,11 @@ pub struct ServeArgs {
     /// room for another process on the machine, a load generator say.
     #[arg(long, env = "SVED_WORKERS", default_value_t = 0)]
     pub workers: usize,
+    /// Bind each runtime worker thread to its own CPU (round-robin over the
+    /// CPUs the process may use). Steadier latency when another busy process
+    /// shares the machine: the kernel no longer stacks the workers on one CPU.
+    #[arg(long, env = "SVED_PIN_WORKERS")]
+    pub pin_workers: bool,
 }
 
 /// `sved` without a subcommand: `serve`, defaults and environment only.
@@ -191,6 +198,17 @@ pub fn command(a: ServeArgs) -> Result<()> {
     let mut builder = tokio::runtime::Builder::new_multi_thread();
     if a.workers > 0 {
         builder.worker_threads(a.workers.min(1024));
+    }
+    if a.pin_workers {
+        // Tokio's own default: one worker per core.
+        let workers = match a.workers {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n.min(1024),
+        };
+        let pins = Arc::new(WorkerPins::new(workers).context("--pin-workers")?);
+        builder
+            .worker_threads(workers)
+            .on_thread_start(move || pins.on_thread_start());
     }
     let runtime = builder
         .enable_all()
