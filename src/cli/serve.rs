@@ -4,6 +4,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
+use clap::builder::BoolishValueParser;
 use clap::{ArgAction, Args, Parser};
 use tracing_subscriber::EnvFilter;
 
@@ -47,7 +48,8 @@ pub struct ServeArgs {
     pub ping_interval: f64,
     /// Run the demo simulator session (HTS, 75 kg, identification, real time).
     #[arg(long, env = "SVED_DEMO", default_value_t = true, action = ArgAction::Set,
-          num_args = 0..=1, default_missing_value = "true", value_name = "BOOL")]
+          num_args = 0..=1, default_missing_value = "true", value_name = "BOOL",
+          value_parser = BoolishValueParser::new())]
     pub demo: bool,
     /// No demo session (same as --demo false).
     #[arg(long, overrides_with = "demo")]
@@ -85,7 +87,7 @@ pub struct ServeArgs {
     #[arg(long, env = "SVED_SNAPSHOT_EVERY", default_value_t = Config::default().snapshot_every)]
     pub snapshot_every: u64,
     /// Log JSON lines instead of text (filter with RUST_LOG).
-    #[arg(long, env = "SVED_LOG_JSON")]
+    #[arg(long, env = "SVED_LOG_JSON", value_parser = BoolishValueParser::new())]
     pub log_json: bool,
     /// Runtime worker threads (0: one per core). Fewer than the cores leaves
     /// room for another process on the machine, a load generator say.
@@ -94,7 +96,7 @@ pub struct ServeArgs {
     /// Bind each runtime worker thread to its own CPU (round-robin over the
     /// CPUs the process may use). Steadier latency when another busy process
     /// shares the machine: the kernel no longer stacks the workers on one CPU.
-    #[arg(long, env = "SVED_PIN_WORKERS")]
+    #[arg(long, env = "SVED_PIN_WORKERS", value_parser = BoolishValueParser::new())]
     pub pin_workers: bool,
 }
 

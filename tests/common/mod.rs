@@ -278,10 +278,17 @@ pub fn spawn_server(cmd: &mut std::process::Command) -> (std::process::Child, St
 impl ServerProcess {
     /// Starts `sved serve --no-demo` with `args`.
     pub fn start(args: &[&str]) -> Self {
+        Self::start_with_env(args, &[])
+    }
+
+    /// Starts `sved serve --no-demo` with `args` and the environment `env`
+    /// added to this process's.
+    pub fn start_with_env(args: &[&str], env: &[(&str, &str)]) -> Self {
         let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_sved"));
         cmd.args(["serve", "--no-demo", "--listen", "127.0.0.1:0"])
             .args(args)
-            .env("RUST_LOG", "warn");
+            .env("RUST_LOG", "warn")
+            .envs(env.iter().copied());
         let (child, base) = spawn_server(&mut cmd);
         let addr = base.trim_start_matches("http://").to_string();
         Self { child, base, addr }
