@@ -5,6 +5,8 @@
 //! reported throughput is samples per second, its inverse the cost of one sample.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
 use std::hint::black_box;
 use sved::core::estimator::{Estimator, Measurement};
 use sved::core::model::{HtsModel, Model};
@@ -38,6 +40,16 @@ fn run_writing(model: &Model, data: &[Row], mut write: impl FnMut(&Estimator)) -
     est.sve_view().rho
 }
 
+/// The same samples with time stamps jittered by up to +-0.5 ms (a sensor
+/// stamped by a real clock): every interval is new to the MMAE's cache, so
+/// each sample pays one discretisation per hypothesis.
+fn jittered(data: &[Row]) -> Vec<Row> {
+    let mut rng = StdRng::seed_from_u64(7);
+    data.iter()
+        .map(|(t, y, u)| (t + rng.random_range(-5e-4..5e-4), *y, *u))
+        .collect()
+}
+
 fn bench(c: &mut Criterion) {
     let data = samples();
     let mut g = c.benchmark_group("hts_sample");
@@ -49,6 +61,10 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("sve_mmae_identification", |b| {
         b.iter(|| run_writing(black_box(&ident), black_box(&data), |_| {}))
+    });
+    let jitter = jittered(&data);
+    g.bench_function("sve_mmae_identification_jittered_intervals", |b| {
+        b.iter(|| run_writing(black_box(&ident), black_box(&jitter), |_| {}))
     });
     g.bench_function("identification_plus_serde_estimate", |b| {
         let mut buf = Vec::with_capacity(1 << 11);
@@ -66,6 +82,23 @@ fn bench(c: &mut Criterion) {
                 buf.clear();
                 write_estimate(est, None, &mut buf);
             })
+        })
+    });
+    g.finish();
+    // A session's start: a new estimator and its first sample (the SVE's
+    // first interval from P0, and the bank's discretisations of it).
+    let mut g = c.benchmark_group("session_start");
+    g.bench_function("new_estimator_and_first_sample", |b| {
+        let (t, y, u) = &data[0];
+        b.iter(|| {
+            let mut est = Estimator::new(black_box(&ident));
+            est.step(&Measurement {
+                t: *t,
+                y,
+                u: Some(u),
+            })
+            .unwrap();
+            est.sve_view().rho
         })
     });
     g.finish();

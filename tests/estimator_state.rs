@@ -54,6 +54,17 @@ fn hts_with_identification_restores_exactly() {
 }
 
 #[test]
+fn hts_with_identification_restores_exactly_with_jittered_time_stamps() {
+    // Every interval new: the discretisation cache is full and each sample
+    // evicts (and reuses) its oldest entry, before and after a restore.
+    let mut samples = common::samples(1_500, 5);
+    for (i, s) in samples.iter_mut().enumerate() {
+        s.t += 4e-4 * ((i as f64) * 2.399).sin();
+    }
+    check(&common::hts_model(), &samples, 61);
+}
+
+#[test]
 fn hts_without_identification_restores_exactly() {
     check(
         &serde_json::json!({"kind": "hts"}),

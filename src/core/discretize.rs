@@ -21,12 +21,62 @@ pub struct Discrete<const N: usize, const M: usize> {
 /// that large has overflowed anyway.
 const MAX_EXP_NORM: f64 = 1e30;
 
-/// exp(m), or all NaN when m is too large for it to be represented.
-fn exp_or_nan(m: DMatrix<f64>) -> DMatrix<f64> {
-    if m.norm() <= MAX_EXP_NORM {
-        m.exp()
-    } else {
-        DMatrix::from_element(m.nrows(), m.ncols(), f64::NAN)
+/// Largest augmented matrix (N + M or 2 N) exponentiated with stack-allocated
+/// fixed-size matrices; larger ones go through `DMatrix`. Fixed sizes are
+/// about four times faster (the HTS bank's 3 x 3 and 4 x 4: 0.30 and 0.45 us
+/// against 1.2 and 1.5), which is what a sample with a new interval costs
+/// once per hypothesis.
+const MAX_STACK: usize = 6;
+
+/// exp of the k x k column-major matrix `m` into `out`, or all NaN when `m`
+/// is too large for its exponential to be represented.
+fn exp_into(k: usize, m: &[f64], out: &mut [f64]) {
+    let norm = m.iter().map(|x| x * x).sum::<f64>().sqrt();
+    // A NaN norm is not finite either.
+    if norm.is_nan() || norm > MAX_EXP_NORM {
+        out.fill(f64::NAN);
+        return;
+    }
+    macro_rules! on_stack {
+        ($($k:literal)*) => {
+            match k {
+                $($k => out.copy_from_slice(
+                    SMatrix::<f64, $k, $k>::from_column_slice(m).exp().as_slice(),
+                ),)*
+                _ => out.copy_from_slice(DMatrix::from_column_slice(k, k, m).exp().as_slice()),
+            }
+        };
+    }
+    on_stack!(1 2 3 4 5 6);
+}
+
+/// A square matrix of side k <= MAX_STACK in a stack buffer, column-major.
+struct Square {
+    k: usize,
+    data: [f64; MAX_STACK * MAX_STACK],
+}
+
+impl Square {
+    fn zeros(k: usize) -> Self {
+        Self {
+            k,
+            data: [0.0; MAX_STACK * MAX_STACK],
+        }
+    }
+
+    fn set(&mut self, row: usize, col: usize, v: f64) {
+        self.data[col * self.k + row] = v;
+    }
+
+    fn get(&self, row: usize, col: usize) -> f64 {
+        self.data[col * self.k + row]
+    }
+
+    fn exp(&self) -> Self {
+        let n = self.k * self.k;
+        let mut out = Self::zeros(self.k);
+        exp_into(self.k, &self.data[..n], &mut out.data[..n]);
+        out
     }
 }
 
@@ -36,6 +86,43 @@ fn exp_or_nan(m: DMatrix<f64>) -> DMatrix<f64> {
 /// Phi = F22', Qd = F22' F12. An interval whose exponentials cannot be
 /// represented (|A dt| or |B1 W B1' dt| above 1e30) gives NaN matrices.
 pub fn zoh<const N: usize, const M: usize>(
+    a: &SMatrix<f64, N, N>,
+    b2: &SMatrix<f64, N, M>,
+    bwb: &SMatrix<f64, N, N>,
+    dt: f64,
+) -> Discrete<N, M> {
+    if N + M > MAX_STACK || 2 * N > MAX_STACK {
+        return zoh_dynamic(a, b2, bwb, dt);
+    }
+    let mut ab = Square::zeros(N + M);
+    let mut vl = Square::zeros(2 * N);
+    for j in 0..N {
+        for i in 0..N {
+            ab.set(i, j, a[(i, j)] * dt);
+            vl.set(i, j, -a[(i, j)] * dt);
+            vl.set(i, N + j, bwb[(i, j)] * dt);
+            vl.set(N + i, N + j, a[(j, i)] * dt);
+        }
+    }
+    for j in 0..M {
+        for i in 0..N {
+            ab.set(i, N + j, b2[(i, j)] * dt);
+        }
+    }
+    let e = ab.exp();
+    let f = vl.exp();
+    let phi = SMatrix::<f64, N, N>::from_fn(|i, j| e.get(i, j));
+    let gamma = SMatrix::<f64, N, M>::from_fn(|i, j| e.get(i, N + j));
+    let f12 = SMatrix::<f64, N, N>::from_fn(|i, j| f.get(i, N + j));
+    let f22 = SMatrix::<f64, N, N>::from_fn(|i, j| f.get(N + i, N + j));
+    let mut qd = f22.transpose() * f12;
+    qd = (qd + qd.transpose()) * 0.5;
+    Discrete { phi, gamma, qd }
+}
+
+/// [`zoh`] through heap-allocated matrices, for augmented sizes beyond
+/// `MAX_STACK` (and the reference the stack path is tested against).
+pub fn zoh_dynamic<const N: usize, const M: usize>(
     a: &SMatrix<f64, N, N>,
     b2: &SMatrix<f64, N, M>,
     bwb: &SMatrix<f64, N, N>,
@@ -58,6 +145,15 @@ pub fn zoh<const N: usize, const M: usize>(
     let mut qd = f22.transpose() * f12;
     qd = (qd + qd.transpose()) * 0.5;
     Discrete { phi, gamma, qd }
+}
+
+/// exp(m), or all NaN when m is too large for it to be represented.
+fn exp_or_nan(m: DMatrix<f64>) -> DMatrix<f64> {
+    if m.norm() <= MAX_EXP_NORM {
+        m.exp()
+    } else {
+        DMatrix::from_element(m.nrows(), m.ncols(), f64::NAN)
+    }
 }
 
 /// Cache key for an interval: dt rounded to 40 significant bits, so that
@@ -83,18 +179,23 @@ impl<V> IntervalCache<V> {
         }
     }
 
-    /// The value for `dt`, computed by `make` on a miss.
-    pub fn get_or_insert_with(&mut self, dt: f64, make: impl FnOnce() -> V) -> &V {
+    /// The value for `dt`, computed by `make` on a miss. `make` is handed the
+    /// value it evicts, if the cache is full, so that its storage can be
+    /// reused: with intervals that never repeat (jittered time stamps), a miss
+    /// on every sample then allocates nothing.
+    pub fn get_or_insert_with(&mut self, dt: f64, make: impl FnOnce(Option<V>) -> V) -> &V {
         let key = interval_key(dt);
         if let Some(pos) = self.entries.iter().position(|(k, _)| *k == key) {
             if pos != 0 {
                 self.entries[..=pos].rotate_right(1);
             }
         } else {
-            if self.entries.len() == self.capacity {
-                self.entries.pop();
-            }
-            self.entries.insert(0, (key, make()));
+            let evicted = if self.entries.len() == self.capacity {
+                self.entries.pop().map(|(_, v)| v)
+            } else {
+                None
+            };
+            self.entries.insert(0, (key, make(evicted)));
         }
         &self.entries[0].1
     }
@@ -112,5 +213,119 @@ impl<V> IntervalCache<V> {
     /// True when nothing is cached.
     pub fn is_empty(&self) -> bool {
         self.entries.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn rel(a: f64, b: f64) -> f64 {
+        (a - b).abs() / b.abs().max(1e-300)
+    }
+
+    /// x' = a x + b u + w, E[w w'] = q: Phi = e^(a dt),
+    /// Gamma = b (e^(a dt) - 1) / a, Qd = q (e^(2 a dt) - 1) / (2 a).
+    #[test]
+    fn a_scalar_system_matches_its_closed_form() {
+        for (a, b, q, dt) in [
+            (-0.7, 2.0, 0.3, 0.05),
+            (3.1, -0.4, 2.0, 0.01),
+            (-40.0, 1.0, 1.0, 0.2),
+        ] {
+            let d = zoh(
+                &SMatrix::<f64, 1, 1>::new(a),
+                &SMatrix::<f64, 1, 1>::new(b),
+                &SMatrix::<f64, 1, 1>::new(q),
+                dt,
+            );
+            let e = (a * dt).exp();
+            assert!(rel(d.phi[0], e) < 1e-14, "{a}: phi {} vs {e}", d.phi[0]);
+            let gamma = b * (e - 1.0) / a;
+            assert!(
+                rel(d.gamma[0], gamma) < 1e-13,
+                "{a}: gamma {} vs {gamma}",
+                d.gamma[0]
+            );
+            let qd = q * ((2.0 * a * dt).exp() - 1.0) / (2.0 * a);
+            assert!(rel(d.qd[0], qd) < 1e-13, "{a}: qd {} vs {qd}", d.qd[0]);
+        }
+    }
+
+    #[test]
+    fn an_unrepresentable_interval_is_nan_on_the_stack_path_too() {
+        let d = zoh(
+            &SMatrix::<f64, 2, 2>::new(0.0, 1.0, 30.0, -0.1),
+            &SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+            &SMatrix::<f64, 2, 2>::identity(),
+            1e46,
+        );
+        assert!(
+            d.phi
+                .iter()
+                .chain(d.gamma.iter())
+                .chain(d.qd.iter())
+                .all(|x| x.is_nan())
+        );
+    }
+
+    fn matrix<const R: usize, const C: usize>(v: &[f64]) -> SMatrix<f64, R, C> {
+        SMatrix::from_column_slice(&v[..R * C])
+    }
+
+    fn close<const R: usize, const C: usize>(
+        x: &SMatrix<f64, R, C>,
+        y: &SMatrix<f64, R, C>,
+    ) -> bool {
+        (x - y).norm() <= 1e-12 * (1.0 + y.norm())
+    }
+
+    #[test]
+    fn the_cache_keeps_the_most_recent_intervals_and_hands_back_what_it_evicts() {
+        let mut cache = IntervalCache::new(2);
+        let mut made = Vec::new();
+        let mut get = |cache: &mut IntervalCache<f64>, dt: f64| {
+            *cache.get_or_insert_with(dt, |evicted| {
+                made.push((dt, evicted));
+                dt * 10.0
+            })
+        };
+        assert_eq!(get(&mut cache, 0.01), 0.1);
+        assert_eq!(get(&mut cache, 0.02), 0.2);
+        // 0.03 - 0.02 is 0.009999999999999998: the same interval.
+        assert_eq!(get(&mut cache, 0.03 - 0.02), 0.1);
+        assert_eq!(get(&mut cache, 0.05), 0.5);
+        assert_eq!(cache.values().copied().collect::<Vec<_>>(), [0.5, 0.1]);
+        assert_eq!(made, [(0.01, None), (0.02, None), (0.05, Some(0.2))]);
+    }
+
+    proptest! {
+        /// The stack path and the heap path compute the same discretisation
+        /// (the same algorithm: they may differ only by rounding).
+        #[test]
+        fn the_stack_path_agrees_with_the_heap_path(
+            v in prop::collection::vec(-3.0..3.0f64, 9 + 6 + 9),
+            dt in 1e-4..0.5f64,
+        ) {
+            let a: SMatrix<f64, 3, 3> = matrix(&v[..9]);
+            let b2: SMatrix<f64, 3, 2> = matrix(&v[9..15]);
+            let l: SMatrix<f64, 3, 3> = matrix(&v[15..]);
+            let bwb = l * l.transpose();
+            let s = zoh(&a, &b2, &bwb, dt);
+            let h = zoh_dynamic(&a, &b2, &bwb, dt);
+            prop_assert!(close(&s.phi, &h.phi), "phi {} vs {}", s.phi, h.phi);
+            prop_assert!(close(&s.gamma, &h.gamma), "gamma {} vs {}", s.gamma, h.gamma);
+            prop_assert!(close(&s.qd, &h.qd), "qd {} vs {}", s.qd, h.qd);
+            prop_assert!(s.qd == s.qd.transpose());
+            // The HTS bank's size.
+            let a: SMatrix<f64, 2, 2> = matrix(&v[..4]);
+            let b2: SMatrix<f64, 2, 1> = matrix(&v[4..6]);
+            let l: SMatrix<f64, 2, 2> = matrix(&v[6..10]);
+            let bwb = l * l.transpose();
+            let s = zoh(&a, &b2, &bwb, dt);
+            let h = zoh_dynamic(&a, &b2, &bwb, dt);
+            prop_assert!(close(&s.phi, &h.phi) && close(&s.gamma, &h.gamma) && close(&s.qd, &h.qd));
+        }
     }
 }

@@ -189,7 +189,7 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         let hyps = &self.hypotheses;
         let bwb = &self.config.bwb;
         for &dt in state.cached_intervals.iter().rev() {
-            self.cache.get_or_insert_with(dt, || {
+            self.cache.get_or_insert_with(dt, |_| {
                 (dt, hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)).collect())
             });
         }
@@ -213,8 +213,11 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         if dt > 0.0 {
             let hyps = &self.hypotheses;
             let bwb = &self.config.bwb;
-            let (_, disc) = self.cache.get_or_insert_with(dt, || {
-                (dt, hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)).collect())
+            let (_, disc) = self.cache.get_or_insert_with(dt, |evicted| {
+                let mut disc = evicted.map_or_else(|| Vec::with_capacity(hyps.len()), |(_, v)| v);
+                disc.clear();
+                disc.extend(hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)));
+                (dt, disc)
             });
             for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
                 f.x = d.phi * f.x + d.gamma * u;
