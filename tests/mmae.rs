@@ -95,6 +95,26 @@ fn bank(masses: &[f64], floor: f64) -> (Mmae<2, 1, 2>, Vec<Hypothesis<2, 1>>, Mm
 
 #[test]
 fn each_filter_matches_a_textbook_kalman_filter_and_bayes_rule() {
+    let mmae = against_textbook(|_| 0.01);
+    assert_eq!(mmae.state().cached_intervals, [0.01]);
+}
+
+/// Time stamps that jitter make every interval new: the bank derives each
+/// from the one it holds ([`sved::core::discretize::zoh_extend`]), and must
+/// still match the textbook filter discretised over the actual interval.
+#[test]
+fn with_jittered_intervals_each_filter_still_matches_the_textbook_filter() {
+    let mmae = against_textbook(|k| 0.01 + 4e-4 * (k as f64 * 2.399).sin());
+    assert_eq!(
+        mmae.state().cached_intervals.len(),
+        1,
+        "every later interval derived from the first"
+    );
+}
+
+/// Runs a 3-hypothesis bank and the textbook filters over 1 s of the HTS
+/// simulation, sample k predicted over `dt(k)`; returns the bank.
+fn against_textbook(dt: impl Fn(usize) -> f64) -> Mmae<2, 1, 2> {
     let masses = [55.0, 75.0, 95.0];
     let (mut mmae, hyps, cfg) = bank(&masses, 0.0);
     let mut kf: Vec<Textbook> = (0..3)
@@ -110,10 +130,11 @@ fn each_filter_matches_a_textbook_kalman_filter_and_bayes_rule() {
         ..Default::default()
     });
     let mut u_prev = 0.0;
-    for step in sim {
+    for (k, step) in sim.enumerate() {
+        let dt = dt(k);
         let y = Vector2::new(step.y[0], step.y[1]);
         mmae.step(
-            0.01,
+            dt,
             &Vector1::new(u_prev),
             Some(&Observation {
                 values: y,
@@ -122,12 +143,7 @@ fn each_filter_matches_a_textbook_kalman_filter_and_bayes_rule() {
         );
         let mut lik = [0.0; 3];
         for i in 0..3 {
-            let d = discretise(
-                &hyps[i].a,
-                &Vector2::new(0.0, hyps[i].b2[1]),
-                &cfg.bwb,
-                0.01,
-            );
+            let d = discretise(&hyps[i].a, &Vector2::new(0.0, hyps[i].b2[1]), &cfg.bwb, dt);
             kf[i].predict(&d, u_prev);
             lik[i] = kf[i].update(&y, &cfg.v);
         }
@@ -160,6 +176,7 @@ fn each_filter_matches_a_textbook_kalman_filter_and_bayes_rule() {
         }
         u_prev = step.u;
     }
+    mmae
 }
 
 #[test]

@@ -156,6 +156,61 @@ fn exp_or_nan(m: DMatrix<f64>) -> DMatrix<f64> {
     }
 }
 
+/// Largest |A|_F |delta| for which [`zoh_extend`] derives an interval from a
+/// cached one: the Taylor series below then converge to rounding within
+/// `TAYLOR_TERMS` terms ((2 |A delta|)^13 / 13! < 1e-18).
+pub const EXTEND_MAX_A_DELTA: f64 = 0.1;
+
+/// Smallest |delta| / dt0 for which an interval is derived from a cached one
+/// rather than computed and cached itself. Intervals that differ only by the
+/// rounding of `t_j - t_{j-1}` (1e-16 relative) mostly share a cache key
+/// ([`interval_key`]), but those that straddle a rounding boundary do not:
+/// cached, they cost one discretisation once, where deriving them would cost
+/// an extension on every sample.
+pub const EXTEND_MIN_RELATIVE: f64 = 1e-9;
+
+/// Terms of the Taylor series in [`zoh_extend`].
+const TAYLOR_TERMS: usize = 13;
+
+/// The discretisation over `dt0 + delta` from the one over `dt0`, by the
+/// semigroup identities of the zero-order hold (exact, for either sign of
+/// delta): Phi = Phi_d Phi_0, Gamma = Phi_d Gamma_0 + Gamma_d,
+/// Qd = Phi_d Qd_0 Phi_d' + Qd_d, where the delta terms are Taylor series:
+/// Phi_d = sum (A delta)^k / k!, Gamma_d = sum A^k delta^(k+1) / (k+1)! B2,
+/// Qd_d = sum delta^(k+1) / (k+1)! L^k(B1 W B1'), L(X) = A X + X A'.
+/// For |A| |delta| <= [`EXTEND_MAX_A_DELTA`] this agrees with [`zoh`] over
+/// dt0 + delta to rounding, at a fraction of its cost: time stamps that
+/// jitter make every interval new, and each is then a small step from one
+/// already cached.
+pub fn zoh_extend<const N: usize, const M: usize>(
+    base: &Discrete<N, M>,
+    a: &SMatrix<f64, N, N>,
+    b2: &SMatrix<f64, N, M>,
+    bwb: &SMatrix<f64, N, N>,
+    delta: f64,
+) -> Discrete<N, M> {
+    let mut phi_d = SMatrix::<f64, N, N>::identity();
+    // int_0^delta exp(A s) ds, whose product with B2 is Gamma_d.
+    let mut int_d = SMatrix::<f64, N, N>::identity() * delta;
+    let mut qd_d = bwb * delta;
+    // (A delta)^k / k! and L^k(BWB) delta^(k+1) / (k+1)!.
+    let mut power = SMatrix::<f64, N, N>::identity();
+    let mut lyap = *bwb * delta;
+    for k in 1..TAYLOR_TERMS {
+        let kf = k as f64;
+        power = a * power * (delta / kf);
+        phi_d += power;
+        int_d += power * (delta / (kf + 1.0));
+        lyap = (a * lyap + lyap * a.transpose()) * (delta / (kf + 1.0));
+        qd_d += lyap;
+    }
+    let phi = phi_d * base.phi;
+    let gamma = phi_d * base.gamma + int_d * b2;
+    let mut qd = phi_d * base.qd * phi_d.transpose() + qd_d;
+    qd = (qd + qd.transpose()) * 0.5;
+    Discrete { phi, gamma, qd }
+}
+
 /// Cache key for an interval: dt rounded to 40 significant bits, so that
 /// intervals that differ only by the rounding of `t_j - t_{j-1}` share one
 /// discretisation (relative difference below 1e-12).
@@ -184,20 +239,32 @@ impl<V> IntervalCache<V> {
     /// reused: with intervals that never repeat (jittered time stamps), a miss
     /// on every sample then allocates nothing.
     pub fn get_or_insert_with(&mut self, dt: f64, make: impl FnOnce(Option<V>) -> V) -> &V {
-        let key = interval_key(dt);
-        if let Some(pos) = self.entries.iter().position(|(k, _)| *k == key) {
-            if pos != 0 {
-                self.entries[..=pos].rotate_right(1);
-            }
-        } else {
+        if !self.promote(dt) {
             let evicted = if self.entries.len() == self.capacity {
                 self.entries.pop().map(|(_, v)| v)
             } else {
                 None
             };
-            self.entries.insert(0, (key, make(evicted)));
+            self.entries.insert(0, (interval_key(dt), make(evicted)));
         }
         &self.entries[0].1
+    }
+
+    /// True if `dt` is held, and then its value is made the most recent.
+    pub fn promote(&mut self, dt: f64) -> bool {
+        let key = interval_key(dt);
+        match self.entries.iter().position(|(k, _)| *k == key) {
+            Some(pos) => {
+                self.entries[..=pos].rotate_right(1);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The most recently used value.
+    pub fn front(&self) -> Option<&V> {
+        self.entries.first().map(|(_, v)| v)
     }
 
     /// The values held, most recently used first.
@@ -279,6 +346,29 @@ mod tests {
         y: &SMatrix<f64, R, C>,
     ) -> bool {
         (x - y).norm() <= 1e-12 * (1.0 + y.norm())
+    }
+
+    proptest! {
+        /// Extending a cached interval by delta gives the direct
+        /// discretisation of the longer (or shorter) one.
+        #[test]
+        fn an_extended_interval_agrees_with_its_direct_discretisation(
+            v in prop::collection::vec(-3.0..3.0f64, 4 + 2 + 4),
+            dt0 in 1e-3..0.2f64,
+            share in -1.0..1.0f64,
+        ) {
+            let a: SMatrix<f64, 2, 2> = matrix(&v[..4]);
+            let b2: SMatrix<f64, 2, 1> = matrix(&v[4..6]);
+            let l: SMatrix<f64, 2, 2> = matrix(&v[6..10]);
+            let bwb = l * l.transpose();
+            let delta = (share * EXTEND_MAX_A_DELTA / a.norm().max(1e-9)).max(-0.9 * dt0);
+            let base = zoh(&a, &b2, &bwb, dt0);
+            let x = zoh_extend(&base, &a, &b2, &bwb, delta);
+            let d = zoh(&a, &b2, &bwb, dt0 + delta);
+            prop_assert!(close(&x.phi, &d.phi), "phi {} vs {}", x.phi, d.phi);
+            prop_assert!(close(&x.gamma, &d.gamma), "gamma {} vs {}", x.gamma, d.gamma);
+            prop_assert!(close(&x.qd, &d.qd), "qd {} vs {}", x.qd, d.qd);
+        }
     }
 
     #[test]

@@ -4,7 +4,9 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use super::discretize::{Discrete, IntervalCache, zoh};
+use super::discretize::{
+    Discrete, EXTEND_MAX_A_DELTA, EXTEND_MIN_RELATIVE, IntervalCache, zoh, zoh_extend,
+};
 
 /// ln(2 pi).
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
@@ -86,6 +88,12 @@ pub struct Mmae<const N: usize, const M: usize, const P: usize> {
     /// Keyed by the rounded interval; each entry keeps the exact dt it was
     /// computed from, so that a restored bank can rebuild the same entries.
     cache: IntervalCache<(f64, Vec<Discrete<N, M>>)>,
+    /// The discretisations of an interval derived from a cached one
+    /// ([`zoh_extend`]): not cached, so that the cache holds only direct
+    /// discretisations and a restored bank rebuilds it exactly.
+    extended: Vec<Discrete<N, M>>,
+    /// max_i |A_i|_F: how far from a cached interval [`zoh_extend`] may reach.
+    a_norm_max: f64,
     mean: SVector<f64, N>,
     cov: SMatrix<f64, N, N>,
 }
@@ -101,6 +109,7 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         let k = hypotheses.len();
         let uniform = 1.0 / k as f64;
         let filters = vec![Filter { x: x0, p: p0 }; k];
+        let a_norm_max = hypotheses.iter().map(|h| h.a.norm()).fold(0.0, f64::max);
         let mut bank = Self {
             hypotheses,
             config,
@@ -108,6 +117,8 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
             log_p: vec![uniform.ln(); k],
             probabilities: vec![uniform; k],
             cache: IntervalCache::new(8),
+            extended: Vec::with_capacity(k),
+            a_norm_max,
             mean: x0,
             cov: p0,
         };
@@ -211,14 +222,15 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
     /// output is observed) update every filter and the posterior.
     pub fn step(&mut self, dt: f64, u: &SVector<f64, M>, obs: Option<&Observation<P>>) {
         if dt > 0.0 {
-            let hyps = &self.hypotheses;
-            let bwb = &self.config.bwb;
-            let (_, disc) = self.cache.get_or_insert_with(dt, |evicted| {
-                let mut disc = evicted.map_or_else(|| Vec::with_capacity(hyps.len()), |(_, v)| v);
-                disc.clear();
-                disc.extend(hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)));
-                (dt, disc)
-            });
+            let reach = EXTEND_MAX_A_DELTA / self.a_norm_max.max(f64::MIN_POSITIVE);
+            let disc = discretisation(
+                &mut self.cache,
+                &mut self.extended,
+                &self.hypotheses,
+                &self.config.bwb,
+                reach,
+                dt,
+            );
             for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
                 f.x = d.phi * f.x + d.gamma * u;
                 f.p = d.phi * f.p * d.phi.transpose() + d.qd;
@@ -318,4 +330,44 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         self.mean = mean;
         self.cov = (cov + cov.transpose()) * 0.5;
     }
+}
+
+/// The bank's discretisations over `dt`: the cached ones if `dt` is held;
+/// else, if a held interval is within `reach` (|delta| |A_i| <= 0.1), the
+/// nearest one extended by delta into `extended` ([`zoh_extend`]), unless it
+/// differs from `dt` only by rounding; else computed directly and cached
+/// (reusing the storage of the entry it evicts).
+fn discretisation<'a, const N: usize, const M: usize>(
+    cache: &'a mut IntervalCache<(f64, Vec<Discrete<N, M>>)>,
+    extended: &'a mut Vec<Discrete<N, M>>,
+    hyps: &[Hypothesis<N, M>],
+    bwb: &SMatrix<f64, N, N>,
+    reach: f64,
+    dt: f64,
+) -> &'a [Discrete<N, M>] {
+    if !cache.promote(dt) {
+        let nearest = cache
+            .values()
+            .map(|(dt0, disc)| (dt - dt0, *dt0, disc))
+            .filter(|(delta, _, _)| delta.abs() <= reach)
+            .min_by(|x, y| x.0.abs().total_cmp(&y.0.abs()));
+        if let Some((delta, dt0, base)) = nearest
+            && delta.abs() >= EXTEND_MIN_RELATIVE * dt0
+        {
+            extended.clear();
+            extended.extend(
+                hyps.iter()
+                    .zip(base)
+                    .map(|(h, b)| zoh_extend(b, &h.a, &h.b2, bwb, delta)),
+            );
+            return extended;
+        }
+        cache.get_or_insert_with(dt, |evicted| {
+            let mut disc = evicted.map_or_else(|| Vec::with_capacity(hyps.len()), |(_, v)| v);
+            disc.clear();
+            disc.extend(hyps.iter().map(|h| zoh(&h.a, &h.b2, bwb, dt)));
+            (dt, disc)
+        });
+    }
+    cache.front().map_or(&[], |(_, disc)| disc)
 }
