@@ -131,23 +131,27 @@ async fn boolean_environment_fallbacks_take_the_usual_spellings() {
     if own_cpus().len() < 2 {
         return;
     }
-    for on in ["1", "true", "yes", "on"] {
+    let spellings = [("1", true), ("true", true), ("yes", true), ("on", true)]
+        .into_iter()
+        .chain([
+            ("0", false),
+            ("false", false),
+            ("no", false),
+            ("off", false),
+        ]);
+    for (value, on) in spellings {
         let server =
-            ServerProcess::start_with_env(&["--workers", "2"], &[("SVED_PIN_WORKERS", on)]);
+            ServerProcess::start_with_env(&["--workers", "2"], &[("SVED_PIN_WORKERS", value)]);
         let health = reqwest::get(format!("{}/healthz", server.base))
             .await
             .unwrap();
         assert_eq!(health.status(), 200);
-        assert_eq!(pinned_workers(&server, true), 2, "SVED_PIN_WORKERS={on}");
-    }
-    for off in ["0", "false", "no", "off"] {
-        let server =
-            ServerProcess::start_with_env(&["--workers", "2"], &[("SVED_PIN_WORKERS", off)]);
-        let health = reqwest::get(format!("{}/healthz", server.base))
-            .await
-            .unwrap();
-        assert_eq!(health.status(), 200);
-        assert_eq!(pinned_workers(&server, false), 0, "SVED_PIN_WORKERS={off}");
+        let expected = if on { 2 } else { 0 };
+        assert_eq!(
+            pinned_workers(&server, on),
+            expected,
+            "SVED_PIN_WORKERS={value}"
+        );
     }
 }
 
