@@ -31,9 +31,7 @@ const MAX_STACK: usize = 6;
 /// exp of the k x k column-major matrix `m` into `out`, or all NaN when `m`
 /// is too large for its exponential to be represented.
 fn exp_into(k: usize, m: &[f64], out: &mut [f64]) {
-    let norm = m.iter().map(|x| x * x).sum::<f64>().sqrt();
-    // A NaN norm is not finite either.
-    if norm.is_nan() || norm > MAX_EXP_NORM {
+    if !representable(m) {
         out.fill(f64::NAN);
         return;
     }
@@ -147,9 +145,15 @@ pub fn zoh_dynamic<const N: usize, const M: usize>(
     Discrete { phi, gamma, qd }
 }
 
+/// True when the matrix with entries `m` has a representable exponential:
+/// its Frobenius norm is at most `MAX_EXP_NORM` (a NaN norm is not).
+fn representable(m: &[f64]) -> bool {
+    m.iter().map(|x| x * x).sum::<f64>().sqrt() <= MAX_EXP_NORM
+}
+
 /// exp(m), or all NaN when m is too large for it to be represented.
 fn exp_or_nan(m: DMatrix<f64>) -> DMatrix<f64> {
-    if m.norm() <= MAX_EXP_NORM {
+    if representable(m.as_slice()) {
         m.exp()
     } else {
         DMatrix::from_element(m.nrows(), m.ncols(), f64::NAN)
@@ -348,6 +352,13 @@ mod tests {
         (x - y).norm() <= 1e-12 * (1.0 + y.norm())
     }
 
+    /// A (2 x 2), B2 (2 x 1) and B1 W B1' = L L' (2 x 2, L from the next
+    /// four) of an HTS-sized system from the first ten entries of `v`.
+    fn hts_sized(v: &[f64]) -> (SMatrix<f64, 2, 2>, SMatrix<f64, 2, 1>, SMatrix<f64, 2, 2>) {
+        let l: SMatrix<f64, 2, 2> = matrix(&v[6..10]);
+        (matrix(&v[..4]), matrix(&v[4..6]), l * l.transpose())
+    }
+
     proptest! {
         /// Extending a cached interval by delta gives the direct
         /// discretisation of the longer (or shorter) one.
@@ -357,10 +368,7 @@ mod tests {
             dt0 in 1e-3..0.2f64,
             share in -1.0..1.0f64,
         ) {
-            let a: SMatrix<f64, 2, 2> = matrix(&v[..4]);
-            let b2: SMatrix<f64, 2, 1> = matrix(&v[4..6]);
-            let l: SMatrix<f64, 2, 2> = matrix(&v[6..10]);
-            let bwb = l * l.transpose();
+            let (a, b2, bwb) = hts_sized(&v);
             let delta = (share * EXTEND_MAX_A_DELTA / a.norm().max(1e-9)).max(-0.9 * dt0);
             let base = zoh(&a, &b2, &bwb, dt0);
             let x = zoh_extend(&base, &a, &b2, &bwb, delta);
@@ -409,10 +417,7 @@ mod tests {
             prop_assert!(close(&s.qd, &h.qd), "qd {} vs {}", s.qd, h.qd);
             prop_assert!(s.qd == s.qd.transpose());
             // The HTS bank's size.
-            let a: SMatrix<f64, 2, 2> = matrix(&v[..4]);
-            let b2: SMatrix<f64, 2, 1> = matrix(&v[4..6]);
-            let l: SMatrix<f64, 2, 2> = matrix(&v[6..10]);
-            let bwb = l * l.transpose();
+            let (a, b2, bwb) = hts_sized(&v);
             let s = zoh(&a, &b2, &bwb, dt);
             let h = zoh_dynamic(&a, &b2, &bwb, dt);
             prop_assert!(close(&s.phi, &h.phi) && close(&s.gamma, &h.gamma) && close(&s.qd, &h.qd));

@@ -92,8 +92,9 @@ pub struct Mmae<const N: usize, const M: usize, const P: usize> {
     /// ([`zoh_extend`]): not cached, so that the cache holds only direct
     /// discretisations and a restored bank rebuilds it exactly.
     extended: Vec<Discrete<N, M>>,
-    /// max_i |A_i|_F: how far from a cached interval [`zoh_extend`] may reach.
-    a_norm_max: f64,
+    /// How far from a cached interval [`zoh_extend`] may reach:
+    /// `EXTEND_MAX_A_DELTA / max_i |A_i|_F`, seconds.
+    reach: f64,
     mean: SVector<f64, N>,
     cov: SMatrix<f64, N, N>,
 }
@@ -110,6 +111,7 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         let uniform = 1.0 / k as f64;
         let filters = vec![Filter { x: x0, p: p0 }; k];
         let a_norm_max = hypotheses.iter().map(|h| h.a.norm()).fold(0.0, f64::max);
+        let reach = EXTEND_MAX_A_DELTA / a_norm_max.max(f64::MIN_POSITIVE);
         let mut bank = Self {
             hypotheses,
             config,
@@ -118,7 +120,7 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
             probabilities: vec![uniform; k],
             cache: IntervalCache::new(8),
             extended: Vec::with_capacity(k),
-            a_norm_max,
+            reach,
             mean: x0,
             cov: p0,
         };
@@ -222,13 +224,12 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
     /// output is observed) update every filter and the posterior.
     pub fn step(&mut self, dt: f64, u: &SVector<f64, M>, obs: Option<&Observation<P>>) {
         if dt > 0.0 {
-            let reach = EXTEND_MAX_A_DELTA / self.a_norm_max.max(f64::MIN_POSITIVE);
             let disc = discretisation(
                 &mut self.cache,
                 &mut self.extended,
                 &self.hypotheses,
                 &self.config.bwb,
-                reach,
+                self.reach,
                 dt,
             );
             for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
