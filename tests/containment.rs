@@ -172,6 +172,7 @@ fn scenario(run: usize, noise_factor: f64) -> Scenario {
         x0,
         d,
         t0: 0.0,
+        forgetting: 0.0,
         integrator: Integrator::default(),
     };
 

@@ -3,8 +3,9 @@
 //! lowest admissible values, and the set at t = 20 s is smaller than with
 //! constant bounds.
 
-use sved::core::estimator::{Estimator, Measurement};
+use sved::core::estimator::{Estimator, IdentifiedBounds, Measurement};
 use sved::core::hts::HtsPlant;
+use sved::core::identification::NormBounds;
 use sved::core::model::{HtsModel, Model};
 use sved::core::simulation::{Simulation, SimulationConfig};
 use sved::wire::Estimate;
@@ -31,18 +32,33 @@ fn run(model: HtsModel, mass: f64) -> Vec<Estimate> {
 fn before_the_first_sample_the_interval_is_the_whole_range() {
     let est = Estimator::new(&Model::Hts(HtsModel::paper_with_identification()));
     let id = est.identification().unwrap();
-    assert_eq!(id.state.interval.interval, (50.0, 100.0));
+    assert_eq!(id.interval.interval, (50.0, 100.0));
     let plant = HtsPlant::default();
     let (a50, a100) = (plant.alpha(50.0), plant.alpha(100.0));
-    assert!((id.state.bounds.k_alpha - 0.5 * (a50 - a100).abs()).abs() < 1e-12);
-    assert!((id.state.bounds.alpha - 0.5 * (a50 + a100)).abs() < 1e-12);
+    let b = hts_bounds(id.bounds);
+    assert!((b.k_alpha - 0.5 * (a50 - a100).abs()).abs() < 1e-12);
+    assert!((b.alpha - 0.5 * (a50 + a100)).abs() < 1e-12);
+}
+
+fn hts_bounds(b: IdentifiedBounds) -> NormBounds {
+    match b {
+        IdentifiedBounds::Hts(b) => *b,
+        IdentifiedBounds::Parametric { .. } => panic!("an HTS model reports norm bounds"),
+    }
 }
 
 #[test]
 fn interval_shrinks_to_the_resolution_and_the_bounds_saturate() {
     let est = run(HtsModel::paper_with_identification(), 75.0);
-    let first = est[0].identification.as_ref().unwrap();
-    let last = est.last().unwrap().identification.as_ref().unwrap();
+    let first = est[0].identification.as_ref().unwrap().hts().unwrap();
+    let last = est
+        .last()
+        .unwrap()
+        .identification
+        .as_ref()
+        .unwrap()
+        .hts()
+        .unwrap();
     let [lo, hi] = last.mass_interval;
     // h_min = 2.5 kg (half the grid spacing): the interval ends at width 5 kg around the mean.
     assert!(
@@ -63,7 +79,7 @@ fn interval_shrinks_to_the_resolution_and_the_bounds_saturate() {
     // Saturated: over the last 5 s k_alpha moves by less than 1 % and sits at ~1/10 of its start.
     let tail: Vec<f64> = est[1500..]
         .iter()
-        .map(|e| e.identification.as_ref().unwrap().k_alpha)
+        .map(|e| e.identification.as_ref().unwrap().hts().unwrap().k_alpha)
         .collect();
     let (mn, mx) = tail
         .iter()
@@ -106,7 +122,7 @@ fn identified_bounds_are_the_ones_used_for_the_next_interval() {
             u: Some(&[s.u]),
         })
         .unwrap();
-        let reported = est.identification().unwrap().state.bounds;
+        let reported = hts_bounds(est.identification().unwrap().bounds);
         let Estimator::Hts(h) = &est else {
             unreachable!()
         };

@@ -2,7 +2,7 @@
 //! and Bayes' rule written here, independently of the crate; and the bank's
 //! behaviour on the HTS.
 
-use nalgebra::{Matrix2, SMatrix, Vector1, Vector2};
+use nalgebra::{Matrix2, SMatrix, U1, U2, Vector1, Vector2};
 use proptest::prelude::*;
 use sved::core::estimator::{Estimator, Measurement};
 use sved::core::mmae::{Hypothesis, Mmae, MmaeConfig, Observation};
@@ -69,7 +69,10 @@ impl Textbook {
     }
 }
 
-fn bank(masses: &[f64], floor: f64) -> (Mmae<2, 1, 2>, Vec<Hypothesis<2, 1>>, MmaeConfig<2, 2>) {
+/// The HTS-sized bank: 2 states, 1 control, 2 outputs.
+type Bank = Mmae<U2, U1, U2>;
+
+fn bank(masses: &[f64], floor: f64) -> (Bank, Vec<Hypothesis<U2, U1>>, MmaeConfig<U2, U2>) {
     let plant = sved::core::hts::HtsPlant::default();
     let hyps: Vec<_> = masses
         .iter()
@@ -114,7 +117,7 @@ fn with_jittered_intervals_each_filter_still_matches_the_textbook_filter() {
 
 /// Runs a 3-hypothesis bank and the textbook filters over 1 s of the HTS
 /// simulation, sample k predicted over `dt(k)`; returns the bank.
-fn against_textbook(dt: impl Fn(usize) -> f64) -> Mmae<2, 1, 2> {
+fn against_textbook(dt: impl Fn(usize) -> f64) -> Bank {
     let masses = [55.0, 75.0, 95.0];
     let (mut mmae, hyps, cfg) = bank(&masses, 0.0);
     let mut kf: Vec<Textbook> = (0..3)

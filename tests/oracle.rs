@@ -167,7 +167,9 @@ impl Cost {
 }
 
 /// Exact one-step maps for step h with u, w held: x+ = Phi x + Gu u + Gw w,
-/// and S with int_0^h |K x + G u|^2 = [x; u; w]' S [x; u; w].
+/// and S with int_0^h e^{lambda t} |K x + G u|^2 dt = [x; u; w]' S [x; u; w]
+/// (the discounted IQC of ESTIMATOR.md section 7 weighs the step by
+/// e^{-lambda (s - t_k)} e^{lambda t}; lambda = 0 is the plain integral).
 struct StepMaps {
     phi: DMatrix<f64>,
     gu: DMatrix<f64>,
@@ -175,7 +177,7 @@ struct StepMaps {
     s: DMatrix<f64>,
 }
 
-fn step_maps(sys: &LinearSystem, h: f64) -> StepMaps {
+fn step_maps(sys: &LinearSystem, h: f64, lambda: f64) -> StepMaps {
     let n = sys.states();
     let m = sys.controls();
     let r = sys.b1.ncols();
@@ -193,17 +195,21 @@ fn step_maps(sys: &LinearSystem, h: f64) -> StepMaps {
         hz.view_mut((0, n), (q, m)).copy_from(&sys.g);
     }
     let hh = hz.transpose() * &hz;
-    // Van Loan: exp([[-At', Hz'Hz], [0, At]] h) = [[., F12], [0, F22]],
-    // F22 = exp(At h), int_0^h exp(At' t) Hz'Hz exp(At t) dt = F22' F12.
+    // Van Loan with Al = At + lambda/2 I (then e^{lambda t} xi'H xi = zeta'H zeta,
+    // zeta = e^{lambda t / 2} xi, zeta' = Al zeta):
+    // exp([[-Al', Hz'Hz], [0, Al]] h) = [[., F12], [0, F22]],
+    // F22 = exp(Al h) = e^{lambda h / 2} exp(At h), int_0^h exp(Al' t) Hz'Hz exp(Al t) dt = F22' F12.
+    let al = &at + DMatrix::<f64>::identity(na, na) * (0.5 * lambda);
     let mut vl = DMatrix::<f64>::zeros(2 * na, 2 * na);
     vl.view_mut((0, 0), (na, na))
-        .copy_from(&(-at.transpose() * h));
+        .copy_from(&(-al.transpose() * h));
     vl.view_mut((0, na), (na, na)).copy_from(&(&hh * h));
-    vl.view_mut((na, na), (na, na)).copy_from(&(&at * h));
+    vl.view_mut((na, na), (na, na)).copy_from(&(&al * h));
     let f = expm(&vl);
     let f12 = f.view((0, na), (na, na)).into_owned();
     let f22 = f.view((na, na), (na, na)).into_owned();
     let s = f22.transpose() * f12;
+    let f22 = f22 * (-0.5 * lambda * h).exp();
     StepMaps {
         phi: f22.view((0, 0), (n, n)).into_owned(),
         gu: f22.view((0, n), (n, m)).into_owned(),
@@ -230,8 +236,16 @@ fn grid_steps(case: &Case, h_base: f64, refine: usize) -> Vec<usize> {
 }
 
 /// The discretised value function at the last sample, via one KKT solve.
+/// With forgetting, every term of the cost is discounted to the last sample
+/// time s by e^{-lambda (s - t)} (ESTIMATOR.md section 7), exactly: the
+/// initial term and the samples by their own times, each grid step's
+/// integrals by the Van Loan weight of [`step_maps`] and the closed form
+/// int_0^h e^{lambda t} dt of its w'Qw.
 fn oracle(case: &Case, h_base: f64, refine: usize) -> Quadratic {
     let sys = &case.sys;
+    let lambda = sys.forgetting;
+    let horizon = case.events.last().map_or(sys.t0, |ev| ev.t);
+    let discount = |t: f64| (-lambda * (horizon - t)).exp();
     let n = sys.states();
     let m = sys.controls();
     let r = sys.b1.ncols();
@@ -262,7 +276,7 @@ fn oracle(case: &Case, h_base: f64, refine: usize) -> Quadratic {
     let mut active = n;
 
     // Initial term (x(0) - x0)'N(x(0) - x0).
-    let nmat = spd_inverse(&sys.p0);
+    let nmat = spd_inverse(&sys.p0) * discount(sys.t0);
     cost.add(&xm, &(-&sys.x0), &nmat, active);
 
     let kd = sys.kd.clone();
@@ -275,10 +289,17 @@ fn oracle(case: &Case, h_base: f64, refine: usize) -> Quadratic {
         let k_j = steps[j];
         if k_j > 0 {
             let h = (ev.t - last) / k_j as f64;
-            let maps = step_maps(sys, h);
-            let neg_s = -&maps.s;
-            let wq = &sys.q * h;
-            for _ in 0..k_j {
+            let maps = step_maps(sys, h, lambda);
+            // int_0^h e^{lambda t} dt.
+            let w_int = if lambda > 0.0 {
+                (lambda * h).exp_m1() / lambda
+            } else {
+                h
+            };
+            for step in 0..k_j {
+                let weight = discount(last + step as f64 * h);
+                let neg_s = &maps.s * -weight;
+                let wq = &sys.q * (w_int * weight);
                 let wcol = active;
                 active += r;
                 // xi = (x_k, u, w_k) = L z + l.
@@ -325,14 +346,20 @@ fn oracle(case: &Case, h_base: f64, refine: usize) -> Quadratic {
                     }
                 }
             }
-            cost.add(&l_mat, &l_vec, &sys.r, active);
+            cost.add(&l_mat, &l_vec, &(&sys.r * discount(ev.t)), active);
         }
         // Discrete uncertainty output: -|Kd x + Gd u_j|^2.
         if let (Some(kd), Some(gd)) = (&kd, &gd) {
             let qd = kd.nrows();
             let l_mat = kd * &xm;
             let l_vec = kd * &xc + gd * &u;
-            cost.add(&l_mat, &l_vec, &(-DMatrix::<f64>::identity(qd, qd)), active);
+            let weight = -discount(ev.t);
+            cost.add(
+                &l_mat,
+                &l_vec,
+                &(DMatrix::<f64>::identity(qd, qd) * weight),
+                active,
+            );
         }
     }
     assert_eq!(active, dim, "{}: oracle bookkeeping", case.name);
@@ -555,6 +582,8 @@ struct Spec {
     partial: bool,
     /// Irregular sample times: each interval drawn from [0.5, 1.5] periods.
     jitter: bool,
+    /// lambda of the discounted IQC (ESTIMATOR.md section 7).
+    forgetting: f64,
 }
 
 /// A random system: A with its rightmost eigenvalue at a real part drawn from
@@ -607,6 +636,7 @@ fn random_case(name: &str, seed: u64, spec: &Spec) -> Case {
         x0,
         d: 1.0,
         t0: 0.0,
+        forgetting: spec.forgetting,
         integrator: Integrator::default(),
     };
     let mut events = Vec::new();
@@ -663,6 +693,7 @@ fn oracle_n2_without_continuous_uncertainty_output() {
         tail: 0.0,
         partial: false,
         jitter: false,
+        forgetting: 0.0,
     };
     for seed in [11, 12] {
         check_case(&random_case("n2 K=0", seed, &spec), H_BASE, TOL);
@@ -681,6 +712,7 @@ fn oracle_n2_with_continuous_uncertainty_output() {
         tail: 0.0,
         partial: false,
         jitter: false,
+        forgetting: 0.0,
     };
     for seed in [21, 22, 23, 24] {
         check_case(&random_case("n2 K!=0", seed, &spec), H_BASE, TOL);
@@ -699,6 +731,7 @@ fn oracle_n3_with_two_uncertainty_channels() {
         tail: 0.0,
         partial: false,
         jitter: false,
+        forgetting: 0.0,
     };
     for seed in [31, 32] {
         check_case(&random_case("n3 K!=0", seed, &spec), H_BASE, TOL);
@@ -717,6 +750,7 @@ fn oracle_n3_without_continuous_uncertainty_output() {
         tail: 0.0,
         partial: false,
         jitter: false,
+        forgetting: 0.0,
     };
     check_case(&random_case("n3 K=0", 41, &spec), H_BASE, TOL);
 }
@@ -736,6 +770,7 @@ fn oracle_with_discrete_uncertainty_output_missing_output_and_final_time_between
         tail: 0.05,
         partial: true,
         jitter: false,
+        forgetting: 0.0,
     };
     for seed in [51, 52] {
         check_case(&random_case("n2 Kd/Gd", seed, &spec), H_BASE, TOL);
@@ -750,6 +785,7 @@ fn oracle_with_discrete_uncertainty_output_missing_output_and_final_time_between
         tail: 0.03,
         partial: true,
         jitter: false,
+        forgetting: 0.0,
     };
     check_case(&random_case("n3 Kd/Gd", 53, &spec3), H_BASE, TOL);
 }
@@ -767,6 +803,7 @@ fn oracle_irregular_sample_times_over_one_second() {
         tail: 0.0,
         partial: false,
         jitter: true,
+        forgetting: 0.0,
     };
     for seed in [61, 62] {
         check_case(&random_case("n2 irregular", seed, &spec), H_BASE, TOL);
@@ -781,6 +818,63 @@ fn oracle_irregular_sample_times_over_one_second() {
         tail: 0.0,
         partial: false,
         jitter: true,
+        forgetting: 0.0,
     };
     check_case(&random_case("n3 irregular Kd/Gd", 63, &spec3), H_BASE, TOL);
+}
+
+/// Forgetting (ESTIMATOR.md section 7): the estimator's P form, (8) with
+/// lambda P and (12) with -lambda rho, against the batch least squares of
+/// the discounted cost, on random systems with K, Kd/Gd, a partially missing
+/// output and a final sample without y; lambda large enough (0.5 to 3 over
+/// runs of 0.6 to 1 s) that leaving either term out fails by far more than
+/// the tolerances.
+#[test]
+fn oracle_with_forgetting_against_the_discounted_batch_least_squares() {
+    for (seed, n, lambda, jitter) in [(71, 2, 0.5, false), (72, 2, 3.0, true), (73, 3, 1.5, false)]
+    {
+        let spec = Spec {
+            n,
+            r: if n == 2 { 1 } else { 2 },
+            q: 1,
+            kd: 1,
+            samples: 6,
+            period: 0.1,
+            tail: 0.04,
+            partial: true,
+            jitter,
+            forgetting: lambda,
+        };
+        check_case(
+            &random_case(&format!("n{n} lambda {lambda}"), seed, &spec),
+            H_BASE,
+            TOL,
+        );
+    }
+}
+
+/// The same data with and without forgetting give different sets (so the
+/// oracle test above cannot pass by ignoring lambda), and with lambda = 0
+/// the discounted oracle is the plain one.
+#[test]
+fn forgetting_changes_the_set_by_far_more_than_the_tolerance() {
+    let spec = |forgetting| Spec {
+        n: 2,
+        r: 1,
+        q: 1,
+        kd: 1,
+        samples: 6,
+        period: 0.1,
+        tail: 0.04,
+        partial: true,
+        jitter: false,
+        forgetting,
+    };
+    let with = run_sved(&random_case("with", 71, &spec(0.5)));
+    let without = run_sved(&random_case("without", 71, &spec(0.0)));
+    let e = errors(&with, &without);
+    assert!(
+        e.max() > 100.0 * TOL,
+        "lambda = 0.5 changed the set by only {e:?}"
+    );
 }

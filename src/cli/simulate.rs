@@ -346,14 +346,14 @@ pub fn summary(constant: &[Estimate], identified: &[Estimate], masses: &[f64]) -
     let id = identified.last().and_then(|e| e.identification.as_ref());
     let best = id.and_then(|id| {
         let (k, p) = id
-            .probabilities
+            .probabilities()
             .iter()
             .enumerate()
             .max_by(|a, b| a.1.total_cmp(b.1))?;
         Some(format!(
             "most probable mass {} kg (p = {p:.3}, mean {:.2} kg)",
             masses.get(k).copied().unwrap_or(f64::NAN),
-            id.mass_mean
+            id.mean_std().0
         ))
     });
     format!(

@@ -1,18 +1,23 @@
 //! Exact zero-order-hold discretisation with Van Loan's process-noise
 //! covariance (ESTIMATOR.md section 3), and a small cache keyed by the
-//! sample interval.
+//! sample interval. Generic over nalgebra's dimensions: the HTS bank's are
+//! fixed (`U2`, `U1`), a parametric model's dynamic.
 
-use nalgebra::{DMatrix, SMatrix};
+use nalgebra::allocator::Allocator;
+use nalgebra::{DMatrix, DefaultAllocator, Dim, OMatrix, SMatrix};
 
 /// One hypothesis discretised over an interval dt.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Discrete<const N: usize, const M: usize> {
+pub struct Discrete<N: Dim, M: Dim>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N, M>,
+{
     /// Phi = exp(A dt).
-    pub phi: SMatrix<f64, N, N>,
+    pub phi: OMatrix<f64, N, N>,
     /// Gamma = int_0^dt exp(A s) ds B2.
-    pub gamma: SMatrix<f64, N, M>,
+    pub gamma: OMatrix<f64, N, M>,
     /// Qd = int_0^dt exp(A s) B1 W B1' exp(A' s) ds.
-    pub qd: SMatrix<f64, N, N>,
+    pub qd: OMatrix<f64, N, N>,
 }
 
 /// Largest Frobenius norm of a matrix handed to nalgebra's `exp`: its
@@ -83,66 +88,89 @@ impl Square {
 /// Qd from Van Loan: exp([[-A, BWB'], [0, A']] dt) = [[., F12], [0, F22]],
 /// Phi = F22', Qd = F22' F12. An interval whose exponentials cannot be
 /// represented (|A dt| or |B1 W B1' dt| above 1e30) gives NaN matrices.
-pub fn zoh<const N: usize, const M: usize>(
-    a: &SMatrix<f64, N, N>,
-    b2: &SMatrix<f64, N, M>,
-    bwb: &SMatrix<f64, N, N>,
+pub fn zoh<N: Dim, M: Dim>(
+    a: &OMatrix<f64, N, N>,
+    b2: &OMatrix<f64, N, M>,
+    bwb: &OMatrix<f64, N, N>,
     dt: f64,
-) -> Discrete<N, M> {
-    if N + M > MAX_STACK || 2 * N > MAX_STACK {
+) -> Discrete<N, M>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N, M>,
+{
+    let (nd, md) = b2.shape_generic();
+    let (n, m) = (nd.value(), md.value());
+    if n + m > MAX_STACK || 2 * n > MAX_STACK {
         return zoh_dynamic(a, b2, bwb, dt);
     }
-    let mut ab = Square::zeros(N + M);
-    let mut vl = Square::zeros(2 * N);
-    for j in 0..N {
-        for i in 0..N {
+    let mut ab = Square::zeros(n + m);
+    let mut vl = Square::zeros(2 * n);
+    for j in 0..n {
+        for i in 0..n {
             ab.set(i, j, a[(i, j)] * dt);
             vl.set(i, j, -a[(i, j)] * dt);
-            vl.set(i, N + j, bwb[(i, j)] * dt);
-            vl.set(N + i, N + j, a[(j, i)] * dt);
+            vl.set(i, n + j, bwb[(i, j)] * dt);
+            vl.set(n + i, n + j, a[(j, i)] * dt);
         }
     }
-    for j in 0..M {
-        for i in 0..N {
-            ab.set(i, N + j, b2[(i, j)] * dt);
+    for j in 0..m {
+        for i in 0..n {
+            ab.set(i, n + j, b2[(i, j)] * dt);
         }
     }
     let e = ab.exp();
     let f = vl.exp();
-    let phi = SMatrix::<f64, N, N>::from_fn(|i, j| e.get(i, j));
-    let gamma = SMatrix::<f64, N, M>::from_fn(|i, j| e.get(i, N + j));
-    let f12 = SMatrix::<f64, N, N>::from_fn(|i, j| f.get(i, N + j));
-    let f22 = SMatrix::<f64, N, N>::from_fn(|i, j| f.get(N + i, N + j));
-    let mut qd = f22.transpose() * f12;
-    qd = (qd + qd.transpose()) * 0.5;
+    let phi = OMatrix::from_fn_generic(nd, nd, |i, j| e.get(i, j));
+    let gamma = OMatrix::from_fn_generic(nd, md, |i, j| e.get(i, n + j));
+    let f12 = OMatrix::<f64, N, N>::from_fn_generic(nd, nd, |i, j| f.get(i, n + j));
+    let f22 = OMatrix::<f64, N, N>::from_fn_generic(nd, nd, |i, j| f.get(n + i, n + j));
+    let qd = symmetric_part(f22.transpose() * f12);
     Discrete { phi, gamma, qd }
 }
 
 /// [`zoh`] through heap-allocated matrices, for augmented sizes beyond
 /// `MAX_STACK` (and the reference the stack path is tested against).
-pub fn zoh_dynamic<const N: usize, const M: usize>(
-    a: &SMatrix<f64, N, N>,
-    b2: &SMatrix<f64, N, M>,
-    bwb: &SMatrix<f64, N, N>,
+pub fn zoh_dynamic<N: Dim, M: Dim>(
+    a: &OMatrix<f64, N, N>,
+    b2: &OMatrix<f64, N, M>,
+    bwb: &OMatrix<f64, N, N>,
     dt: f64,
-) -> Discrete<N, M> {
-    let mut ab = DMatrix::<f64>::zeros(N + M, N + M);
-    ab.view_mut((0, 0), (N, N)).copy_from(&(a * dt));
-    ab.view_mut((0, N), (N, M)).copy_from(&(b2 * dt));
+) -> Discrete<N, M>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N, M>,
+{
+    let (nd, md) = b2.shape_generic();
+    let (n, m) = (nd.value(), md.value());
+    let mut ab = DMatrix::<f64>::zeros(n + m, n + m);
+    let mut vl = DMatrix::<f64>::zeros(2 * n, 2 * n);
+    for j in 0..n {
+        for i in 0..n {
+            ab[(i, j)] = a[(i, j)] * dt;
+            vl[(i, j)] = -a[(i, j)] * dt;
+            vl[(i, n + j)] = bwb[(i, j)] * dt;
+            vl[(n + i, n + j)] = a[(j, i)] * dt;
+        }
+    }
+    for j in 0..m {
+        for i in 0..n {
+            ab[(i, n + j)] = b2[(i, j)] * dt;
+        }
+    }
     let e = exp_or_nan(ab);
-    let phi: SMatrix<f64, N, N> = e.fixed_view::<N, N>(0, 0).into_owned();
-    let gamma: SMatrix<f64, N, M> = e.fixed_view::<N, M>(0, N).into_owned();
-
-    let mut vl = DMatrix::<f64>::zeros(2 * N, 2 * N);
-    vl.view_mut((0, 0), (N, N)).copy_from(&(-a * dt));
-    vl.view_mut((0, N), (N, N)).copy_from(&(bwb * dt));
-    vl.view_mut((N, N), (N, N)).copy_from(&(a.transpose() * dt));
+    let phi = OMatrix::from_fn_generic(nd, nd, |i, j| e[(i, j)]);
+    let gamma = OMatrix::from_fn_generic(nd, md, |i, j| e[(i, n + j)]);
     let f = exp_or_nan(vl);
-    let f12: SMatrix<f64, N, N> = f.fixed_view::<N, N>(0, N).into_owned();
-    let f22: SMatrix<f64, N, N> = f.fixed_view::<N, N>(N, N).into_owned();
-    let mut qd = f22.transpose() * f12;
-    qd = (qd + qd.transpose()) * 0.5;
+    let f12 = OMatrix::<f64, N, N>::from_fn_generic(nd, nd, |i, j| f[(i, n + j)]);
+    let f22 = OMatrix::<f64, N, N>::from_fn_generic(nd, nd, |i, j| f[(n + i, n + j)]);
+    let qd = symmetric_part(f22.transpose() * f12);
     Discrete { phi, gamma, qd }
+}
+
+/// (X + X') / 2.
+fn symmetric_part<N: Dim>(x: OMatrix<f64, N, N>) -> OMatrix<f64, N, N>
+where
+    DefaultAllocator: Allocator<N, N>,
+{
+    (&x + x.transpose()) * 0.5
 }
 
 /// True when the matrix with entries `m` has a representable exponential:
@@ -186,32 +214,36 @@ const TAYLOR_TERMS: usize = 13;
 /// dt0 + delta to rounding, at a fraction of its cost: time stamps that
 /// jitter make every interval new, and each is then a small step from one
 /// already cached.
-pub fn zoh_extend<const N: usize, const M: usize>(
+pub fn zoh_extend<N: Dim, M: Dim>(
     base: &Discrete<N, M>,
-    a: &SMatrix<f64, N, N>,
-    b2: &SMatrix<f64, N, M>,
-    bwb: &SMatrix<f64, N, N>,
+    a: &OMatrix<f64, N, N>,
+    b2: &OMatrix<f64, N, M>,
+    bwb: &OMatrix<f64, N, N>,
     delta: f64,
-) -> Discrete<N, M> {
-    let mut phi_d = SMatrix::<f64, N, N>::identity();
+) -> Discrete<N, M>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N, M>,
+{
+    let nd = a.shape_generic().0;
+    let eye = OMatrix::<f64, N, N>::identity_generic(nd, nd);
+    let mut phi_d = eye.clone();
     // int_0^delta exp(A s) ds, whose product with B2 is Gamma_d.
-    let mut int_d = SMatrix::<f64, N, N>::identity() * delta;
+    let mut int_d = &eye * delta;
     let mut qd_d = bwb * delta;
     // (A delta)^k / k! and L^k(BWB) delta^(k+1) / (k+1)!.
-    let mut power = SMatrix::<f64, N, N>::identity();
-    let mut lyap = *bwb * delta;
+    let mut power = eye;
+    let mut lyap = bwb * delta;
     for k in 1..TAYLOR_TERMS {
         let kf = k as f64;
         power = a * power * (delta / kf);
-        phi_d += power;
-        int_d += power * (delta / (kf + 1.0));
-        lyap = (a * lyap + lyap * a.transpose()) * (delta / (kf + 1.0));
-        qd_d += lyap;
+        phi_d += &power;
+        int_d += &power * (delta / (kf + 1.0));
+        lyap = (a * &lyap + &lyap * a.transpose()) * (delta / (kf + 1.0));
+        qd_d += &lyap;
     }
-    let phi = phi_d * base.phi;
-    let gamma = phi_d * base.gamma + int_d * b2;
-    let mut qd = phi_d * base.qd * phi_d.transpose() + qd_d;
-    qd = (qd + qd.transpose()) * 0.5;
+    let phi = &phi_d * &base.phi;
+    let gamma = &phi_d * &base.gamma + int_d * b2;
+    let qd = symmetric_part(&phi_d * &base.qd * phi_d.transpose() + qd_d);
     Discrete { phi, gamma, qd }
 }
 

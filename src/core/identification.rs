@@ -1,7 +1,8 @@
-//! Online identification (ESTIMATOR.md section 4): the MMAE's probability
-//! mass over the mass grid, approximated by a Gaussian, gives a confidence
-//! interval of masses; the extremes of alpha and beta over it give the
-//! nominal model and the norm bounds k_alpha, k_beta of (21).
+//! Online identification (ESTIMATOR.md sections 4 and 8): the MMAE's
+//! probability mass over the grid of the unknown parameter (the HTS's rider
+//! mass, or a parametric model's theta), approximated by a Gaussian, gives a
+//! confidence interval; for the HTS the extremes of alpha and beta over it
+//! give the nominal model and the norm bounds k_alpha, k_beta of (21).
 
 use super::hts::ParameterTable;
 
@@ -12,7 +13,7 @@ pub struct IntervalRule {
     pub confidence: f64,
     /// h_min: least half-width (the MMAE's resolution).
     pub min_half_width: f64,
-    /// Admissible range [M_lo, M_hi].
+    /// Admissible range [M_lo, M_hi] (a parametric model: [theta_1, theta_N]).
     pub range: (f64, f64),
 }
 
@@ -29,9 +30,9 @@ pub struct NormBounds {
     pub k_beta: f64,
 }
 
-/// The Gaussian summary of the posterior and the interval it gives.
+/// The Gaussian summary of the posterior over the grid and the interval it gives.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MassInterval {
+pub struct ParameterInterval {
     /// mu = sum p_i M_i.
     pub mean: f64,
     /// sigma = sqrt(sum p_i (M_i - mu)^2).
@@ -41,8 +42,8 @@ pub struct MassInterval {
 }
 
 impl IntervalRule {
-    /// The identified interval for probabilities `p` over `masses`.
-    pub fn interval(&self, masses: &[f64], p: &[f64]) -> MassInterval {
+    /// The identified interval for probabilities `p` over the grid `masses`.
+    pub fn interval(&self, masses: &[f64], p: &[f64]) -> ParameterInterval {
         let mean: f64 = masses.iter().zip(p).map(|(m, p)| m * p).sum();
         let var: f64 = masses
             .iter()
@@ -54,7 +55,7 @@ impl IntervalRule {
         let (lo, hi) = self.range;
         let a = (mean - half).clamp(lo, hi);
         let b = (mean + half).clamp(lo, hi);
-        MassInterval {
+        ParameterInterval {
             mean,
             std,
             interval: (a, b),

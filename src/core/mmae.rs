@@ -1,8 +1,11 @@
 //! Multiple Model Adaptive Estimator: a bank of discrete-time Kalman filters
 //! with a log-domain posterior over the hypotheses, (14)-(16) of the paper as
-//! corrected in ESTIMATOR.md section 3.
+//! corrected in ESTIMATOR.md section 3. Generic over nalgebra's dimensions
+//! (N states, M controls, P outputs): the HTS bank is `Mmae<U2, U1, U2>` on
+//! the stack, a parametric model's bank `Mmae<Dyn, Dyn, Dyn>`.
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::allocator::Allocator;
+use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector};
 
 use super::discretize::{
     Discrete, EXTEND_MAX_A_DELTA, EXTEND_MIN_RELATIVE, IntervalCache, zoh, zoh_extend,
@@ -11,48 +14,88 @@ use super::discretize::{
 /// ln(2 pi).
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
+/// The matrices a bank of N states, M controls and P outputs is made of.
+pub trait BankAllocator<N: Dim, M: Dim, P: Dim>:
+    Allocator<N, N>
+    + Allocator<N, M>
+    + Allocator<P, N>
+    + Allocator<N, P>
+    + Allocator<P, P>
+    + Allocator<N>
+    + Allocator<M>
+    + Allocator<P>
+{
+}
+
+impl<T, N: Dim, M: Dim, P: Dim> BankAllocator<N, M, P> for T where
+    T: Allocator<N, N>
+        + Allocator<N, M>
+        + Allocator<P, N>
+        + Allocator<N, P>
+        + Allocator<P, P>
+        + Allocator<N>
+        + Allocator<M>
+        + Allocator<P>
+{
+}
+
 /// One hypothesis theta_i: its continuous-time A_i and B2_i.
 #[derive(Clone, Debug)]
-pub struct Hypothesis<const N: usize, const M: usize> {
+pub struct Hypothesis<N: Dim, M: Dim>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N, M>,
+{
     /// A_i.
-    pub a: SMatrix<f64, N, N>,
+    pub a: OMatrix<f64, N, N>,
     /// B2_i.
-    pub b2: SMatrix<f64, N, M>,
+    pub b2: OMatrix<f64, N, M>,
 }
 
 /// What the filters share: output matrix, noise intensities, floor.
 #[derive(Clone, Debug)]
-pub struct MmaeConfig<const N: usize, const P: usize> {
+pub struct MmaeConfig<N: Dim, P: Dim>
+where
+    DefaultAllocator: Allocator<P, N> + Allocator<N, N> + Allocator<P, P>,
+{
     /// C, the measurement matrix.
-    pub c: SMatrix<f64, P, N>,
+    pub c: OMatrix<f64, P, N>,
     /// B1 W B1', the process-noise intensity seen by the state.
-    pub bwb: SMatrix<f64, N, N>,
+    pub bwb: OMatrix<f64, N, N>,
     /// V, the measurement-noise covariance.
-    pub v: SMatrix<f64, P, P>,
+    pub v: OMatrix<f64, P, P>,
     /// Lower bound applied to every probability after each update.
     pub probability_floor: f64,
 }
 
 /// One Kalman filter of the bank.
 #[derive(Clone, Debug)]
-pub struct Filter<const N: usize> {
+pub struct Filter<N: Dim>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N>,
+{
     /// Posterior mean.
-    pub x: SVector<f64, N>,
+    pub x: OVector<f64, N>,
     /// Posterior covariance.
-    pub p: SMatrix<f64, N, N>,
+    pub p: OMatrix<f64, N, N>,
 }
 
 /// An observation with some outputs possibly missing: `values[i]` is used
 /// only where bit i of `mask` is set.
-#[derive(Clone, Copy, Debug)]
-pub struct Observation<const P: usize> {
+#[derive(Clone, Debug)]
+pub struct Observation<P: Dim>
+where
+    DefaultAllocator: Allocator<P>,
+{
     /// The measurement, zero where missing.
-    pub values: SVector<f64, P>,
+    pub values: OVector<f64, P>,
     /// Bit i set when output i is observed.
     pub mask: u64,
 }
 
-impl<const P: usize> Observation<P> {
+impl<P: Dim> Observation<P>
+where
+    DefaultAllocator: Allocator<P>,
+{
     /// Number of observed outputs.
     pub fn count(&self) -> u32 {
         self.mask.count_ones()
@@ -79,7 +122,10 @@ pub struct MmaeState {
 
 /// The bank of filters and its posterior probabilities.
 #[derive(Clone, Debug)]
-pub struct Mmae<const N: usize, const M: usize, const P: usize> {
+pub struct Mmae<N: Dim, M: Dim, P: Dim>
+where
+    DefaultAllocator: BankAllocator<N, M, P>,
+{
     hypotheses: Vec<Hypothesis<N, M>>,
     config: MmaeConfig<N, P>,
     filters: Vec<Filter<N>>,
@@ -95,21 +141,30 @@ pub struct Mmae<const N: usize, const M: usize, const P: usize> {
     /// How far from a cached interval [`zoh_extend`] may reach:
     /// `EXTEND_MAX_A_DELTA / max_i |A_i|_F`, seconds.
     reach: f64,
-    mean: SVector<f64, N>,
-    cov: SMatrix<f64, N, N>,
+    mean: OVector<f64, N>,
+    cov: OMatrix<f64, N, N>,
 }
 
-impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
+impl<N: Dim, M: Dim, P: Dim> Mmae<N, M, P>
+where
+    DefaultAllocator: BankAllocator<N, M, P>,
+{
     /// A bank with uniform prior probabilities, every filter at (x0, P0).
     pub fn new(
         hypotheses: Vec<Hypothesis<N, M>>,
         config: MmaeConfig<N, P>,
-        x0: SVector<f64, N>,
-        p0: SMatrix<f64, N, N>,
+        x0: OVector<f64, N>,
+        p0: OMatrix<f64, N, N>,
     ) -> Self {
         let k = hypotheses.len();
         let uniform = 1.0 / k as f64;
-        let filters = vec![Filter { x: x0, p: p0 }; k];
+        let filters = vec![
+            Filter {
+                x: x0.clone(),
+                p: p0.clone()
+            };
+            k
+        ];
         let a_norm_max = hypotheses.iter().map(|h| h.a.norm()).fold(0.0, f64::max);
         let reach = EXTEND_MAX_A_DELTA / a_norm_max.max(f64::MIN_POSITIVE);
         let mut bank = Self {
@@ -139,12 +194,12 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
     }
 
     /// Mixture mean sum p_i xhat_i.
-    pub fn mean(&self) -> &SVector<f64, N> {
+    pub fn mean(&self) -> &OVector<f64, N> {
         &self.mean
     }
 
     /// Mixture covariance sum p_i (P_i + (xhat_i - xhat)(xhat_i - xhat)').
-    pub fn covariance(&self) -> &SMatrix<f64, N, N> {
+    pub fn covariance(&self) -> &OMatrix<f64, N, N> {
         &self.cov
     }
 
@@ -173,17 +228,19 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         if state.filters.len() != k || state.log_p.len() != k || state.probabilities.len() != k {
             return Err(format!("mmae: expected {k} filters"));
         }
-        if state.mean.len() != N || state.cov.len() != N * N {
+        let nd = self.mean.shape_generic().0;
+        let n = nd.value();
+        if state.mean.len() != n || state.cov.len() != n * n {
             return Err("mmae: mixture of the wrong size".into());
         }
         let mut filters = Vec::with_capacity(k);
         for (x, p) in &state.filters {
-            if x.len() != N || p.len() != N * N {
+            if x.len() != n || p.len() != n * n {
                 return Err("mmae: filter of the wrong size".into());
             }
             filters.push(Filter {
-                x: SVector::from_column_slice(x),
-                p: SMatrix::from_column_slice(p),
+                x: OVector::from_column_slice_generic(nd, nalgebra::U1, x),
+                p: OMatrix::from_column_slice_generic(nd, nd, p),
             });
         }
         if state
@@ -196,8 +253,8 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         self.filters = filters;
         self.log_p = state.log_p.clone();
         self.probabilities = state.probabilities.clone();
-        self.mean = SVector::from_column_slice(&state.mean);
-        self.cov = SMatrix::from_column_slice(&state.cov);
+        self.mean = OVector::from_column_slice_generic(nd, nalgebra::U1, &state.mean);
+        self.cov = OMatrix::from_column_slice_generic(nd, nd, &state.cov);
         self.cache = IntervalCache::new(8);
         let hyps = &self.hypotheses;
         let bwb = &self.config.bwb;
@@ -222,7 +279,7 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
 
     /// One sample: predict over `dt` with the held control `u`, then (if any
     /// output is observed) update every filter and the posterior.
-    pub fn step(&mut self, dt: f64, u: &SVector<f64, M>, obs: Option<&Observation<P>>) {
+    pub fn step(&mut self, dt: f64, u: &OVector<f64, M>, obs: Option<&Observation<P>>) {
         if dt > 0.0 {
             let disc = discretisation(
                 &mut self.cache,
@@ -233,9 +290,9 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
                 dt,
             );
             for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
-                f.x = d.phi * f.x + d.gamma * u;
-                f.p = d.phi * f.p * d.phi.transpose() + d.qd;
-                f.p = (f.p + f.p.transpose()) * 0.5;
+                f.x = &d.phi * &f.x + &d.gamma * u;
+                f.p = &d.phi * &f.p * d.phi.transpose() + &d.qd;
+                f.p = (&f.p + f.p.transpose()) * 0.5;
             }
         }
         if let Some(obs) = obs.filter(|o| o.count() > 0) {
@@ -251,9 +308,10 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
         // Missing outputs: zero rows of C, unit variance decoupled from the rest,
         // zero residual. The missing block then contributes nothing to
         // r'S^-1 r, log det S or the gain.
-        let mut c = self.config.c;
-        let mut v = self.config.v;
-        for i in 0..P {
+        let mut c = self.config.c.clone();
+        let mut v = self.config.v.clone();
+        let p = c.nrows();
+        for i in 0..p {
             if obs.mask & (1 << i) == 0 {
                 c.row_mut(i).fill(0.0);
                 v.row_mut(i).fill(0.0);
@@ -262,29 +320,36 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
             }
         }
         let observed = obs.count() as f64;
-        let eye = SMatrix::<f64, N, N>::identity();
+        let nd = c.shape_generic().1;
+        let eye = OMatrix::<f64, N, N>::identity_generic(nd, nd);
         for (f, log_p) in self.filters.iter_mut().zip(self.log_p.iter_mut()) {
-            let mut r = obs.values - c * f.x;
-            for i in 0..P {
+            let mut r = &obs.values - &c * &f.x;
+            for i in 0..p {
                 if obs.mask & (1 << i) == 0 {
                     r[i] = 0.0;
                 }
             }
-            let pct = f.p * c.transpose();
-            let s = c * pct + v;
+            let pct = &f.p * c.transpose();
+            let s = &c * &pct + &v;
             let Some(chol) = s.cholesky() else {
                 // A singular innovation covariance cannot score this hypothesis.
                 *log_p = f64::NEG_INFINITY;
                 continue;
             };
             let s_inv_r = chol.solve(&r);
-            let log_det: f64 = 2.0 * chol.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
+            let log_det: f64 = 2.0
+                * chol
+                    .l_dirty()
+                    .diagonal()
+                    .iter()
+                    .map(|d| d.ln())
+                    .sum::<f64>();
             *log_p -= 0.5 * r.dot(&s_inv_r) + 0.5 * (log_det + observed * LN_2PI);
             let gain = chol.solve(&pct.transpose()).transpose();
-            f.x += gain * r;
-            let ikc = eye - gain * c;
-            f.p = ikc * f.p * ikc.transpose() + gain * v * gain.transpose();
-            f.p = (f.p + f.p.transpose()) * 0.5;
+            f.x += &gain * r;
+            let ikc = &eye - &gain * &c;
+            f.p = &ikc * &f.p * ikc.transpose() + &gain * &v * gain.transpose();
+            f.p = (&f.p + f.p.transpose()) * 0.5;
         }
         self.normalise();
     }
@@ -319,17 +384,17 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
 
     /// Mixture mean and covariance.
     fn mix(&mut self) {
-        let mut mean = SVector::<f64, N>::zeros();
+        self.mean.fill(0.0);
         for (f, p) in self.filters.iter().zip(&self.probabilities) {
-            mean += f.x * *p;
+            self.mean.axpy(*p, &f.x, 1.0);
         }
-        let mut cov = SMatrix::<f64, N, N>::zeros();
+        self.cov.fill(0.0);
         for (f, p) in self.filters.iter().zip(&self.probabilities) {
-            let e = f.x - mean;
-            cov += (f.p + e * e.transpose()) * *p;
+            let e = &f.x - &self.mean;
+            self.cov.zip_apply(&f.p, |c, x| *c += *p * x);
+            self.cov.ger(*p, &e, &e, 1.0);
         }
-        self.mean = mean;
-        self.cov = (cov + cov.transpose()) * 0.5;
+        self.cov = (&self.cov + self.cov.transpose()) * 0.5;
     }
 }
 
@@ -338,14 +403,17 @@ impl<const N: usize, const M: usize, const P: usize> Mmae<N, M, P> {
 /// nearest one extended by delta into `extended` ([`zoh_extend`]), unless it
 /// differs from `dt` only by rounding; else computed directly and cached
 /// (reusing the storage of the entry it evicts).
-fn discretisation<'a, const N: usize, const M: usize>(
+fn discretisation<'a, N: Dim, M: Dim>(
     cache: &'a mut IntervalCache<(f64, Vec<Discrete<N, M>>)>,
     extended: &'a mut Vec<Discrete<N, M>>,
     hyps: &[Hypothesis<N, M>],
-    bwb: &SMatrix<f64, N, N>,
+    bwb: &OMatrix<f64, N, N>,
     reach: f64,
     dt: f64,
-) -> &'a [Discrete<N, M>] {
+) -> &'a [Discrete<N, M>]
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N, M>,
+{
     if !cache.promote(dt) {
         let nearest = cache
             .values()

@@ -4,6 +4,8 @@
 //! - [`mmae`], [`discretize`]: the Kalman filter bank (section 3).
 //! - [`identification`]: the MMAE feeding the SVE's bounds (section 4).
 //! - [`hts`], [`simulation`]: the Human Transport System and its simulator (section 5).
+//! - [`parametric`]: parametric models, their coefficients and channels (section 8).
+//! - [`linear_simulation`]: the true system of a linear or parametric model, simulated.
 //! - [`model`]: validated models; [`estimator`]: one sample through the pipeline.
 //! - [`ellipsoid`]: derived outputs of the set (semi-axes, volume).
 
@@ -12,8 +14,10 @@ pub mod ellipsoid;
 pub mod estimator;
 pub mod hts;
 pub mod identification;
+pub mod linear_simulation;
 pub mod mmae;
 pub mod model;
+pub mod parametric;
 pub mod simulation;
 pub mod sve;
 

@@ -5,6 +5,7 @@
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
 use super::hts::HtsPlant;
+use super::parametric::ParametricModel;
 use super::sve::Integrator;
 
 /// The general linear uncertain system of ESTIMATOR.md section 1.
@@ -38,11 +39,24 @@ pub struct LinearSystem {
     pub d: f64,
     /// Initial time.
     pub t0: f64,
+    /// lambda >= 0, the forgetting rate of the discounted IQC, 1/s (section 7).
+    pub forgetting: f64,
     /// Integrator settings.
     pub integrator: Integrator,
 }
 
 impl LinearSystem {
+    /// B1 Q^-1 B1', the uncertainty-input weight of (8).
+    pub fn input_weight(&self) -> DMatrix<f64> {
+        let q_inv = self
+            .q
+            .clone()
+            .cholesky()
+            .map(|c| c.inverse())
+            .unwrap_or_else(|| DMatrix::zeros(self.q.nrows(), self.q.ncols()));
+        &self.b1 * q_inv * self.b1.transpose()
+    }
+
     /// Number of states n.
     pub fn states(&self) -> usize {
         self.a.nrows()
@@ -116,6 +130,8 @@ pub struct HtsModel {
     pub r: Matrix2<f64>,
     /// Initial time.
     pub t0: f64,
+    /// lambda >= 0, the forgetting rate of the discounted IQC, 1/s (section 7).
+    pub forgetting: f64,
     /// MMAE identification, or constant bounds over the whole range.
     pub identification: Option<IdentificationConfig>,
     /// Integrator settings.
@@ -135,6 +151,7 @@ impl HtsModel {
             q: 1.0,
             r: Matrix2::identity(),
             t0: 0.0,
+            forgetting: 0.0,
             identification: None,
             integrator: Integrator::default(),
         }
@@ -148,7 +165,7 @@ impl HtsModel {
     }
 }
 
-/// A validated model of either kind. Built once per session, so the size
+/// A validated model of any kind. Built once per session, so the size
 /// difference of the variants does not matter.
 #[derive(Clone, Debug)]
 #[allow(clippy::large_enum_variant)]
@@ -157,6 +174,8 @@ pub enum Model {
     Hts(HtsModel),
     /// A general linear uncertain system.
     Linear(LinearSystem),
+    /// A linear system whose A and B2 depend on one unknown parameter (section 8).
+    Parametric(ParametricModel),
 }
 
 impl Model {
@@ -165,6 +184,7 @@ impl Model {
         match self {
             Model::Hts(_) => 2,
             Model::Linear(l) => l.states(),
+            Model::Parametric(p) => p.system.states(),
         }
     }
     /// Number of controls m.
@@ -172,6 +192,7 @@ impl Model {
         match self {
             Model::Hts(_) => 1,
             Model::Linear(l) => l.controls(),
+            Model::Parametric(p) => p.system.controls(),
         }
     }
     /// Number of measured outputs p.
@@ -179,6 +200,15 @@ impl Model {
         match self {
             Model::Hts(_) => 2,
             Model::Linear(l) => l.outputs(),
+            Model::Parametric(p) => p.system.outputs(),
+        }
+    }
+    /// The forgetting rate lambda of the discounted IQC (section 7).
+    pub fn forgetting(&self) -> f64 {
+        match self {
+            Model::Hts(h) => h.forgetting,
+            Model::Linear(l) => l.forgetting,
+            Model::Parametric(p) => p.system.forgetting,
         }
     }
 }

@@ -21,6 +21,9 @@ where
     pub s: OMatrix<f64, N, N>,
     /// K'K, the continuous uncertainty-output weight of (8).
     pub t: OMatrix<f64, N, N>,
+    /// lambda, the forgetting rate of the discounted IQC (ESTIMATOR.md
+    /// section 7), 1/s: (8) gains lambda P and (12) gains -lambda rho.
+    pub lambda: f64,
     /// Frobenius norm of A, for step-size control.
     a_norm: f64,
 }
@@ -29,10 +32,22 @@ impl<N: Dim> SveParams<N>
 where
     DefaultAllocator: Allocator<N, N>,
 {
-    /// Bundles A, B1 Q^-1 B1' and K'K.
+    /// Bundles A, B1 Q^-1 B1' and K'K, without forgetting.
     pub fn new(a: OMatrix<f64, N, N>, s: OMatrix<f64, N, N>, t: OMatrix<f64, N, N>) -> Self {
         let a_norm = a.norm();
-        Self { a, s, t, a_norm }
+        Self {
+            a,
+            s,
+            t,
+            lambda: 0.0,
+            a_norm,
+        }
+    }
+
+    /// The same flow with forgetting rate `lambda` >= 0 (section 7).
+    pub fn with_forgetting(mut self, lambda: f64) -> Self {
+        self.lambda = lambda;
+        self
     }
 }
 
@@ -66,8 +81,9 @@ where
 }
 
 /// Integrator settings: classical RK4 with a step limited both absolutely and
-/// by the local rate of the flow (8), `h <= step_factor / (2 (|A| + |P K'K|))`:
-/// the linearisation of (8) about P is dP -> A dP + dP A' + dP K'K P + P K'K dP.
+/// by the local rate of the flow (8), `h <= step_factor / (2 (|A| + |P K'K|) + lambda)`:
+/// the linearisation of (8) about P is
+/// dP -> A dP + dP A' + dP K'K P + P K'K dP + lambda dP.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Integrator {
     /// Largest step in seconds.
@@ -165,7 +181,7 @@ where
             // The rate of (8) about P: |P K'K| bounds its quadratic term's
             // linearisation, and is far below |P| |K'K| when P is large only
             // where K does not look (the HTS's P0: 401 steps against 8).
-            let rate = 2.0 * (params.a_norm + (&self.p * &params.t).norm());
+            let rate = 2.0 * (params.a_norm + (&self.p * &params.t).norm()) + params.lambda;
             let mut h = integrator.max_step;
             if rate * h > integrator.step_factor {
                 h = integrator.step_factor / rate;
@@ -194,16 +210,16 @@ where
 
     /// One classical Runge-Kutta step of the joint ODE for (P, xhat, rho).
     fn rk4_step(&mut self, params: &SveParams<N>, input: &IntervalInput<N>, h: f64) {
-        let (k1p, k1x, k1r) = derivative(params, input, &self.p, &self.xhat);
+        let (k1p, k1x, k1r) = derivative(params, input, &self.p, &self.xhat, self.rho);
         let p2 = &self.p + &k1p * (0.5 * h);
         let x2 = &self.xhat + &k1x * (0.5 * h);
-        let (k2p, k2x, k2r) = derivative(params, input, &p2, &x2);
+        let (k2p, k2x, k2r) = derivative(params, input, &p2, &x2, self.rho + 0.5 * h * k1r);
         let p3 = &self.p + &k2p * (0.5 * h);
         let x3 = &self.xhat + &k2x * (0.5 * h);
-        let (k3p, k3x, k3r) = derivative(params, input, &p3, &x3);
+        let (k3p, k3x, k3r) = derivative(params, input, &p3, &x3, self.rho + 0.5 * h * k2r);
         let p4 = &self.p + &k3p * h;
         let x4 = &self.xhat + &k3x * h;
-        let (k4p, k4x, k4r) = derivative(params, input, &p4, &x4);
+        let (k4p, k4x, k4r) = derivative(params, input, &p4, &x4, self.rho + h * k3r);
         let w = h / 6.0;
         self.p += (k1p + (k2p + k3p) * 2.0 + k4p) * w;
         self.xhat += (k1x + (k2x + k3x) * 2.0 + k4x) * w;
@@ -250,24 +266,30 @@ where
     }
 }
 
-/// Right-hand side of (8), (10) and (12):
-/// P' = AP + PA' + S + P T P, xhat' = A xhat + P(T xhat + K'Gu) + B2 u,
-/// rho' = |K xhat + G u|^2 = xhat'T xhat + 2 xhat'K'Gu + |Gu|^2.
+/// Right-hand side of (8), (10) and (12) with the forgetting terms of
+/// section 7: P' = AP + PA' + S + P T P + lambda P,
+/// xhat' = A xhat + P(T xhat + K'Gu) + B2 u,
+/// rho' = |K xhat + G u|^2 - lambda rho = xhat'T xhat + 2 xhat'K'Gu + |Gu|^2 - lambda rho.
 fn derivative<N: Dim>(
     params: &SveParams<N>,
     input: &IntervalInput<N>,
     p: &OMatrix<f64, N, N>,
     x: &OVector<f64, N>,
+    rho: f64,
 ) -> (OMatrix<f64, N, N>, OVector<f64, N>, f64)
 where
     DefaultAllocator: Allocator<N, N> + Allocator<N>,
 {
     let ap = &params.a * p;
     let pt = p * &params.t;
-    let dp = &ap + ap.transpose() + &params.s + &pt * p;
+    let mut dp = &ap + ap.transpose() + &params.s + &pt * p;
     let tx = &params.t * x;
     let dx = &params.a * x + p * (&tx + &input.kg) + &input.b;
-    let dr = x.dot(&tx) + 2.0 * x.dot(&input.kg) + input.gg;
+    let mut dr = x.dot(&tx) + 2.0 * x.dot(&input.kg) + input.gg;
+    if params.lambda != 0.0 {
+        dp += p * params.lambda;
+        dr -= params.lambda * rho;
+    }
     (dp, dx, dr)
 }
 

@@ -114,7 +114,7 @@ struct IdentificationJson {
     mean: F,
     std: F,
     interval: [F; 2],
-    bounds: [F; 4],
+    bounds: Vec<F>,
 }
 
 /// The serde mirror of [`EstimatorState`] (the core has no serde).
@@ -151,7 +151,7 @@ impl From<&EstimatorState> for EstimatorStateJson {
                 mean: F(i.mean),
                 std: F(i.std),
                 interval: [F(i.interval.0), F(i.interval.1)],
-                bounds: i.bounds.map(F),
+                bounds: fv(&i.bounds),
             }),
         }
     }
@@ -181,7 +181,7 @@ impl From<&EstimatorStateJson> for EstimatorState {
                 mean: i.mean.0,
                 std: i.std.0,
                 interval: (i.interval[0].0, i.interval[1].0),
-                bounds: i.bounds.map(|b| b.0),
+                bounds: vf(&i.bounds),
             }),
         }
     }

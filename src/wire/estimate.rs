@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::Estimator;
 use crate::core::ellipsoid;
+use crate::core::estimator::{IdentificationView, IdentifiedBounds};
 
 /// A matrix as a list of rows.
 pub type Rows = Vec<Vec<f64>>;
@@ -45,9 +46,23 @@ pub struct Estimate {
     pub truth: Option<Vec<f64>>,
 }
 
-/// Identification outputs of one sample.
+/// Identification outputs of one sample: the HTS's (rider masses, alpha,
+/// beta and their norm bounds) or a parametric model's (theta, each term's
+/// coefficient and half-width). The two have no field name in common but
+/// the MMAE's, so a reader tells them apart by their fields.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-pub struct IdentificationOut {
+#[serde(untagged)]
+pub enum IdentificationOut {
+    /// The HTS (ESTIMATOR.md section 6).
+    Hts(HtsIdentificationOut),
+    /// A parametric model (ESTIMATOR.md section 8).
+    Parametric(ParametricIdentificationOut),
+}
+
+/// The HTS's identification outputs.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HtsIdentificationOut {
     /// Posterior probability of each mass of the grid.
     pub probabilities: Vec<f64>,
     /// mu.
@@ -70,6 +85,135 @@ pub struct IdentificationOut {
     pub mmae_p: Rows,
 }
 
+/// A parametric model's identification outputs.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ParametricIdentificationOut {
+    /// Posterior probability of each grid point.
+    pub probabilities: Vec<f64>,
+    /// mu.
+    pub parameter_mean: f64,
+    /// sigma.
+    pub parameter_std: f64,
+    /// Identified interval of theta.
+    pub parameter_interval: [f64; 2],
+    /// c_k, a-terms first, then b2-terms.
+    pub coefficients: Vec<f64>,
+    /// h_k, same order.
+    pub half_widths: Vec<f64>,
+    /// MMAE mixture mean.
+    pub mmae_centre: Vec<f64>,
+    /// MMAE mixture covariance.
+    pub mmae_p: Rows,
+}
+
+impl IdentificationOut {
+    /// The posterior over the grid.
+    pub fn probabilities(&self) -> &[f64] {
+        match self {
+            IdentificationOut::Hts(h) => &h.probabilities,
+            IdentificationOut::Parametric(p) => &p.probabilities,
+        }
+    }
+
+    /// (mu, sigma) of the parameter.
+    pub fn mean_std(&self) -> (f64, f64) {
+        match self {
+            IdentificationOut::Hts(h) => (h.mass_mean, h.mass_std),
+            IdentificationOut::Parametric(p) => (p.parameter_mean, p.parameter_std),
+        }
+    }
+
+    /// The identified interval of the parameter.
+    pub fn interval(&self) -> [f64; 2] {
+        match self {
+            IdentificationOut::Hts(h) => h.mass_interval,
+            IdentificationOut::Parametric(p) => p.parameter_interval,
+        }
+    }
+
+    /// The MMAE's mixture mean.
+    pub fn mmae_centre(&self) -> &[f64] {
+        match self {
+            IdentificationOut::Hts(h) => &h.mmae_centre,
+            IdentificationOut::Parametric(p) => &p.mmae_centre,
+        }
+    }
+
+    /// The HTS's outputs, if these are.
+    pub fn hts(&self) -> Option<&HtsIdentificationOut> {
+        match self {
+            IdentificationOut::Hts(h) => Some(h),
+            IdentificationOut::Parametric(_) => None,
+        }
+    }
+
+    /// The parametric model's outputs, if these are.
+    pub fn parametric(&self) -> Option<&ParametricIdentificationOut> {
+        match self {
+            IdentificationOut::Hts(_) => None,
+            IdentificationOut::Parametric(p) => Some(p),
+        }
+    }
+
+    /// Whether every number is finite (absurd measurements can overflow the
+    /// MMAE mixture; such an output is left out rather than sent with nulls).
+    fn is_finite(&self) -> bool {
+        let (mean, std) = self.mean_std();
+        let common = finite(self.probabilities())
+            && finite(&[mean, std])
+            && finite(&self.interval())
+            && finite(self.mmae_centre());
+        common
+            && match self {
+                IdentificationOut::Hts(h) => {
+                    finite(&[h.alpha, h.beta, h.k_alpha, h.k_beta])
+                        && h.mmae_p.iter().all(|r| finite(r))
+                }
+                IdentificationOut::Parametric(p) => {
+                    finite(&p.coefficients)
+                        && finite(&p.half_widths)
+                        && p.mmae_p.iter().all(|r| finite(r))
+                }
+            }
+    }
+
+    /// The outputs of an estimator's identification view.
+    fn of(id: &IdentificationView, n: usize) -> Self {
+        let iv = id.interval;
+        let interval = [iv.interval.0, iv.interval.1];
+        let (probabilities, mmae_centre) = (id.probabilities.to_vec(), id.mmae_centre.to_vec());
+        let mmae_p = rows(n, id.mmae_p);
+        match id.bounds {
+            IdentifiedBounds::Hts(b) => IdentificationOut::Hts(HtsIdentificationOut {
+                probabilities,
+                mass_mean: iv.mean,
+                mass_std: iv.std,
+                mass_interval: interval,
+                alpha: b.alpha,
+                beta: b.beta,
+                k_alpha: b.k_alpha,
+                k_beta: b.k_beta,
+                mmae_centre,
+                mmae_p,
+            }),
+            IdentifiedBounds::Parametric {
+                coefficients,
+                half_widths,
+            } => IdentificationOut::Parametric(ParametricIdentificationOut {
+                probabilities,
+                parameter_mean: iv.mean,
+                parameter_std: iv.std,
+                parameter_interval: interval,
+                coefficients: coefficients.to_vec(),
+                half_widths: half_widths.to_vec(),
+                mmae_centre,
+                mmae_p,
+            }),
+        }
+    }
+}
+
 fn rows(n: usize, col_major: &[f64]) -> Rows {
     (0..n)
         .map(|i| (0..n).map(|j| col_major[i + j * n]).collect())
@@ -88,25 +232,6 @@ fn finite(v: &[f64]) -> bool {
 /// non-finite number as `null` inside an array of numbers.
 fn all_finite<T: AsRef<[f64]>>(v: Vec<T>) -> Option<Vec<T>> {
     v.iter().all(|r| finite(r.as_ref())).then_some(v)
-}
-
-impl IdentificationOut {
-    /// Whether every number is finite (absurd measurements can overflow the
-    /// MMAE mixture; such an output is left out rather than sent with nulls).
-    fn is_finite(&self) -> bool {
-        finite(&self.probabilities)
-            && finite(&[
-                self.mass_mean,
-                self.mass_std,
-                self.alpha,
-                self.beta,
-                self.k_alpha,
-                self.k_beta,
-            ])
-            && finite(&self.mass_interval)
-            && finite(&self.mmae_centre)
-            && self.mmae_p.iter().all(|r| finite(r))
-    }
 }
 
 impl Estimate {
@@ -136,18 +261,7 @@ impl Estimate {
         let n = sve.centre.len();
         let identification = est
             .identification()
-            .map(|id| IdentificationOut {
-                probabilities: id.probabilities.to_vec(),
-                mass_mean: id.state.interval.mean,
-                mass_std: id.state.interval.std,
-                mass_interval: [id.state.interval.interval.0, id.state.interval.interval.1],
-                alpha: id.state.bounds.alpha,
-                beta: id.state.bounds.beta,
-                k_alpha: id.state.bounds.k_alpha,
-                k_beta: id.state.bounds.k_beta,
-                mmae_centre: id.mmae_centre.to_vec(),
-                mmae_p: rows(n, id.mmae_p),
-            })
+            .map(|id| IdentificationOut::of(&id, n))
             .filter(IdentificationOut::is_finite);
         // Verifiable means P finite and positive definite; a centre that
         // overflowed is no bounded set either.

@@ -6,6 +6,7 @@
 
 use crate::core::Estimator;
 use crate::core::ellipsoid;
+use crate::core::estimator::{IdentificationView, IdentifiedBounds};
 
 /// A JSON writer for numbers in serde_json's format (shortest round-trip
 /// digits, `null` for NaN and infinities).
@@ -153,20 +154,42 @@ pub fn write_estimate(est: &Estimator, truth: Option<&[f64]>, out: &mut String) 
         );
     }
     if let Some(id) = est.identification() {
-        let b = &id.state.bounds;
-        let iv = &id.state.interval;
-        let scalars = [iv.mean, iv.std, b.alpha, b.beta, b.k_alpha, b.k_beta];
-        let interval = [iv.interval.0, iv.interval.1];
-        // Left out rather than sent with nulls when anything overflowed.
-        if finite(id.probabilities)
-            && finite(&scalars)
-            && finite(&interval)
-            && finite(id.mmae_centre)
-            && finite(id.mmae_p)
-        {
-            let probabilities = id.probabilities;
-            w.raw(",\"identification\":{\"probabilities\":");
-            w.list(probabilities.len(), |i| probabilities[i]);
+        write_identification(&mut w, &id, n);
+    }
+    if let Some(x) = truth {
+        w.raw(",\"truth\":");
+        w.list(x.len(), |i| x[i]);
+    }
+    w.raw("}");
+}
+
+/// `,"identification":{...}` of either kind, in the field order of
+/// [`IdentificationOut`](super::IdentificationOut)'s variants; left out
+/// rather than sent with nulls when anything overflowed.
+fn write_identification(w: &mut Json, id: &IdentificationView, n: usize) {
+    let iv = id.interval;
+    let interval = [iv.interval.0, iv.interval.1];
+    let bounds_finite = match id.bounds {
+        IdentifiedBounds::Hts(b) => finite(&[b.alpha, b.beta, b.k_alpha, b.k_beta]),
+        IdentifiedBounds::Parametric {
+            coefficients,
+            half_widths,
+        } => finite(coefficients) && finite(half_widths),
+    };
+    if !(finite(id.probabilities)
+        && finite(&[iv.mean, iv.std])
+        && finite(&interval)
+        && bounds_finite
+        && finite(id.mmae_centre)
+        && finite(id.mmae_p))
+    {
+        return;
+    }
+    let probabilities = id.probabilities;
+    w.raw(",\"identification\":{\"probabilities\":");
+    w.list(probabilities.len(), |i| probabilities[i]);
+    match id.bounds {
+        IdentifiedBounds::Hts(b) => {
             w.raw(",\"mass_mean\":");
             w.num(iv.mean);
             w.raw(",\"mass_std\":");
@@ -182,18 +205,28 @@ pub fn write_estimate(est: &Estimator, truth: Option<&[f64]>, out: &mut String) 
                 w.raw(key);
                 w.num(v);
             }
-            let (mc, mp) = (id.mmae_centre, id.mmae_p);
-            w.raw(",\"mmae_centre\":");
-            w.list(mc.len(), |i| mc[i]);
-            w.raw(",\"mmae_p\":");
-            w.rows(n, |i, j| mp[i + j * n]);
-            w.raw("}");
+        }
+        IdentifiedBounds::Parametric {
+            coefficients,
+            half_widths,
+        } => {
+            w.raw(",\"parameter_mean\":");
+            w.num(iv.mean);
+            w.raw(",\"parameter_std\":");
+            w.num(iv.std);
+            w.raw(",\"parameter_interval\":");
+            w.list(2, |i| interval[i]);
+            w.raw(",\"coefficients\":");
+            w.list(coefficients.len(), |i| coefficients[i]);
+            w.raw(",\"half_widths\":");
+            w.list(half_widths.len(), |i| half_widths[i]);
         }
     }
-    if let Some(x) = truth {
-        w.raw(",\"truth\":");
-        w.list(x.len(), |i| x[i]);
-    }
+    let (mc, mp) = (id.mmae_centre, id.mmae_p);
+    w.raw(",\"mmae_centre\":");
+    w.list(mc.len(), |i| mc[i]);
+    w.raw(",\"mmae_p\":");
+    w.rows(n, |i, j| mp[i + j * n]);
     w.raw("}");
 }
 

@@ -8,7 +8,9 @@ pub mod model;
 pub mod sample;
 pub mod websocket;
 
-pub use estimate::{Estimate, IdentificationOut};
+pub use estimate::{
+    Estimate, HtsIdentificationOut, IdentificationOut, ParametricIdentificationOut,
+};
 pub use estimate_json::write_estimate;
 pub use model::{ModelError, ModelSpec};
 pub use sample::{Control, Sample};

@@ -31,7 +31,7 @@ pub struct Column {
 pub fn columns(es: &[Estimate], max: usize) -> Vec<Column> {
     let rows: Vec<(f64, &[f64])> = es
         .iter()
-        .filter_map(|e| Some((e.t, e.identification.as_ref()?.probabilities.as_slice())))
+        .filter_map(|e| Some((e.t, e.identification.as_ref()?.probabilities())))
         .collect();
     let per = rows.len().div_ceil(max.max(1)).max(1);
     let mut out = Vec::with_capacity(rows.len() / per + 1);
@@ -145,12 +145,12 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::IdentificationOut;
+    use crate::wire::{HtsIdentificationOut, IdentificationOut};
 
     fn est(t: f64, p: Vec<f64>) -> Estimate {
         Estimate::unbounded(
             t,
-            Some(IdentificationOut {
+            Some(IdentificationOut::Hts(HtsIdentificationOut {
                 probabilities: p,
                 mass_mean: 0.0,
                 mass_std: 0.0,
@@ -161,7 +161,7 @@ mod tests {
                 k_beta: 0.0,
                 mmae_centre: vec![],
                 mmae_p: vec![],
-            }),
+            })),
         )
     }
 

@@ -82,7 +82,7 @@ pub fn state_figure(es: &[Estimate], state: usize, title: String, mmae: bool) ->
             stroke: Stroke::Solid,
             width: 2,
             pieces: pieces(es, |e| {
-                e.identification.as_ref()?.mmae_centre.get(state).copied()
+                e.identification.as_ref()?.mmae_centre().get(state).copied()
             }),
             transient: false,
         });
@@ -125,7 +125,7 @@ pub fn norm_bound_figure(es: &[Estimate], beta: bool, title: String) -> TimeFigu
         ("k_α", "norm bound k_α (1/s²)", 1.0)
     };
     let value = move |e: &Estimate| {
-        let id = e.identification.as_ref()?;
+        let id = e.identification.as_ref()?.hts()?;
         Some(scale * if beta { id.k_beta } else { id.k_alpha })
     };
     TimeFigure {

@@ -11,10 +11,19 @@ use crate::core::model::{
 };
 use crate::core::sve::Integrator;
 
+mod parametric;
+
+pub use parametric::{ParameterSpec, ParametricIdentificationSpec, ParametricSpec, TermSpec};
+
 /// Largest dimension (n, m, p, q, r) a linear model may have.
 pub const MAX_DIMENSION: usize = 32;
-/// Largest number of masses in an identification grid.
+/// Largest number of masses (or grid points of a parametric model) in an
+/// identification grid.
 pub const MAX_MASSES: usize = 256;
+/// Largest number of terms (a_terms and b2_terms together) of a parametric model.
+pub const MAX_TERMS: usize = 32;
+/// Longest parameter name, in characters.
+pub const MAX_NAME: usize = 64;
 
 /// A matrix as a list of rows.
 pub type Rows = Vec<Vec<f64>>;
@@ -27,6 +36,8 @@ pub enum ModelSpec {
     Hts(HtsSpec),
     /// A general linear uncertain system.
     Linear(LinearSpec),
+    /// A linear system whose A and B2 depend on one unknown parameter.
+    Parametric(ParametricSpec),
 }
 
 /// The HTS model; absent fields take the paper's values.
@@ -51,6 +62,8 @@ pub struct HtsSpec {
     pub r: Option<Rows>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub t0: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub forgetting: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub identification: Option<IdentificationSpec>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -128,6 +141,8 @@ pub struct LinearSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub t0: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub forgetting: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integrator: Option<IntegratorSpec>,
 }
 
@@ -163,6 +178,7 @@ impl ModelSpec {
         match self {
             ModelSpec::Hts(h) => h.validate().map(Model::Hts),
             ModelSpec::Linear(l) => l.validate().map(Model::Linear),
+            ModelSpec::Parametric(p) => p.validate().map(Model::Parametric),
         }
     }
 }
@@ -173,6 +189,15 @@ fn finite(field: &str, v: f64) -> Result<f64, ModelError> {
     } else {
         err(field, "must be a finite number")
     }
+}
+
+/// lambda of the discounted IQC (section 7): finite and >= 0, default 0.
+fn forgetting(v: Option<f64>) -> Result<f64, ModelError> {
+    let v = finite("forgetting", v.unwrap_or(0.0))?;
+    if v < 0.0 {
+        return err("forgetting", format!("must be >= 0 (1/s), got {v}"));
+    }
+    Ok(v)
 }
 
 fn positive(field: &str, v: f64) -> Result<f64, ModelError> {
@@ -397,6 +422,7 @@ impl HtsSpec {
             q,
             r,
             t0,
+            forgetting: forgetting(self.forgetting)?,
             identification,
             integrator: integrator(&self.integrator)?,
         })
@@ -534,6 +560,7 @@ impl LinearSpec {
             x0,
             d,
             t0,
+            forgetting: forgetting(self.forgetting)?,
             integrator: integrator(&self.integrator)?,
         })
     }
