@@ -10,6 +10,7 @@ use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector};
 use super::discretize::{
     Discrete, EXTEND_MAX_A_DELTA, EXTEND_MIN_RELATIVE, IntervalCache, zoh, zoh_extend,
 };
+use super::sve::symmetrize;
 
 /// ln(2 pi).
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
@@ -120,6 +121,55 @@ pub struct MmaeState {
     pub cached_intervals: Vec<f64>,
 }
 
+/// The bank's scratch space, sized once: predict and update allocate nothing.
+#[derive(Clone, Debug)]
+struct BankWork<N: Dim, P: Dim>
+where
+    DefaultAllocator: BankAllocator<N, N, P>,
+{
+    /// C and V with the missing outputs' rows zeroed (V's diagonal 1 there), and C'.
+    c: OMatrix<f64, P, N>,
+    v: OMatrix<f64, P, P>,
+    ct: OMatrix<f64, N, P>,
+    /// The residual r and S^-1 r.
+    r: OVector<f64, P>,
+    sr: OVector<f64, P>,
+    /// P C', and K' = S^-1 C P.
+    pct: OMatrix<f64, N, P>,
+    kt: OMatrix<f64, P, N>,
+    /// The Cholesky factor of S (taken and given back).
+    s: Option<OMatrix<f64, P, P>>,
+    /// P c_i' of one output (the sequential update).
+    pc: OVector<f64, N>,
+    /// Phi' and Phi P.
+    nn: OMatrix<f64, N, N>,
+    prod: OMatrix<f64, N, N>,
+    x: OVector<f64, N>,
+}
+
+impl<N: Dim, P: Dim> BankWork<N, P>
+where
+    DefaultAllocator: BankAllocator<N, N, P>,
+{
+    fn new(c: &OMatrix<f64, P, N>) -> Self {
+        let (pd, nd) = c.shape_generic();
+        Self {
+            c: c.clone(),
+            v: OMatrix::zeros_generic(pd, pd),
+            ct: c.transpose(),
+            r: OVector::zeros_generic(pd, nalgebra::U1),
+            sr: OVector::zeros_generic(pd, nalgebra::U1),
+            pct: OMatrix::zeros_generic(nd, pd),
+            kt: OMatrix::zeros_generic(pd, nd),
+            s: Some(OMatrix::zeros_generic(pd, pd)),
+            pc: OVector::zeros_generic(nd, nalgebra::U1),
+            nn: OMatrix::zeros_generic(nd, nd),
+            prod: OMatrix::zeros_generic(nd, nd),
+            x: OVector::zeros_generic(nd, nalgebra::U1),
+        }
+    }
+}
+
 /// The bank of filters and its posterior probabilities.
 #[derive(Clone, Debug)]
 pub struct Mmae<N: Dim, M: Dim, P: Dim>
@@ -143,6 +193,10 @@ where
     reach: f64,
     mean: OVector<f64, N>,
     cov: OMatrix<f64, N, N>,
+    /// V is diagonal: the outputs are updated one at a time, through C'.
+    sequential: bool,
+    c_t: OMatrix<f64, N, P>,
+    work: BankWork<N, P>,
 }
 
 impl<N: Dim, M: Dim, P: Dim> Mmae<N, M, P>
@@ -169,7 +223,6 @@ where
         let reach = EXTEND_MAX_A_DELTA / a_norm_max.max(f64::MIN_POSITIVE);
         let mut bank = Self {
             hypotheses,
-            config,
             filters,
             log_p: vec![uniform.ln(); k],
             probabilities: vec![uniform; k],
@@ -178,6 +231,10 @@ where
             reach,
             mean: x0,
             cov: p0,
+            work: BankWork::new(&config.c),
+            sequential: is_diagonal(&config.v),
+            c_t: config.c.transpose(),
+            config,
         };
         bank.mix();
         bank
@@ -289,10 +346,16 @@ where
                 self.reach,
                 dt,
             );
+            let w = &mut self.work;
             for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
-                f.x = &d.phi * &f.x + &d.gamma * u;
-                f.p = &d.phi * &f.p * d.phi.transpose() + &d.qd;
-                f.p = (&f.p + f.p.transpose()) * 0.5;
+                w.x.copy_from(&f.x);
+                f.x.gemv(1.0, &d.phi, &w.x, 0.0);
+                f.x.gemv(1.0, &d.gamma, u, 1.0);
+                d.phi.transpose_to(&mut w.nn);
+                w.prod.gemm(1.0, &d.phi, &f.p, 0.0);
+                f.p.copy_from(&d.qd);
+                f.p.gemm(1.0, &w.prod, &w.nn, 1.0);
+                symmetrize(&mut f.p);
             }
         }
         if let Some(obs) = obs.filter(|o| o.count() > 0) {
@@ -303,40 +366,84 @@ where
         }
     }
 
-    /// Kalman update of every filter (Joseph form) and the log-domain posterior.
+    /// Kalman update of every filter and the log-domain posterior.
     fn update(&mut self, obs: &Observation<P>) {
+        if self.sequential {
+            self.update_sequentially(obs);
+        } else {
+            self.update_jointly(obs);
+        }
+        self.normalise();
+    }
+
+    /// The update for a diagonal V, one observed output at a time: each is a
+    /// scalar Kalman update (no factorisation), and with independent noises
+    /// the product of the scalar likelihoods is the joint one (the
+    /// innovations of the sequence are independent and their variances
+    /// multiply to det S), so this is the joint update exactly.
+    fn update_sequentially(&mut self, obs: &Observation<P>) {
+        let w = &mut self.work;
+        let p = self.c_t.ncols();
+        for (f, log_p) in self.filters.iter_mut().zip(self.log_p.iter_mut()) {
+            for i in (0..p).filter(|i| obs.mask & (1 << i) != 0) {
+                let row = self.c_t.column(i);
+                w.pc.gemv(1.0, &f.p, &row, 0.0);
+                let s = row.dot(&w.pc) + self.config.v[(i, i)];
+                if !(s > 0.0 && s.is_finite()) {
+                    // A singular innovation variance cannot score this hypothesis.
+                    *log_p = f64::NEG_INFINITY;
+                    break;
+                }
+                let r = obs.values[i] - row.dot(&f.x);
+                *log_p -= 0.5 * (r * r / s + s.ln() + LN_2PI);
+                f.x.axpy(r / s, &w.pc, 1.0);
+                f.p.ger(-1.0 / s, &w.pc, &w.pc, 1.0);
+            }
+            symmetrize(&mut f.p);
+        }
+    }
+
+    /// The joint update of all observed outputs, for any V (Cholesky of S).
+    fn update_jointly(&mut self, obs: &Observation<P>) {
         // Missing outputs: zero rows of C, unit variance decoupled from the rest,
         // zero residual. The missing block then contributes nothing to
         // r'S^-1 r, log det S or the gain.
-        let mut c = self.config.c.clone();
-        let mut v = self.config.v.clone();
-        let p = c.nrows();
+        let w = &mut self.work;
+        w.c.copy_from(&self.config.c);
+        w.v.copy_from(&self.config.v);
+        let p = w.c.nrows();
         for i in 0..p {
             if obs.mask & (1 << i) == 0 {
-                c.row_mut(i).fill(0.0);
-                v.row_mut(i).fill(0.0);
-                v.column_mut(i).fill(0.0);
-                v[(i, i)] = 1.0;
+                w.c.row_mut(i).fill(0.0);
+                w.v.row_mut(i).fill(0.0);
+                w.v.column_mut(i).fill(0.0);
+                w.v[(i, i)] = 1.0;
             }
         }
+        w.c.transpose_to(&mut w.ct);
         let observed = obs.count() as f64;
-        let nd = c.shape_generic().1;
-        let eye = OMatrix::<f64, N, N>::identity_generic(nd, nd);
         for (f, log_p) in self.filters.iter_mut().zip(self.log_p.iter_mut()) {
-            let mut r = &obs.values - &c * &f.x;
+            w.r.copy_from(&obs.values);
+            w.r.gemv(-1.0, &w.c, &f.x, 1.0);
             for i in 0..p {
                 if obs.mask & (1 << i) == 0 {
-                    r[i] = 0.0;
+                    w.r[i] = 0.0;
                 }
             }
-            let pct = &f.p * c.transpose();
-            let s = &c * &pct + &v;
+            // S = C P C' + V, factorised in place.
+            w.pct.gemm(1.0, &f.p, &w.ct, 0.0);
+            let (pd, _) = w.c.shape_generic();
+            let mut s = w.s.take().unwrap_or_else(|| OMatrix::zeros_generic(pd, pd));
+            s.copy_from(&w.v);
+            s.gemm(1.0, &w.c, &w.pct, 1.0);
             let Some(chol) = s.cholesky() else {
                 // A singular innovation covariance cannot score this hypothesis.
+                w.s = Some(OMatrix::zeros_generic(pd, pd));
                 *log_p = f64::NEG_INFINITY;
                 continue;
             };
-            let s_inv_r = chol.solve(&r);
+            w.sr.copy_from(&w.r);
+            chol.solve_mut(&mut w.sr);
             let log_det: f64 = 2.0
                 * chol
                     .l_dirty()
@@ -344,14 +451,17 @@ where
                     .iter()
                     .map(|d| d.ln())
                     .sum::<f64>();
-            *log_p -= 0.5 * r.dot(&s_inv_r) + 0.5 * (log_det + observed * LN_2PI);
-            let gain = chol.solve(&pct.transpose()).transpose();
-            f.x += &gain * r;
-            let ikc = &eye - &gain * &c;
-            f.p = &ikc * &f.p * ikc.transpose() + &gain * &v * gain.transpose();
-            f.p = (&f.p + f.p.transpose()) * 0.5;
+            *log_p -= 0.5 * w.r.dot(&w.sr) + 0.5 * (log_det + observed * LN_2PI);
+            // K' = S^-1 (P C')', x += K r.
+            w.pct.transpose_to(&mut w.kt);
+            chol.solve_mut(&mut w.kt);
+            w.s = Some(chol.unpack_dirty());
+            f.x.gemv_tr(1.0, &w.kt, &w.r, 1.0);
+            // P = P - K S K' = P - (P C') S^-1 (C P): the optimal gain's
+            // symmetric form (the Joseph form's equal for this gain), at one product.
+            f.p.gemm(-1.0, &w.pct, &w.kt, 1.0);
+            symmetrize(&mut f.p);
         }
-        self.normalise();
     }
 
     /// Log-sum-exp normalisation, then the probability floor and a second normalisation.
@@ -389,13 +499,24 @@ where
             self.mean.axpy(*p, &f.x, 1.0);
         }
         self.cov.fill(0.0);
+        let e = &mut self.work.x;
         for (f, p) in self.filters.iter().zip(&self.probabilities) {
-            let e = &f.x - &self.mean;
+            e.copy_from(&f.x);
+            *e -= &self.mean;
             self.cov.zip_apply(&f.p, |c, x| *c += *p * x);
-            self.cov.ger(*p, &e, &e, 1.0);
+            self.cov.ger(*p, e, e, 1.0);
         }
-        self.cov = (&self.cov + self.cov.transpose()) * 0.5;
+        symmetrize(&mut self.cov);
     }
+}
+
+/// True when every off-diagonal entry is zero.
+fn is_diagonal<P: Dim>(v: &OMatrix<f64, P, P>) -> bool
+where
+    DefaultAllocator: Allocator<P, P>,
+{
+    let p = v.nrows();
+    (0..p).all(|i| (0..p).all(|j| i == j || v[(i, j)] == 0.0))
 }
 
 /// The bank's discretisations over `dt`: the cached ones if `dt` is held;

@@ -1,6 +1,7 @@
 //! The estimator core: pure computation, no I/O, no async, no serde.
 //!
-//! - [`sve`]: the set-valued state estimator (ESTIMATOR.md section 2).
+//! - [`sve`]: the set-valued state estimator (ESTIMATOR.md section 2);
+//!   [`sve_fixed`]: small dynamic-size ones run on fixed-size matrices.
 //! - [`mmae`], [`discretize`]: the Kalman filter bank (section 3).
 //! - [`identification`]: the MMAE feeding the SVE's bounds (section 4).
 //! - [`hts`], [`simulation`]: the Human Transport System and its simulator (section 5).
@@ -20,6 +21,7 @@ pub mod model;
 pub mod parametric;
 pub mod simulation;
 pub mod sve;
+pub mod sve_fixed;
 
 pub use estimator::{Estimator, EstimatorState, Measurement, RestoreError, StepError};
 pub use model::{HtsModel, IdentificationConfig, LinearSystem, Model};

@@ -200,13 +200,21 @@ impl Family {
 
     /// The SVE's nominal system and channels for theta in [lo, hi].
     pub fn over(&self, interval: (f64, f64)) -> IntervalSystem {
-        let (coefficients, half_widths) = self
-            .a_terms
-            .iter()
-            .chain(&self.b2_terms)
-            .map(|(term, _)| self.nominal(term, interval))
-            .unzip();
-        self.assemble(coefficients, half_widths)
+        let mut out = self.assemble(Vec::new(), Vec::new());
+        self.over_into(interval, &mut out);
+        out
+    }
+
+    /// [`Family::over`] into `out` (one of this family's), without allocating.
+    pub fn over_into(&self, interval: (f64, f64), out: &mut IntervalSystem) {
+        out.coefficients.clear();
+        out.half_widths.clear();
+        for (term, _) in self.a_terms.iter().chain(&self.b2_terms) {
+            let (c, h) = self.nominal(term, interval);
+            out.coefficients.push(c);
+            out.half_widths.push(h);
+        }
+        self.assemble_into(out);
     }
 
     /// Number of terms (a-terms and b2-terms).
@@ -215,7 +223,8 @@ impl Family {
     }
 
     /// The nominal system and channels for the given nominal coefficients and
-    /// half-widths (a-terms first, then b2-terms; [`Family::terms`] of each).
+    /// half-widths (a-terms first, then b2-terms; [`Family::terms`] of each,
+    /// or none to be filled in later).
     pub fn assemble(&self, coefficients: Vec<f64>, half_widths: Vec<f64>) -> IntervalSystem {
         let mut out = IntervalSystem {
             a: self.a0.clone(),
@@ -226,24 +235,38 @@ impl Family {
             coefficients,
             half_widths,
         };
+        if out.coefficients.len() == self.terms() {
+            self.assemble_into(&mut out);
+        }
+        out
+    }
+
+    /// Recomputes `out`'s matrices from its coefficients and half-widths.
+    fn assemble_into(&self, out: &mut IntervalSystem) {
+        out.a.copy_from(&self.a0);
+        out.b2.copy_from(&self.b20);
+        out.s.copy_from(&self.s0);
+        out.t.copy_from(&self.t0);
+        out.gg.copy_from(&self.gg0);
+        let add =
+            |m: &mut DMatrix<f64>, x: &DMatrix<f64>, c: f64| m.zip_apply(x, |a, b| *a += c * b);
         let na = self.a_terms.len();
         for (k, (term, ch)) in self.a_terms.iter().enumerate() {
             let (c, h) = (out.coefficients[k], out.half_widths[k]);
-            out.a += &term.matrix * c;
+            add(&mut out.a, &term.matrix, c);
             if h > 0.0 {
-                out.s += &ch.left * h;
-                out.t += &ch.right * h;
+                add(&mut out.s, &ch.left, h);
+                add(&mut out.t, &ch.right, h);
             }
         }
         for (k, (term, ch)) in self.b2_terms.iter().enumerate() {
             let (c, h) = (out.coefficients[na + k], out.half_widths[na + k]);
-            out.b2 += &term.matrix * c;
+            add(&mut out.b2, &term.matrix, c);
             if h > 0.0 {
-                out.s += &ch.left * h;
-                out.gg += &ch.right * h;
+                add(&mut out.s, &ch.left, h);
+                add(&mut out.gg, &ch.right, h);
             }
         }
-        out
     }
 
     /// (c_k, h_k) = ((max + min) / 2, (max - min) / 2) of a coefficient over the interval.

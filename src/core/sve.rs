@@ -44,6 +44,14 @@ where
         }
     }
 
+    /// Sets A, B1 Q^-1 B1' and K'K to those given (of the same size), without allocating.
+    pub fn set(&mut self, a: &OMatrix<f64, N, N>, s: &OMatrix<f64, N, N>, t: &OMatrix<f64, N, N>) {
+        self.a.copy_from(a);
+        self.s.copy_from(s);
+        self.t.copy_from(t);
+        self.a_norm = a.norm();
+    }
+
     /// The same flow with forgetting rate `lambda` >= 0 (section 7).
     pub fn with_forgetting(mut self, lambda: f64) -> Self {
         self.lambda = lambda;
@@ -157,14 +165,25 @@ where
         self.verifiable && self.d + self.rho >= 0.0
     }
 
+    /// Sets this SVE to `other` without allocating (both of one dimension).
+    pub fn copy_from(&mut self, other: &Self) {
+        self.p.copy_from(&other.p);
+        self.xhat.copy_from(&other.xhat);
+        self.rho = other.rho;
+        self.d = other.d;
+        self.verifiable = other.verifiable;
+    }
+
     /// Integrates (8), (10) and (12) over `dt` seconds with u held constant;
-    /// returns the number of RK4 steps taken.
+    /// returns the number of RK4 steps taken. `work` holds the stages (no
+    /// step allocates).
     pub fn propagate(
         &mut self,
         params: &SveParams<N>,
         input: &IntervalInput<N>,
         dt: f64,
         integrator: &Integrator,
+        work: &mut SveWork<N>,
     ) -> Result<u32, SveError> {
         if !self.verifiable || dt <= 0.0 {
             return Ok(0);
@@ -181,7 +200,8 @@ where
             // The rate of (8) about P: |P K'K| bounds its quadratic term's
             // linearisation, and is far below |P| |K'K| when P is large only
             // where K does not look (the HTS's P0: 401 steps against 8).
-            let rate = 2.0 * (params.a_norm + (&self.p * &params.t).norm()) + params.lambda;
+            work.tmp.gemm(1.0, &self.p, &params.t, 0.0);
+            let rate = 2.0 * (params.a_norm + work.tmp.norm()) + params.lambda;
             let mut h = integrator.max_step;
             if rate * h > integrator.step_factor {
                 h = integrator.step_factor / rate;
@@ -198,7 +218,7 @@ where
                 h = remaining / n;
                 elapsed += h;
             }
-            self.rk4_step(params, input, h);
+            self.rk4_step(params, input, h, work);
             steps += 1;
             if !self.p_is_sound() {
                 self.escape();
@@ -209,47 +229,91 @@ where
     }
 
     /// One classical Runge-Kutta step of the joint ODE for (P, xhat, rho).
-    fn rk4_step(&mut self, params: &SveParams<N>, input: &IntervalInput<N>, h: f64) {
-        let (k1p, k1x, k1r) = derivative(params, input, &self.p, &self.xhat, self.rho);
-        let p2 = &self.p + &k1p * (0.5 * h);
-        let x2 = &self.xhat + &k1x * (0.5 * h);
-        let (k2p, k2x, k2r) = derivative(params, input, &p2, &x2, self.rho + 0.5 * h * k1r);
-        let p3 = &self.p + &k2p * (0.5 * h);
-        let x3 = &self.xhat + &k2x * (0.5 * h);
-        let (k3p, k3x, k3r) = derivative(params, input, &p3, &x3, self.rho + 0.5 * h * k2r);
-        let p4 = &self.p + &k3p * h;
-        let x4 = &self.xhat + &k3x * h;
-        let (k4p, k4x, k4r) = derivative(params, input, &p4, &x4, self.rho + h * k3r);
-        let w = h / 6.0;
-        self.p += (k1p + (k2p + k3p) * 2.0 + k4p) * w;
-        self.xhat += (k1x + (k2x + k3x) * 2.0 + k4x) * w;
-        self.rho += (k1r + 2.0 * (k2r + k3r) + k4r) * w;
+    fn rk4_step(
+        &mut self,
+        params: &SveParams<N>,
+        input: &IntervalInput<N>,
+        h: f64,
+        w: &mut SveWork<N>,
+    ) {
+        let [k1, k2, k3, k4] = &mut w.k;
+        let (sp, sx, tmp, tx) = (&mut w.stage_p, &mut w.stage_x, &mut w.tmp, &mut w.tx);
+        k1.r = derivative(params, input, &self.p, &self.xhat, self.rho, k1, tmp, tx);
+        stage(sp, sx, self, k1, 0.5 * h);
+        k2.r = derivative(
+            params,
+            input,
+            sp,
+            sx,
+            self.rho + 0.5 * h * k1.r,
+            k2,
+            tmp,
+            tx,
+        );
+        stage(sp, sx, self, k2, 0.5 * h);
+        k3.r = derivative(
+            params,
+            input,
+            sp,
+            sx,
+            self.rho + 0.5 * h * k2.r,
+            k3,
+            tmp,
+            tx,
+        );
+        stage(sp, sx, self, k3, h);
+        k4.r = derivative(params, input, sp, sx, self.rho + h * k3.r, k4, tmp, tx);
+        let c = h / 6.0;
+        let combine = |y: &mut [f64], a: &[f64], b: &[f64], e: &[f64], f: &[f64]| {
+            for (i, y) in y.iter_mut().enumerate() {
+                *y += (a[i] + (b[i] + e[i]) * 2.0 + f[i]) * c;
+            }
+        };
+        combine(
+            self.p.as_mut_slice(),
+            k1.p.as_slice(),
+            k2.p.as_slice(),
+            k3.p.as_slice(),
+            k4.p.as_slice(),
+        );
+        combine(
+            self.xhat.as_mut_slice(),
+            k1.x.as_slice(),
+            k2.x.as_slice(),
+            k3.x.as_slice(),
+            k4.x.as_slice(),
+        );
+        self.rho += (k1.r + 2.0 * (k2.r + k3.r) + k4.r) * c;
         symmetrize(&mut self.p);
     }
 
     /// Applies the corrected jump of ESTIMATOR.md section 2 for one sample.
-    pub fn jump(&mut self, terms: &JumpTerms<N>) {
+    pub fn jump(&mut self, terms: &JumpTerms<N>, w: &mut SveWork<N>) {
         if !self.verifiable {
             return;
         }
-        let Some(m_minus) = spd_inverse(&self.p) else {
+        // M(t_j-) = P^-1 into w.m_minus, M(t_j) = M(t_j-) + H, P(t_j) = M(t_j)^-1 into w.stage_p.
+        if !spd_inverse_into(&self.p, &mut w.m_minus, &mut w.chol) {
             self.escape();
             return;
-        };
-        let m_plus = &m_minus + &terms.h_mat;
-        let Some(mut p_plus) = spd_inverse(&m_plus) else {
+        }
+        w.tmp.copy_from(&w.m_minus);
+        w.tmp += &terms.h_mat;
+        if !spd_inverse_into(&w.tmp, &mut w.stage_p, &mut w.chol) {
             self.escape();
             return;
-        };
-        symmetrize(&mut p_plus);
-        let gain_rhs = &terms.h_vec - &terms.h_mat * &self.xhat;
-        let delta = &p_plus * gain_rhs;
-        let x_plus = &self.xhat + &delta;
-        let overshoot = delta.dot(&(&m_minus * &delta));
-        let q = x_plus.dot(&(&terms.h_mat * &x_plus)) - 2.0 * x_plus.dot(&terms.h_vec) + terms.c;
+        }
+        // delta = P(t_j) (h - H xhat), x_plus = xhat + delta.
+        w.tx.copy_from(&terms.h_vec);
+        w.tx.gemv(-1.0, &terms.h_mat, &self.xhat, 1.0);
+        w.stage_x.gemv(1.0, &w.stage_p, &w.tx, 0.0);
+        w.tx.gemv(1.0, &w.m_minus, &w.stage_x, 0.0);
+        let overshoot = w.stage_x.dot(&w.tx);
+        self.xhat += &w.stage_x;
+        w.tx.gemv(1.0, &terms.h_mat, &self.xhat, 0.0);
+        let q = self.xhat.dot(&w.tx) - 2.0 * self.xhat.dot(&terms.h_vec) + terms.c;
         self.rho -= overshoot + q;
-        self.p = p_plus;
-        self.xhat = x_plus;
+        self.p.copy_from(&w.stage_p);
         if !self.p_is_sound() || !self.rho.is_finite() {
             self.escape();
         }
@@ -266,31 +330,117 @@ where
     }
 }
 
+/// One stage of RK4: dP, dxhat, drho.
+#[derive(Clone, Debug)]
+struct Slope<N: Dim>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N>,
+{
+    p: OMatrix<f64, N, N>,
+    x: OVector<f64, N>,
+    r: f64,
+}
+
+/// The SVE's scratch space: the RK4 stages and the jump's inverses, sized
+/// once for the dimension, so that neither the flow nor the jump allocates.
+#[derive(Clone, Debug)]
+pub struct SveWork<N: Dim>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N>,
+{
+    k: [Slope<N>; 4],
+    stage_p: OMatrix<f64, N, N>,
+    stage_x: OVector<f64, N>,
+    tmp: OMatrix<f64, N, N>,
+    tx: OVector<f64, N>,
+    m_minus: OMatrix<f64, N, N>,
+    /// The Cholesky factorisations' storage (taken and given back).
+    chol: Option<OMatrix<f64, N, N>>,
+}
+
+impl<N: Dim> SveWork<N>
+where
+    DefaultAllocator: Allocator<N, N> + Allocator<N>,
+{
+    /// Scratch space for SVEs of the dimension of `like`.
+    pub fn for_sve(like: &Sve<N>) -> Self {
+        let (nd, _) = like.p.shape_generic();
+        let mat = || OMatrix::<f64, N, N>::zeros_generic(nd, nd);
+        let vec = || OVector::<f64, N>::zeros_generic(nd, nalgebra::U1);
+        let slope = || Slope {
+            p: mat(),
+            x: vec(),
+            r: 0.0,
+        };
+        Self {
+            k: [slope(), slope(), slope(), slope()],
+            stage_p: mat(),
+            stage_x: vec(),
+            tmp: mat(),
+            tx: vec(),
+            m_minus: mat(),
+            chol: Some(mat()),
+        }
+    }
+}
+
+/// The RK4 stage state: (sp, sx) = (P, xhat) + c k.
+fn stage<N: Dim>(
+    sp: &mut OMatrix<f64, N, N>,
+    sx: &mut OVector<f64, N>,
+    sve: &Sve<N>,
+    k: &Slope<N>,
+    c: f64,
+) where
+    DefaultAllocator: Allocator<N, N> + Allocator<N>,
+{
+    sp.zip_zip_apply(&sve.p, &k.p, |s, a, b| *s = a + b * c);
+    sx.zip_zip_apply(&sve.xhat, &k.x, |s, a, b| *s = a + b * c);
+}
+
 /// Right-hand side of (8), (10) and (12) with the forgetting terms of
-/// section 7: P' = AP + PA' + S + P T P + lambda P,
+/// section 7, into `out` (returning drho): P' = AP + PA' + S + P T P + lambda P,
 /// xhat' = A xhat + P(T xhat + K'Gu) + B2 u,
 /// rho' = |K xhat + G u|^2 - lambda rho = xhat'T xhat + 2 xhat'K'Gu + |Gu|^2 - lambda rho.
+#[allow(clippy::too_many_arguments)]
 fn derivative<N: Dim>(
     params: &SveParams<N>,
     input: &IntervalInput<N>,
     p: &OMatrix<f64, N, N>,
     x: &OVector<f64, N>,
     rho: f64,
-) -> (OMatrix<f64, N, N>, OVector<f64, N>, f64)
+    out: &mut Slope<N>,
+    tmp: &mut OMatrix<f64, N, N>,
+    tx: &mut OVector<f64, N>,
+) -> f64
 where
     DefaultAllocator: Allocator<N, N> + Allocator<N>,
 {
-    let ap = &params.a * p;
-    let pt = p * &params.t;
-    let mut dp = &ap + ap.transpose() + &params.s + &pt * p;
-    let tx = &params.t * x;
-    let dx = &params.a * x + p * (&tx + &input.kg) + &input.b;
-    let mut dr = x.dot(&tx) + 2.0 * x.dot(&input.kg) + input.gg;
-    if params.lambda != 0.0 {
-        dp += p * params.lambda;
-        dr -= params.lambda * rho;
+    // dP = A P + (A P)' + S + (P T) P.
+    tmp.gemm(1.0, &params.a, p, 0.0);
+    out.p.copy_from(&params.s);
+    out.p += &*tmp;
+    let n = p.nrows();
+    for j in 0..n {
+        for i in 0..n {
+            out.p[(i, j)] += tmp[(j, i)];
+        }
     }
-    (dp, dx, dr)
+    tmp.gemm(1.0, p, &params.t, 0.0);
+    out.p.gemm(1.0, tmp, p, 1.0);
+    // dx = A x + P (T x + K'G u) + B2 u; drho = x'T x + 2 x'K'G u + |G u|^2.
+    tx.gemv(1.0, &params.t, x, 0.0);
+    let mut dr = x.dot(tx) + 2.0 * x.dot(&input.kg) + input.gg;
+    *tx += &input.kg;
+    out.x.copy_from(&input.b);
+    out.x.gemv(1.0, &params.a, x, 1.0);
+    out.x.gemv(1.0, p, tx, 1.0);
+    if params.lambda != 0.0 {
+        let l = params.lambda;
+        out.p.zip_apply(p, |d, v| *d += l * v);
+        dr -= l * rho;
+    }
+    dr
 }
 
 /// Replaces a square matrix by its symmetric part.
@@ -314,6 +464,36 @@ where
     DefaultAllocator: Allocator<N, N>,
 {
     m.iter().all(|v| v.is_finite()) && m.clone().cholesky().is_some()
+}
+
+/// `out` = m^-1 for a symmetric positive definite m, through the Cholesky
+/// factor built in `chol`'s storage (taken and given back: no allocation
+/// unless the factorisation fails); false when m is not one.
+fn spd_inverse_into<N: Dim>(
+    m: &OMatrix<f64, N, N>,
+    out: &mut OMatrix<f64, N, N>,
+    chol: &mut Option<OMatrix<f64, N, N>>,
+) -> bool
+where
+    DefaultAllocator: Allocator<N, N>,
+{
+    if !m.iter().all(|v| v.is_finite()) {
+        return false;
+    }
+    let (nd, _) = m.shape_generic();
+    let mut buf = chol
+        .take()
+        .unwrap_or_else(|| OMatrix::zeros_generic(nd, nd));
+    buf.copy_from(m);
+    let Some(c) = buf.cholesky() else {
+        *chol = Some(OMatrix::zeros_generic(nd, nd));
+        return false;
+    };
+    out.fill_with_identity();
+    c.solve_mut(out);
+    *chol = Some(c.unpack_dirty());
+    symmetrize(out);
+    true
 }
 
 /// Inverse of a symmetric positive definite matrix, or None when it is not one.

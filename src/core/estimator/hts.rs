@@ -12,7 +12,7 @@ use crate::core::hts::ParameterTable;
 use crate::core::identification::{IntervalRule, NormBounds, norm_bounds};
 use crate::core::mmae::{Hypothesis, Mmae, MmaeConfig, Observation};
 use crate::core::model::HtsModel;
-use crate::core::sve::{IntervalInput, JumpTerms, Sve, SveParams};
+use crate::core::sve::{IntervalInput, JumpTerms, Sve, SveParams, SveWork};
 
 /// The MMAE bank and the interval rule of an HTS session.
 #[derive(Clone, Debug)]
@@ -34,6 +34,10 @@ pub struct HtsEstimator {
     /// R_eff for each of the four observation masks.
     weights: [Matrix2<f64>; 4],
     pub(super) ident: Option<HtsIdentification>,
+    /// The SVE a sample is applied to before it is accepted, and the
+    /// integrator's scratch space.
+    scratch: Sve<U2>,
+    work: SveWork<U2>,
     pub(super) t: f64,
     pub(super) u: f64,
 }
@@ -84,8 +88,11 @@ impl HtsEstimator {
             None => norm_bounds(&table, model.mass_range),
         };
         let params = Self::sve_params(model, &bounds);
+        let sve = Sve::new(model.p0, model.x0, model.d);
         Self {
-            sve: Sve::new(model.p0, model.x0, model.d),
+            scratch: sve.clone(),
+            work: SveWork::for_sve(&sve),
+            sve,
             model: model.clone(),
             table,
             params,
@@ -147,26 +154,36 @@ impl HtsEstimator {
             None => self.u,
         };
         // SVE propagate with the held control, on a copy so that an error changes nothing.
-        let mut sve = self.sve.clone();
+        let sve = &mut self.scratch;
+        sve.copy_from(&self.sve);
         let b = &self.bounds;
         let input = IntervalInput {
             b: Vector2::new(0.0, b.beta * self.u),
             kg: Vector2::new(b.k_alpha * b.k_beta * self.u, 0.0),
             gg: (b.k_beta * self.u).powi(2),
         };
-        let steps = sve.propagate(&self.params, &input, dt, &self.model.integrator)?;
+        let steps = sve.propagate(
+            &self.params,
+            &input,
+            dt,
+            &self.model.integrator,
+            &mut self.work,
+        )?;
         let y0 = Vector2::new(
             s.y.first().copied().flatten().unwrap_or(0.0),
             s.y.get(1).copied().flatten().unwrap_or(0.0),
         );
         let w = &self.weights[mask as usize];
         let wy = w * y0;
-        sve.jump(&JumpTerms {
-            h_mat: *w,
-            h_vec: wy,
-            c: y0.dot(&wy),
-        });
-        self.sve = sve;
+        sve.jump(
+            &JumpTerms {
+                h_mat: *w,
+                h_vec: wy,
+                c: y0.dot(&wy),
+            },
+            &mut self.work,
+        );
+        std::mem::swap(&mut self.sve, &mut self.scratch);
         if let Some(id) = &mut self.ident {
             let obs = Observation { values: y0, mask };
             id.mmae

@@ -9,7 +9,8 @@ use super::effective_weight;
 use super::{Measurement, StepError, check_finite, check_len, check_time, check_y};
 use crate::core::model::LinearSystem;
 use crate::core::parametric::IntervalSystem;
-use crate::core::sve::{IntervalInput, JumpTerms, Sve, SveParams};
+use crate::core::sve::{IntervalInput, JumpTerms, Sve, SveParams, SveWork};
+use crate::core::sve_fixed::propagate_and_jump;
 
 /// The matrices of the flow (8), (10), (12) for one interval: A, B1 Q^-1 B1',
 /// K'K and lambda in [`SveParams`], and what the held control contributes.
@@ -36,6 +37,14 @@ impl LinearFlow {
         }
     }
 
+    /// Sets this flow (one of the same model) to that of another interval,
+    /// without allocating.
+    pub fn set_interval(&mut self, sys: &IntervalSystem) {
+        self.params.set(&sys.a, &sys.s, &sys.t);
+        self.b2.copy_from(&sys.b2);
+        self.gg.copy_from(&sys.gg);
+    }
+
     /// The flow of a parametric model's nominal system over one interval of
     /// its parameter (the channels' rows add nothing to K'G).
     pub fn of_interval(m: &LinearSystem, sys: &IntervalSystem) -> Self {
@@ -49,8 +58,64 @@ impl LinearFlow {
     }
 }
 
-/// Observation masks whose weights are kept (a sensor set rarely has more).
+/// Observation masks whose jump terms are kept (a sensor set rarely has more).
 const WEIGHT_CACHE: usize = 16;
+
+/// What a measurement with one observation mask adds at a jump, apart from
+/// y and u: the Schur-complement weight W, C'W and H = C'W C - Kd'Kd.
+#[derive(Clone, Debug)]
+struct MaskTerms {
+    mask: u64,
+    w: DMatrix<f64>,
+    ctw: DMatrix<f64>,
+    h_mat: DMatrix<f64>,
+}
+
+/// The per-sample scratch space of a linear estimator: nothing on its
+/// per-sample path allocates once the masks it sees are cached.
+#[derive(Clone, Debug)]
+struct LinearWork {
+    scratch: Sve<Dyn>,
+    sve: SveWork<Dyn>,
+    input: IntervalInput<Dyn>,
+    terms: JumpTerms<Dyn>,
+    /// y with zeros at missing outputs (p).
+    y0: DVector<f64>,
+    /// W y0 (p).
+    wy: DVector<f64>,
+    /// G'G u (m).
+    ggu: DVector<f64>,
+    /// Gd u (qd).
+    gdu: DVector<f64>,
+    /// The control from this sample on (m).
+    u_next: DVector<f64>,
+}
+
+impl LinearWork {
+    fn new(m: &LinearSystem, sve: &Sve<Dyn>) -> Self {
+        let (n, mu, p) = (m.states(), m.controls(), m.outputs());
+        let qd = m.kd.as_ref().map_or(0, |kd| kd.nrows());
+        Self {
+            scratch: sve.clone(),
+            sve: SveWork::for_sve(sve),
+            input: IntervalInput {
+                b: DVector::zeros(n),
+                kg: DVector::zeros(n),
+                gg: 0.0,
+            },
+            terms: JumpTerms {
+                h_mat: DMatrix::zeros(n, n),
+                h_vec: DVector::zeros(n),
+                c: 0.0,
+            },
+            y0: DVector::zeros(p),
+            wy: DVector::zeros(p),
+            ggu: DVector::zeros(mu),
+            gdu: DVector::zeros(qd),
+            u_next: DVector::zeros(mu),
+        }
+    }
+}
 
 /// Estimator for a general linear uncertain system (dynamic sizes).
 #[derive(Clone, Debug)]
@@ -58,8 +123,9 @@ pub struct LinearEstimator {
     pub(super) model: LinearSystem,
     pub(super) sve: Sve<Dyn>,
     pub(super) flow: LinearFlow,
-    /// R_eff per mask, for the masks seen so far (bounded).
-    weights: Vec<(u64, DMatrix<f64>)>,
+    /// Jump terms per mask, for the masks seen so far (bounded).
+    masks: Vec<MaskTerms>,
+    work: LinearWork,
     pub(super) t: f64,
     pub(super) u: DVector<f64>,
 }
@@ -72,10 +138,12 @@ impl LinearEstimator {
 
     /// The estimator at t0 with u = 0 and the given flow.
     pub fn with_flow(m: &LinearSystem, flow: LinearFlow) -> Self {
+        let sve = Sve::new(m.p0.clone(), m.x0.clone(), m.d);
         Self {
-            sve: Sve::new(m.p0.clone(), m.x0.clone(), m.d),
+            work: LinearWork::new(m, &sve),
+            sve,
             flow,
-            weights: Vec::new(),
+            masks: Vec::new(),
             t: m.t0,
             u: DVector::zeros(m.controls()),
             model: m.clone(),
@@ -87,56 +155,78 @@ impl LinearEstimator {
         &self.sve
     }
 
-    fn weight(&mut self, mask: u64) -> DMatrix<f64> {
-        if let Some((_, w)) = self.weights.iter().find(|(k, _)| *k == mask) {
-            return w.clone();
+    /// The jump terms of `mask`, cached (the first [`WEIGHT_CACHE`] masks).
+    fn mask_terms(&mut self, mask: u64) -> usize {
+        if let Some(i) = self.masks.iter().position(|t| t.mask == mask) {
+            return i;
         }
-        let w = effective_weight(&self.model.r, mask);
-        if self.weights.len() < WEIGHT_CACHE {
-            self.weights.push((mask, w.clone()));
+        let m = &self.model;
+        let w = effective_weight(&m.r, mask);
+        let ctw = m.c.transpose() * &w;
+        let mut h_mat = &ctw * &m.c;
+        if let Some(kd) = &m.kd {
+            h_mat -= kd.transpose() * kd;
         }
-        w
+        let terms = MaskTerms {
+            mask,
+            w,
+            ctw,
+            h_mat,
+        };
+        if self.masks.len() >= WEIGHT_CACHE {
+            self.masks.pop();
+        }
+        self.masks.push(terms);
+        self.masks.len() - 1
     }
 
     pub(super) fn step(&mut self, s: &Measurement) -> Result<u32, StepError> {
         let m = &self.model;
         let dt = check_time(s.t, self.t)?;
         let mask = check_y(s.y, m.outputs())?;
-        let u_new = match s.u {
-            Some(u) => {
-                check_len("u", m.controls(), u.len())?;
-                check_finite("u", u)?;
-                DVector::from_column_slice(u)
-            }
-            None => self.u.clone(),
-        };
-        let mut sve = self.sve.clone();
-        let f = &self.flow;
-        let input = IntervalInput {
-            b: &f.b2 * &self.u,
-            kg: &f.kg * &self.u,
-            gg: self.u.dot(&(&f.gg * &self.u)),
-        };
-        let steps = sve.propagate(&f.params, &input, dt, &m.integrator)?;
-        let p = m.outputs();
-        let y0 = DVector::from_fn(p, |i, _| s.y.get(i).copied().flatten().unwrap_or(0.0));
-        let w = self.weight(mask);
-        let m = &self.model;
-        let ct_w = m.c.transpose() * &w;
-        let wy = &w * &y0;
-        let mut h_mat = &ct_w * &m.c;
-        let mut h_vec = m.c.transpose() * &wy;
-        let mut c = y0.dot(&wy);
-        if let (Some(kd), Some(gd)) = (&m.kd, &m.gd) {
-            let gdu = gd * &u_new;
-            h_mat -= kd.transpose() * kd;
-            h_vec += kd.transpose() * &gdu;
-            c -= gdu.dot(&gdu);
+        if let Some(u) = s.u {
+            check_len("u", m.controls(), u.len())?;
+            check_finite("u", u)?;
         }
-        sve.jump(&JumpTerms { h_mat, h_vec, c });
-        self.sve = sve;
+        let k = self.mask_terms(mask);
+        let (m, f, w) = (&self.model, &self.flow, &mut self.work);
+        match s.u {
+            Some(u) => w.u_next.copy_from_slice(u),
+            None => w.u_next.copy_from(&self.u),
+        }
+        // The flow's input with the held control.
+        w.input.b.gemv(1.0, &f.b2, &self.u, 0.0);
+        w.input.kg.gemv(1.0, &f.kg, &self.u, 0.0);
+        w.ggu.gemv(1.0, &f.gg, &self.u, 0.0);
+        w.input.gg = self.u.dot(&w.ggu);
+        // The jump: H = C'W C - Kd'Kd, h = C'W y + Kd'Gd u, c = y'W y - |Gd u|^2.
+        for i in 0..w.y0.len() {
+            w.y0[i] = s.y.get(i).copied().flatten().unwrap_or(0.0);
+        }
+        let mt = &self.masks[k];
+        w.terms.h_mat.copy_from(&mt.h_mat);
+        w.terms.h_vec.gemv(1.0, &mt.ctw, &w.y0, 0.0);
+        w.wy.gemv(1.0, &mt.w, &w.y0, 0.0);
+        w.terms.c = w.y0.dot(&w.wy);
+        if let (Some(kd), Some(gd)) = (&m.kd, &m.gd) {
+            w.gdu.gemv(1.0, gd, &w.u_next, 0.0);
+            w.terms.h_vec.gemv_tr(1.0, kd, &w.gdu, 1.0);
+            w.terms.c -= w.gdu.dot(&w.gdu);
+        }
+        // Both on the scratch SVE, so that an error changes nothing.
+        w.scratch.copy_from(&self.sve);
+        let steps = propagate_and_jump(
+            &mut w.scratch,
+            &f.params,
+            &w.input,
+            dt,
+            &m.integrator,
+            &w.terms,
+            &mut w.sve,
+        )?;
+        std::mem::swap(&mut self.sve, &mut w.scratch);
+        std::mem::swap(&mut self.u, &mut w.u_next);
         self.t = s.t;
-        self.u = u_new;
         Ok(steps)
     }
 }

@@ -6,15 +6,18 @@
 //! - [`linear`]: a general linear system on dynamic-size matrices.
 //! - [`parametric`]: a parametric model: the linear estimator with the flow
 //!   of an interval of theta, set by an MMAE over the grid.
+//! - [`bank`]: a parametric model's MMAE bank, fixed-size where it is small.
 //! - [`state`]: the estimator's state as plain data, exported and restored.
 //!
 //! Here: [`Estimator`] over the three, the sample and its checks, the views.
 
+mod bank;
 mod hts;
 mod linear;
 mod parametric;
 mod state;
 
+pub use bank::Bank;
 pub use hts::{HtsEstimator, HtsIdentification};
 pub use linear::{LinearEstimator, LinearFlow};
 pub use parametric::{ParametricEstimator, ParametricIdentificationState};

@@ -5,18 +5,22 @@
 
 use nalgebra::{DVector, Dyn};
 
+use super::bank::{Bank, BankSpec};
 use super::linear::{LinearEstimator, LinearFlow};
 use super::{IdentificationState, IdentificationView, IdentifiedBounds, Measurement, StepError};
 use crate::core::identification::IntervalRule;
-use crate::core::mmae::{Hypothesis, Mmae, MmaeConfig, Observation};
+use crate::core::mmae::Observation;
 use crate::core::parametric::{Family, IntervalSystem, ParametricModel};
 
 /// The MMAE bank over the grid and the interval rule.
 #[derive(Clone, Debug)]
 pub struct ParametricIdentificationState {
-    pub(super) mmae: Mmae<Dyn, Dyn, Dyn>,
+    pub(super) mmae: Bank,
     rule: IntervalRule,
     pub(super) state: IdentificationState<IntervalSystem>,
+    /// The held control before a sample, and the sample's observation.
+    u: DVector<f64>,
+    obs: Observation<Dyn>,
 }
 
 /// Estimator for a parametric model.
@@ -35,21 +39,19 @@ impl ParametricEstimator {
         let family = Family::new(model);
         let sys = &model.system;
         let ident = model.identification.as_ref().map(|cfg| {
-            let hyps = model
-                .grid
-                .iter()
-                .map(|&theta| {
-                    let (a, b2) = model.system_at(theta);
-                    Hypothesis { a, b2 }
-                })
-                .collect();
-            let config = MmaeConfig {
-                c: sys.c.clone(),
+            let mmae = Bank::new(&BankSpec {
+                hypotheses: model
+                    .grid
+                    .iter()
+                    .map(|&theta| model.system_at(theta))
+                    .collect(),
+                c: &sys.c,
                 bwb: &sys.b1 * &cfg.process_noise * sys.b1.transpose(),
-                v: cfg.measurement_noise.clone(),
-                probability_floor: cfg.probability_floor,
-            };
-            let mmae = Mmae::new(hyps, config, sys.x0.clone(), sys.p0.clone());
+                v: &cfg.measurement_noise,
+                floor: cfg.probability_floor,
+                x0: &sys.x0,
+                p0: &sys.p0,
+            });
             let rule = IntervalRule {
                 confidence: cfg.confidence,
                 min_half_width: cfg.min_half_width,
@@ -61,6 +63,11 @@ impl ParametricEstimator {
                 mmae,
                 rule,
                 state: IdentificationState { interval, bounds },
+                u: DVector::zeros(sys.controls()),
+                obs: Observation {
+                    values: DVector::zeros(sys.outputs()),
+                    mask: 0,
+                },
             }
         });
         let flow = match &ident {
@@ -81,14 +88,14 @@ impl ParametricEstimator {
     }
 
     /// The MMAE bank, where identification is on.
-    pub fn mmae(&self) -> Option<&Mmae<Dyn, Dyn, Dyn>> {
+    pub fn mmae(&self) -> Option<&Bank> {
         self.ident.as_ref().map(|i| &i.mmae)
     }
 
     /// Sets the identified interval's system as the flow from now on.
     pub(super) fn set_bounds(&mut self, bounds: IntervalSystem) {
         if let Some(id) = &mut self.ident {
-            self.linear.flow = LinearFlow::of_interval(&self.linear.model, &bounds);
+            self.linear.flow.set_interval(&bounds);
             id.state.bounds = bounds;
         }
     }
@@ -103,8 +110,8 @@ impl ParametricEstimator {
                 coefficients: &id.state.bounds.coefficients,
                 half_widths: &id.state.bounds.half_widths,
             },
-            mmae_centre: id.mmae.mean().as_slice(),
-            mmae_p: id.mmae.covariance().as_slice(),
+            mmae_centre: id.mmae.mean(),
+            mmae_p: id.mmae.covariance(),
         })
     }
 
@@ -114,29 +121,23 @@ impl ParametricEstimator {
         };
         // The interval and the control the MMAE predicts with, before the SVE moves on.
         let dt = s.t - self.linear.t;
-        let u = self.linear.u.clone();
+        id.u.copy_from(&self.linear.u);
         let steps = self.linear.step(s)?;
-        let obs = observation(s.y);
-        id.mmae.step(dt, &u, obs.as_ref());
-        let interval = id.rule.interval(&self.grid, id.mmae.probabilities());
-        let bounds = self.family.over(interval.interval);
-        id.state.interval = interval;
-        self.set_bounds(bounds);
+        // y has been checked by the linear step.
+        id.obs.mask = 0;
+        for i in 0..id.obs.values.len() {
+            let v = s.y.get(i).copied().flatten();
+            id.obs.values[i] = v.unwrap_or(0.0);
+            if v.is_some() {
+                id.obs.mask |= 1 << i;
+            }
+        }
+        let obs = (id.obs.mask != 0).then_some(&id.obs);
+        id.mmae.step(dt, &id.u, obs);
+        id.state.interval = id.rule.interval(&self.grid, id.mmae.probabilities());
+        self.family
+            .over_into(id.state.interval.interval, &mut id.state.bounds);
+        self.linear.flow.set_interval(&id.state.bounds);
         Ok(steps)
     }
-}
-
-/// y as an MMAE observation (missing outputs zero, off in the mask), or
-/// None when nothing is observed. `y` has been checked by the linear step.
-fn observation(y: &[Option<f64>]) -> Option<Observation<Dyn>> {
-    let mut mask = 0u64;
-    for (i, v) in y.iter().enumerate() {
-        if v.is_some() {
-            mask |= 1 << i;
-        }
-    }
-    (mask != 0).then(|| Observation {
-        values: DVector::from_fn(y.len(), |i, _| y[i].unwrap_or(0.0)),
-        mask,
-    })
 }
