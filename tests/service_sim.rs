@@ -7,9 +7,13 @@ use std::time::{Duration, Instant};
 
 use common::{code, start};
 use serde_json::{Value, json};
+use sved::core::linear_simulation::{LinearSimulation, LinearSimulationConfig, TruthOptions};
 use sved::core::model::{HtsModel, IdentificationConfig};
 use sved::core::simulation::SimulationConfig;
+use sved::core::{Estimator, Measurement};
 use sved::service::Config;
+use sved::service::simulation::DEFAULT_FORGETTING;
+use sved::wire::{Estimate, ModelSpec};
 
 async fn create_sim(s: &common::Server, body: Value) -> (u16, Value) {
     let r = s
@@ -68,6 +72,7 @@ async fn speed_zero_produces_the_whole_run() {
     config.disturbance[0].amplitude = 0.01;
     config.disturbance[0].frequency = 0.5;
     let mut model = HtsModel::paper();
+    model.forgetting = DEFAULT_FORGETTING;
     let mut id_cfg = IdentificationConfig::defaults_for(model.mass_range);
     let nv = config.matched_measurement_noise();
     id_cfg.measurement_noise = nalgebra::Matrix2::new(nv[0], 0.0, 0.0, nv[1]);
@@ -137,8 +142,40 @@ async fn simulation_request_errors_and_delete() {
         ),
         (
             json!({"mass": 75, "model": common::linear_model()}),
-            422,
-            "invalid_model",
+            400,
+            "invalid_request",
+        ),
+        (json!({"model": msd()}), 400, "invalid_request"),
+        (
+            json!({"model": msd(), "theta": 2.0}),
+            400,
+            "invalid_request",
+        ),
+        (
+            json!({"model": msd(), "theta": 1.0, "noise": [0.1, 0.1]}),
+            400,
+            "invalid_request",
+        ),
+        (
+            json!({"model": msd(), "theta": 1.0, "input": {"kind": "sine", "amplitude": 1}}),
+            400,
+            "invalid_request",
+        ),
+        (
+            json!({"model": msd(), "theta": 1.0, "period": 0.0}),
+            400,
+            "invalid_request",
+        ),
+        (json!({"mass": 75, "theta": 1.0}), 400, "invalid_request"),
+        (
+            json!({"mass": 75, "process_noise": [1.0]}),
+            400,
+            "invalid_request",
+        ),
+        (
+            json!({"model": common::linear_model(), "theta": 1.0}),
+            400,
+            "invalid_request",
         ),
         (
             json!({"mass": 75, "model": {"kind": "hts", "d": 0}}),
@@ -185,6 +222,7 @@ async fn demo_session_runs() {
     assert_eq!(demo["status"], "running");
     assert_eq!(demo["simulation"]["mass"], 75.0);
     assert!(demo["model"]["identification"].is_object());
+    assert_eq!(demo["model"]["forgetting"], DEFAULT_FORGETTING);
     let mut sub = s
         .ws(&format!(
             "/v1/sessions/{}/subscribe",
@@ -196,5 +234,101 @@ async fn demo_session_runs() {
         e["truth"].is_array() && e["identification"].is_object(),
         "{e}"
     );
+    s.stop().await;
+}
+
+/// examples/mass_spring_damper.json.
+fn msd() -> Value {
+    serde_json::from_str(include_str!("../examples/mass_spring_damper.json")).unwrap()
+}
+
+/// A parametric model simulated on the server: the true linear system at
+/// theta, its samples through the model's estimator; every estimate (with
+/// its truth) is what the same run gives locally, number for number.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_parametric_simulation_is_the_true_linear_system_at_theta() {
+    let s = start(Config {
+        history: 1_000,
+        ..common::config()
+    })
+    .await;
+    let body = json!({"model": msd(), "theta": 0.83, "duration": 4, "speed": 0, "seed": 5,
+                      "input": {"kind": "multisine", "amplitude": 2}, "period": 0.02});
+    let (st, v) = create_sim(&s, body).await;
+    assert_eq!(st, 201, "{v}");
+    let id = v["id"].as_str().unwrap().to_string();
+    let done = wait_finished(&s, &id, Duration::from_secs(60)).await;
+    assert_eq!(
+        (done["status"].as_str(), done["samples"].as_u64()),
+        (Some("finished"), Some(200))
+    );
+    // The model it was given, with the simulations' default forgetting (it set its own: 0.2).
+    assert_eq!(done["model"]["forgetting"], 0.2);
+    assert_eq!(done["simulation"]["noise"], json!([0.01]));
+
+    let spec: ModelSpec = serde_json::from_value(msd()).unwrap();
+    let model = spec.validate().unwrap();
+    let config = LinearSimulationConfig::of_model(
+        &model,
+        TruthOptions {
+            theta: Some(0.83),
+            duration: 4.0,
+            period: Some(0.02),
+            input: Some(sved::core::linear_simulation::InputSignal::MultiSine { amplitude: 2.0 }),
+            seed: 5,
+            ..TruthOptions::default()
+        },
+    )
+    .unwrap();
+    let mut est = Estimator::new(&model);
+    let expected: Vec<Value> = LinearSimulation::new(config)
+        .map(|step| {
+            let y: Vec<Option<f64>> = step.y.iter().map(|v| Some(*v)).collect();
+            est.step(&Measurement {
+                t: step.t,
+                y: &y,
+                u: Some(&step.u),
+            })
+            .unwrap();
+            let mut e = Estimate::of(&est);
+            e.truth = Some(step.x);
+            serde_json::to_value(e).unwrap()
+        })
+        .collect();
+    let (_, got) = s
+        .get_json(&format!("/v1/sessions/{id}/estimates?limit=1000"))
+        .await;
+    assert_eq!(got.as_array().unwrap(), &expected);
+    let last = &got[199];
+    assert_eq!(last["t"], 4.0);
+    assert_eq!(last["truth"].as_array().unwrap().len(), 2);
+    assert!(
+        last["identification"]["parameter_interval"].is_array(),
+        "{last}"
+    );
+    // A model without a forgetting rate gets the default one.
+    let mut plain = msd();
+    plain.as_object_mut().unwrap().remove("forgetting");
+    let (st, v) = create_sim(
+        &s,
+        json!({"model": plain, "theta": 1.2, "duration": 1, "speed": 0}),
+    )
+    .await;
+    assert_eq!(st, 201, "{v}");
+    assert_eq!(v["model"]["forgetting"], DEFAULT_FORGETTING, "{v}");
+    s.stop().await;
+}
+
+/// A zero measurement-noise component is a valid request (the schema allows
+/// 0): the default model's MMAE noise is floored, not refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_noise_free_output_is_accepted() {
+    let s = start(common::config()).await;
+    let (st, v) = create_sim(
+        &s,
+        json!({"mass": 75, "noise": [0, 0.01], "duration": 1, "speed": 0}),
+    )
+    .await;
+    assert_eq!(st, 201, "{v}");
     s.stop().await;
 }

@@ -11,6 +11,7 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::discretize::zoh;
+use super::model::Model;
 
 /// The control applied to the plant, the same on every input channel.
 #[derive(Clone, Debug, PartialEq)]
@@ -222,6 +223,183 @@ impl Iterator for LinearSimulation {
     type Item = PlantStep;
     fn next(&mut self) -> Option<PlantStep> {
         self.step()
+    }
+}
+
+/// What a user chooses of a simulation of a linear or parametric model;
+/// everything else follows from the model.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TruthOptions {
+    /// The true parameter (a parametric model: required, within its grid).
+    pub theta: Option<f64>,
+    /// Length of the run, s.
+    pub duration: f64,
+    /// Sample period, s (default 0.01).
+    pub period: Option<f64>,
+    /// Measurement-noise standard deviations, one per output (default: the
+    /// square roots of the diagonal of identification's V, else 0.01).
+    pub noise_sd: Option<Vec<f64>>,
+    /// Process-noise intensities, one per column of B1 (default: the square
+    /// roots of the diagonal of identification's W, else 0).
+    pub process_noise_sd: Option<Vec<f64>>,
+    /// The control (default the multi-sine).
+    pub input: Option<InputSignal>,
+    /// True x(t0) (default the model's x0).
+    pub initial_state: Option<Vec<f64>>,
+    /// Seed of the noise generator.
+    pub seed: u64,
+}
+
+/// Why a simulation cannot be made of a model; each names its field.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum TruthError {
+    /// The HTS is simulated by its own nonlinear simulator.
+    #[error("model: the HTS has its own simulator (give mass, not theta)")]
+    Hts,
+    /// A parametric model needs its true parameter.
+    #[error("theta: required for a parametric model (the true value of {name})")]
+    MissingTheta {
+        /// The parameter's name.
+        name: String,
+    },
+    /// theta given for a linear model.
+    #[error("theta: a linear model has no parameter")]
+    UnexpectedTheta,
+    /// theta outside the grid.
+    #[error("theta: {theta} is outside the grid [{lo}, {hi}]")]
+    ThetaOutOfRange {
+        /// Given.
+        theta: f64,
+        /// theta_1.
+        lo: f64,
+        /// theta_N.
+        hi: f64,
+    },
+    /// A list of the wrong length.
+    #[error("{field}: needs {expected} entries (one per {what}), has {got}")]
+    WrongLength {
+        /// The field.
+        field: &'static str,
+        /// What each entry is for.
+        what: &'static str,
+        /// Needed.
+        expected: usize,
+        /// Given.
+        got: usize,
+    },
+    /// A number that must be finite (and non-negative, or positive).
+    #[error("{field}: must be {what}, got {value}")]
+    Bad {
+        /// The field.
+        field: &'static str,
+        /// What it must be.
+        what: &'static str,
+        /// Given.
+        value: f64,
+    },
+}
+
+fn entries(
+    field: &'static str,
+    what: &'static str,
+    v: Vec<f64>,
+    n: usize,
+    non_negative: bool,
+) -> Result<Vec<f64>, TruthError> {
+    if v.len() != n {
+        return Err(TruthError::WrongLength {
+            field,
+            what,
+            expected: n,
+            got: v.len(),
+        });
+    }
+    for x in &v {
+        if !x.is_finite() || (non_negative && *x < 0.0) {
+            let what = if non_negative {
+                "finite and >= 0"
+            } else {
+                "finite"
+            };
+            return Err(TruthError::Bad {
+                field,
+                what,
+                value: *x,
+            });
+        }
+    }
+    Ok(v)
+}
+
+/// sqrt of the diagonal of `m`.
+fn root_diagonal(m: &DMatrix<f64>) -> Vec<f64> {
+    (0..m.nrows()).map(|i| m[(i, i)].max(0.0).sqrt()).collect()
+}
+
+impl LinearSimulationConfig {
+    /// The true system of `model` at `opts.theta`, with the options' noise,
+    /// input and initial state (or the defaults of [`TruthOptions`]).
+    pub fn of_model(model: &Model, opts: TruthOptions) -> Result<Self, TruthError> {
+        let (sys, a, b2, ident) = match model {
+            Model::Hts(_) => return Err(TruthError::Hts),
+            Model::Linear(l) => {
+                if opts.theta.is_some() {
+                    return Err(TruthError::UnexpectedTheta);
+                }
+                (l, l.a.clone(), l.b2.clone(), None)
+            }
+            Model::Parametric(p) => {
+                let Some(theta) = opts.theta else {
+                    let name = p.name.clone().unwrap_or_else(|| "the parameter".into());
+                    return Err(TruthError::MissingTheta { name });
+                };
+                let (lo, hi) = p.range();
+                if !(theta.is_finite() && (lo..=hi).contains(&theta)) {
+                    return Err(TruthError::ThetaOutOfRange { theta, lo, hi });
+                }
+                let (a, b2) = p.system_at(theta);
+                let ident = p
+                    .identification
+                    .as_ref()
+                    .map(|i| (&i.measurement_noise, &i.process_noise));
+                (&p.system, a, b2, ident)
+            }
+        };
+        let (n, p, r) = (sys.states(), sys.outputs(), sys.b1.ncols());
+        let noise_sd = match opts.noise_sd {
+            Some(v) => entries("noise", "output", v, p, true)?,
+            None => ident.map_or(vec![0.01; p], |(v, _)| root_diagonal(v)),
+        };
+        let process_noise_sd = match opts.process_noise_sd {
+            Some(v) => entries("process_noise", "column of b1", v, r, true)?,
+            None => ident.map_or(vec![0.0; r], |(_, w)| root_diagonal(w)),
+        };
+        let x0 = match opts.initial_state {
+            Some(v) => DVector::from_vec(entries("initial_state", "state", v, n, false)?),
+            None => sys.x0.clone(),
+        };
+        let period = opts.period.unwrap_or(0.01);
+        if !(period.is_finite() && period > 0.0) {
+            return Err(TruthError::Bad {
+                field: "period",
+                what: "a positive number of seconds",
+                value: period,
+            });
+        }
+        Ok(Self {
+            a,
+            b2,
+            b1: sys.b1.clone(),
+            c: sys.c.clone(),
+            x0,
+            t0: sys.t0,
+            duration: opts.duration,
+            period,
+            noise_sd,
+            process_noise_sd,
+            input: opts.input.unwrap_or_default(),
+            seed: opts.seed,
+        })
     }
 }
 

@@ -8,6 +8,7 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::hts::HtsPlant;
+use super::linear_simulation::sample_time;
 
 /// a sin(2 pi f t).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -100,7 +101,7 @@ impl SimulationConfig {
 pub struct SimulationStep {
     /// Sample index j (from 1).
     pub index: u64,
-    /// t_j = j T.
+    /// t_j = j T (see [`sample_time`]).
     pub t: f64,
     /// Measurement y_j = x(t_j) + v_j + disturbance.
     pub y: [f64; 2],
@@ -162,7 +163,7 @@ impl Simulation {
             return None;
         }
         self.index += 1;
-        let t = self.index as f64 * c.period;
+        let t = sample_time(0.0, self.index, c.period);
         let mut y = [0.0; 2];
         for (i, yi) in y.iter_mut().enumerate() {
             let v: f64 = StandardNormal.sample(&mut self.rng);

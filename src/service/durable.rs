@@ -205,7 +205,7 @@ struct SessionRecord {
 struct BatchRef<'a> {
     samples: &'a [Sample],
     #[serde(skip_serializing_if = "Option::is_none")]
-    truth: Option<&'a [[f64; 2]]>,
+    truth: Option<&'a [Vec<f64>]>,
 }
 
 #[derive(Deserialize)]
@@ -213,7 +213,7 @@ struct BatchRef<'a> {
 struct Batch {
     samples: Vec<Sample>,
     #[serde(default)]
-    truth: Option<Vec<[f64; 2]>>,
+    truth: Option<Vec<Vec<f64>>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -249,7 +249,7 @@ pub fn record_json(s: &Session) -> Vec<u8> {
 }
 
 /// A log entry: the batch's samples (and the simulator's true states).
-pub fn batch_json(samples: &[Sample], truth: Option<&[[f64; 2]]>) -> Vec<u8> {
+pub fn batch_json(samples: &[Sample], truth: Option<&[Vec<f64>]>) -> Vec<u8> {
     to_vec(&BatchRef { samples, truth })
 }
 

@@ -140,7 +140,7 @@ pub fn start_simulation_with(
     check_label(&req.label)?;
     let plan = req.plan(app.config.history, app.config.subscriber_buffer)?;
     let (session, token) = create_with(app, plan.init, durable)?;
-    tokio::spawn(drive(app.clone(), session.clone(), plan.config, plan.speed));
+    tokio::spawn(drive(app.clone(), session.clone(), plan.plant, plan.speed));
     Ok((session, token))
 }
 

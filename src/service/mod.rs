@@ -140,19 +140,15 @@ pub async fn run(
 }
 
 /// Starts the demo simulator session: HTS, 75 kg, identification, real time,
-/// 24 h (never in the store: each start has its own).
+/// 24 h, the default forgetting rate (never in the store: each start has its own).
 pub fn start_demo(app: &App) -> Result<String, ApiError> {
     let req = SimulationRequest {
-        mass: 75.0,
+        mass: Some(75.0),
         duration: Some(simulation::MAX_DURATION),
         speed: Some(1.0),
-        seed: None,
-        model: None,
-        noise: None,
-        disturbance: None,
         identification: Some(true),
-        initial_state: None,
         label: Some("demo".into()),
+        ..SimulationRequest::default()
     };
     // In memory only: each start runs a demo of its own.
     http::start_simulation_with(app, req, false).map(|(s, _)| s.id.clone())

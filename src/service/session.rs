@@ -303,7 +303,7 @@ impl Session {
         &mut self,
         seq: u64,
         samples: &[Sample],
-        truth: Option<&[[f64; 2]]>,
+        truth: Option<&[Vec<f64>]>,
     ) -> Result<(), ApiError> {
         let cap = self.history_cap;
         let st = self.state.get_mut();
@@ -454,7 +454,7 @@ impl Session {
     pub async fn apply(
         self: &Arc<Self>,
         samples: &[Sample],
-        truth: Option<&[[f64; 2]]>,
+        truth: Option<&[Vec<f64>]>,
         indexed: bool,
         metrics: &Arc<Metrics>,
     ) -> Result<Vec<EstimateJson>, ApiError> {
@@ -472,7 +472,7 @@ impl Session {
     pub async fn apply_pipelined(
         self: &Arc<Self>,
         samples: &[Sample],
-        truth: Option<&[[f64; 2]]>,
+        truth: Option<&[Vec<f64>]>,
         indexed: bool,
         metrics: &Arc<Metrics>,
     ) -> Result<Applied, ApiError> {
@@ -693,7 +693,7 @@ thread_local! {
 fn run(
     est: &mut Estimator,
     samples: &[Sample],
-    truth: Option<&[[f64; 2]]>,
+    truth: Option<&[Vec<f64>]>,
     indexed: bool,
     metrics: &Metrics,
 ) -> Result<Vec<EstimateJson>, ApiError> {

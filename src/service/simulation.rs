@@ -1,5 +1,7 @@
 //! Simulator sessions: the request, its validation, and the task that drives
-//! the HTS [`Simulation`] at real time times `speed` into the session.
+//! the plant at real time times `speed` into the session: the HTS's
+//! nonlinear [`Simulation`] for an HTS model, the true linear system
+//! ([`LinearSimulation`]) of a linear or parametric one.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -12,8 +14,12 @@ use super::error::ApiError;
 use super::session::{Kind, Session, SessionInit, Status};
 use super::state::App;
 use crate::core::Model;
+use crate::core::linear_simulation::{
+    LinearSimulation, LinearSimulationConfig, PlantStep, TruthOptions,
+};
 use crate::core::simulation::{FALLEN_ANGLE, Simulation, SimulationConfig, Sinusoid};
 use crate::wire::model::{HtsSpec, IdentificationSpec};
+use crate::wire::simulation::InputSpec;
 use crate::wire::{Control, ModelSpec, Sample};
 
 /// Longest simulated run, s.
@@ -22,8 +28,20 @@ pub const MAX_DURATION: f64 = 86_400.0;
 pub const MIN_SPEED: f64 = 0.01;
 /// Largest speed factor.
 pub const MAX_SPEED: f64 = 10_000.0;
+/// Shortest sample period of a simulated linear or parametric plant, s.
+pub const MIN_PERIOD: f64 = 1e-3;
 /// Samples between yields to the runtime at speed 0.
 const YIELD_EVERY: u64 = 32;
+/// The forgetting rate, 1/s, of a simulation whose model does not set one
+/// (ESTIMATOR.md section 7): the demo's white noise spends about 0.01 of
+/// the budget d = 1 per second, so the discounted budget settles near
+/// 0.9 and the run stays realizable for as long as it runs (one simulated
+/// hour measured: d + rho >= 0.89, the truth at most 0.0064 of the way to
+/// the set's edge; `tests/long_run.rs`).
+pub const DEFAULT_FORGETTING: f64 = 0.1;
+/// The smallest MMAE measurement-noise variance of the default HTS model
+/// (a noise-free output would make V singular).
+const MIN_MATCHED_VARIANCE: f64 = 1e-10;
 
 /// A sinusoidal disturbance on the measured angle.
 #[derive(Clone, Debug, Deserialize)]
@@ -36,11 +54,15 @@ pub struct DisturbanceRequest {
 }
 
 /// The body of `POST /v1/simulations`.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimulationRequest {
-    /// True rider mass, kg.
-    pub mass: f64,
+    /// True rider mass, kg (an HTS model: required).
+    #[serde(default)]
+    pub mass: Option<f64>,
+    /// The true parameter (a parametric model: required).
+    #[serde(default)]
+    pub theta: Option<f64>,
     /// Length of the run, s (default 20).
     #[serde(default)]
     pub duration: Option<f64>,
@@ -50,24 +72,42 @@ pub struct SimulationRequest {
     /// Noise seed (default 1).
     #[serde(default)]
     pub seed: Option<u64>,
-    /// The estimator's model (HTS only); default: the paper's.
+    /// The estimator's model (any kind); default: the paper's HTS.
     #[serde(default)]
     pub model: Option<Value>,
-    /// Measurement-noise standard deviations [theta, rate].
+    /// Measurement-noise standard deviations, one per output.
     #[serde(default)]
-    pub noise: Option<[f64; 2]>,
-    /// Disturbance on theta.
+    pub noise: Option<Vec<f64>>,
+    /// Process-noise intensities, one per column of b1 (linear and parametric).
+    #[serde(default)]
+    pub process_noise: Option<Vec<f64>>,
+    /// The control (linear and parametric; default the multi-sine).
+    #[serde(default)]
+    pub input: Option<InputSpec>,
+    /// Sample period, s (linear and parametric; default 0.01).
+    #[serde(default)]
+    pub period: Option<f64>,
+    /// Disturbance on theta (HTS).
     #[serde(default)]
     pub disturbance: Option<DisturbanceRequest>,
     /// Online identification (default true); only without `model`.
     #[serde(default)]
     pub identification: Option<bool>,
-    /// True initial state [theta, rate].
+    /// True initial state, one entry per state.
     #[serde(default)]
-    pub initial_state: Option<[f64; 2]>,
+    pub initial_state: Option<Vec<f64>>,
     /// Free text.
     #[serde(default)]
     pub label: Option<String>,
+}
+
+/// The plant a simulation runs.
+#[derive(Clone, Debug)]
+pub enum PlantConfig {
+    /// The HTS's nonlinear plant under state feedback.
+    Hts(SimulationConfig),
+    /// The true linear system of a linear or parametric model.
+    Linear(LinearSimulationConfig),
 }
 
 /// A validated simulation request.
@@ -75,7 +115,7 @@ pub struct SimulationPlan {
     /// The session to create.
     pub init: SessionInit,
     /// The run.
-    pub config: SimulationConfig,
+    pub plant: PlantConfig,
     /// Speed factor (0: as fast as possible).
     pub speed: f64,
 }
@@ -90,29 +130,54 @@ fn check(field: &str, v: f64, ok: bool, what: &str) -> Result<f64, ApiError> {
     }
 }
 
+fn invalid_model(e: crate::wire::ModelError) -> ApiError {
+    ApiError::InvalidModel(format!("model.{}: {}", e.field, e.reason))
+}
+
 /// Parses a model given as JSON (named `model` in messages).
 pub fn model_from_value(v: Value) -> Result<(ModelSpec, Model), ApiError> {
     let spec: ModelSpec =
         serde_json::from_value(v).map_err(|e| ApiError::InvalidModel(format!("model: {e}")))?;
-    let model = spec
-        .validate()
-        .map_err(|e| ApiError::InvalidModel(format!("model.{}: {}", e.field, e.reason)))?;
+    let model = spec.validate().map_err(invalid_model)?;
     Ok((spec, model))
 }
 
+/// The model's own forgetting rate, or [`DEFAULT_FORGETTING`] where it sets none.
+fn with_default_forgetting(mut spec: ModelSpec) -> ModelSpec {
+    let f = match &mut spec {
+        ModelSpec::Hts(h) => &mut h.forgetting,
+        ModelSpec::Linear(l) => &mut l.forgetting,
+        ModelSpec::Parametric(p) => &mut p.forgetting,
+    };
+    f.get_or_insert(DEFAULT_FORGETTING);
+    spec
+}
+
 impl SimulationRequest {
+    /// The paper's HTS with identification matched to the run's noise, or
+    /// without, and the default forgetting rate.
+    fn default_model(&self, config: &SimulationConfig) -> ModelSpec {
+        let mut h = HtsSpec::default();
+        if self.identification.unwrap_or(true) {
+            let v = config
+                .matched_measurement_noise()
+                .map(|v| v.max(MIN_MATCHED_VARIANCE));
+            h.identification = Some(IdentificationSpec {
+                measurement_noise: Some(vec![vec![v[0], 0.0], vec![0.0, v[1]]]),
+                ..IdentificationSpec::default()
+            });
+        }
+        ModelSpec::Hts(h)
+    }
+
     /// Checks every field and builds the session and the run.
     pub fn plan(
         self,
         history: usize,
         subscriber_buffer: usize,
     ) -> Result<SimulationPlan, ApiError> {
-        let mut config = SimulationConfig {
-            mass: self.mass,
-            ..SimulationConfig::default()
-        };
-        let duration = self.duration.unwrap_or(config.duration);
-        config.duration = check(
+        let duration = self.duration.unwrap_or(20.0);
+        check(
             "duration",
             duration,
             duration > 0.0 && duration <= MAX_DURATION,
@@ -125,8 +190,85 @@ impl SimulationRequest {
             speed == 0.0 || (MIN_SPEED..=MAX_SPEED).contains(&speed),
             "0 or in [0.01, 10000]",
         )?;
-        config.seed = self.seed.unwrap_or(1);
-        if let Some([a, b]) = self.noise {
+        let is_hts = match &self.model {
+            None => true,
+            Some(v) => v.get("kind").and_then(Value::as_str) == Some("hts"),
+        };
+        let (spec, plant) = if is_hts {
+            self.hts_plan(duration)?
+        } else {
+            self.linear_plan(duration)?
+        };
+        let spec = with_default_forgetting(spec);
+        let model = spec.validate().map_err(invalid_model)?;
+        if let (PlantConfig::Hts(config), Model::Hts(h)) = (&plant, &model) {
+            let m0 = h.plant.m0(config.mass);
+            check(
+                "mass",
+                config.mass,
+                config.mass > 0.0 && m0.is_finite() && m0 < 0.0,
+                "a positive mass the plant can carry (m0(M2) < 0)",
+            )?;
+        }
+        let simulation = describe(&plant, speed);
+        let mut plant = plant;
+        if let (PlantConfig::Hts(config), Model::Hts(h)) = (&mut plant, &model) {
+            config.plant = h.plant;
+        }
+        Ok(SimulationPlan {
+            init: SessionInit {
+                kind: Kind::Simulation,
+                label: self.label,
+                spec,
+                model,
+                simulation: Some(simulation),
+                history,
+                subscriber_buffer,
+            },
+            plant,
+            speed,
+        })
+    }
+
+    /// An HTS run: the nonlinear plant at `mass` under the default controller.
+    fn hts_plan(&self, duration: f64) -> Result<(ModelSpec, PlantConfig), ApiError> {
+        let refuse = |field: &str| {
+            Err(ApiError::InvalidRequest(format!(
+                "{field}: only for a linear or parametric model"
+            )))
+        };
+        if self.theta.is_some() {
+            return Err(ApiError::InvalidRequest(
+                "theta: an HTS simulation takes the rider's mass, not theta".into(),
+            ));
+        }
+        for (field, given) in [
+            ("process_noise", self.process_noise.is_some()),
+            ("input", self.input.is_some()),
+            ("period", self.period.is_some()),
+        ] {
+            if given {
+                return refuse(field);
+            }
+        }
+        let Some(mass) = self.mass else {
+            return Err(ApiError::InvalidRequest(
+                "mass: required for an HTS simulation (the true rider mass, kg)".into(),
+            ));
+        };
+        let mut config = SimulationConfig {
+            mass,
+            duration,
+            seed: self.seed.unwrap_or(1),
+            ..SimulationConfig::default()
+        };
+        if let Some(noise) = &self.noise {
+            let [a, b] = noise[..] else {
+                return Err(ApiError::InvalidRequest(format!(
+                    "noise: the HTS has 2 outputs, got {} entries",
+                    noise.len()
+                )));
+            };
             check("noise", a, a >= 0.0, "finite and >= 0")?;
             check("noise", b, b >= 0.0, "finite and >= 0")?;
             config.noise_sd = [a, b];
@@ -149,7 +291,13 @@ impl SimulationRequest {
                 frequency: d.frequency,
             };
         }
-        if let Some([th, rate]) = self.initial_state {
+        if let Some(x) = &self.initial_state {
+            let [th, rate] = x[..] else {
+                return Err(ApiError::InvalidRequest(format!(
+                    "initial_state: the HTS has 2 states, got {} entries",
+                    x.len()
+                )));
+            };
             check(
                 "initial_state",
                 th,
@@ -159,48 +307,63 @@ impl SimulationRequest {
             check("initial_state", rate, true, "finite")?;
             config.initial_state = [th, rate];
         }
-        let (spec, model) = match self.model {
+        let spec = match &self.model {
             Some(v) => {
                 if self.identification.is_some() {
                     return Err(ApiError::InvalidRequest(
                         "identification: give it in the model, not beside it".into(),
                     ));
                 }
-                let (spec, model) = model_from_value(v)?;
-                if !matches!(spec, ModelSpec::Hts(_)) {
-                    return Err(ApiError::InvalidModel(
-                        "model.kind: a simulation needs an hts model".into(),
-                    ));
-                }
-                (spec, model)
+                model_from_value(v.clone())?.0
             }
-            None => {
-                let mut h = HtsSpec::default();
-                if self.identification.unwrap_or(true) {
-                    let v = config.matched_measurement_noise();
-                    h.identification = Some(IdentificationSpec {
-                        measurement_noise: Some(vec![vec![v[0], 0.0], vec![0.0, v[1]]]),
-                        ..IdentificationSpec::default()
-                    });
-                }
-                let spec = ModelSpec::Hts(h);
-                let model = spec.validate().map_err(|e| {
-                    ApiError::InvalidModel(format!("model.{}: {}", e.field, e.reason))
-                })?;
-                (spec, model)
-            }
+            None => self.default_model(&config),
         };
-        if let Model::Hts(h) = &model {
-            config.plant = h.plant;
+        Ok((spec, PlantConfig::Hts(config)))
+    }
+
+    /// A linear or parametric run: the true linear system (at theta).
+    fn linear_plan(&self, duration: f64) -> Result<(ModelSpec, PlantConfig), ApiError> {
+        for (field, given) in [
+            ("mass", self.mass.is_some()),
+            ("disturbance", self.disturbance.is_some()),
+            ("identification", self.identification.is_some()),
+        ] {
+            if given {
+                return Err(ApiError::InvalidRequest(format!(
+                    "{field}: only for an HTS simulation"
+                )));
+            }
         }
-        let m0 = config.plant.m0(config.mass);
-        check(
-            "mass",
-            config.mass,
-            config.mass > 0.0 && m0.is_finite() && m0 < 0.0,
-            "a positive mass the plant can carry (m0(M2) < 0)",
-        )?;
-        let simulation = json!({
+        let (spec, model) = model_from_value(self.model.clone().unwrap_or_default())?;
+        let input = match &self.input {
+            Some(i) => Some(i.signal().map_err(ApiError::InvalidRequest)?),
+            None => None,
+        };
+        if let Some(period) = self.period {
+            check("period", period, period >= MIN_PERIOD, "at least 0.001 s")?;
+        }
+        let config = LinearSimulationConfig::of_model(
+            &model,
+            TruthOptions {
+                theta: self.theta,
+                duration,
+                period: self.period,
+                noise_sd: self.noise.clone(),
+                process_noise_sd: self.process_noise.clone(),
+                input,
+                initial_state: self.initial_state.clone(),
+                seed: self.seed.unwrap_or(1),
+            },
+        )
+        .map_err(|e| ApiError::InvalidRequest(e.to_string()))?;
+        Ok((spec, PlantConfig::Linear(config)))
+    }
+}
+
+/// What `GET /v1/sessions/{id}` shows of the run under `simulation`.
+fn describe(plant: &PlantConfig, speed: f64) -> Value {
+    match plant {
+        PlantConfig::Hts(config) => json!({
             "mass": config.mass,
             "duration": config.duration,
             "speed": speed,
@@ -213,38 +376,74 @@ impl SimulationRequest {
             "initial_state": config.initial_state,
             "period": config.period,
             "samples": config.samples(),
-        });
-        Ok(SimulationPlan {
-            init: SessionInit {
-                kind: Kind::Simulation,
-                label: self.label,
-                spec,
-                model,
-                simulation: Some(simulation),
-                history,
-                subscriber_buffer,
-            },
-            config,
-            speed,
-        })
+        }),
+        PlantConfig::Linear(c) => {
+            let samples = (c.duration / c.period + 1e-9).floor() as u64;
+            json!({
+                "duration": c.duration,
+                "speed": speed,
+                "seed": c.seed,
+                "noise": c.noise_sd,
+                "process_noise": c.process_noise_sd,
+                "initial_state": c.x0.as_slice(),
+                "period": c.period,
+                "samples": samples,
+            })
+        }
+    }
+}
+
+/// A running plant of either kind, one sample at a time.
+enum Plant {
+    Hts(Box<Simulation>),
+    Linear(Box<LinearSimulation>),
+}
+
+impl Plant {
+    fn new(config: PlantConfig) -> Self {
+        match config {
+            PlantConfig::Hts(c) => Plant::Hts(Box::new(Simulation::new(c))),
+            PlantConfig::Linear(c) => Plant::Linear(Box::new(LinearSimulation::new(c))),
+        }
+    }
+
+    fn samples(&self) -> u64 {
+        match self {
+            Plant::Hts(s) => s.config().samples(),
+            Plant::Linear(s) => s.samples(),
+        }
+    }
+
+    fn step(&mut self) -> Option<PlantStep> {
+        match self {
+            Plant::Hts(s) => s.step().map(|s| PlantStep {
+                index: s.index,
+                t: s.t,
+                y: s.y.to_vec(),
+                u: vec![s.u],
+                x: s.x.to_vec(),
+            }),
+            Plant::Linear(s) => s.step(),
+        }
+    }
+
+    /// The HTS fell before the end of its run.
+    fn fallen(&self) -> bool {
+        matches!(self, Plant::Hts(s) if s.fallen())
     }
 }
 
 /// Runs the simulation into the session until its end, its deletion or
 /// server shutdown. Sample j is applied at start + t_j / speed.
-pub async fn drive(app: App, session: Arc<Session>, config: SimulationConfig, speed: f64) {
+pub async fn drive(app: App, session: Arc<Session>, config: PlantConfig, speed: f64) {
     let span = tracing::info_span!("simulation", session = %session.id);
     async move {
         let _task = app.task();
         let mut closed = session.ended();
         let mut shutdown = app.shutdown_signal();
-        let mut sim = Simulation::new(config);
+        let mut sim = Plant::new(config);
         let start = tokio::time::Instant::now();
-        tracing::info!(
-            speed,
-            samples = sim.config().samples(),
-            "simulation started"
-        );
+        tracing::info!(speed, samples = sim.samples(), "simulation started");
         while let Some(step) = sim.step() {
             if closed.get().is_some() || *shutdown.borrow() {
                 tracing::info!(t = step.t, "simulation stopped");
@@ -263,8 +462,8 @@ pub async fn drive(app: App, session: Arc<Session>, config: SimulationConfig, sp
             }
             let sample = Sample {
                 t: step.t,
-                y: Some(vec![Some(step.y[0]), Some(step.y[1])]),
-                u: Some(Control(vec![step.u])),
+                y: Some(step.y.iter().map(|v| Some(*v)).collect()),
+                u: Some(Control(step.u)),
             };
             let truth = [step.x];
             if let Err(e) = session

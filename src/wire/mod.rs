@@ -1,11 +1,12 @@
 //! Wire formats shared by the command line and the server (ESTIMATOR.md
 //! section 6): [`model::ModelSpec`], [`sample::Sample`], [`estimate::Estimate`],
-//! and the simulator's [`Truth`].
+//! the simulator's [`Truth`] and a simulated plant's input ([`simulation::InputSpec`]).
 
 pub mod estimate;
 pub mod estimate_json;
 pub mod model;
 pub mod sample;
+pub mod simulation;
 pub mod websocket;
 
 pub use estimate::{
@@ -17,7 +18,8 @@ pub use sample::{Control, Sample};
 
 use serde::{Deserialize, Serialize};
 
-/// The true state of a simulated sample: `{"t": 0.01, "x": [theta, theta_dot]}`.
+/// The true state of a simulated sample: `{"t": 0.01, "x": [theta, theta_dot]}`
+/// (as many entries as the model has states).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Truth {
     /// Sample time.
