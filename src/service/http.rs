@@ -340,6 +340,29 @@ pub async fn openapi() -> Response {
     ([(header::CONTENT_TYPE, "application/yaml")], OPENAPI_YAML).into_response()
 }
 
+/// `GET /v1/examples`: the ready models, by name.
+pub async fn list_examples() -> Json<Value> {
+    let list: Vec<Value> = crate::wire::examples::EXAMPLES
+        .iter()
+        .map(|(name, about, json)| {
+            let kind = serde_json::from_str::<Value>(json)
+                .ok()
+                .and_then(|m| m.get("kind").cloned())
+                .unwrap_or(Value::Null);
+            serde_json::json!({"name": name, "kind": kind, "description": about,
+                               "links": {"model": format!("/v1/examples/{name}")}})
+        })
+        .collect();
+    Json(Value::Array(list))
+}
+
+/// `GET /v1/examples/{name}`: one ready model, as JSON.
+pub async fn get_example(Path(name): Path<String>) -> Result<Response, ApiError> {
+    let json = crate::wire::examples::example(&name)
+        .ok_or_else(|| ApiError::NotFound(format!("no example model called {name:?}")))?;
+    Ok(([(header::CONTENT_TYPE, "application/json")], json).into_response())
+}
+
 /// `GET /`: the dashboard page.
 pub async fn index() -> Response {
     (

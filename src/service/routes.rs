@@ -51,6 +51,8 @@ pub fn table() -> Vec<Route> {
         route(M::POST, "/v1/sessions", http::create_session),
         route(M::GET, "/v1/sessions", http::list_sessions),
         route(M::POST, "/v1/simulations", http::create_simulation),
+        route(M::GET, "/v1/examples", http::list_examples),
+        route(M::GET, "/v1/examples/{name}", http::get_example),
         route(M::GET, "/v1/sessions/{id}", http::get_session),
         route(M::DELETE, "/v1/sessions/{id}", http::delete_session),
         route(M::POST, "/v1/sessions/{id}/samples", http::post_samples),

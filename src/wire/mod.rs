@@ -4,6 +4,7 @@
 
 pub mod estimate;
 pub mod estimate_json;
+pub mod examples;
 pub mod model;
 pub mod sample;
 pub mod simulation;
