@@ -111,3 +111,158 @@ fn simulate_without_identification_and_figures() {
         );
     }
 }
+
+/// `sved simulate` with `args` (no implicit --mass), its exit status and stderr.
+fn run(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_sved"))
+        .arg("simulate")
+        .args(args)
+        .output()
+        .expect("running sved");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn example(name: &str) -> String {
+    format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A parametric model's run: the true system at theta, the estimates as
+/// the model says (with identification) and without, every state's figure,
+/// the set on the chosen plane, the posterior over the grid and the
+/// half-widths; truth of the model's dimension.
+#[test]
+fn simulate_a_parametric_model_writes_its_data_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let model = example("mass_spring_damper");
+    let (ok, stderr) = run(&[
+        "--model",
+        &model,
+        "--theta",
+        "0.83",
+        "--duration",
+        "6",
+        "--period",
+        "0.02",
+        "--input",
+        "multisine:1",
+        "--plane",
+        "1,0",
+        "--out",
+        out,
+    ]);
+    assert!(ok, "{stderr}");
+    let samples: Vec<Sample> = lines(&dir.path().join("samples.jsonl"));
+    let truth: Vec<Truth> = lines(&dir.path().join("truth.jsonl"));
+    let asked: Vec<Estimate> = lines(&dir.path().join("estimates.jsonl"));
+    let constant: Vec<Estimate> = lines(&dir.path().join("estimates_constant.jsonl"));
+    assert_eq!(
+        (samples.len(), truth.len(), asked.len(), constant.len()),
+        (300, 300, 300, 300)
+    );
+    assert_eq!(samples[299].t, 6.0);
+    assert!(truth.iter().all(|x| x.x.len() == 2));
+    assert!(
+        samples
+            .iter()
+            .all(|s| s.y.as_ref().is_some_and(|y| y.len() == 1))
+    );
+    let last = asked.last().unwrap().identification.as_ref().unwrap();
+    assert!(last.parametric().is_some(), "{last:?}");
+    assert!(constant.iter().all(|e| e.identification.is_none()));
+    for name in [
+        "fig_state_x1.png",
+        "fig_state_x2.png",
+        "fig_set.png",
+        "fig_posterior.png",
+        "fig_half_widths.png",
+    ] {
+        let bytes = std::fs::read(dir.path().join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(bytes[..8], PNG_SIGNATURE, "{name} is not a PNG");
+    }
+    assert!(stderr.contains("most probable mass 0.8"), "{stderr}");
+    assert!(stderr.contains("without identification"), "{stderr}");
+}
+
+/// Every ready model of examples/ runs through `sved simulate --model`.
+#[test]
+fn every_example_model_simulates() {
+    for (name, extra) in [
+        ("hts_paper", vec!["--theta", "65"]),
+        ("hts_forgetting", vec!["--mass", "80"]),
+        ("mass_spring_damper", vec!["--theta", "1.27"]),
+        ("dc_motor", vec!["--theta", "0.012"]),
+        ("linear_oscillator", vec![]),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let model = example(name);
+        let mut args = vec![
+            "--model",
+            &model,
+            "--duration",
+            "2",
+            "--no-figures",
+            "--out",
+        ];
+        args.push(dir.path().to_str().unwrap());
+        args.extend(extra);
+        let (ok, stderr) = run(&args);
+        assert!(ok, "{name}: {stderr}");
+        let asked: Vec<Estimate> = lines(&dir.path().join("estimates.jsonl"));
+        assert_eq!(asked.len(), 200, "{name}");
+        assert!(
+            asked.iter().all(|e| e.realizable && e.verifiable),
+            "{name}: invalidated"
+        );
+    }
+}
+
+/// Bad arguments of a model's run are refused by name.
+#[test]
+fn simulate_refuses_what_does_not_fit_the_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let msd = example("mass_spring_damper");
+    let lin = example("linear_oscillator");
+    for (args, expected) in [
+        (vec!["--model", msd.as_str()], "--theta"),
+        (
+            vec!["--model", msd.as_str(), "--theta", "3"],
+            "outside the grid",
+        ),
+        (
+            vec![
+                "--model",
+                msd.as_str(),
+                "--theta",
+                "1",
+                "--noise",
+                "0.1,0.1",
+            ],
+            "--noise",
+        ),
+        (
+            vec!["--model", msd.as_str(), "--theta", "1", "--plane", "0,2"],
+            "--plane",
+        ),
+        (
+            vec!["--model", msd.as_str(), "--theta", "1", "--forgetting=-1"],
+            "--forgetting",
+        ),
+        (
+            vec!["--model", lin.as_str(), "--theta", "1"],
+            "no parameter",
+        ),
+        (vec!["--theta", "1"], "--model"),
+        (vec!["--noise", "0.1"], "2 outputs"),
+    ] {
+        let mut args = args;
+        args.extend(["--duration", "1", "--no-figures", "--out", out]);
+        let (ok, stderr) = run(&args);
+        assert!(!ok, "{args:?} accepted");
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    }
+}

@@ -2,7 +2,8 @@
 //! through the estimator twice, with constant norm bounds and with online
 //! identification. Writes samples.jsonl, truth.jsonl and estimates.jsonl
 //! (the mode asked for), the other mode's estimates, and the paper's
-//! figures 4-13 as PNG (see [`super::plots`]).
+//! figures 4-13 as PNG (see [`super::plots`]). With `--model`, any model's
+//! true system instead ([`super::simulate_model`]).
 
 use std::fs::File;
 use std::io::{BufWriter, IsTerminal, Write};
@@ -13,9 +14,9 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::plots::{self, FigureInput, RunRef};
-use crate::core::Estimator;
 use crate::core::model::{HtsModel, IdentificationConfig};
 use crate::core::simulation::{Simulation, SimulationConfig, Sinusoid};
+use crate::core::{Estimator, Model};
 use crate::wire::{Control, Estimate, Sample, Truth};
 
 /// One simulated run: the samples, the truth and the estimates.
@@ -59,17 +60,22 @@ pub fn simulate_with(
 /// Replays `samples` through a fresh estimator of `model`; each estimate
 /// gets the matching entry of `truth` (by position) as its `truth`.
 pub fn estimate(model: &HtsModel, samples: &[Sample], truth: &[Truth]) -> Vec<Estimate> {
-    estimate_with(model, samples, truth, |_| {})
+    estimate_with(&hts(model), samples, truth, |_| {})
 }
 
-/// [`estimate`], calling `progress` with the (1-based) index of each sample done.
+fn hts(model: &HtsModel) -> Model {
+    Model::Hts(model.clone())
+}
+
+/// [`estimate`] for any model, calling `progress` with the (1-based) index
+/// of each sample done.
 pub fn estimate_with(
-    model: &HtsModel,
+    model: &Model,
     samples: &[Sample],
     truth: &[Truth],
     mut progress: impl FnMut(u64),
 ) -> Vec<Estimate> {
-    let mut est = Estimator::new(&crate::core::Model::Hts(model.clone()));
+    let mut est = Estimator::new(model);
     let mut out = Vec::with_capacity(samples.len());
     for (i, sample) in samples.iter().enumerate() {
         est.step(&sample.measurement())
@@ -86,7 +92,7 @@ pub fn estimate_with(
 /// of each sample estimated.
 pub fn run(config: &SimulationConfig, model: &HtsModel, progress: impl Fn(u64)) -> Run {
     let (samples, truth) = simulate(config);
-    let estimates = estimate_with(model, &samples, &truth, progress);
+    let estimates = estimate_with(&hts(model), &samples, &truth, progress);
     Run {
         samples,
         truth,
@@ -112,7 +118,7 @@ fn write_jsonl<T: serde::Serialize>(path: &Path, items: &[T]) -> Result<()> {
 }
 
 /// Writes estimates as JSON lines without their `truth` (that is in truth.jsonl).
-fn write_estimates(path: &Path, estimates: &[Estimate]) -> Result<()> {
+pub(super) fn write_estimates(path: &Path, estimates: &[Estimate]) -> Result<()> {
     write_lines(path, estimates, |w, e| {
         let truth_free = Estimate {
             truth: None,
@@ -144,7 +150,12 @@ pub fn write_run(dir: &Path, run: &Run) -> Result<()> {
 }
 
 /// samples.jsonl, truth.jsonl and estimates.jsonl (without `truth`) in `dir`.
-fn write_files(dir: &Path, samples: &[Sample], truth: &[Truth], es: &[Estimate]) -> Result<()> {
+pub(super) fn write_files(
+    dir: &Path,
+    samples: &[Sample],
+    truth: &[Truth],
+    es: &[Estimate],
+) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_jsonl(&dir.join("samples.jsonl"), samples)?;
     write_jsonl(&dir.join("truth.jsonl"), truth)?;
@@ -171,9 +182,39 @@ pub struct SimulateArgs {
     /// Sinusoidal disturbance on theta: AMPLITUDE,FREQUENCY (rad, Hz).
     #[arg(long, value_parser = parse_pair)]
     pub disturbance: Option<(f64, f64)>,
-    /// Measurement-noise standard deviations: SD_THETA,SD_RATE.
-    #[arg(long, value_parser = parse_pair)]
-    pub noise: Option<(f64, f64)>,
+    /// Measurement-noise standard deviations, one per output: SD,SD,...
+    /// (the HTS: SD_THETA,SD_RATE; with --model: default the square roots of
+    /// identification's V, else 0.01).
+    #[arg(long, value_parser = parse_list)]
+    pub noise: Option<Numbers>,
+    /// The model to simulate and estimate with (a JSON file, any kind): its
+    /// true system is run at --theta (parametric) and its estimates written
+    /// with identification as the model says and without. Default: the
+    /// paper's HTS.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// The true parameter of a parametric model (within its grid); for an
+    /// HTS model, the rider's mass (as --mass).
+    #[arg(long)]
+    pub theta: Option<f64>,
+    /// Process-noise intensities, one per column of b1 (--model linear or
+    /// parametric; default the square roots of identification's W, else 0).
+    #[arg(long, value_parser = parse_list)]
+    pub process_noise: Option<Numbers>,
+    /// The control (--model linear or parametric): zero, step:A, sine:A,HZ or
+    /// multisine[:A] (the default, peak about 1).
+    #[arg(long)]
+    pub input: Option<crate::wire::simulation::InputSpec>,
+    /// Sample period, s (--model linear or parametric; default 0.01).
+    #[arg(long)]
+    pub period: Option<f64>,
+    /// The forgetting rate lambda (1/s) of the estimators, overriding the
+    /// model's (default: the model's own; the paper's HTS: 0).
+    #[arg(long)]
+    pub forgetting: Option<f64>,
+    /// The pair of states the set is drawn on (--model): I,J counted from 0.
+    #[arg(long, value_parser = parse_plane, default_value = "0,1")]
+    pub plane: (usize, usize),
     /// True initial state: THETA,RATE (rad, rad/s); default 0,0.
     #[arg(long, value_parser = parse_state)]
     pub initial: Option<(f64, f64)>,
@@ -198,6 +239,35 @@ fn parse_pair(s: &str) -> Result<(f64, f64), String> {
     Ok((a, b))
 }
 
+/// A comma-separated list of numbers given to one flag.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Numbers(pub Vec<f64>);
+
+/// Comma-separated finite numbers >= 0.
+fn parse_list(s: &str) -> Result<Numbers, String> {
+    s.split(',')
+        .map(|a| {
+            let v: f64 = a.trim().parse().map_err(|e| format!("{a}: {e}"))?;
+            if v.is_finite() && v >= 0.0 {
+                Ok(v)
+            } else {
+                Err(format!("{a}: must be finite and >= 0"))
+            }
+        })
+        .collect::<Result<_, _>>()
+        .map(Numbers)
+}
+
+fn parse_plane(s: &str) -> Result<(usize, usize), String> {
+    let (a, b) = s.split_once(',').ok_or("expected two state indices: I,J")?;
+    let a: usize = a.trim().parse().map_err(|e| format!("{a}: {e}"))?;
+    let b: usize = b.trim().parse().map_err(|e| format!("{b}: {e}"))?;
+    if a == b {
+        return Err("the two states must differ".into());
+    }
+    Ok((a, b))
+}
+
 fn parse_state(s: &str) -> Result<(f64, f64), String> {
     let (a, b) = s
         .split_once(',')
@@ -213,7 +283,7 @@ fn parse_state(s: &str) -> Result<(f64, f64), String> {
 /// Sample count from which a run shows a progress bar (on a terminal).
 pub const LONG_RUN_SAMPLES: u64 = 10_000;
 
-fn progress_bar(samples: u64, passes: u64) -> ProgressBar {
+pub(super) fn progress_bar(samples: u64, passes: u64) -> ProgressBar {
     if samples < LONG_RUN_SAMPLES || !std::io::stderr().is_terminal() {
         return ProgressBar::hidden();
     }
@@ -243,16 +313,35 @@ impl SimulateArgs {
         if let Some((th, rate)) = self.initial {
             config.initial_state = [th, rate];
         }
-        if let Some((s1, s2)) = self.noise {
-            config.noise_sd = [s1, s2];
+        if let Some([s1, s2]) = self.noise.as_ref().map(|n| &n.0[..]) {
+            config.noise_sd = [*s1, *s2];
         }
         config
     }
 
-    /// Rejects a mass or duration out of range.
+    /// Rejects a mass or duration out of range, and options that do not
+    /// go with the HTS.
     pub fn check(&self) -> Result<()> {
         if !(self.mass.is_finite() && self.mass > 0.0) {
             bail!("--mass must be a positive number");
+        }
+        if let Some(Numbers(noise)) = &self.noise
+            && noise.len() != 2
+        {
+            bail!(
+                "--noise: the HTS has 2 outputs (SD_THETA,SD_RATE), got {} numbers",
+                noise.len()
+            );
+        }
+        for (flag, given) in [
+            ("--theta", self.theta.is_some()),
+            ("--process-noise", self.process_noise.is_some()),
+            ("--input", self.input.is_some()),
+            ("--period", self.period.is_some()),
+        ] {
+            if given {
+                bail!("{flag} goes with --model (a linear or parametric model)");
+            }
         }
         if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 86_400.0) {
             bail!("--duration must be in (0, 86400] s");
@@ -261,25 +350,53 @@ impl SimulateArgs {
     }
 }
 
+/// The --forgetting flag, checked.
+pub(super) fn forgetting(a: &SimulateArgs) -> Result<Option<f64>> {
+    match a.forgetting {
+        Some(l) if !(l.is_finite() && l >= 0.0) => {
+            bail!("--forgetting must be a finite number >= 0 (1/s)")
+        }
+        other => Ok(other),
+    }
+}
+
 /// Runs `sved simulate`.
 pub fn command(a: SimulateArgs) -> Result<()> {
+    if let Some(path) = a.model.clone() {
+        return super::simulate_model::command(a, &path);
+    }
     a.check()?;
     let config = a.config();
-    let (constant_model, id_model) = models(&config);
+    let (mut constant_model, mut id_model) = models(&config);
+    if let Some(lambda) = forgetting(&a)? {
+        constant_model.forgetting = lambda;
+        id_model.forgetting = lambda;
+    }
+    run_hts(&a, &config, &constant_model, &id_model)
+}
+
+/// The HTS simulation of `config`, estimated with `constant_model` and
+/// `id_model`, written as `a` asks.
+pub(super) fn run_hts(
+    a: &SimulateArgs,
+    config: &SimulationConfig,
+    constant_model: &HtsModel,
+    id_model: &HtsModel,
+) -> Result<()> {
     let passes = if a.no_figures { 3 } else { 7 };
     let bar = progress_bar(config.samples(), passes);
     let tick = |_| bar.inc(1);
 
     bar.set_message("simulating");
-    let (samples, truth) = simulate_with(&config, tick);
+    let (samples, truth) = simulate_with(config, tick);
     if (samples.len() as u64) < config.samples() {
         let t = samples.last().map_or(0.0, |s| s.t);
         bar.suspend(|| eprintln!("warning: the plant fell after t = {t} s; the run stops there"));
     }
     bar.set_message("estimating, constant bounds");
-    let constant = estimate_with(&constant_model, &samples, &truth, tick);
+    let constant = estimate_with(&hts(constant_model), &samples, &truth, tick);
     bar.set_message("estimating, identification");
-    let identified = estimate_with(&id_model, &samples, &truth, tick);
+    let identified = estimate_with(&hts(id_model), &samples, &truth, tick);
 
     let (asked, other, other_name) = if a.identification {
         (&identified, &constant, "estimates_constant.jsonl")
@@ -305,7 +422,7 @@ pub fn command(a: SimulateArgs) -> Result<()> {
                 ..config.clone()
             };
             let (s, t) = simulate_with(&cfg, tick);
-            let es = estimate_with(&id_model, &s, &t, tick);
+            let es = estimate_with(&hts(id_model), &s, &t, tick);
             plots::thin(es, plots::MAX_POINTS)
         };
         let (lo, hi) = id_model.mass_range;

@@ -210,7 +210,13 @@ impl SimulationRequest {
                 "a positive mass the plant can carry (m0(M2) < 0)",
             )?;
         }
-        let simulation = describe(&plant, speed);
+        let mut simulation = describe(&plant, speed);
+        if let (Some(theta), Value::Object(o)) = (self.theta, &mut simulation) {
+            o.insert("theta".into(), json!(theta));
+        }
+        if let (Some(input), Value::Object(o)) = (&self.input, &mut simulation) {
+            o.insert("input".into(), json!(input));
+        }
         let mut plant = plant;
         if let (PlantConfig::Hts(config), Model::Hts(h)) = (&mut plant, &model) {
             config.plant = h.plant;

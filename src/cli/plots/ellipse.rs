@@ -1,6 +1,6 @@
-//! Figure 13: the set of possible states at one time in the
-//! (theta, theta_dot) plane, with constant norm bounds and with online
-//! identification.
+//! The set of possible states at one time, projected on a pair of states:
+//! figure 13 of the paper (the HTS's (theta, theta_dot) plane, constant norm
+//! bounds against online identification), and the same for any model.
 
 use std::path::Path;
 
@@ -53,16 +53,22 @@ fn two<T: Copy>(v: &[T]) -> Option<[T; 2]> {
     Some([*v.first()?, *v.get(1)?])
 }
 
-/// The boundary of an estimate's set in the plane of its first two states:
-/// from the shape matrix, else from the semi-axes; `None` without a set.
-pub fn boundary(e: &Estimate) -> Option<Vec<(f64, f64)>> {
-    let c = two(e.centre.as_deref()?)?;
-    let shape = e
-        .shape
-        .as_ref()
-        .and_then(|s| Some([two(s.first()?)?, two(s.get(1)?)?]));
+/// The boundary of an estimate's set projected on the states `(i, j)`: the
+/// projection of {x : (x - c)' E^-1 (x - c) <= 1} is the ellipse of the 2 x 2
+/// block of E on (i, j), centred at (c_i, c_j). For n = 2 a flat set (no
+/// Cholesky factor) is drawn from its semi-axes. `None` without a set.
+pub fn boundary(e: &Estimate, (i, j): (usize, usize)) -> Option<Vec<(f64, f64)>> {
+    let centre = e.centre.as_deref()?;
+    let c = [*centre.get(i)?, *centre.get(j)?];
+    let shape = e.shape.as_ref().and_then(|s| {
+        let (ri, rj) = (s.get(i)?, s.get(j)?);
+        Some([[*ri.get(i)?, *ri.get(j)?], [*rj.get(i)?, *rj.get(j)?]])
+    });
     if let Some(points) = shape.and_then(|s| from_shape(c, s, BOUNDARY_POINTS)) {
         return Some(points);
+    }
+    if centre.len() != 2 || (i, j) != (0, 1) {
+        return None;
     }
     let semi = two(e.semi_axes.as_deref()?)?;
     let axes = e.axes.as_ref()?;
@@ -70,23 +76,74 @@ pub fn boundary(e: &Estimate) -> Option<Vec<(f64, f64)>> {
     Some(from_axes(c, semi, dirs, BOUNDARY_POINTS))
 }
 
+/// One set to draw: the last estimate of a run, its name and colour.
+#[derive(Clone, Copy, Debug)]
+pub struct SetRef<'a> {
+    /// The run's estimates (the last one is drawn).
+    pub estimates: &'a [Estimate],
+    /// Legend text.
+    pub label: &'a str,
+    /// Colour.
+    pub colour: RGBColor,
+}
+
+/// A set figure: the title, the pair of states and their axis labels.
+#[derive(Clone, Debug)]
+pub struct Plane {
+    /// Title above the plot.
+    pub title: String,
+    /// The states (i, j) on the x and y axes.
+    pub states: (usize, usize),
+    /// The axes' labels, with units.
+    pub labels: (String, String),
+}
+
 /// Draws figure 13 into `path`: the set at the last sample with constant
 /// bounds (blue) and with identification (red), their centres and the true
 /// state. A run without a set at the end is left out.
 pub fn draw(path: &Path, constant: &[Estimate], identified: &[Estimate], mass: f64) -> Result<()> {
-    let sets = [
-        (constant.last(), "constant norm bounds", BLUE),
-        (identified.last(), "online identification", RED),
-    ];
+    let t = constant.last().or(identified.last()).map_or(0.0, |e| e.t);
+    draw_sets(
+        path,
+        &Plane {
+            title: format!("Fig. 13: set of possible states at t = {t:.2} s, M₂ = {mass} kg"),
+            states: (0, 1),
+            labels: (
+                "angular position θ (rad)".into(),
+                "angular velocity dθ/dt (rad/s)".into(),
+            ),
+        },
+        &[
+            SetRef {
+                estimates: constant,
+                label: "constant norm bounds",
+                colour: BLUE,
+            },
+            SetRef {
+                estimates: identified,
+                label: "online identification",
+                colour: RED,
+            },
+        ],
+    )
+}
+
+/// Draws the sets of `sets` (each at its last sample) projected on
+/// `plane.states`, their centres and the true state (of the first run that
+/// has one). A run without a set at the end is left out.
+pub fn draw_sets(path: &Path, plane: &Plane, sets: &[SetRef]) -> Result<()> {
+    let (i, j) = plane.states;
     let drawn: Vec<_> = sets
         .iter()
-        .filter_map(|&(e, label, colour)| Some((e?, boundary(e?)?, label, colour)))
+        .filter_map(|s| {
+            let e = s.estimates.last()?;
+            Some((e, boundary(e, (i, j))?, s.label, s.colour))
+        })
         .collect();
-    let truth = constant
-        .last()
-        .or(identified.last())
-        .and_then(|e| two(e.truth.as_deref()?));
-    let t = constant.last().or(identified.last()).map_or(0.0, |e| e.t);
+    let truth = sets
+        .iter()
+        .filter_map(|s| s.estimates.last()?.truth.as_deref())
+        .find_map(|x| Some([*x.get(i)?, *x.get(j)?]));
     let all = drawn
         .iter()
         .flat_map(|d| d.1.iter().copied())
@@ -100,33 +157,31 @@ pub fn draw(path: &Path, constant: &[Estimate], identified: &[Estimate], mass: f
     }
     let (px, py) = (0.1 * (x1 - x0).max(1e-9), 0.1 * (y1 - y0).max(1e-9));
     // The legend goes in the corner the sets leave free: upper left when
-    // theta and theta_dot are positively correlated, else upper right.
+    // the two states are positively correlated, else upper right.
     let correlation = drawn
         .first()
-        .and_then(|d| d.0.shape.as_ref()?.first()?.get(1).copied())
+        .and_then(|d| d.0.shape.as_ref()?.get(i)?.get(j).copied())
         .unwrap_or(0.0);
     let legend = if correlation > 0.0 {
         SeriesLabelPosition::UpperLeft
     } else {
         SeriesLabelPosition::UpperRight
     };
+    let (xr, yr) = (x0 - px..x1 + px, y0 - py..y1 + 2.0 * py);
     let root = BitMapBackend::new(path, (1000, 850)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("Fig. 13: set of possible states at t = {t:.2} s, M₂ = {mass} kg"),
-            (FONT, TITLE_FONT),
-        )
+        .caption(plane.title.as_str(), (FONT, TITLE_FONT))
         .margin(20)
         .x_label_area_size(55)
         .y_label_area_size(95)
-        .build_cartesian_2d(x0 - px..x1 + px, y0 - py..y1 + 2.0 * py)?;
+        .build_cartesian_2d(xr.clone(), yr.clone())?;
     chart
         .configure_mesh()
-        .x_desc("angular position θ (rad)")
-        .y_desc("angular velocity dθ/dt (rad/s)")
-        .x_label_formatter(&super::series::tick)
-        .y_label_formatter(&super::series::tick)
+        .x_desc(plane.labels.0.as_str())
+        .y_desc(plane.labels.1.as_str())
+        .x_label_formatter(&super::series::ticks_for(xr.start, xr.end))
+        .y_label_formatter(&super::series::ticks_for(yr.start, yr.end))
         .label_style((FONT, TICK_FONT))
         .axis_desc_style((FONT, AXIS_FONT))
         .light_line_style(RGBColor(235, 235, 235))
@@ -140,7 +195,10 @@ pub fn draw(path: &Path, constant: &[Estimate], identified: &[Estimate], mass: f
         )))?;
         let area = match e.volume {
             _ if !e.realizable => ", empty (not realizable)".to_string(),
-            Some(v) => format!(", area {v:.4}"),
+            Some(v) if e.centre.as_ref().is_some_and(|c| c.len() == 2) => {
+                format!(", area {v:.4}")
+            }
+            Some(v) => format!(", volume {v:.4e}"),
             None => String::new(),
         };
         chart
@@ -149,9 +207,9 @@ pub fn draw(path: &Path, constant: &[Estimate], identified: &[Estimate], mass: f
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 28, y)], colour.stroke_width(2))
             });
-        if let Some(c) = e.centre.as_deref().and_then(two) {
+        if let Some(c) = e.centre.as_deref() {
             chart.draw_series(std::iter::once(Cross::new(
-                (c[0], c[1]),
+                (c[i], c[j]),
                 6,
                 colour.stroke_width(2),
             )))?;

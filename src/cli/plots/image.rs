@@ -1,6 +1,6 @@
 //! Figure 6: the MMAE's probability mass function over time as an image,
-//! one column per time, one row per class (mass of the filter bank);
-//! lighter = more probable.
+//! one column per time, one row per class (grid point of the filter bank:
+//! the HTS's rider masses, a parametric model's theta); lighter = more probable.
 
 use std::path::Path;
 
@@ -59,19 +59,40 @@ fn grey(p: f64) -> RGBColor {
 /// Draws figure 6 into `path`. `masses` is the filter bank's grid (class k
 /// is `masses[k - 1]`), `true_mass` the simulated rider.
 pub fn draw(path: &Path, es: &[Estimate], masses: &[f64], true_mass: f64) -> Result<()> {
-    let cols = columns(es, MAX_COLUMNS);
-    let classes = cols.first().map_or(masses.len(), |c| c.p.len()).max(1);
-    let t_end = cols.last().map_or(1.0, |c| c.t1).max(1e-9);
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (main, bar) = root.split_horizontally(SIZE.0 - 150);
     let true_class = masses
         .iter()
         .position(|&m| (m - true_mass).abs() < 1e-9)
         .map_or(String::new(), |k| format!(", class {}", k + 1));
+    let grid = Grid {
+        values: masses,
+        name: "rider mass",
+        unit: "kg",
+    };
     let title = format!(
         "Fig. 6: MMAE probabilities, true mass {true_mass} kg{true_class} (lighter = more probable)"
     );
+    draw_posterior(path, es, &grid, title)
+}
+
+/// The grid of a bank, for the image's row labels.
+#[derive(Clone, Copy, Debug)]
+pub struct Grid<'a> {
+    /// The grid points, increasing.
+    pub values: &'a [f64],
+    /// The parameter's name.
+    pub name: &'a str,
+    /// Its unit ("" when it has none).
+    pub unit: &'a str,
+}
+
+/// The posterior image of `es` over `grid`, rows labelled "k (value unit)".
+pub fn draw_posterior(path: &Path, es: &[Estimate], grid: &Grid, title: String) -> Result<()> {
+    let cols = columns(es, MAX_COLUMNS);
+    let classes = cols.first().map_or(grid.values.len(), |c| c.p.len()).max(1);
+    let t_end = cols.last().map_or(1.0, |c| c.t1).max(1e-9);
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (main, bar) = root.split_horizontally(SIZE.0 - 150);
     let mut chart = ChartBuilder::on(&main)
         .caption(title, (FONT, TITLE_FONT - 2))
         .margin(20)
@@ -81,9 +102,9 @@ pub fn draw(path: &Path, es: &[Estimate], masses: &[f64], true_mass: f64) -> Res
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_label_formatter(&super::series::tick)
+        .x_label_formatter(&super::series::ticks_for(0.0, t_end))
         .x_desc("time t (s)")
-        .y_desc("class (rider mass)")
+        .y_desc(format!("class ({})", grid.name))
         .y_labels(0)
         .label_style((FONT, TICK_FONT))
         .axis_desc_style((FONT, AXIS_FONT))
@@ -94,13 +115,17 @@ pub fn draw(path: &Path, es: &[Estimate], masses: &[f64], true_mass: f64) -> Res
             Rectangle::new([(c.t0, y - 0.5), (c.t1, y + 0.5)], grey(p).filled())
         })
     }))?;
-    // One label per class, centred on its row (left of the axis).
+    // One label per class, centred on its row (left of the axis); with many
+    // classes, every few.
     let style =
         TextStyle::from((FONT, TICK_FONT).into_font()).pos(Pos::new(HPos::Right, VPos::Center));
-    for k in 1..=classes {
+    let every = classes.div_ceil(24).max(1);
+    for k in (1..=classes).filter(|k| (k - 1) % every == 0) {
         let (x, y) = chart.backend_coord(&(0.0, k as f64));
-        let label = match masses.get(k - 1) {
-            Some(m) => format!("{k} ({m} kg)"),
+        let label = match grid.values.get(k - 1) {
+            // The grid's own numbers, as the user wrote them.
+            Some(m) if grid.unit.is_empty() => format!("{k} ({m})"),
+            Some(m) => format!("{k} ({m} {})", grid.unit),
             None => format!("{k}"),
         };
         main.draw(&Text::new(label, (x - 8, y), style.clone()))?;
@@ -127,7 +152,7 @@ where
         .disable_x_axis()
         .y_desc("probability")
         .axis_desc_style((FONT, AXIS_FONT))
-        .y_label_formatter(&super::series::tick)
+        .y_label_formatter(&super::series::ticks_for(0.0, 1.0))
         .y_labels(6)
         .label_style((FONT, TICK_FONT))
         .draw()?;

@@ -14,13 +14,24 @@ use super::{AXIS_FONT, FONT, SIZE, TICK_FONT, TITLE_FONT, draw_legend};
 /// Fraction of the y range added on top per legend row.
 const LEGEND_ROW: f64 = 0.06;
 
-/// Tick label: at most 4 decimals, no trailing zeros, no "-0".
-pub fn tick(v: &f64) -> String {
-    let s = format!("{v:.4}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    match s {
-        "-0" | "" => "0".into(),
-        s => s.into(),
+/// Labels for the ticks of an axis over [lo, hi]: the decimals the tick
+/// spacing needs (plotters puts about ten ticks at 1, 2 or 5 times a power
+/// of ten), the same for every tick, so that neighbouring labels differ
+/// however narrow the range (3200 3201 3202, or 0.32501 0.32502), and no "-0".
+pub fn ticks_for(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
+    let span = (hi - lo).abs();
+    let decimals = if span > 0.0 && span.is_finite() {
+        (-(span / 10.0).log10()).ceil().clamp(0.0, 12.0) as usize
+    } else {
+        4
+    };
+    move |v: &f64| {
+        let s = format!("{v:.decimals$}");
+        if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
+            s[1..].to_string()
+        } else {
+            s
+        }
     }
 }
 
@@ -177,8 +188,8 @@ pub fn draw(path: &Path, fig: &TimeFigure) -> Result<()> {
         .configure_mesh()
         .x_desc("time t (s)")
         .y_desc(fig.y_label.as_str())
-        .x_label_formatter(&tick)
-        .y_label_formatter(&tick)
+        .x_label_formatter(&ticks_for(0.0, t_end))
+        .y_label_formatter(&ticks_for(y0, y1))
         .label_style((FONT, TICK_FONT))
         .axis_desc_style((FONT, AXIS_FONT))
         .light_line_style(RGBColor(235, 235, 235))
@@ -227,11 +238,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ticks_are_short() {
-        assert_eq!(tick(&0.15), "0.15");
-        assert_eq!(tick(&-0.00001), "0");
-        assert_eq!(tick(&2.0), "2");
-        assert_eq!(tick(&-0.05), "-0.05");
+    fn tick_labels_have_the_decimals_of_the_range() {
+        let wide = ticks_for(0.0, 20.0);
+        assert_eq!((wide(&2.0), wide(&-0.0)), ("2".into(), "0".into()));
+        let narrow = ticks_for(3200.0, 3210.0);
+        assert_eq!(
+            (narrow(&3201.0), narrow(&3202.0)),
+            ("3201".into(), "3202".into())
+        );
+        let tiny = ticks_for(0.32501, 0.32503);
+        assert_ne!(tiny(&0.325012), tiny(&0.325014));
+        assert_eq!(tiny(&-0.0000001), "0.000000");
+        assert_eq!(ticks_for(-0.2, 0.2)(&-0.05), "-0.05");
     }
 
     #[test]

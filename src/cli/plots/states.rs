@@ -74,6 +74,17 @@ fn truth_line(es: &[Estimate], state: usize, colour: RGBColor) -> Line {
 /// `mmae`, the MMAE estimate (green).
 pub fn state_figure(es: &[Estimate], state: usize, title: String, mmae: bool) -> TimeFigure {
     let (name, unit) = STATES[state];
+    labelled_state_figure(es, state, format!("{name} ({unit})"), title, mmae)
+}
+
+/// [`state_figure`] for any model's state `state`, its axis labelled `y_label`.
+pub fn labelled_state_figure(
+    es: &[Estimate],
+    state: usize,
+    y_label: String,
+    title: String,
+    mmae: bool,
+) -> TimeFigure {
     let mut lines = vec![bounds_line(es, state), truth_line(es, state, BLUE)];
     if mmae {
         lines.push(Line {
@@ -97,20 +108,20 @@ pub fn state_figure(es: &[Estimate], state: usize, title: String, mmae: bool) ->
     });
     TimeFigure {
         title,
-        y_label: format!("{name} ({unit})"),
+        y_label,
         lines,
         settle: settle(es),
         legend: SeriesLabelPosition::UpperRight,
     }
 }
 
-/// Figures 11, 12: the true angle (red) and the set bounds (black).
+/// Figures 11, 12: the true angle (blue, as in every figure) and the set bounds (black).
 pub fn bounds_figure(es: &[Estimate], title: String) -> TimeFigure {
     let (name, unit) = STATES[0];
     TimeFigure {
         title,
         y_label: format!("{name} ({unit})"),
-        lines: vec![bounds_line(es, 0), truth_line(es, 0, RED)],
+        lines: vec![bounds_line(es, 0), truth_line(es, 0, BLUE)],
         settle: settle(es),
         legend: SeriesLabelPosition::UpperRight,
     }
@@ -139,6 +150,42 @@ pub fn norm_bound_figure(es: &[Estimate], beta: bool, title: String) -> TimeFigu
             pieces: pieces(es, value),
             transient: false,
         }],
+        settle: 0.0,
+        legend: SeriesLabelPosition::UpperRight,
+    }
+}
+
+/// A parametric model's half-widths h_k over time, one line per term (the
+/// uncertainty identification leaves on each coefficient).
+pub fn half_width_figure(es: &[Estimate], terms: &[String], title: String) -> TimeFigure {
+    let colours = [BLUE, RED, GREEN_700, BLACK, MAGENTA, CYAN];
+    let lines = terms
+        .iter()
+        .enumerate()
+        .map(|(k, label)| Line {
+            label: label.clone(),
+            colour: colours[k % colours.len()],
+            stroke: if k < colours.len() {
+                Stroke::Solid
+            } else {
+                Stroke::Dashed
+            },
+            width: 2,
+            pieces: pieces(es, |e| {
+                e.identification
+                    .as_ref()?
+                    .parametric()?
+                    .half_widths
+                    .get(k)
+                    .copied()
+            }),
+            transient: false,
+        })
+        .collect();
+    TimeFigure {
+        title,
+        y_label: "half-width h_k of the coefficient".into(),
+        lines,
         settle: 0.0,
         legend: SeriesLabelPosition::UpperRight,
     }
