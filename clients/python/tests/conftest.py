@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import random
 import socket
 import subprocess
 import time
@@ -186,6 +187,46 @@ def synthetic_samples(n: int, start: int = 1) -> list[dict[str, Any]]:
         {"t": k * 0.01, "y": [0.01 * math.sin(0.1 * k), 0.001 * math.cos(0.1 * k)], "u": [0.5]}
         for k in range(start, start + n)
     ]
+
+
+def msd_samples(
+    n: int,
+    mass: float = 1.2,
+    spring: float = 2.0,
+    damper: float = 0.4,
+    period: float = 0.01,
+    noise: float = 0.01,
+    seed: int = 1,
+) -> list[dict[str, Any]]:
+    """``n`` samples of the mass-spring-damper of examples/mass_spring_damper.json
+    (m x'' = u - spring x - damper x', position measured with noise), RK4 at
+    period / 10 with u held over each period (a two-sine input)."""
+    rng = random.Random(seed)
+    x, v = 0.0, 0.0
+    h = period / 10
+    out = []
+
+    def f(x: float, v: float, u: float) -> tuple[float, float]:
+        return v, (u - spring * x - damper * v) / mass
+
+    for j in range(1, n + 1):
+        t = (j - 1) * period
+        u = math.sin(2 * math.pi * 0.5 * t) + 0.5 * math.sin(2 * math.pi * 1.3 * t)
+        for _ in range(10):
+            k1 = f(x, v, u)
+            k2 = f(x + h / 2 * k1[0], v + h / 2 * k1[1], u)
+            k3 = f(x + h / 2 * k2[0], v + h / 2 * k2[1], u)
+            k4 = f(x + h * k3[0], v + h * k3[1], u)
+            x += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            v += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        out.append({"t": round(j * period, 10), "y": [x + rng.gauss(0, noise)], "u": [u]})
+    return out
+
+
+def example_file(name: str) -> dict[str, Any]:
+    """A ready model of the repository's examples/ directory, parsed."""
+    value: dict[str, Any] = json.loads((REPO_ROOT / "examples" / f"{name}.json").read_text())
+    return value
 
 
 def wait_until(predicate: Any, what: str, timeout: float = 30.0) -> None:

@@ -7,7 +7,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from conftest import API_KEY, Server, sved_bin, synthetic_samples, wait_until
+from conftest import API_KEY, Server, replay, sved_bin, synthetic_samples, wait_until
 
 import sved
 
@@ -98,10 +98,15 @@ def test_errors_carry_code_and_message(client: sved.Client) -> None:
 
 
 def test_simulation_session(client: sved.Client, tmp_path: Path) -> None:
-    """A simulator session at full speed equals ``sved simulate`` number for number."""
+    """A simulator session at full speed equals ``sved simulate`` number for
+    number when its model sets no forgetting (``sved simulate`` has none);
+    by default it gets forgetting 0.1, and equals ``sved replay`` of its
+    model on the simulator's samples."""
     s = client.start_simulation(75, duration=1, speed=0, seed=3, label="sim")
     assert s.kind == "simulation" and s.token
     assert s.data["simulation"]["samples"] == 100
+    model = s.data["model"]
+    assert model["kind"] == "hts" and model["forgetting"] == 0.1  # the simulations' default
     wait_until(lambda: s.info()["status"] != "running", "the simulation to finish")
     assert s.data["status"] == "finished" and s.data["samples"] == 100
 
@@ -128,10 +133,18 @@ def test_simulation_session(client: sved.Client, tmp_path: Path) -> None:
         ],
         check=True,
     )
-    lines = (tmp_path / "estimates.jsonl").read_text().splitlines()
-    assert history == [json.loads(x) for x in lines]
     true_x = [json.loads(x)["x"] for x in (tmp_path / "truth.jsonl").read_text().splitlines()]
     assert truth == true_x
+    assert history == replay(model, tmp_path / "samples.jsonl", tmp_path)
+    s.delete()
+
+    s = client.start_simulation(75, duration=1, speed=0, seed=3, model=dict(model, forgetting=0))
+    assert s.data["model"]["forgetting"] == 0
+    wait_until(lambda: s.info()["status"] != "running", "the simulation to finish")
+    history = s.history(limit=1000)
+    assert [e.pop("truth") for e in history] == true_x
+    lines = (tmp_path / "estimates.jsonl").read_text().splitlines()
+    assert history == [json.loads(x) for x in lines]
     s.delete()
 
 

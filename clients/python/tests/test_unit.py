@@ -322,3 +322,218 @@ def test_stream_machine_resumes_and_resyncs_after_a_stale_probe() -> None:
             op = machine.send(None)
     assert emitted == e
     assert [(v.recovered, v.resent, v.index) for v in events] == [(2, 2, 2), (2, 0, 4)]
+
+
+def test_hts_and_linear_models_take_forgetting() -> None:
+    assert sved.hts_model(forgetting=0.05)["forgetting"] == 0.05
+    assert "forgetting" not in sved.hts_model()
+    m = sved.linear_model(
+        [[0, 1], [-1, 0]], [[0], [1]], [[1, 0]], q=[[1]], r=[[2]], p0=[[1, 0], [0, 1]]
+    )
+    assert m == {
+        "kind": "linear",
+        "a": [[0.0, 1.0], [-1.0, 0.0]],
+        "b1": [[0.0], [1.0]],
+        "c": [[1.0, 0.0]],
+        "q": [[1.0]],
+        "r": [[2.0]],
+        "p0": [[1.0, 0.0], [0.0, 1.0]],
+        "x0": [0.0, 0.0],  # zeros by default
+    }
+    m = sved.linear_model(
+        [[0]], [[1]], [[1]], q=[[1]], r=[[1]], p0_inv=[[1]], b2=[[1]], forgetting=0, d=2
+    )
+    assert m["forgetting"] == 0.0 and m["b2"] == [[1.0]] and m["d"] == 2.0
+    with pytest.raises(ValueError, match="p0 or p0_inv"):
+        sved.linear_model([[0]], [[1]], [[1]], q=[[1]], r=[[1]], p0=[[1]], p0_inv=[[1]])
+    assert sved.Client.linear_model is sved.linear_model
+    assert sved.AsyncClient.parametric_model is sved.parametric_model
+
+
+def test_parametric_model_terms() -> None:
+    grid = [1.0, 2.0, 4.0]
+    m = sved.parametric_model(
+        grid,
+        [[0, 1], [0, 0]],
+        [[0], [1]],
+        [[1, 0]],
+        q=[[1]],
+        r=[[1]],
+        p0=[[1, 0], [0, 1]],
+        name="m",
+        a_terms=[([[0, 0], [1, 0]], lambda m: -2 / m), ([[0, 0], [0, 1]], [3, 2, 1])],
+        b2_terms=[{"matrix": [[0], [1]], "values": lambda m: 1 / m}],
+        forgetting=0.25,
+        identification={"process_noise": [[1e-4]], "measurement_noise": [[1e-3]], "confidence": 2},
+    )
+    assert m["kind"] == "parametric" and m["parameter"] == {"name": "m", "grid": grid}
+    assert m["a_terms"] == [
+        {"matrix": [[0.0, 0.0], [1.0, 0.0]], "values": [-2.0, -1.0, -0.5]},
+        {"matrix": [[0.0, 0.0], [0.0, 1.0]], "values": [3.0, 2.0, 1.0]},
+    ]
+    assert m["b2_terms"] == [{"matrix": [[0.0], [1.0]], "values": [1.0, 0.5, 0.25]}]
+    assert "b2" not in m and m["x0"] == [0.0, 0.0] and m["forgetting"] == 0.25
+    assert m["identification"] == {
+        "process_noise": [[1e-4]],
+        "measurement_noise": [[1e-3]],
+        "confidence": 2,
+    }
+    assert list(m)[:4] == ["kind", "parameter", "a", "a_terms"]  # as the example files
+    plain = sved.parametric_model(
+        [0, 1], [[0]], [[1]], [[1]], q=[[1]], r=[[1]], p0=[[1]], b2_terms=[([[1]], [1, 2])]
+    )
+    assert plain["parameter"] == {"grid": [0.0, 1.0]}
+    assert "identification" not in plain and "forgetting" not in plain and "a_terms" not in plain
+
+
+def test_parametric_model_client_side_errors() -> None:
+    base: dict[str, Any] = {"q": [[1]], "r": [[1]], "p0": [[1]]}
+    with pytest.raises(ValueError, match=r"a_terms\[0\]\.values: .* at theta = 0"):
+        sved.parametric_model(
+            [0, 1],
+            [[0]],
+            [[1]],
+            [[1]],
+            a_terms=[([[1]], lambda m: 1 / m if m else math.inf)],
+            **base,
+        )
+    with pytest.raises(TypeError, match=r"b2_terms\[0\]"):
+        sved.parametric_model([0, 1], [[0]], [[1]], [[1]], b2_terms=[[[1]]], **base)  # type: ignore[list-item]
+    with pytest.raises(ValueError, match=r"a_terms\[0\]: a term needs"):
+        sved.parametric_model([0, 1], [[0]], [[1]], [[1]], a_terms=[{"matrix": [[1]]}], **base)
+    with pytest.raises(TypeError, match=r"^a: must be a matrix"):
+        sved.parametric_model([0, 1], [0], [[1]], [[1]], a_terms=[([[1]], [1, 2])], **base)  # type: ignore[list-item]
+    with pytest.raises(TypeError, match="identification"):
+        sved.parametric_model([0, 1], [[0]], [[1]], [[1]], identification=True, **base)  # type: ignore[arg-type]
+
+
+def test_parametric_model_of_numpy_arrays() -> None:
+    np = pytest.importorskip("numpy")
+    grid = np.linspace(1.0, 2.0, 3)
+    m = sved.parametric_model(
+        grid,
+        np.zeros((2, 2)),
+        np.array([[0.0], [1.0]]),
+        np.eye(1, 2),
+        q=np.eye(1),
+        r=np.eye(1),
+        p0=np.eye(2),
+        x0=np.array([0.5, 0.0]),
+        a_terms=[(np.array([[0, 0], [1, 0]]), lambda m: -np.float64(1) / m)],
+        b2_terms=[(np.array([[0], [1]]), 1 / grid)],
+        identification={"process_noise": np.eye(1), "measurement_noise": np.eye(1)},
+    )
+    text = sved._wire.dumps(m)
+    assert json.loads(text) == m  # plain floats throughout
+    assert all(type(v) is float for v in m["parameter"]["grid"] + m["a_terms"][0]["values"])
+    assert m["a_terms"][0]["values"] == [-1.0, -1 / 1.5, -0.5] and m["x0"] == [0.5, 0.0]
+    assert m["identification"]["process_noise"] == [[1.0]]
+
+
+def test_simulation_bodies() -> None:
+    from sved._wire import SimulationSpec
+
+    assert SimulationSpec(75).body() == {"mass": 75}
+    hts = SimulationSpec(65, 1, 0, 9, False, (0.01, 1.0), (0.001, 0.005), None, (0.05, 0), "x")
+    assert hts.body() == {
+        "mass": 65,
+        "duration": 1,
+        "speed": 0,
+        "seed": 9,
+        "identification": False,
+        "disturbance": {"amplitude": 0.01, "frequency": 1.0},
+        "noise": [0.001, 0.005],
+        "initial_state": [0.05, 0],
+        "label": "x",
+    }
+    model = {"kind": "parametric"}
+    body = SimulationSpec(
+        model=model,
+        theta=1.2,
+        noise=[0.01],
+        process_noise=(0.1,),
+        input="multisine",
+        period=0.02,
+        initial_state=[0, 0, 0],
+    ).body()
+    assert body == {
+        "theta": 1.2,
+        "period": 0.02,
+        "noise": [0.01],
+        "process_noise": [0.1],
+        "initial_state": [0, 0, 0],
+        "input": {"kind": "multisine"},
+        "model": model,
+    }
+    sine = {"kind": "sine", "amplitude": 1, "frequency": 0.5}
+    assert SimulationSpec(model=model, theta=1, input=sine).body()["input"] == sine
+
+
+PARAMETRIC_IDENT: dict[str, Any] = {
+    "probabilities": [0.25, 0.75, 0.0],
+    "parameter_mean": 1.7,
+    "parameter_std": 0.1,
+    "parameter_interval": [1.5, 1.9],
+    "coefficients": [-1.2, 0.6],
+    "half_widths": [0.1, 0.05],
+    "mmae_centre": [0.1, 0.2, 0.3],
+    "mmae_p": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+}
+
+
+def test_identification_shapes() -> None:
+    hts = {
+        "probabilities": [1.0],
+        "mass_mean": 75,
+        "mass_std": 1,
+        "mass_interval": [70, 80],
+        "alpha": 16,
+        "beta": -0.01,
+        "k_alpha": 1,
+        "k_beta": 0.001,
+        "mmae_centre": [0, 0],
+        "mmae_p": [[1, 0], [0, 1]],
+    }
+    assert sved.identification_of({"t": 1, "identification": hts}) == hts
+    ident = sved.identification_of({"t": 1, "identification": PARAMETRIC_IDENT})
+    assert ident is not None and "parameter_interval" in ident
+    assert ident["parameter_interval"] == [1.5, 1.9]
+    assert sved.identification_of({"t": 1}) is None
+    assert sved.identification_of({"t": 1, "identification": None}) is None
+    with pytest.raises(sved.ProtocolError, match="neither"):
+        sved.identification_of({"t": 1, "identification": {"probabilities": []}})
+    line = format_estimate({"t": 1, "centre": None, "bounds": None, "identification": ident})
+    assert line.endswith(" theta=[1.5, 1.9]")
+
+
+def test_as_arrays_of_parametric_estimates() -> None:
+    np = pytest.importorskip("numpy")
+    est: list[dict[str, Any]] = [
+        {
+            "t": 0.01,
+            "centre": [1.0, 2.0, 3.0],
+            "bounds": [[0, 2], [1, 3], [2, 4]],
+            "realizable": True,
+            "verifiable": True,
+            "identification": PARAMETRIC_IDENT,
+            "truth": [1.1, 2.1, 2.9],
+        },
+        {
+            "t": 0.02,
+            "centre": None,
+            "bounds": None,
+            "realizable": False,
+            "verifiable": False,
+            "truth": [1.0, 2.0, 3.0],
+        },
+    ]
+    a = sved.as_arrays(est)
+    assert a["truth"].shape == (2, 3) and a["truth"][1].tolist() == [1.0, 2.0, 3.0]
+    assert a["parameter_interval"].shape == (2, 2) and a["parameter_interval"][0].tolist() == [
+        1.5,
+        1.9,
+    ]
+    assert a["coefficients"].shape == (2, 2) and a["half_widths"][0].tolist() == [0.1, 0.05]
+    assert a["parameter_mean"][0] == 1.7 and np.isnan(a["parameter_std"][1])
+    assert a["probabilities"].shape == (2, 3) and a["mmae_p"].shape == (2, 3, 3)
+    assert "mass_mean" not in a and "mass_interval" not in a

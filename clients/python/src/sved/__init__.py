@@ -15,6 +15,8 @@ Errors: :class:`ServerError` (every error body and error frame),
 :class:`ConnectionLost` (a socket dropped mid-stream), :class:`ProtocolError`.
 Resumption after a lost connection: ``session.stream(..., resume=True)`` or a
 :class:`ResumePolicy`.
+Models: :func:`hts_model`, :func:`linear_model`, :func:`parametric_model`,
+or a ready one from the server (``client.examples()``, ``client.example(name)``).
 numpy: :func:`as_arrays` (optional extra ``numpy``).
 """
 
@@ -24,10 +26,19 @@ __version__ = "0.1.0"
 
 from ._async import AsyncClient, AsyncSession, AsyncSubscription
 from ._errors import ConnectionLost, ProtocolError, ServerError, SvedError
-from ._models import PAPER_P0_INV, PAPER_X0, hts_model
+from ._models import PAPER_P0_INV, PAPER_X0, hts_model, linear_model, parametric_model
 from ._resume import Resumed, ResumePolicy
 from ._sync import Client, Session, Subscription
-from ._wire import Estimate, Lagged, Sample, read_samples
+from ._wire import (
+    Estimate,
+    HtsIdentification,
+    Identification,
+    Lagged,
+    ParametricIdentification,
+    Sample,
+    identification_of,
+    read_samples,
+)
 from .arrays import as_arrays
 
 __all__ = [
@@ -47,7 +58,13 @@ __all__ = [
     "Lagged",
     "Estimate",
     "Sample",
+    "Identification",
+    "HtsIdentification",
+    "ParametricIdentification",
+    "identification_of",
     "hts_model",
+    "linear_model",
+    "parametric_model",
     "PAPER_P0_INV",
     "PAPER_X0",
     "read_samples",

@@ -10,14 +10,16 @@ hand the status and body back to :meth:`Call.result`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar, cast
+from urllib.parse import quote
 
 from ._errors import ConnectionLost, ProtocolError, ServerError
 from ._wire import (
     Estimate,
     Lagged,
+    SimulationSpec,
     auth_headers,
     batch_body,
     close_info,
@@ -26,7 +28,6 @@ from ._wire import (
     estimates_of,
     loads,
     session_path,
-    simulation_body,
     subscription_item,
     ws_url,
 )
@@ -102,23 +103,20 @@ def create_session(model: Mapping[str, Any], label: str | None) -> Call[dict[str
     return Call("POST", "/v1/sessions", _object("session"), content=dumps(body))
 
 
-def start_simulation(
-    mass: float,
-    duration: float | None,
-    speed: float | None,
-    seed: int | None,
-    identification: bool | None,
-    disturbance: Mapping[str, float] | Sequence[float] | None,
-    noise: Sequence[float] | None,
-    model: Mapping[str, Any] | None,
-    initial_state: Sequence[float] | None,
-    label: str | None,
-) -> Call[dict[str, Any]]:
+def start_simulation(spec: SimulationSpec) -> Call[dict[str, Any]]:
     """``POST /v1/simulations``: the session's view."""
-    body = simulation_body(
-        mass, duration, speed, seed, identification, disturbance, noise, model, initial_state, label
-    )
-    return Call("POST", "/v1/simulations", _object("session"), content=dumps(body))
+    return Call("POST", "/v1/simulations", _object("session"), content=dumps(spec.body()))
+
+
+def examples() -> Call[list[dict[str, Any]]]:
+    """``GET /v1/examples``: the server's ready models (name, kind,
+    description, links)."""
+    return cast(Call[list[dict[str, Any]]], Call("GET", "/v1/examples", _array("examples")))
+
+
+def example(name: str) -> Call[dict[str, Any]]:
+    """``GET /v1/examples/{name}``: one ready model, a Model object."""
+    return Call("GET", f"/v1/examples/{quote(name, safe='')}", _object("example"))
 
 
 def list_sessions() -> Call[list[dict[str, Any]]]:

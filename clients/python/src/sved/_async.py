@@ -25,7 +25,7 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from . import _api
 from ._api import DEFAULT_URL, MAX_MESSAGE, Call, SessionView, SubscriptionState, Upgrade
-from ._models import hts_model
+from ._models import hts_model, linear_model, parametric_model
 from ._resume import Ledger, ResumePolicy, policy_of
 from ._stream import Connect, Emit, GetHistory, GetInfo, Pull, Recv, Send, Sleep, produce
 from ._wire import (
@@ -33,6 +33,8 @@ from ._wire import (
     Lagged,
     PathLike,
     Sample,
+    SimulationInput,
+    SimulationSpec,
     auth_headers,
     check_stream_args,
     read_samples,
@@ -58,8 +60,11 @@ class AsyncClient:
     Use as ``async with AsyncClient(url) as client:``, or ``await client.aclose()``.
     """
 
-    #: The HTS model helper, also available as :func:`sved.hts_model`.
+    #: The model helpers, also available as :func:`sved.hts_model`,
+    #: :func:`sved.linear_model` and :func:`sved.parametric_model`.
     hts_model = staticmethod(hts_model)
+    linear_model = staticmethod(linear_model)
+    parametric_model = staticmethod(parametric_model)
 
     def __init__(
         self,
@@ -129,7 +134,7 @@ class AsyncClient:
 
     async def start_simulation(
         self,
-        mass: float,
+        mass: float | None = None,
         duration: float | None = None,
         speed: float | None = None,
         seed: int | None = None,
@@ -140,9 +145,13 @@ class AsyncClient:
         *,
         initial_state: Sequence[float] | None = None,
         label: str | None = None,
+        theta: float | None = None,
+        process_noise: Sequence[float] | None = None,
+        input: SimulationInput | None = None,
+        period: float | None = None,
     ) -> AsyncSession:
         """Starts a simulator session; see :meth:`Client.start_simulation`."""
-        call = _api.start_simulation(
+        spec = SimulationSpec(
             mass,
             duration,
             speed,
@@ -153,9 +162,21 @@ class AsyncClient:
             model,
             initial_state,
             label,
+            theta=theta,
+            process_noise=process_noise,
+            input=input,
+            period=period,
         )
-        view = await self._call(call)
+        view = await self._call(_api.start_simulation(spec))
         return AsyncSession(self, view, view.get("token"))
+
+    async def examples(self) -> list[dict[str, Any]]:
+        """``GET /v1/examples``: the server's ready models; see :meth:`Client.examples`."""
+        return await self._call(_api.examples())
+
+    async def example(self, name: str) -> dict[str, Any]:
+        """``GET /v1/examples/{name}``: one ready model; see :meth:`Client.example`."""
+        return await self._call(_api.example(name))
 
     async def sessions(self) -> list[dict[str, Any]]:
         """``GET /v1/sessions``: every session's summary, oldest first."""

@@ -1,22 +1,79 @@
-"""Model helpers: the HTS model as JSON (ESTIMATOR.md section 6)."""
+"""Model helpers: the Model objects of the wire format (ESTIMATOR.md
+sections 6 and 8, forgetting section 7) as JSON-ready dicts: the HTS (:func:`hts_model`), a general
+linear system (:func:`linear_model`) and a linear system whose A and B2
+depend on one unknown parameter (:func:`parametric_model`)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, SupportsFloat, TypeAlias, Union
 
-__all__ = ["hts_model", "PAPER_P0_INV", "PAPER_X0"]
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
+__all__ = [
+    "hts_model",
+    "linear_model",
+    "parametric_model",
+    "PAPER_P0_INV",
+    "PAPER_X0",
+    "Matrix",
+    "Vector",
+    "Term",
+    "TermValues",
+]
 
 #: N = P0^-1 of the paper's set-up.
 PAPER_P0_INV: tuple[tuple[float, float], tuple[float, float]] = ((0.2742, 0.0), (0.0, 0.0027))
 #: x0 of the paper's set-up.
 PAPER_X0: tuple[float, float] = (0.3, 0.0)
 
-Matrix = Sequence[Sequence[float]]
+#: A matrix: a sequence of rows, or a 2-D numpy array.
+Matrix: TypeAlias = Union[Sequence[Sequence[float]], "npt.NDArray[Any]"]
+#: A vector: a sequence of numbers, or a 1-D numpy array.
+Vector: TypeAlias = Union[Sequence[float], "npt.NDArray[Any]"]
+#: A term's coefficient: its values on the grid (one per point), or a
+#: function of theta, evaluated by the client at each grid point.
+TermValues: TypeAlias = Union[Sequence[float], "npt.NDArray[Any]", Callable[[float], SupportsFloat]]
+#: One term of A(theta) or B2(theta): ``(matrix, values)``, or the wire form
+#: ``{"matrix": ..., "values": ...}`` (whose values may be a function too).
+Term: TypeAlias = tuple[Matrix, TermValues] | Mapping[str, Any]
+
+# Matrices of an identification mapping, converted like the model's own.
+_ID_MATRICES = ("process_noise", "measurement_noise")
 
 
-def _rows(m: Matrix) -> list[list[float]]:
-    return [list(map(float, row)) for row in m]
+def _rows(m: Matrix, field: str = "matrix") -> list[list[float]]:
+    try:
+        return [[float(v) for v in row] for row in m]
+    except TypeError:
+        raise TypeError(f"{field}: must be a matrix (a sequence of rows, or a 2-D array)") from None
+
+
+def _vector(v: Vector, field: str) -> list[float]:
+    try:
+        return [float(x) for x in v]
+    except TypeError:
+        raise TypeError(f"{field}: must be a vector (a sequence of numbers)") from None
+
+
+def _identity(n: int) -> list[list[float]]:
+    return [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+
+
+def _settings(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of an identification mapping, its matrices as lists of floats."""
+    out = dict(settings)
+    for key in _ID_MATRICES:
+        if out.get(key) is not None:
+            out[key] = _rows(out[key], f"identification.{key}")
+    return out
+
+
+def _forgetting(model: dict[str, Any], forgetting: float | None) -> None:
+    if forgetting is not None:
+        model["forgetting"] = float(forgetting)
 
 
 def hts_model(
@@ -24,12 +81,13 @@ def hts_model(
     *,
     p0_inv: Matrix | None = None,
     p0: Matrix | None = None,
-    x0: Sequence[float] = PAPER_X0,
+    x0: Vector = PAPER_X0,
     d: float = 1.0,
     q: Matrix | None = None,
     r: Matrix | None = None,
     plant: Mapping[str, float] | None = None,
     t0: float | None = None,
+    forgetting: float | None = None,
     identification: bool | Mapping[str, Any] | None = True,
     integrator: Mapping[str, float] | None = None,
 ) -> dict[str, Any]:
@@ -38,7 +96,7 @@ def hts_model(
 
     Defaults are the paper's set-up: masses in [50, 100] kg,
     ``p0_inv = diag(0.2742, 0.0027)``, ``x0 = [0.3, 0]``, ``d = 1``,
-    ``Q = R = I`` (left to the server when not given).
+    ``Q = R = I`` and no forgetting (left to the server when not given).
 
     Args:
         mass_range: Admissible rider masses ``[lo, hi]``, kg.
@@ -50,6 +108,10 @@ def hts_model(
         r: R (2 x 2), default identity.
         plant: Plant constants ``{"m1", "l2", "i2", "g"}`` (any subset).
         t0: Initial time (default 0).
+        forgetting: lambda >= 0, 1/s: a discounted IQC, so that the
+            estimator stays realizable over long runs (white noise spending
+            e of the budget per second needs d of about e / lambda). Server
+            default 0 (no forgetting).
         identification: ``True`` (default): online identification with the
             server's defaults; a mapping: identification with these settings
             (``masses``, ``confidence``, ``min_half_width``, ``process_noise``,
@@ -68,23 +130,299 @@ def hts_model(
     if plant is not None:
         model["plant"] = dict(plant)
     if p0 is not None:
-        model["p0"] = _rows(p0)
+        model["p0"] = _rows(p0, "p0")
     else:
-        model["p0_inv"] = _rows(p0_inv if p0_inv is not None else PAPER_P0_INV)
-    model["x0"] = [float(v) for v in x0]
+        model["p0_inv"] = _rows(p0_inv if p0_inv is not None else PAPER_P0_INV, "p0_inv")
+    model["x0"] = _vector(x0, "x0")
     model["d"] = float(d)
     if q is not None:
-        model["q"] = _rows(q)
+        model["q"] = _rows(q, "q")
     if r is not None:
-        model["r"] = _rows(r)
+        model["r"] = _rows(r, "r")
     if t0 is not None:
         model["t0"] = float(t0)
+    _forgetting(model, forgetting)
     if identification is True:
         model["identification"] = {}
     elif isinstance(identification, Mapping):
-        model["identification"] = dict(identification)
+        model["identification"] = _settings(identification)
     elif identification not in (False, None):
         raise TypeError("identification must be a bool, None or a mapping of settings")
     if integrator is not None:
         model["integrator"] = dict(integrator)
+    return model
+
+
+def _system(
+    a: Matrix,
+    b1: Matrix,
+    c: Matrix,
+    *,
+    q: Matrix,
+    r: Matrix,
+    b2: Matrix | None,
+    k: Matrix | None,
+    g: Matrix | None,
+    kd: Matrix | None,
+    gd: Matrix | None,
+    p0: Matrix | None,
+    p0_inv: Matrix | None,
+    x0: Vector | None,
+    d: float | None,
+    t0: float | None,
+    forgetting: float | None,
+    integrator: Mapping[str, float] | None,
+) -> dict[str, Any]:
+    """The fields the linear and parametric kinds share (only those given)."""
+    if p0 is not None and p0_inv is not None:
+        raise ValueError("give either p0 or p0_inv, not both")
+    out: dict[str, Any] = {"a": _rows(a, "a")}
+    matrices = (
+        ("b2", b2),
+        ("b1", b1),
+        ("k", k),
+        ("g", g),
+        ("c", c),
+        ("q", q),
+        ("r", r),
+        ("kd", kd),
+        ("gd", gd),
+        ("p0", p0),
+        ("p0_inv", p0_inv),
+    )
+    for name, value in matrices:
+        if value is not None:
+            out[name] = _rows(value, name)
+    out["x0"] = _vector(x0, "x0") if x0 is not None else [0.0] * len(out["a"])
+    if d is not None:
+        out["d"] = float(d)
+    if t0 is not None:
+        out["t0"] = float(t0)
+    _forgetting(out, forgetting)
+    if integrator is not None:
+        out["integrator"] = dict(integrator)
+    return out
+
+
+def linear_model(
+    a: Matrix,
+    b1: Matrix,
+    c: Matrix,
+    *,
+    q: Matrix,
+    r: Matrix,
+    b2: Matrix | None = None,
+    k: Matrix | None = None,
+    g: Matrix | None = None,
+    kd: Matrix | None = None,
+    gd: Matrix | None = None,
+    p0: Matrix | None = None,
+    p0_inv: Matrix | None = None,
+    x0: Vector | None = None,
+    d: float | None = None,
+    t0: float | None = None,
+    forgetting: float | None = None,
+    integrator: Mapping[str, float] | None = None,
+) -> dict[str, Any]:
+    """The JSON model of a general linear uncertain system (kind ``"linear"``,
+    ESTIMATOR.md sections 1 and 6), for :meth:`Client.create_session` and
+    :meth:`Client.start_simulation`.
+
+    x' = A x + B1 w + B2 u, y = C x + v, with the IQC's uncertainty channels
+    ``k``/``g`` (and ``kd``/``gd``). Matrices are sequences of rows or numpy
+    arrays. Only the fields given are sent; the server checks every shape and
+    names the field of any error (``ServerError`` ``invalid_model``).
+
+    Args:
+        a: A (n x n).
+        b1: B1 (n x r): how the disturbance w enters.
+        c: C (p x n).
+        q: Q (r x r), the weight of w in the IQC.
+        r: R (p x p), the weight of the measurement noise.
+        b2: B2 (n x m), the known input (default: no input).
+        k: K, g: G, kd: Kd, gd: Gd: the IQC's channels (server defaults).
+        p0: P0, or ``p0_inv`` = P0^-1 (one of them is required).
+        x0: Initial centre (default zeros).
+        d: The IQC's d > 0 (server default).
+        t0: Initial time (default 0).
+        forgetting: lambda >= 0, 1/s: the discounted IQC (ESTIMATOR.md
+            section 7, see :func:`hts_model`); server default 0.
+        integrator: Integrator settings ``{"max_step", "step_factor"}``.
+
+    Returns:
+        A new dict, ready to be sent (and to be saved as a model file for
+        ``sved replay``).
+    """
+    system = _system(
+        a,
+        b1,
+        c,
+        q=q,
+        r=r,
+        b2=b2,
+        k=k,
+        g=g,
+        kd=kd,
+        gd=gd,
+        p0=p0,
+        p0_inv=p0_inv,
+        x0=x0,
+        d=d,
+        t0=t0,
+        forgetting=forgetting,
+        integrator=integrator,
+    )
+    return {"kind": "linear", **system}
+
+
+def _term(term: Term, grid: list[float], field: str) -> dict[str, Any]:
+    """The wire form of one term, its values evaluated on the grid if a function."""
+    if isinstance(term, Mapping):
+        out = dict(term)
+        if "matrix" not in out or "values" not in out:
+            raise ValueError(f"{field}: a term needs a matrix and values")
+        matrix, values = out["matrix"], out["values"]
+    else:
+        try:
+            matrix, values = term
+        except (TypeError, ValueError):
+            raise TypeError(
+                f"{field}: a term is (matrix, values) or {{'matrix': ..., 'values': ...}}"
+            ) from None
+        out = {}
+    out["matrix"] = _rows(matrix, f"{field}.matrix")
+    if callable(values):
+        evaluated = []
+        for theta in grid:
+            v = float(values(theta))
+            if not math.isfinite(v):
+                raise ValueError(f"{field}.values: the function gives {v} at theta = {theta}")
+            evaluated.append(v)
+        out["values"] = evaluated
+    else:
+        out["values"] = _vector(values, f"{field}.values")
+    return out
+
+
+def parametric_model(
+    grid: Vector,
+    a: Matrix,
+    b1: Matrix,
+    c: Matrix,
+    *,
+    q: Matrix,
+    r: Matrix,
+    a_terms: Sequence[Term] = (),
+    b2: Matrix | None = None,
+    b2_terms: Sequence[Term] = (),
+    name: str | None = None,
+    k: Matrix | None = None,
+    g: Matrix | None = None,
+    kd: Matrix | None = None,
+    gd: Matrix | None = None,
+    p0: Matrix | None = None,
+    p0_inv: Matrix | None = None,
+    x0: Vector | None = None,
+    d: float | None = None,
+    t0: float | None = None,
+    forgetting: float | None = None,
+    identification: Mapping[str, Any] | None = None,
+    integrator: Mapping[str, float] | None = None,
+) -> dict[str, Any]:
+    """The JSON model of a linear system whose A and B2 depend on one
+    unknown constant parameter theta (kind ``"parametric"``, ESTIMATOR.md
+    section 8), for :meth:`Client.create_session` and
+    :meth:`Client.start_simulation`.
+
+    ``A(theta) = a + sum_k a_k(theta) A_k`` and ``B2(theta) = b2 + sum_k
+    b_k(theta) B2_k``, each coefficient given on the ``grid`` of theta and
+    piecewise linear between its points. A term is ``(matrix, values)``
+    where ``values`` is either a sequence (one value per grid point) or a
+    function of theta that the client evaluates at each grid point::
+
+        spring, damper = 2.0, 0.4               # m x'' = u - spring x - damper x', m unknown
+        sved.parametric_model(
+            [0.5, 0.75, 1.0, 1.25, 1.5], name="mass",
+            a=[[0, 1], [0, 0]],
+            a_terms=[([[0, 0], [1, 0]], lambda m: -spring / m),
+                     ([[0, 0], [0, 1]], lambda m: -damper / m)],
+            b2=[[0], [0]], b2_terms=[([[0], [1]], lambda m: 1 / m)],
+            b1=[[0], [1]], c=[[1, 0]], q=[[100]], r=[[10]], p0=[[0.25, 0], [0, 0.25]],
+            forgetting=0.2,
+            identification={"process_noise": [[1e-4]], "measurement_noise": [[1e-4]]},
+        )
+
+    The other fields are those of :func:`linear_model`. The server checks
+    every shape, the grid (2 to 256 points, strictly increasing) and the
+    terms, and names the field of any error (``ServerError``
+    ``invalid_model``, e.g. ``model.a_terms[1].matrix: must have 2 rows``).
+
+    Args:
+        grid: theta_1 < ... < theta_N (N >= 2), the grid of the parameter.
+        a: A0 (n x n), the part of A that does not depend on theta.
+        b1: B1 (n x r).
+        c: C (p x n).
+        q: Q (r x r).
+        r: R (p x p).
+        a_terms: Terms of A: ``(A_k (n x n), values or function)``.
+        b2: B20 (n x m), the part of B2 that does not depend on theta.
+        b2_terms: Terms of B2: ``(B2_k (n x m), values or function)``.
+            At least one term in all.
+        name: The parameter's name (e.g. ``"mass"``), used in messages.
+        k, g, kd, gd, p0, p0_inv, x0, d, t0, integrator: as for
+            :func:`linear_model` (``x0`` default zeros; ``p0`` or
+            ``p0_inv`` required).
+        forgetting: lambda >= 0, 1/s: the discounted IQC (see
+            :func:`hts_model`); server default 0.
+        identification: Online identification of theta by a bank of Kalman
+            filters on the grid, which narrows the estimator's bounds:
+            ``{"process_noise": W (r x r), "measurement_noise": V (p x p),
+            "confidence"?, "min_half_width"?, "probability_floor"?}`` (W and
+            V required). ``None`` (default): constant bounds over the whole
+            grid.
+
+    Returns:
+        A new dict, ready to be sent (and to be saved as a model file for
+        ``sved replay``).
+
+    Raises:
+        ValueError: A term's function gives a non-finite value on the grid.
+        TypeError: A matrix, vector or term is not of the right form.
+    """
+    points = _vector(grid, "parameter.grid")
+    parameter: dict[str, Any] = {}
+    if name is not None:
+        parameter["name"] = name
+    parameter["grid"] = points
+    system = _system(
+        a,
+        b1,
+        c,
+        q=q,
+        r=r,
+        b2=b2,
+        k=k,
+        g=g,
+        kd=kd,
+        gd=gd,
+        p0=p0,
+        p0_inv=p0_inv,
+        x0=x0,
+        d=d,
+        t0=t0,
+        forgetting=forgetting,
+        integrator=integrator,
+    )
+    model: dict[str, Any] = {"kind": "parametric", "parameter": parameter, "a": system.pop("a")}
+    if a_terms:
+        model["a_terms"] = [_term(t, points, f"a_terms[{i}]") for i, t in enumerate(a_terms)]
+    if "b2" in system:
+        model["b2"] = system.pop("b2")
+    if b2_terms:
+        model["b2_terms"] = [_term(t, points, f"b2_terms[{i}]") for i, t in enumerate(b2_terms)]
+    model.update(system)
+    if identification is not None:
+        if not isinstance(identification, Mapping):
+            raise TypeError("identification must be None or a mapping of settings")
+        model["identification"] = _settings(identification)
     return model

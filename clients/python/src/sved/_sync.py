@@ -14,7 +14,7 @@ from websockets.sync.client import ClientConnection, connect
 
 from . import _api
 from ._api import DEFAULT_URL, MAX_MESSAGE, Call, SessionView, SubscriptionState, Upgrade
-from ._models import hts_model
+from ._models import hts_model, linear_model, parametric_model
 from ._resume import Ledger, ResumePolicy, policy_of
 from ._stream import Connect, Emit, GetHistory, GetInfo, Pull, Recv, Send, Sleep, produce
 from ._wire import (
@@ -22,6 +22,8 @@ from ._wire import (
     Lagged,
     PathLike,
     Sample,
+    SimulationInput,
+    SimulationSpec,
     auth_headers,
     check_stream_args,
     read_samples,
@@ -48,8 +50,11 @@ class Client:
     Use as a context manager, or call :meth:`close`.
     """
 
-    #: The HTS model helper, also available as :func:`sved.hts_model`.
+    #: The model helpers, also available as :func:`sved.hts_model`,
+    #: :func:`sved.linear_model` and :func:`sved.parametric_model`.
     hts_model = staticmethod(hts_model)
+    linear_model = staticmethod(linear_model)
+    parametric_model = staticmethod(parametric_model)
 
     def __init__(
         self,
@@ -122,7 +127,8 @@ class Client:
         """Creates an estimator session (``POST /v1/sessions``).
 
         Args:
-            model: A Model object (see :func:`hts_model`, or a ``"linear"`` model).
+            model: A Model object: :func:`hts_model`, :func:`linear_model`,
+                :func:`parametric_model`, an :meth:`example`, or a dict.
             label: Free text shown in listings.
 
         Returns:
@@ -136,7 +142,7 @@ class Client:
 
     def start_simulation(
         self,
-        mass: float,
+        mass: float | None = None,
         duration: float | None = None,
         speed: float | None = None,
         seed: int | None = None,
@@ -147,31 +153,61 @@ class Client:
         *,
         initial_state: Sequence[float] | None = None,
         label: str | None = None,
+        theta: float | None = None,
+        process_noise: Sequence[float] | None = None,
+        input: SimulationInput | None = None,
+        period: float | None = None,
     ) -> Session:
         """Starts a simulator session (``POST /v1/simulations``): the server
-        simulates the HTS with a rider of ``mass`` kg and feeds its own
-        estimator; subscribers get each estimate with ``"truth"`` added.
+        simulates a system and feeds its own estimator with the samples;
+        subscribers get each estimate with ``"truth"`` (the true state, one
+        entry per state) added.
+
+        Two forms. The HTS (no ``model``, or an ``"hts"`` one): a rider of
+        ``mass`` kg, with ``identification``, ``disturbance``, ``noise``
+        ``(theta, rate)``. Any linear or parametric ``model``
+        (:func:`linear_model`, :func:`parametric_model`, an example of
+        :meth:`examples`): the true system is the model itself, with the
+        parameter at ``theta``, driven by ``input``, with ``process_noise``
+        through B1 and ``noise`` on the outputs. A model that sets no
+        ``forgetting`` gets 0.1 (shown in the session's ``model``).
 
         Args:
-            mass: True rider mass, kg.
+            mass: True rider mass, kg (HTS only, required there).
             duration: Length of the run, s (server default 20).
             speed: Simulated seconds per wall-clock second; 0 runs as fast as
                 possible (server default 1).
             seed: Noise seed (server default 1).
-            identification: Online identification (server default on); only
-                without ``model``.
-            disturbance: Sinusoid on the measured angle:
+            identification: Online identification (server default on); HTS
+                only, and only without ``model``.
+            disturbance: Sinusoid on the measured angle (HTS only):
                 ``{"amplitude": rad, "frequency": Hz}`` or ``(amplitude, frequency)``.
-            noise: Measurement-noise standard deviations ``(theta, rate)``.
-            model: The estimator's HTS model (default the paper's).
-            initial_state: True initial state ``(theta, rate)``.
+            noise: Measurement-noise standard deviations, one per output
+                (HTS: ``(theta, rate)``).
+            model: The estimator's model: ``"hts"`` (default the paper's),
+                ``"linear"`` or ``"parametric"``.
+            initial_state: True initial state, one entry per state.
             label: Free text.
+            theta: The true parameter of a parametric model (required
+                there; within its grid).
+            process_noise: Standard deviations of the process noise, one per
+                column of B1 (linear and parametric models).
+            input: The known input u: ``{"kind": "multisine", "amplitude"?}``,
+                ``{"kind": "sine", "amplitude", "frequency"}``,
+                ``{"kind": "step", "amplitude"}``, ``{"kind": "zero"}``, or
+                the kind alone as a string (linear and parametric models).
+            period: Sample period, s (linear and parametric models).
 
         Returns:
             The :class:`Session` (kind ``"simulation"``: read-only, its samples
             come from the simulator).
+
+        Raises:
+            ServerError: ``invalid_request`` (400) naming the field (e.g.
+                ``theta: required for a parametric model``), or
+                ``invalid_model`` (422).
         """
-        call = _api.start_simulation(
+        spec = SimulationSpec(
             mass,
             duration,
             speed,
@@ -182,9 +218,28 @@ class Client:
             model,
             initial_state,
             label,
+            theta=theta,
+            process_noise=process_noise,
+            input=input,
+            period=period,
         )
-        view = self._call(call)
+        view = self._call(_api.start_simulation(spec))
         return Session(self, view, view.get("token"))
+
+    def examples(self) -> list[dict[str, Any]]:
+        """``GET /v1/examples``: the server's ready models, each
+        ``{"name", "kind", "description", "links"}`` (e.g. ``hts_paper``,
+        ``mass_spring_damper``)."""
+        return self._call(_api.examples())
+
+    def example(self, name: str) -> dict[str, Any]:
+        """``GET /v1/examples/{name}``: one ready model, a Model object for
+        :meth:`create_session` or :meth:`start_simulation`.
+
+        Raises:
+            ServerError: ``not_found`` (404) if there is no such example.
+        """
+        return self._call(_api.example(name))
 
     def sessions(self) -> list[dict[str, Any]]:
         """``GET /v1/sessions``: every session's summary (id, kind, label,

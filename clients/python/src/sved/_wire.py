@@ -9,7 +9,7 @@ import os
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Union
+from typing import Any, TypeAlias, TypedDict, Union, cast, final
 from urllib.parse import quote, urlsplit, urlunsplit
 
 from ._errors import ConnectionLost, ProtocolError, ServerError
@@ -18,15 +18,99 @@ __all__ = [
     "Estimate",
     "Sample",
     "Lagged",
+    "HtsIdentification",
+    "ParametricIdentification",
+    "Identification",
+    "identification_of",
+    "SimulationInput",
     "read_samples",
     "dumps",
 ]
 
 #: One Estimate object as parsed from the server's JSON (ESTIMATOR.md section 6):
 #: ``t``, ``centre``, ``p``, ``rho``, ``shape``, ``bounds``, ``semi_axes``,
-#: ``axes``, ``volume``, ``realizable``, ``verifiable``, and ``identification``
-#: / ``truth`` where they apply.
+#: ``axes``, ``volume``, ``realizable``, ``verifiable``, and where they apply
+#: ``identification`` (an HTS's or a parametric model's: see
+#: :func:`identification_of`) and ``truth`` (simulations: the true state, one
+#: entry per state).
 Estimate = dict[str, Any]
+
+
+@final
+class HtsIdentification(TypedDict):
+    """The identification outputs of an HTS estimate (rider masses)."""
+
+    #: Posterior probability of each mass of the grid.
+    probabilities: list[float]
+    mass_mean: float
+    mass_std: float
+    #: Identified interval of masses, kg.
+    mass_interval: list[float]
+    #: Nominal alpha and beta for the next interval, and their norm bounds.
+    alpha: float
+    beta: float
+    k_alpha: float
+    k_beta: float
+    #: MMAE mixture mean and covariance.
+    mmae_centre: list[float]
+    mmae_p: list[list[float]]
+
+
+@final
+class ParametricIdentification(TypedDict):
+    """The identification outputs of a parametric model's estimate (theta)."""
+
+    #: Posterior probability of each grid point.
+    probabilities: list[float]
+    parameter_mean: float
+    parameter_std: float
+    #: Identified interval of theta.
+    parameter_interval: list[float]
+    #: Each term's coefficient c_k and half-width h_k (a_terms first, then b2_terms).
+    coefficients: list[float]
+    half_widths: list[float]
+    #: MMAE mixture mean and covariance.
+    mmae_centre: list[float]
+    mmae_p: list[list[float]]
+
+
+#: Either shape; tell them apart by ``"mass_interval" in i`` or
+#: ``"parameter_interval" in i``.
+Identification: TypeAlias = HtsIdentification | ParametricIdentification
+
+_SHAPES: tuple[tuple[str, frozenset[str]], ...] = (
+    ("hts", HtsIdentification.__required_keys__),
+    ("parametric", ParametricIdentification.__required_keys__),
+)
+
+
+def identification_kind(ident: Mapping[str, Any]) -> str:
+    """``"hts"`` or ``"parametric"``: which shape an identification object
+    has (by its fields), or :class:`ProtocolError`."""
+    for kind, fields in _SHAPES:
+        if fields <= ident.keys():
+            return kind
+    raise ProtocolError(
+        f"identification: neither the HTS's nor a parametric model's fields: {sorted(ident)}"
+    )
+
+
+def identification_of(estimate: Mapping[str, Any]) -> Identification | None:
+    """The identification outputs of an estimate, typed by their shape
+    (:class:`HtsIdentification` or :class:`ParametricIdentification`), or
+    ``None`` when it has none.
+
+    Raises:
+        ProtocolError: ``identification`` is neither shape.
+    """
+    ident = estimate.get("identification")
+    if ident is None:
+        return None
+    if not isinstance(ident, dict):
+        raise ProtocolError(f"identification: expected an object, got {str(ident)[:200]}")
+    identification_kind(ident)
+    return cast(Identification, ident)
+
 
 #: One Sample: a mapping with ``t`` and optionally ``y`` and ``u``
 #: (``{"t": 0.01, "y": [0.29, -0.1], "u": [12.5]}``).
@@ -161,43 +245,66 @@ def auth_headers(token: str | None, api_key: str | None) -> dict[str, str]:
     return h
 
 
-def simulation_body(
-    mass: float,
-    duration: float | None,
-    speed: float | None,
-    seed: int | None,
-    identification: bool | None,
-    disturbance: Mapping[str, float] | Sequence[float] | None,
-    noise: Sequence[float] | None,
-    model: Mapping[str, Any] | None,
-    initial_state: Sequence[float] | None,
-    label: str | None,
-) -> dict[str, Any]:
-    """The body of ``POST /v1/simulations`` (only the fields given)."""
-    body: dict[str, Any] = {"mass": mass}
-    if duration is not None:
-        body["duration"] = duration
-    if speed is not None:
-        body["speed"] = speed
-    if seed is not None:
-        body["seed"] = seed
-    if identification is not None:
-        body["identification"] = identification
-    if disturbance is not None:
-        if isinstance(disturbance, Mapping):
-            body["disturbance"] = dict(disturbance)
-        else:
-            amplitude, frequency = disturbance
-            body["disturbance"] = {"amplitude": amplitude, "frequency": frequency}
-    if noise is not None:
-        body["noise"] = list(noise)
-    if model is not None:
-        body["model"] = dict(model)
-    if initial_state is not None:
-        body["initial_state"] = list(initial_state)
-    if label is not None:
-        body["label"] = label
-    return body
+#: The input signal of a simulation of a linear or parametric model:
+#: ``{"kind": "multisine", "amplitude"?}``, ``{"kind": "sine", "amplitude",
+#: "frequency"}``, ``{"kind": "step", "amplitude"}`` or ``{"kind": "zero"}``;
+#: a string is the kind alone (``"zero"``, or ``"multisine"`` at the
+#: server's amplitude).
+SimulationInput: TypeAlias = str | Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """The fields of ``POST /v1/simulations``; ``None`` leaves a field to
+    the server. ``mass``, ``identification`` and ``disturbance`` are the
+    HTS's; ``theta``, ``process_noise``, ``input`` and ``period`` those of
+    a linear or parametric ``model``."""
+
+    mass: float | None = None
+    duration: float | None = None
+    speed: float | None = None
+    seed: int | None = None
+    identification: bool | None = None
+    disturbance: Mapping[str, float] | Sequence[float] | None = None
+    noise: Sequence[float] | None = None
+    model: Mapping[str, Any] | None = None
+    initial_state: Sequence[float] | None = None
+    label: str | None = None
+    theta: float | None = None
+    process_noise: Sequence[float] | None = None
+    input: SimulationInput | None = None
+    period: float | None = None
+
+    def body(self) -> dict[str, Any]:
+        """The request body (only the fields given)."""
+        body: dict[str, Any] = {}
+        if self.mass is not None:
+            body["mass"] = self.mass
+        if self.theta is not None:
+            body["theta"] = self.theta
+        for key in ("duration", "speed", "seed", "identification", "period"):
+            value = getattr(self, key)
+            if value is not None:
+                body[key] = value
+        if self.disturbance is not None:
+            if isinstance(self.disturbance, Mapping):
+                body["disturbance"] = dict(self.disturbance)
+            else:
+                amplitude, frequency = self.disturbance
+                body["disturbance"] = {"amplitude": amplitude, "frequency": frequency}
+        for key in ("noise", "process_noise", "initial_state"):
+            value = getattr(self, key)
+            if value is not None:
+                body[key] = list(value)
+        if self.input is not None:
+            body["input"] = (
+                {"kind": self.input} if isinstance(self.input, str) else dict(self.input)
+            )
+        if self.model is not None:
+            body["model"] = dict(self.model)
+        if self.label is not None:
+            body["label"] = self.label
+        return body
 
 
 def check_stream_args(batch: int, max_in_flight: int) -> None:

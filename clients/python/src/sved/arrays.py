@@ -15,7 +15,13 @@ __all__ = ["as_arrays"]
 _SCALARS = ("rho", "volume")
 _VECTORS = ("centre", "semi_axes", "truth")
 _MATRICES = ("p", "shape", "axes")
-_ID_SCALARS = ("mass_mean", "mass_std", "alpha", "beta", "k_alpha", "k_beta")
+# Per identification shape: its scalars, its intervals [lo, hi] and its
+# vectors of one entry per term.
+_HTS_SCALARS = ("mass_mean", "mass_std", "alpha", "beta", "k_alpha", "k_beta")
+_HTS_INTERVALS = ("mass_interval",)
+_PARAMETRIC_SCALARS = ("parameter_mean", "parameter_std")
+_PARAMETRIC_INTERVALS = ("parameter_interval",)
+_PARAMETRIC_TERMS = ("coefficients", "half_widths")
 
 
 def _numpy() -> Any:
@@ -28,6 +34,12 @@ def _numpy() -> Any:
     return numpy
 
 
+def _kind(ident: Any) -> str:
+    # Which identification shape (leniently: by any field of its own).
+    parametric = _PARAMETRIC_SCALARS + _PARAMETRIC_INTERVALS + _PARAMETRIC_TERMS
+    return "parametric" if any(key in ident for key in parametric) else "hts"
+
+
 def _float(v: Any) -> float:
     return float("nan") if v is None else float(v)
 
@@ -35,15 +47,17 @@ def _float(v: Any) -> float:
 def as_arrays(estimates: Iterable[Estimate | Lagged]) -> dict[str, npt.NDArray[Any]]:
     """Stacks estimates into numpy arrays, one row per estimate.
 
-    Keys (N estimates, n states, k masses): ``t`` (N,), ``centre`` (N, n),
-    ``p`` and ``shape`` (N, n, n), ``rho`` and ``volume`` (N,), ``bounds``
-    (N, n, 2) (``bounds[:, i, 0]`` the lower bound of state i),
-    ``semi_axes`` (N, n), ``axes`` (N, n, n), ``realizable`` and
+    Keys (N estimates, n states, k grid points, K terms): ``t`` (N,),
+    ``centre`` (N, n), ``p`` and ``shape`` (N, n, n), ``rho`` and ``volume``
+    (N,), ``bounds`` (N, n, 2) (``bounds[:, i, 0]`` the lower bound of state
+    i), ``semi_axes`` (N, n), ``axes`` (N, n, n), ``realizable`` and
     ``verifiable`` (N,) booleans; where the estimates have them, ``truth``
     (N, n) and the identification outputs ``probabilities`` (N, k),
+    ``mmae_centre`` (N, n) and ``mmae_p`` (N, n, n), with an HTS's
     ``mass_mean``, ``mass_std``, ``alpha``, ``beta``, ``k_alpha``,
-    ``k_beta`` (N,), ``mass_interval`` (N, 2), ``mmae_centre`` (N, n) and
-    ``mmae_p`` (N, n, n).
+    ``k_beta`` (N,) and ``mass_interval`` (N, 2), or a parametric model's
+    ``parameter_mean``, ``parameter_std`` (N,), ``parameter_interval``
+    (N, 2), ``coefficients`` and ``half_widths`` (N, K).
 
     Numbers the server gave as null (an unbounded set: ``verifiable`` false)
     are NaN. :class:`Lagged` items are skipped.
@@ -83,7 +97,12 @@ def as_arrays(estimates: Iterable[Estimate | Lagged]) -> dict[str, npt.NDArray[A
     for key in _VECTORS:
         if key == "truth" and not any("truth" in e for e in items):
             continue
-        out[key] = np_.array([vec(e.get(key), n) for e in items], dtype=float).reshape(n_rows, n)
+        width = n
+        if key == "truth":  # one entry per state; its own width, should it differ
+            width = next((len(e["truth"]) for e in items if e.get("truth") is not None), n)
+        out[key] = np_.array([vec(e.get(key), width) for e in items], dtype=float).reshape(
+            n_rows, width
+        )
     for key in _MATRICES:
         out[key] = np_.array([mat(e.get(key), n) for e in items], dtype=float).reshape(n_rows, n, n)
     nan2 = [float("nan")] * 2
@@ -96,17 +115,28 @@ def as_arrays(estimates: Iterable[Estimate | Lagged]) -> dict[str, npt.NDArray[A
     ).reshape(n_rows, n, 2)
     idents = [e.get("identification") for e in items]
     if any(i is not None for i in idents):
-        k = max(len(i["probabilities"]) for i in idents if i is not None)
+        present = [i for i in idents if i is not None]
+        kinds = {_kind(i) for i in present}
+        k = max(len(i["probabilities"]) for i in present)
         blank: dict[str, Any] = {}
         rows = [i if i is not None else blank for i in idents]
+        scalars: tuple[str, ...] = _HTS_SCALARS if "hts" in kinds else ()
+        intervals: tuple[str, ...] = _HTS_INTERVALS if "hts" in kinds else ()
+        if "parametric" in kinds:
+            scalars += _PARAMETRIC_SCALARS
+            intervals += _PARAMETRIC_INTERVALS
+            terms = max((len(i.get("coefficients") or ()) for i in present), default=0)
+            for key in _PARAMETRIC_TERMS:
+                out[key] = np_.array([vec(r.get(key), terms) for r in rows], dtype=float).reshape(
+                    n_rows, terms
+                )
         out["probabilities"] = np_.array(
             [vec(r.get("probabilities"), k) for r in rows], dtype=float
         ).reshape(n_rows, k)
-        for key in _ID_SCALARS:
+        for key in scalars:
             out[key] = np_.array([_float(r.get(key)) for r in rows], dtype=float)
-        out["mass_interval"] = np_.array(
-            [vec(r.get("mass_interval"), 2) for r in rows], dtype=float
-        ).reshape(n_rows, 2)
+        for key in intervals:
+            out[key] = np_.array([vec(r.get(key), 2) for r in rows], dtype=float).reshape(n_rows, 2)
         out["mmae_centre"] = np_.array(
             [vec(r.get("mmae_centre"), n) for r in rows], dtype=float
         ).reshape(n_rows, n)

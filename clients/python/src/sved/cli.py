@@ -10,8 +10,9 @@
 
 ``sved-client watch SESSION_ID [--url URL] [--count N] [--json]``
     subscribes to a session and prints, per estimate, t, centre, bounds,
-    realizable and verifiable (and the identified mass interval when there is
-    one); ``--json`` prints the estimates themselves.
+    realizable and verifiable (and the identified interval of the mass, or
+    of a parametric model's theta, when there is one); ``--json`` prints the
+    estimates themselves.
 
 The URL defaults to ``$SVED_URL`` or http://127.0.0.1:8080; the API key to
 ``$SVED_API_KEY``.
@@ -62,7 +63,8 @@ def _vec(v: Any) -> str:
 def format_estimate(e: Estimate) -> str:
     """One human-readable line for an estimate:
     ``t=... centre=[...] bounds=[[lo, hi], ...] realizable=... verifiable=...``
-    (plus ``mass=[lo, hi]`` with identification)."""
+    (plus ``mass=[lo, hi]`` with an HTS's identification, ``theta=[lo, hi]``
+    with a parametric model's)."""
     bounds = e.get("bounds")
     b = "null" if bounds is None else "[" + ", ".join(_vec(r) for r in bounds) + "]"
     line = (
@@ -73,6 +75,8 @@ def format_estimate(e: Estimate) -> str:
     ident = e.get("identification")
     if isinstance(ident, dict) and "mass_interval" in ident:
         line += f" mass={_vec(ident['mass_interval'])}"
+    elif isinstance(ident, dict) and "parameter_interval" in ident:
+        line += f" theta={_vec(ident['parameter_interval'])}"
     return line
 
 
