@@ -148,6 +148,14 @@ fn every_bad_model_gets_an_error_naming_the_field() {
         "unknown field `colour`",
     );
     expect_model_error(json!({"kind": "spaceship"}), "model", "unknown variant");
+    // Forgetting (ESTIMATOR.md section 7), every kind: finite and >= 0.
+    expect_model_error(
+        json!({"kind": "hts", "forgetting": -0.5}),
+        "forgetting",
+        ">= 0",
+    );
+    expect_model_error(with("forgetting", json!(-1e-9)), "forgetting", ">= 0");
+    expect_model_error(with("forgetting", json!("fast")), "model", "invalid type");
     expect_model_error(
         json!({"kind": "hts", "mass_range": [100, 50]}),
         "mass_range",
@@ -442,6 +450,12 @@ fn arb_json() -> impl Strategy<Value = serde_json::Value> {
                     Just("mass_range".to_string()),
                     Just("identification".to_string()),
                     Just("masses".to_string()),
+                    Just("parameter".to_string()),
+                    Just("grid".to_string()),
+                    Just("a_terms".to_string()),
+                    Just("matrix".to_string()),
+                    Just("values".to_string()),
+                    Just("forgetting".to_string()),
                     Just("y".to_string()),
                     Just("t".to_string()),
                     "[a-z0]{1,6}",
@@ -458,7 +472,10 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
 
     #[test]
-    fn parsers_never_panic_on_arbitrary_json(v in arb_json(), kind in prop_oneof![Just("hts"), Just("linear")]) {
+    fn parsers_never_panic_on_arbitrary_json(
+        v in arb_json(),
+        kind in prop_oneof![Just("hts"), Just("linear"), Just("parametric")],
+    ) {
         let mut v = v;
         if let serde_json::Value::Object(m) = &mut v {
             m.insert("kind".into(), kind.into());

@@ -28,6 +28,11 @@ fuzz_target!(|data: &[u8]| {
             l.integrator.max_steps_per_interval = 2_000;
             (l.t0, l.outputs(), l.controls())
         }
+        Model::Parametric(p) => {
+            let l = &mut p.system;
+            l.integrator.max_steps_per_interval = 2_000;
+            (l.t0, l.outputs(), l.controls())
+        }
     };
     let mut est = Estimator::new(&model);
     let estimate = |est: &Estimator| {

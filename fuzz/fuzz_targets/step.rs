@@ -131,6 +131,14 @@ fn model(b: &mut Bytes) -> Option<(Model, usize, usize)> {
             l.integrator.max_steps_per_interval = MAX_STEPS;
             (l.outputs(), l.controls())
         }
+        Model::Parametric(p) => {
+            let l = &mut p.system;
+            if l.states() > 8 || l.outputs() > 8 || p.grid.len() > 16 {
+                return None;
+            }
+            l.integrator.max_steps_per_interval = MAX_STEPS;
+            (l.outputs(), l.controls())
+        }
     };
     Some((model, ny, nu))
 }
