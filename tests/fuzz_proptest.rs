@@ -149,20 +149,37 @@ fn check_estimate_json(text: &str) {
         assert!(v["rho"].is_number(), "realizable needs rho: {text}");
     }
     if let Some(id) = v.get("identification") {
-        for field in [
-            "probabilities",
-            "mass_mean",
-            "mass_std",
-            "mass_interval",
-            "alpha",
-            "beta",
-            "k_alpha",
-            "k_beta",
-            "mmae_centre",
-            "mmae_p",
-        ] {
-            nums(&id[field], field);
+        // The HTS's shape or a parametric model's: all numbers, whichever.
+        let fields: &[&str] = if id.get("mass_mean").is_some() {
+            &[
+                "mass_mean",
+                "mass_std",
+                "mass_interval",
+                "alpha",
+                "beta",
+                "k_alpha",
+                "k_beta",
+            ]
+        } else {
+            &[
+                "parameter_mean",
+                "parameter_std",
+                "parameter_interval",
+                "coefficients",
+                "half_widths",
+            ]
+        };
+        for field in ["probabilities", "mmae_centre", "mmae_p"]
+            .iter()
+            .chain(fields)
+        {
+            nums(&id[*field], field);
         }
+        assert_eq!(
+            id.as_object().map(|o| o.len()),
+            Some(3 + fields.len()),
+            "{text}"
+        );
     }
 }
 
@@ -309,6 +326,12 @@ proptest! {
     #[test]
     fn hts_without_identification_survives_extreme_sequences(samples in sequence(2, 1)) {
         let mut est = estimator(&json!({"kind": "hts"}));
+        run(&mut est, &samples);
+    }
+
+    #[test]
+    fn parametric_estimator_survives_extreme_sequences(samples in sequence(1, 1)) {
+        let mut est = estimator(&common::parametric_model());
         run(&mut est, &samples);
     }
 

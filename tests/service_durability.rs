@@ -264,6 +264,7 @@ async fn graceful_restart_keeps_sessions_counters_and_history() {
     let mut server = Sved::start(dir.path(), &[]).await;
     let (a, ta) = server.create(&common::hts_model()).await;
     let (b, tb) = server.create(&common::linear_model()).await;
+    let (c, tc) = server.create(&common::parametric_model()).await;
     let hts = common::samples(400, 3);
     let lin = common::linear_samples(300);
     for chunk in hts.chunks(37) {
@@ -271,6 +272,9 @@ async fn graceful_restart_keeps_sessions_counters_and_history() {
     }
     for chunk in lin.chunks(1) {
         assert_eq!(server.post(&b, &tb, chunk).await.0, 200);
+    }
+    for chunk in lin.chunks(7) {
+        assert_eq!(server.post(&c, &tc, chunk).await.0, 200);
     }
     // A rejected batch counts.
     assert_eq!(server.post(&a, &ta, &hts[..2]).await.0, 409);
@@ -284,14 +288,27 @@ async fn graceful_restart_keeps_sessions_counters_and_history() {
     assert_eq!(r.status(), 201);
     let sim: Value = r.json().await.unwrap();
     let sim = sim["id"].as_str().unwrap().to_string();
-    for _ in 0..400 {
-        let (_, v) = server.get(&format!("/v1/sessions/{sim}")).await;
-        if v["status"] != "running" {
-            break;
+    // A parametric model's simulation: truth of its own dimension in the log.
+    let r = server
+        .http
+        .post(server.url("/v1/simulations"))
+        .json(&json!({"model": common::parametric_model(), "theta": 1.13, "duration": 2.0, "speed": 0}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let psim: Value = r.json().await.unwrap();
+    let psim = psim["id"].as_str().unwrap().to_string();
+    for id in [&sim, &psim] {
+        for _ in 0..400 {
+            let (_, v) = server.get(&format!("/v1/sessions/{id}")).await;
+            if v["status"] != "running" {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
         }
-        tokio::time::sleep(Duration::from_millis(25)).await;
     }
-    let ids = [a.clone(), b.clone(), sim.clone()];
+    let ids = [a.clone(), b.clone(), sim.clone(), c.clone(), psim.clone()];
     let mut before = Vec::new();
     for id in &ids {
         let (_, v) = server.get(&format!("/v1/sessions/{id}")).await;
@@ -301,11 +318,17 @@ async fn graceful_restart_keeps_sessions_counters_and_history() {
         before.push((v, h));
     }
     assert_eq!(before[2].0["status"], "finished");
+    assert_eq!(before[4].0["status"], "finished");
+    assert!(before[3].0["latest"]["identification"]["parameter_interval"].is_array());
+    assert_eq!(
+        before[4].0["latest"]["truth"].as_array().map(Vec::len),
+        Some(2)
+    );
     assert_eq!(before[0].0["rejected"], 1);
     server.terminate();
     server.spawn().await;
     let (_, list) = server.get("/v1/sessions").await;
-    assert_eq!(list.as_array().unwrap().len(), 3);
+    assert_eq!(list.as_array().unwrap().len(), 5);
     for (id, (v0, h0)) in ids.iter().zip(&before) {
         let (_, v) = server.get(&format!("/v1/sessions/{id}")).await;
         let (_, h) = server
@@ -332,6 +355,12 @@ async fn graceful_restart_keeps_sessions_counters_and_history() {
     let more = common::samples(401, 3);
     assert_eq!(server.post(&a, &ta, &more[400..]).await.0, 200);
     assert_eq!(server.post(&a, &tb, &more[400..]).await.0, 403);
+    // The parametric session continues exactly as an uninterrupted replay.
+    let lin = common::linear_samples(320);
+    let (st, next) = server.post(&c, &tc, &lin[300..]).await;
+    assert_eq!(st, 200);
+    let expected = common::replay(&common::parametric_model(), &lin);
+    assert_eq!(next.as_array().unwrap(), &expected[300..]);
     server.terminate();
 }
 

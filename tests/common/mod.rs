@@ -161,6 +161,11 @@ pub fn linear_model() -> Value {
            "x0": [0.0, 0.0]})
 }
 
+/// The parametric mass-spring-damper of examples/ (one output, one control).
+pub fn parametric_model() -> Value {
+    serde_json::from_str(include_str!("../../examples/mass_spring_damper.json")).expect("example")
+}
+
 /// `n` simulated HTS samples (seed `seed`).
 pub fn samples(n: usize, seed: u64) -> Vec<Sample> {
     let config = SimulationConfig {
