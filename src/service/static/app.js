@@ -1,49 +1,76 @@
-// sved dashboard: one live session, drawn on plain canvases.
-// Estimates arrive over the session's /subscribe WebSocket; drawing is
-// throttled to one frame per animation frame, so 100+ estimates/s never
-// freeze the page.
+// sved dashboard: one live session (or two, compared), drawn on plain canvases.
+// The page reads the session's model (GET /v1/sessions/{id}) to learn what to
+// show: its states, the identified parameter's name and grid, the uncertain
+// terms. It builds one panel per thing, then reads estimates over the
+// session's /subscribe WebSocket. Drawing is throttled to one frame per
+// animation frame, so 100+ estimates/s never freeze the page.
 "use strict";
 
 const MAX_POINTS = 6000;     // estimates kept per session (60 s at 100 Hz)
+const TRIM_SLACK = 500;      // trimmed this many at a time, not one per estimate
 const TRAIL_EVERY = 50;      // one trail ellipse every this many estimates
 const TRAIL_LEN = 12;
-const COLORS = { truth: "#1f77b4", centre: "#d62728", bound: "#222", mmae: "#2ca02c", constant: "#1f77b4", ident: "#d62728" };
+const MAX_STATE_PANELS = 4;  // beyond this many states, a chooser of which to show
+const POLL_MS = 1000;        // the session's own counters are read this often
+const DEFAULT_FORGETTING = 0.1; // what the server gives a simulation whose model sets none
+const HTS_MASSES = [50, 55, 60, 65, 70, 75, 80, 85, 90, 95, 100]; // the HTS's default grid, kg
+const HTS_NOISE = [0.002, 0.01];  // the HTS simulator's default noise sd (rad, rad/s)
+const MIN_VARIANCE = 1e-10;  // the server's floor on a matched MMAE noise variance
+const FONT_PX = 11;
+const FONT = `${FONT_PX}px system-ui, sans-serif`;
+const COLORS = {
+  truth: "#1f77b4", centre: "#d62728", bound: "#222", mmae: "#2ca02c",
+  withId: "#d62728", withoutId: "#9467bd", param: "#6a3d9a",
+  band: "rgba(106, 61, 154, 0.18)", term: "#b15928", missing: "#f2b8b5",
+};
 
 const $ = (id) => document.getElementById(id);
-const state = { current: null, main: null, compare: null, lagged: 0, dirty: false };
+const state = {
+  current: null,   // id of the open session
+  view: null,      // what its model has to show (describeModel)
+  info: null,      // its last GET /v1/sessions/{id}
+  main: null,      // its estimates (newSeries)
+  compare: null,   // compare mode: the run without identification
+  panels: [],      // the plots of the view: {fig, canvas, draw}
+  pair: [0, 1],    // the states the set is projected on
+  generation: 0,   // bumped by each open(): answers for an older one are dropped
+  lagged: 0,
+  dirty: false,
+  polling: false,
+};
 // Tokens of the simulations this page started: with --read-access token a
 // session is read with its token (ignored when reads are public).
 const tokens = new Map();
+// True parameters of the parametric simulations this page started (the
+// session does not tell its theta).
+const truths = new Map();
+const examples = new Map(); // example name -> its model JSON, fetched on first use
 const withToken = (id, path) =>
   tokens.has(id) ? `${path}${path.includes("?") ? "&" : "?"}token=${tokens.get(id)}` : path;
 
-function newSeries(id) {
-  return { id, t: [], th: [], thd: [], cth: [], cthd: [], lo0: [], hi0: [], lo1: [], hi1: [],
-           m0: [], m1: [], probs: [], ka: [], kb: [], trail: [], last: null, count: 0, ws: null };
+// ---------------------------------------------------------------- formatting
+
+function fmtTime(t) { return Number.isFinite(t) ? t.toFixed(2) : "–"; }
+
+// A number to `p` significant digits; exponent form when very large or small.
+function fmtNum(v, p = 4) {
+  if (!Number.isFinite(v)) return "–";
+  const a = Math.abs(v);
+  if (a !== 0 && (a < 1e-3 || a >= 1e5)) return v.toExponential(p - 1);
+  return String(+v.toPrecision(p));
 }
 
-function push(s, e) {
-  s.count += 1;
-  s.last = e;
-  const c = e.centre || [NaN, NaN];
-  const b = e.bounds || [[NaN, NaN], [NaN, NaN]];
-  const tr = e.truth || [NaN, NaN];
-  const id = e.identification;
-  const row = [
-    [s.t, e.t], [s.th, tr[0]], [s.thd, tr[1]], [s.cth, c[0]], [s.cthd, c[1]],
-    [s.lo0, b[0][0]], [s.hi0, b[0][1]], [s.lo1, b[1][0]], [s.hi1, b[1][1]],
-    [s.m0, id ? id.mmae_centre[0] : NaN], [s.m1, id ? id.mmae_centre[1] : NaN],
-    [s.probs, id ? id.probabilities : null], [s.ka, id ? id.k_alpha : NaN], [s.kb, id ? id.k_beta : NaN],
-  ];
-  for (const [arr, v] of row) {
-    arr.push(v);
-    if (arr.length > MAX_POINTS) arr.splice(0, arr.length - MAX_POINTS);
-  }
-  if (s.count % TRAIL_EVERY === 0 && e.shape && e.centre) {
-    s.trail.push({ c: e.centre, shape: e.shape });
-    if (s.trail.length > TRAIL_LEN) s.trail.shift();
+// Labels for grid values: each to 4 significant digits, all with the same
+// number of decimals (0.5 ... 1.0 ... 1.5), more digits if two would be the same.
+function gridLabels(grid) {
+  const decimals = (v) => (String(+v.toPrecision(4)).split(".")[1] || "").length;
+  for (let d = Math.max(...grid.map(decimals)); ; d++) {
+    const labels = grid.map((v) => v.toFixed(d));
+    if (new Set(labels).size === labels.length || d >= 15) return labels;
   }
 }
+
+const axisName = (q) => (q.unit ? `${q.name} (${q.unit})` : q.name);
 
 // ---------------------------------------------------------------- API
 
@@ -60,6 +87,88 @@ async function api(path, opts) {
 
 function say(text) { $("message").textContent = text || ""; }
 
+// ---------------------------------------------------------------- the model's view
+
+// Term k of a parametric model (a-terms first, then b2-terms), named by its
+// matrix's entry when it has a single one: "A[2,1]".
+function termName(matrixName, term, k) {
+  const nz = [];
+  term.matrix.forEach((row, i) => row.forEach((v, j) => { if (v !== 0) nz.push([i + 1, j + 1]); }));
+  return nz.length === 1 ? `${matrixName}[${nz[0][0]},${nz[0][1]}]` : `${matrixName} term ${k + 1}`;
+}
+
+function htsView(m, info) {
+  const id = m.identification;
+  return {
+    n: 2,
+    states: [{ name: "θ", unit: "rad" }, { name: "θ̇", unit: "rad/s" }],
+    param: id ? { name: "rider mass", unit: "kg", grid: id.masses || HTS_MASSES } : null,
+    terms: id ? [
+      { name: "k_α", unit: "1/s²", what: "bound on the uncertainty of α" },
+      { name: "k_β", unit: "1/(kg m)", what: "bound on the uncertainty of β" },
+    ] : [],
+    truth: info.simulation ? info.simulation.mass : undefined,
+  };
+}
+
+function linearView(m, info, n) {
+  const p = m.parameter;
+  const terms = [
+    ...(m.a_terms || []).map((t, k) => termName("A", t, k)),
+    ...(m.b2_terms || []).map((t, k) => termName("B2", t, k)),
+  ].map((name, k) => ({ name: `h${k + 1}`, unit: "", what: `half-width of the coefficient of ${name}` }));
+  const identified = m.kind === "parametric" && p && m.identification;
+  return {
+    n,
+    states: Array.from({ length: n }, (_, i) => ({ name: `x${i + 1}`, unit: "" })),
+    param: identified ? { name: p.name || "θ", unit: "", grid: p.grid } : null,
+    terms: identified ? terms : [],
+    truth: truths.get(info.id),
+  };
+}
+
+// What a session's model has to show: its states (names, units), the
+// identified parameter (name, unit, grid) and the terms whose uncertainty
+// bounds identification narrows; `truth` is the true parameter if known.
+function describeModel(info) {
+  const m = info.model || {};
+  if (m.kind === "hts") return htsView(m, info);
+  const latest = info.latest && info.latest.centre;
+  const n = Array.isArray(m.a) ? m.a.length : (latest ? latest.length : 1);
+  return linearView(m, info, n);
+}
+
+// The identification outputs of an estimate, the same for both kinds.
+function identified(e) {
+  const id = e.identification;
+  if (!id) return null;
+  if (id.mass_mean !== undefined) {
+    return { probabilities: id.probabilities, mean: id.mass_mean, std: id.mass_std, interval: id.mass_interval,
+             halfWidths: [id.k_alpha, id.k_beta], mmae: id.mmae_centre };
+  }
+  return { probabilities: id.probabilities, mean: id.parameter_mean, std: id.parameter_std,
+           interval: id.parameter_interval, halfWidths: id.half_widths, mmae: id.mmae_centre };
+}
+
+// ---------------------------------------------------------------- estimates
+
+function newSeries(id) { return { id, est: [], trail: [], last: null, received: 0, ws: null }; }
+
+function push(s, e) {
+  s.received += 1;
+  e.ident = identified(e);
+  delete e.p; delete e.axes; delete e.identification; // not drawn; the rows stay small
+  s.est.push(e);
+  s.last = e;
+  if (s.est.length > MAX_POINTS + TRIM_SLACK) s.est.splice(0, s.est.length - MAX_POINTS);
+  if (s.received % TRAIL_EVERY === 0 && e.shape && e.centre) {
+    s.trail.push({ c: e.centre, shape: e.shape });
+    if (s.trail.length > TRAIL_LEN) s.trail.shift();
+  }
+}
+
+// ---------------------------------------------------------------- sessions and streams
+
 async function loadSessions(select) {
   const body = await api("/v1/sessions");
   const list = Array.isArray(body) ? body : (body.sessions || []);
@@ -68,10 +177,11 @@ async function loadSessions(select) {
   for (const s of list) {
     const o = document.createElement("option");
     o.value = s.id;
-    o.textContent = `${s.label || s.kind} · ${s.id}${s.kind ? " (" + s.kind + ")" : ""}`;
+    const kind = s.model && s.model.kind ? `, ${s.model.kind}` : "";
+    o.textContent = `${s.label || s.kind} · ${s.id} (${s.kind}${kind})`;
     sel.appendChild(o);
   }
-  const want = select || state.current || (list[0] && list[0].id);
+  const want = select || state.current || new URLSearchParams(location.search).get("session") || (list[0] && list[0].id);
   if (want && list.some((s) => s.id === want)) {
     sel.value = want;
     if (want !== state.current) open(want);
@@ -87,9 +197,8 @@ function subscribe(series) {
     try { msg = JSON.parse(ev.data); } catch { return; }
     if (msg.lagged !== undefined) { state.lagged += msg.lagged; $("lagged").textContent = state.lagged; return; }
     if (msg.error) { say(`${msg.error.code}: ${msg.error.message}`); return; }
-    const items = Array.isArray(msg) ? msg : [msg];
-    for (const e of items) {
-      if (series.last && e.t < series.last.t) continue; // already have it from history
+    for (const e of Array.isArray(msg) ? msg : [msg]) {
+      if (series.last && e.t < series.last.t) continue; // already have it from the history
       push(series, e);
     }
     state.dirty = true;
@@ -98,55 +207,156 @@ function subscribe(series) {
   series.ws = ws;
 }
 
-async function backfill(series) {
-  try {
-    const body = await api(withToken(series.id, `/v1/sessions/${series.id}/estimates?limit=${MAX_POINTS}`));
-    const list = Array.isArray(body) ? body : (body.estimates || []);
-    for (const e of list) push(series, e);
-    state.dirty = true;
-  } catch (err) { say(String(err.message || err)); }
+async function backfill(series, generation) {
+  const body = await api(withToken(series.id, `/v1/sessions/${series.id}/estimates?limit=${MAX_POINTS}`));
+  if (generation !== state.generation) return;
+  const list = Array.isArray(body) ? body : (body.estimates || []);
+  for (const e of list) push(series, e);
+  state.dirty = true;
 }
 
 function close(series) { if (series && series.ws) { series.ws.onclose = null; series.ws.close(); } }
 
+// Reads the open session's own counters (samples processed, status): the
+// estimates the page received can be fewer (history, lag).
+async function poll() {
+  const id = state.current;
+  if (!id || state.polling) return;
+  state.polling = true;
+  try {
+    const info = await api(withToken(id, `/v1/sessions/${id}`));
+    if (id === state.current) { state.info = info; state.dirty = true; }
+  } catch (e) {
+    if (id === state.current) say(`session ${id}: ${e.message}`);
+  } finally { state.polling = false; }
+}
+
 async function open(id, compareId) {
+  const generation = ++state.generation;
   close(state.main); close(state.compare);
   state.current = id;
+  state.info = null;
   state.lagged = 0;
   $("lagged").textContent = "0";
-  state.main = newSeries(id);
-  state.compare = compareId ? newSeries(compareId) : null;
-  $("cmp").textContent = "";
-  await backfill(state.main);
-  subscribe(state.main);
-  if (state.compare) { await backfill(state.compare); subscribe(state.compare); }
+  history.replaceState(null, "", `?session=${encodeURIComponent(id)}`);
+  try {
+    const info = await api(withToken(id, `/v1/sessions/${id}`));
+    if (generation !== state.generation) return;
+    state.info = info;
+    state.view = describeModel(info);
+    state.main = newSeries(id);
+    state.compare = compareId ? newSeries(compareId) : null;
+    buildPanels(state.view);
+    await backfill(state.main, generation);
+    if (generation !== state.generation) return;
+    subscribe(state.main);
+    if (state.compare) { await backfill(state.compare, generation); subscribe(state.compare); }
+  } catch (e) { say(e.message); }
   state.dirty = true;
 }
 
+// ---------------------------------------------------------------- the simulation form
+
+const form = $("simform");
+const chosenModel = () => examples.get($("model").value) || null; // null: the built-in HTS
+
+async function loadExamples() {
+  const list = await api("/v1/examples");
+  for (const ex of list) {
+    const o = document.createElement("option");
+    o.value = ex.name;
+    o.textContent = `${ex.name} (${ex.kind})`;
+    o.title = ex.description || "";
+    $("model").appendChild(o);
+  }
+}
+
+const rootDiagonal = (m) => m.map((row, i) => Math.sqrt(row[i]));
+const listText = (v) => v.map((x) => fmtNum(x)).join(", ");
+
+// The form's fields for the chosen model: which show, and their defaults
+// (the noise the model's identification expects, its own forgetting).
+function fitForm(m) {
+  const kind = m ? m.kind : "hts";
+  form.dataset.kind = kind;
+  form.dataset.ident = !m || m.identification ? "yes" : "no";
+  const id = m && m.identification;
+  if (kind === "hts") {
+    $("noise").value = listText(HTS_NOISE);
+  } else {
+    const outputs = m.c.length;
+    $("noise").value = listText(id && id.measurement_noise ? rootDiagonal(id.measurement_noise) : Array(outputs).fill(0.01));
+    $("pnoise").value = listText(id && id.process_noise ? rootDiagonal(id.process_noise) : Array(m.b1.length ? m.b1[0].length : 0).fill(0));
+  }
+  if (kind === "parametric") {
+    const grid = m.parameter.grid;
+    $("thetaname").textContent = m.parameter.name || "θ";
+    $("thetarange").textContent = `grid ${fmtNum(grid[0])} … ${fmtNum(grid[grid.length - 1])}`;
+    $("theta").value = fmtNum(grid[Math.floor(grid.length / 2)]);
+  }
+  $("forgetting").value = m && m.forgetting !== undefined ? m.forgetting : DEFAULT_FORGETTING;
+}
+
+async function chooseModel() {
+  const name = $("model").value;
+  try {
+    if (name && !examples.has(name)) examples.set(name, await api(`/v1/examples/${encodeURIComponent(name)}`));
+    fitForm(chosenModel());
+  } catch (e) { say(e.message); }
+}
+
+function numberList(field, text) {
+  const v = text.split(/[\s,;]+/).filter((s) => s !== "").map(Number);
+  if (v.some((x) => !Number.isFinite(x))) throw new Error(`${field}: give numbers separated by commas`);
+  return v;
+}
+
+// The estimator's model: the chosen example, or for the built-in HTS the
+// one the server builds for a simulation without a model (the paper's HTS
+// whose identification expects the run's noise and disturbance).
+function modelFor(identification, noise, disturbance) {
+  const example = chosenModel();
+  const m = example ? structuredClone(example) : { kind: "hts" };
+  if (!example && identification) {
+    const amp = disturbance ? disturbance.amplitude : 0;
+    const v = [noise[0] ** 2 + 0.5 * amp * amp, noise[1] ** 2].map((x) => Math.max(x, MIN_VARIANCE));
+    m.identification = { measurement_noise: [[v[0], 0], [0, v[1]]] };
+  }
+  if (!identification) delete m.identification;
+  const f = $("forgetting").value.trim();
+  if (f !== "") m.forgetting = Number(f);
+  return m;
+}
+
 function simulationBody(identification, seed) {
-  const amp = parseFloat($("damp").value) || 0;
-  const body = {
-    mass: parseFloat($("mass").value),
-    speed: parseFloat($("speed").value),
-    duration: 60,
-    identification,
-    seed,
-  };
-  if (amp > 0) body.disturbance = { amplitude: amp, frequency: parseFloat($("dfreq").value) || 1 };
+  const kind = form.dataset.kind;
+  const noise = numberList("noise", $("noise").value);
+  const body = { duration: Number($("duration").value), speed: Number($("speed").value), seed, noise };
+  if (kind === "hts") {
+    body.mass = Number($("mass").value);
+    const amp = Number($("damp").value) || 0;
+    if (amp > 0) body.disturbance = { amplitude: amp, frequency: Number($("dfreq").value) || 1 };
+  } else {
+    body.process_noise = numberList("process noise", $("pnoise").value);
+  }
+  if (kind === "parametric") body.theta = Number($("theta").value);
+  body.model = modelFor(identification, noise, body.disturbance);
   return body;
 }
 
 async function startSimulation(identification, seed) {
+  const body = simulationBody(identification, seed);
   const s = await api("/v1/simulations", {
     method: "POST",
     headers: { "Content-Type": "application/json" },
-    body: JSON.stringify(simulationBody(identification, seed)),
+    body: JSON.stringify(body),
   });
   if (s && s.id && s.token) tokens.set(s.id, s.token);
+  if (s && s.id && body.theta !== undefined) truths.set(s.id, body.theta);
   return s;
 }
 
-// ---------------------------------------------------------------- drawing
+// ---------------------------------------------------------------- axes
 
 function surface(canvas) {
   const r = canvas.getBoundingClientRect();
@@ -156,186 +366,538 @@ function surface(canvas) {
   const ctx = canvas.getContext("2d");
   ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
   ctx.clearRect(0, 0, w, h);
+  ctx.font = FONT;
   return { ctx, w, h };
 }
 
-function niceTicks(lo, hi, n) {
-  const span = hi - lo;
-  if (!(span > 0)) return [lo];
-  const raw = span / n, mag = Math.pow(10, Math.floor(Math.log10(raw)));
-  const step = [1, 2, 5, 10].map((m) => m * mag).find((s) => span / s <= n) || 10 * mag;
+// The 1-2-5 steps for a span, finest first: from the first giving at most
+// `most` ticks up to the last giving at least two (at most half the span).
+function tickSteps(span, most) {
   const out = [];
-  for (let v = Math.ceil(lo / step) * step; v <= hi + step * 1e-9; v += step) out.push(Math.abs(v) < step * 1e-9 ? 0 : v);
-  return out;
-}
-
-function fmt(v) {
-  const a = Math.abs(v);
-  if (a !== 0 && (a < 1e-3 || a >= 1e4)) return v.toExponential(1);
-  return String(+v.toPrecision(3));
-}
-
-function frame(ctx, w, h, xr, yr, pad) {
-  const P = { l: pad.l, r: w - 8, t: 6, b: h - 20 };
-  const X = (x) => P.l + (x - xr[0]) / (xr[1] - xr[0] || 1) * (P.r - P.l);
-  const Y = (y) => P.b - (y - yr[0]) / (yr[1] - yr[0] || 1) * (P.b - P.t);
-  ctx.strokeStyle = "#ccc"; ctx.fillStyle = "#666"; ctx.font = "11px system-ui, sans-serif"; ctx.lineWidth = 1;
-  ctx.textAlign = "right"; ctx.textBaseline = "middle";
-  for (const v of niceTicks(yr[0], yr[1], 5)) {
-    ctx.beginPath(); ctx.moveTo(P.l, Y(v)); ctx.lineTo(P.r, Y(v)); ctx.stroke(); ctx.fillText(fmt(v), P.l - 4, Y(v));
+  let prev = 0;
+  for (let mag = Math.pow(10, Math.floor(Math.log10(span / most)) - 1); ; mag *= 10) {
+    for (const m of [1, 2, 5]) {
+      const step = m * mag;
+      if (step > span / 2) return out.length ? out : [prev];
+      if (span / step <= most) out.push(step);
+      prev = step;
+    }
   }
-  ctx.textAlign = "center"; ctx.textBaseline = "top";
-  for (const v of niceTicks(xr[0], xr[1], 8)) ctx.fillText(fmt(v), X(v), P.b + 4);
-  ctx.strokeStyle = "#999"; ctx.strokeRect(P.l, P.t, P.r - P.l, P.b - P.t);
-  return { X, Y, P };
 }
 
-function range(arrays, from) {
-  let lo = Infinity, hi = -Infinity;
-  for (const a of arrays) for (let i = from; i < a.length; i++) { const v = a[i]; if (Number.isFinite(v)) { if (v < lo) lo = v; if (v > hi) hi = v; } }
-  if (!Number.isFinite(lo)) return [-1, 1];
-  if (lo === hi) { lo -= 1e-6 + Math.abs(lo) * 0.1; hi += 1e-6 + Math.abs(hi) * 0.1; }
+// The whole multiples of `step` in [lo, hi].
+function multiples(lo, hi, step) {
+  const values = [];
+  for (let k = Math.ceil(lo / step - 1e-9); k * step <= hi + step * 1e-9; k++) values.push(k * step);
+  return values;
+}
+
+// Labels for ticks `step` apart: as many decimals as the step needs (a
+// narrow range far from 0 gets more), exponent form for very large or small
+// numbers, and more digits until no two labels are the same.
+function tickLabels(values, step) {
+  const big = Math.max(...values.map(Math.abs));
+  const exp = big >= 1e6 || (big > 0 && big < 1e-3);
+  const start = exp ? Math.floor(Math.log10(big)) - Math.floor(Math.log10(step))
+                    : -Math.floor(Math.log10(step) + 1e-9);
+  for (let digits = Math.max(0, start); ; digits++) {
+    const labels = values.map((v) => {
+      if (exp && Math.abs(v) < step * 1e-6) return "0";
+      const x = Math.abs(v) < step * 1e-6 ? 0 : v; // no "-0.00"
+      return exp ? x.toExponential(digits) : x.toFixed(digits);
+    });
+    if (new Set(labels).size === labels.length || digits >= 15) return labels;
+  }
+}
+
+// Ticks for an axis `pixels` long over range r: the finest step with at
+// most one tick per `spacing` px whose labels (`sizeOf` px long along the
+// axis) do not touch; always two ticks at least.
+function axisTicks(r, pixels, spacing, sizeOf) {
+  const span = r[1] - r[0];
+  let best = null;
+  for (const step of tickSteps(span, Math.max(2, Math.floor(pixels / spacing)))) {
+    const values = multiples(r[0], r[1], step);
+    best = { values, labels: tickLabels(values, step) };
+    if ((step / span) * pixels >= Math.max(...best.labels.map(sizeOf)) + 6) break;
+  }
+  return best;
+}
+
+function yAxisLabel(ctx, P, text) {
+  ctx.save();
+  ctx.fillStyle = "#333"; ctx.textAlign = "center"; ctx.textBaseline = "top";
+  ctx.translate(2, (P.t + P.b) / 2); ctx.rotate(-Math.PI / 2);
+  ctx.fillText(text, 0, 0);
+  ctx.restore();
+}
+
+// The time (or other) axis at the bottom of the box: ticks, labels, axis name.
+function xAxis(ctx, P, xr, name) {
+  const X = (x) => P.l + ((x - xr[0]) / (xr[1] - xr[0])) * (P.r - P.l);
+  const width = (l) => ctx.measureText(l).width;
+  const { values, labels } = axisTicks(xr, P.r - P.l, 75, width);
+  // A label that would stick out of the canvas is left out.
+  const fits = labels.map((l, k) => X(values[k]) + width(l) / 2 <= ctx.canvas.clientWidth);
+  const shown = labels.map((l, k) => ({ label: l, at: X(values[k]), size: width(l) })).filter((_, k) => fits[k]);
+  ctx.fillStyle = "#666"; ctx.textAlign = "center"; ctx.textBaseline = "top";
+  for (const t of shown) ctx.fillText(t.label, t.at, P.b + 4);
+  ctx.fillStyle = "#333";
+  ctx.fillText(name, (P.l + P.r) / 2, P.b + 18);
+  return { X, ticks: { name, ticks: shown } };
+}
+
+// The plot box for ranges xr, yr with grid lines, tick labels and axis names.
+// The ticks drawn are kept on the canvas (canvas.axes) for the browser test
+// and for anyone inspecting the page.
+function frame(canvas, ctx, w, h, xr, yr, names) {
+  const top = 8, bottom = h - 34;
+  const yt = axisTicks(yr, bottom - top, 40, () => FONT_PX);
+  const yw = Math.max(...yt.labels.map((l) => ctx.measureText(l).width));
+  const P = { l: 22 + yw, r: w - 18, t: top, b: bottom };
+  const Y = (y) => P.b - ((y - yr[0]) / (yr[1] - yr[0])) * (P.b - P.t);
+  ctx.strokeStyle = "#e3e3e3"; ctx.fillStyle = "#666"; ctx.lineWidth = 1;
+  ctx.textAlign = "right"; ctx.textBaseline = "middle";
+  yt.values.forEach((v, k) => {
+    ctx.beginPath(); ctx.moveTo(P.l, Y(v)); ctx.lineTo(P.r, Y(v)); ctx.stroke();
+    ctx.fillText(yt.labels[k], P.l - 4, Y(v));
+  });
+  const x = xAxis(ctx, P, xr, names.x);
+  yAxisLabel(ctx, P, names.y);
+  ctx.strokeStyle = "#999"; ctx.strokeRect(P.l, P.t, P.r - P.l, P.b - P.t);
+  canvas.axes = {
+    x: x.ticks,
+    y: { name: names.y, ticks: yt.labels.map((l, k) => ({ label: l, at: Y(yt.values[k]), size: FONT_PX })) },
+  };
+  return { X: x.X, Y, P };
+}
+
+// A padded range of the finite values. A range narrower than 1e-5 of its
+// magnitude is widened to that: finer wiggles are rounding, and their tick
+// labels would need ten digits. All zero: [-1, 1].
+function padRange(lo, hi) {
+  const least = 1e-5 * Math.max(Math.abs(lo), Math.abs(hi));
+  if (!Number.isFinite(lo) || !(least > 0)) return [-1, 1];
+  if (hi - lo < least) {
+    const mid = (lo + hi) / 2;
+    return [mid - least / 2, mid + least / 2];
+  }
   const m = (hi - lo) * 0.06;
   return [lo - m, hi + m];
 }
 
-function lineChart(canvas, t, series) {
-  const { ctx, w, h } = surface(canvas);
-  if (t.length < 2) return;
-  // Skip the first second so the initial transient does not flatten the rest.
-  let from = 0;
-  while (from < t.length - 2 && t[from] < t[0] + 1 && t[t.length - 1] - t[0] > 5) from++;
-  const yr = range(series.map((s) => s.ys), from);
-  const xr = [t[0], t[t.length - 1]];
-  const { X, Y, P } = frame(ctx, w, h, xr, yr, { l: 52 });
-  ctx.save(); ctx.beginPath(); ctx.rect(P.l, P.t, P.r - P.l, P.b - P.t); ctx.clip();
-  const stride = Math.max(1, Math.floor(t.length / (P.r - P.l)));
-  for (const s of series) {
-    ctx.strokeStyle = s.color; ctx.lineWidth = s.width || 1.3; ctx.setLineDash(s.dash || []);
-    ctx.beginPath();
-    let pen = false;
-    for (let i = 0; i < t.length; i += stride) {
-      const v = s.ys[i];
-      if (!Number.isFinite(v)) { pen = false; continue; }
-      const x = X(t[i]), y = Y(Math.max(yr[0] - 1e9, Math.min(yr[1] + 1e9, v)));
-      if (pen) ctx.lineTo(x, y); else { ctx.moveTo(x, y); pen = true; }
-    }
-    ctx.stroke();
-  }
-  ctx.restore(); ctx.setLineDash([]);
+function note(ctx, w, h, text) {
+  ctx.fillStyle = "#888"; ctx.textAlign = "center"; ctx.textBaseline = "middle";
+  ctx.fillText(text, w / 2, h / 2);
 }
 
-function ellipsePoints(c, E) {
-  const l11 = Math.sqrt(Math.max(E[0][0], 0));
-  const l21 = l11 > 0 ? E[1][0] / l11 : 0;
-  const l22 = Math.sqrt(Math.max(E[1][1] - l21 * l21, 0));
+function clip(ctx, P) { ctx.save(); ctx.beginPath(); ctx.rect(P.l, P.t, P.r - P.l, P.b - P.t); ctx.clip(); }
+
+// ---------------------------------------------------------------- time plots
+
+// A time plot of `lines` ({s: series, y: estimate -> number, color, width?,
+// dash?} or a band {s, lo, hi, fill}) on axes named names.y against t.
+function lineChart(canvas, lines, names) {
+  const { ctx, w, h } = surface(canvas);
+  const drawn = lines.filter((l) => l.s && l.s.est.length >= 2);
+  if (!drawn.length) { canvas.axes = null; note(ctx, w, h, names.empty || "waiting for estimates"); return; }
+  const t0 = Math.min(...drawn.map((l) => l.s.est[0].t));
+  const t1 = Math.max(...drawn.map((l) => l.s.last.t));
+  // The value range skips the first second so the initial transient does not flatten the rest.
+  const from = t1 - t0 > 5 ? t0 + 1 : t0;
+  const { X, Y, P } = frame(canvas, ctx, w, h, [t0, t1], valueRange(drawn, from), { x: "t (s)", y: names.y });
+  clip(ctx, P);
+  for (const l of drawn) (l.fill ? band : polyline)(ctx, l, X, Y, Math.max(1, Math.floor(l.s.est.length / (P.r - P.l))));
+  ctx.restore();
+  ctx.setLineDash([]);
+}
+
+function valueRange(lines, from) {
+  let lo = Infinity, hi = -Infinity;
+  for (const l of lines) {
+    for (const e of l.s.est) {
+      if (e.t < from) continue;
+      for (const f of l.fill ? [l.lo, l.hi] : [l.y]) {
+        const v = f(e);
+        if (Number.isFinite(v)) { if (v < lo) lo = v; if (v > hi) hi = v; }
+      }
+    }
+  }
+  return padRange(lo, hi);
+}
+
+// Canvas coordinates stay within reach (a huge early bound would overflow the path).
+const near = (y) => Math.max(-1e5, Math.min(1e5, y));
+
+function polyline(ctx, l, X, Y, stride) {
+  const est = l.s.est;
+  ctx.strokeStyle = l.color; ctx.lineWidth = l.width || 1.3; ctx.setLineDash(l.dash || []);
+  ctx.beginPath();
+  let pen = false;
+  for (let i = 0; i < est.length; i += stride) {
+    const v = l.y(est[i]);
+    if (!Number.isFinite(v)) { pen = false; continue; }
+    const x = X(est[i].t), y = near(Y(v));
+    if (pen) ctx.lineTo(x, y); else { ctx.moveTo(x, y); pen = true; }
+  }
+  ctx.stroke();
+}
+
+// A filled band between l.lo and l.hi, one polygon per stretch of finite values.
+function band(ctx, l, X, Y, stride) {
+  ctx.fillStyle = l.fill;
+  let run = [];
+  const flush = () => {
+    if (run.length > 1) {
+      ctx.beginPath();
+      run.forEach(([x, lo], k) => (k ? ctx.lineTo(x, lo) : ctx.moveTo(x, lo)));
+      for (let k = run.length - 1; k >= 0; k--) ctx.lineTo(run[k][0], run[k][2]);
+      ctx.fill();
+    }
+    run = [];
+  };
+  for (let i = 0; i < l.s.est.length; i += stride) {
+    const e = l.s.est[i], lo = l.lo(e), hi = l.hi(e);
+    if (Number.isFinite(lo) && Number.isFinite(hi)) {
+      run.push([X(e.t), near(Y(lo)), near(Y(hi))]);
+    } else flush();
+  }
+  flush();
+}
+
+// State i: its set bounds, the truth, the SVE centre and the MMAE's mean (and
+// in compare mode the bounds of the run without identification).
+function drawState(canvas, i) {
+  const m = state.main, c = state.compare;
+  // An empty set (not realizable) has no bounds: its zero-width "bounds" are not drawn.
+  const bound = (k) => (e) => (e.realizable && e.bounds ? e.bounds[i][k] : NaN);
+  const lines = [
+    { s: m, y: bound(0), color: COLORS.bound }, { s: m, y: bound(1), color: COLORS.bound },
+    { s: m, y: (e) => e.ident && e.ident.mmae[i], color: COLORS.mmae },
+    { s: m, y: (e) => e.truth && e.truth[i], color: COLORS.truth, width: 1.6 },
+    { s: m, y: (e) => e.centre && e.centre[i], color: COLORS.centre, dash: [5, 3] },
+  ];
+  if (c) lines.unshift({ s: c, y: bound(0), color: COLORS.withoutId, dash: [2, 2] }, { s: c, y: bound(1), color: COLORS.withoutId, dash: [2, 2] });
+  lineChart(canvas, lines, { y: axisName(state.view.states[i]) });
+}
+
+// The MMAE's estimate of the parameter: its identified interval (band), its
+// mean, and the truth where known.
+function drawParameter(canvas) {
+  const { param, truth } = state.view, m = state.main;
+  const lines = [
+    { s: m, lo: (e) => e.ident && e.ident.interval[0], hi: (e) => e.ident && e.ident.interval[1], fill: COLORS.band },
+    { s: m, y: (e) => e.ident && e.ident.mean, color: COLORS.param, width: 1.6 },
+  ];
+  if (Number.isFinite(truth)) lines.push({ s: m, y: () => truth, color: COLORS.truth, dash: [6, 3] });
+  lineChart(canvas, lines, { y: axisName(param), empty: "waiting for identification" });
+}
+
+function drawTerm(canvas, k) {
+  const term = state.view.terms[k];
+  lineChart(canvas, [{ s: state.main, y: (e) => e.ident && e.ident.halfWidths[k], color: COLORS.term, width: 1.6 }],
+            { y: axisName(term), empty: "waiting for identification" });
+}
+
+// ---------------------------------------------------------------- the set
+
+// The projection of {x: (x-c)' E^-1 (x-c) <= 1} on states (i, j): the
+// ellipse of E's 2x2 block centred at (c_i, c_j), drawn via its Cholesky factor.
+function projectedEllipse(c, E, i, j) {
+  const l11 = Math.sqrt(Math.max(E[i][i], 0));
+  const l21 = l11 > 0 ? E[j][i] / l11 : 0;
+  const l22 = Math.sqrt(Math.max(E[j][j] - l21 * l21, 0));
   const pts = [];
   for (let k = 0; k <= 96; k++) {
     const s = (2 * Math.PI * k) / 96, a = Math.cos(s), b = Math.sin(s);
-    pts.push([c[0] + l11 * a, c[1] + l21 * a + l22 * b]);
+    pts.push([c[i] + l11 * a, c[j] + l21 * a + l22 * b]);
   }
   return pts;
 }
 
-function ellipseChart(canvas) {
+// The sets to draw, each with its colour: the open run's, and in compare
+// mode the run without identification.
+function setsShown() {
+  const sets = [{ s: state.main, color: COLORS.withId }];
+  if (state.compare) sets.push({ s: state.compare, color: COLORS.withoutId });
+  return sets.filter(({ s }) => s && s.last && s.last.shape && s.last.realizable);
+}
+
+function drawSet(canvas) {
   const { ctx, w, h } = surface(canvas);
-  const sets = [];
-  const m = state.main, c = state.compare;
-  if (c) {
-    // Compare mode: the run without identification in blue, with in red.
-    const [withId, without] = m.last && m.last.identification ? [m, c] : [c, m];
-    if (without.last && without.last.shape) sets.push({ s: without, color: COLORS.constant });
-    if (withId.last && withId.last.shape) sets.push({ s: withId, color: COLORS.ident });
-  } else if (m && m.last && m.last.shape) sets.push({ s: m, color: COLORS.ident });
-  if (!sets.length) return;
+  const [i, j] = state.pair;
+  const last = state.main && state.main.last;
+  if (!last) { canvas.axes = null; note(ctx, w, h, "waiting for estimates"); return; }
+  const sets = setsShown();
+  if (!sets.length) {
+    canvas.axes = null;
+    note(ctx, w, h, last.realizable ? "the set is unbounded (not verifiable)" : "the set is empty: the data contradict the model (not realizable)");
+    return;
+  }
   const curves = [];
   for (const { s, color } of sets) {
-    s.trail.forEach((tr, i) => curves.push({ pts: ellipsePoints(tr.c, tr.shape), color, alpha: 0.12 + 0.4 * (i / TRAIL_LEN) }));
-    curves.push({ pts: ellipsePoints(s.last.centre, s.last.shape), color, alpha: 1, width: 2 });
+    s.trail.forEach((tr, k) => curves.push({ pts: projectedEllipse(tr.c, tr.shape, i, j), color, alpha: 0.12 + 0.4 * (k / TRAIL_LEN), width: 1 }));
+    curves.push({ pts: projectedEllipse(s.last.centre, s.last.shape, i, j), color, alpha: 1, width: 2 });
   }
-  const xs = [], ys = [];
-  for (const { s } of sets) {
-    for (const p of ellipsePoints(s.last.centre, s.last.shape)) { xs.push(p[0]); ys.push(p[1]); }
-  }
-  const truth = m.last && m.last.truth;
-  if (truth) { xs.push(truth[0]); ys.push(truth[1]); }
-  const { X, Y, P } = frame(ctx, w, h, range([xs], 0), range([ys], 0), { l: 52 });
-  ctx.save(); ctx.beginPath(); ctx.rect(P.l, P.t, P.r - P.l, P.b - P.t); ctx.clip();
+  const truth = last.truth;
+  const now = curves.filter((cv) => cv.alpha === 1).flatMap((cv) => cv.pts);
+  if (truth) now.push([truth[i], truth[j]]);
+  const xr = padRange(Math.min(...now.map((p) => p[0])), Math.max(...now.map((p) => p[0])));
+  const yr = padRange(Math.min(...now.map((p) => p[1])), Math.max(...now.map((p) => p[1])));
+  const states = state.view.states;
+  const { X, Y, P } = frame(canvas, ctx, w, h, xr, yr, { x: axisName(states[i]), y: axisName(states[j]) });
+  clip(ctx, P);
   for (const cv of curves) {
-    ctx.globalAlpha = cv.alpha; ctx.strokeStyle = cv.color; ctx.lineWidth = cv.width || 1;
+    ctx.globalAlpha = cv.alpha; ctx.strokeStyle = cv.color; ctx.lineWidth = cv.width;
     ctx.beginPath();
-    cv.pts.forEach((p, i) => (i ? ctx.lineTo(X(p[0]), Y(p[1])) : ctx.moveTo(X(p[0]), Y(p[1]))));
+    cv.pts.forEach((p, k) => (k ? ctx.lineTo(X(p[0]), Y(p[1])) : ctx.moveTo(X(p[0]), Y(p[1]))));
     ctx.stroke();
   }
   ctx.globalAlpha = 1;
   for (const { s, color } of sets) {
-    ctx.fillStyle = color; ctx.beginPath(); ctx.arc(X(s.last.centre[0]), Y(s.last.centre[1]), 3, 0, 7); ctx.fill();
+    ctx.fillStyle = color; ctx.beginPath(); ctx.arc(X(s.last.centre[i]), Y(s.last.centre[j]), 3, 0, 7); ctx.fill();
   }
-  if (truth) { ctx.fillStyle = COLORS.truth; ctx.fillRect(X(truth[0]) - 3, Y(truth[1]) - 3, 6, 6); }
+  if (truth) { ctx.fillStyle = COLORS.truth; ctx.fillRect(X(truth[i]) - 3, Y(truth[j]) - 3, 6, 6); }
   ctx.restore();
-  if (c && sets.length === 2) {
-    const a0 = sets[0].s.last.volume, a1 = sets[1].s.last.volume;
-    $("cmp").textContent = ` · area without ${fmt(a0)}, with ${fmt(a1)}, ratio ${fmt(a1 / a0)}`;
-  }
+  compareText(sets);
 }
 
-function probabilityImage(canvas, s) {
+// Compare mode: the two sets' sizes and their ratio, in the set's caption.
+function compareText(sets) {
+  const el = $("cmp");
+  if (!el) return;
+  if (!state.compare || sets.length !== 2) { el.textContent = ""; return; }
+  const withId = sets[0].s.last.volume, without = sets[1].s.last.volume;
+  el.textContent = ` · ${volumeName()} with ${fmtNum(withId)}, without ${fmtNum(without)}, ratio ${fmtNum(withId / without, 3)}`;
+}
+
+const volumeName = () => ({ 1: "length", 2: "area" }[state.view.n] || "volume");
+
+// ---------------------------------------------------------------- the posterior
+
+// The MMAE's posterior over time: one row per grid value (labelled with
+// it), brightness the square root of the probability; the truth marked on
+// the right where known.
+function drawPosterior(canvas) {
   const { ctx, w, h } = surface(canvas);
-  const rows = s.probs.filter((p) => p);
-  if (!rows.length) { ctx.fillStyle = "#888"; ctx.fillText("identification is off for this session", 12, 20); return; }
-  const k = rows[0].length, P = { l: 34, r: w - 8, t: 6, b: h - 20 };
-  const cols = Math.min(rows.length, Math.floor(P.r - P.l));
+  const est = state.main.est.filter((e) => e.ident);
+  if (!est.length) { canvas.axes = null; note(ctx, w, h, "waiting for identification"); return; }
+  const { param, truth } = state.view;
+  const labels = gridLabels(param.grid);
+  const k = param.grid.length;
+  const lw = Math.max(...labels.map((l) => ctx.measureText(l).width));
+  const P = { l: 22 + lw, r: w - 16, t: 8, b: h - 34 };
+  const ch = (P.b - P.t) / k;
+  posteriorPixels(ctx, P, est, k);
+  // Row labels: all of them when they fit, else every other (or fewer).
+  const every = Math.max(1, Math.ceil(FONT_PX / ch));
+  const rows = [];
+  ctx.fillStyle = "#666"; ctx.textAlign = "right"; ctx.textBaseline = "middle";
+  for (let r = 0; r < k; r += every) {
+    const at = P.b - (r + 0.5) * ch;
+    ctx.fillText(labels[r], P.l - 4, at);
+    rows.push({ label: labels[r], at, size: FONT_PX });
+  }
+  if (Number.isFinite(truth)) markTruth(ctx, P, param.grid, truth, ch);
+  const x = xAxis(ctx, P, padTime(est[0].t, est[est.length - 1].t), "t (s)");
+  yAxisLabel(ctx, P, axisName(param));
+  canvas.axes = { x: x.ticks, y: { name: axisName(param), ticks: rows } };
+}
+
+// The time span of an image (a single column still gets an axis).
+const padTime = (t0, t1) => (t1 > t0 ? [t0, t1] : [t0 - 0.5, t0 + 0.5]);
+
+function posteriorPixels(ctx, P, est, k) {
+  const cols = Math.max(1, Math.min(est.length, Math.floor(P.r - P.l)));
   const cw = (P.r - P.l) / cols, ch = (P.b - P.t) / k;
   for (let j = 0; j < cols; j++) {
-    const p = rows[Math.floor((j * rows.length) / cols)];
+    const p = est[Math.floor((j * est.length) / cols)].ident.probabilities;
     for (let i = 0; i < k; i++) {
-      const g = Math.round(255 * Math.sqrt(Math.min(1, Math.max(0, p[i]))));
-      ctx.fillStyle = `rgb(${g},${g},${g})`;
+      const v = p[i];
+      if (Number.isFinite(v)) {
+        const g = Math.round(255 * Math.sqrt(Math.min(1, Math.max(0, v))));
+        ctx.fillStyle = `rgb(${g},${g},${g})`;
+      } else ctx.fillStyle = COLORS.missing;
       ctx.fillRect(P.l + j * cw, P.b - (i + 1) * ch, cw + 0.6, ch + 0.6);
     }
   }
-  ctx.fillStyle = "#666"; ctx.font = "11px system-ui, sans-serif"; ctx.textAlign = "right"; ctx.textBaseline = "middle";
-  for (let i = 0; i < k; i += Math.max(1, Math.floor(k / 6))) ctx.fillText(String(i + 1), P.l - 4, P.b - (i + 0.5) * ch);
-  const t = s.t.filter((_, i) => s.probs[i]);
-  ctx.textAlign = "center"; ctx.textBaseline = "top";
-  const xr = [t[0], t[t.length - 1]];
-  for (const v of niceTicks(xr[0], xr[1], 8)) ctx.fillText(fmt(v), P.l + (v - xr[0]) / (xr[1] - xr[0] || 1) * (P.r - P.l), P.b + 4);
 }
 
-function status(s) {
-  const e = s && s.last;
-  const badge = (id, ok) => { const el = $(id); el.className = "badge " + (ok ? "ok" : "bad"); el.textContent = (ok ? "" : "not ") + id; };
+// A triangle right of the image at the true parameter (between rows when
+// the truth lies between grid values).
+function markTruth(ctx, P, grid, truth, ch) {
+  let r = 0;
+  while (r < grid.length - 2 && truth > grid[r + 1]) r++;
+  const f = grid.length > 1 ? Math.max(0, Math.min(1, (truth - grid[r]) / (grid[r + 1] - grid[r]))) : 0;
+  const y = P.b - (r + f + 0.5) * ch;
+  ctx.fillStyle = COLORS.truth;
+  ctx.beginPath(); ctx.moveTo(P.r + 2, y); ctx.lineTo(P.r + 10, y - 5); ctx.lineTo(P.r + 10, y + 5); ctx.fill();
+}
+
+// ---------------------------------------------------------------- panels
+
+function key(color, text, shape = "line") {
+  const el = document.createElement("span");
+  el.className = "key";
+  el.innerHTML = `<i class="${shape}" style="--c:${color}"></i>`;
+  el.append(text);
+  return el;
+}
+
+// Legend keys grouped for a caption.
+function keys(...items) {
+  const el = document.createElement("span");
+  el.className = "keys";
+  el.append(...items);
+  return el;
+}
+
+function addPanel(id, caption, draw, extra) {
+  const fig = document.createElement("figure");
+  const cap = document.createElement("figcaption");
+  cap.append(caption);
+  if (extra) cap.append(...extra);
+  const canvas = document.createElement("canvas");
+  canvas.id = id;
+  canvas.dataset.testid = `plot-${id}`;
+  fig.append(cap, canvas);
+  $("plots").append(fig);
+  state.panels.push({ fig, canvas, draw: () => draw(canvas) });
+  return fig;
+}
+
+// The two selects that choose the states the set is projected on; choosing
+// the state the other shows swaps them.
+function pairControls(states) {
+  const wrap = document.createElement("span");
+  wrap.className = "pair";
+  const selects = [0, 1].map((axis) => {
+    const sel = document.createElement("select");
+    sel.id = axis ? "pair-y" : "pair-x";
+    sel.title = axis ? "state on the vertical axis" : "state on the horizontal axis";
+    states.forEach((st, k) => sel.add(new Option(st.name, String(k))));
+    sel.value = String(state.pair[axis]);
+    return sel;
+  });
+  selects.forEach((sel, axis) => sel.addEventListener("change", () => {
+    const k = Number(sel.value), other = 1 - axis;
+    if (k === state.pair[other]) { state.pair[other] = state.pair[axis]; selects[other].value = String(state.pair[other]); }
+    state.pair[axis] = k;
+    state.dirty = true;
+  }));
+  wrap.append(" on ", selects[0], " × ", selects[1]);
+  return wrap;
+}
+
+function setLegend() {
+  const el = state.compare
+    ? keys(key(COLORS.withId, "with identification"), key(COLORS.withoutId, "without identification"))
+    : keys(key(COLORS.withId, "set now"), key(COLORS.withId, "earlier sets", "faint"));
+  el.id = "setlegend";
+  el.append(key(COLORS.truth, "truth", "square"));
+  return el;
+}
+
+// The keys of the time plots, shown above them.
+function buildLegend(view) {
+  const el = $("legend");
+  el.innerHTML = "";
+  el.append(key(COLORS.truth, "truth"), key(COLORS.centre, "SVE centre", "dash"), key(COLORS.bound, "set bounds"));
+  if (view.param) el.append(key(COLORS.mmae, "MMAE mean"));
+  if (state.compare) el.append(key(COLORS.withoutId, "set bounds without identification", "dot"));
+  if (view.param) el.append(key(COLORS.param, `${view.param.name}: MMAE mean`), key(COLORS.band, "identified interval", "block"));
+}
+
+// The states' panels beyond MAX_STATE_PANELS states: checkboxes choose which show.
+function stateChooser(view, figs) {
+  const box = $("statechecks");
+  box.innerHTML = "";
+  $("statechooser").hidden = view.n <= MAX_STATE_PANELS;
+  figs.forEach((fig, i) => {
+    fig.hidden = i >= MAX_STATE_PANELS;
+    const label = document.createElement("label");
+    const cb = document.createElement("input");
+    cb.type = "checkbox"; cb.checked = !fig.hidden; cb.dataset.state = String(i);
+    cb.addEventListener("change", () => { fig.hidden = !cb.checked; state.dirty = true; });
+    label.append(cb, view.states[i].name);
+    box.append(label);
+  });
+}
+
+function buildPanels(view) {
+  $("plots").innerHTML = "";
+  state.panels = [];
+  state.pair = [0, Math.min(1, view.n - 1)];
+  const figs = view.states.map((st, i) =>
+    addPanel(`state-${i}`, `${axisName(st)}: truth, SVE centre and set bounds${view.param ? ", MMAE" : ""}`, (c) => drawState(c, i)));
+  stateChooser(view, figs);
+  if (view.n >= 2) {
+    const cmp = document.createElement("span");
+    cmp.id = "cmp";
+    addPanel("ellipse", "The set projected", drawSet, [pairControls(view.states), ": now and a trail", cmp, setLegend()]);
+  }
+  if (view.param) {
+    const mark = Number.isFinite(view.truth) ? [keys(key(COLORS.truth, "truth", "tri"))] : [];
+    addPanel("probs", `MMAE posterior over ${view.param.name} (row = grid value; black 0, white 1, square-root scale)`, drawPosterior, mark);
+    addPanel("param", `${axisName(view.param)}: MMAE mean and identified interval${Number.isFinite(view.truth) ? ", truth" : ""}`, drawParameter);
+    view.terms.forEach((term, k) => addPanel(`term-${k}`, `${axisName(term)}: ${term.what}, over time`, (c) => drawTerm(c, k)));
+  }
+  buildLegend(view);
+  $("volumename").textContent = volumeName();
+  $("paramname").textContent = view.param ? view.param.name : "identification";
+}
+
+// ---------------------------------------------------------------- status
+
+const NOT_REALIZABLE = "Not realizable: the data contradict the model (d + ρ < 0). No state is consistent with " +
+  "the model, its noise budget and the measurements, so the set is empty; its centre, bounds and size mean " +
+  "nothing from here on. Causes: noise or disturbances larger than the model allows, a wrong model, or a long " +
+  "run without forgetting (λ = 0), which spends the budget d for good; forgetting (λ > 0) lets it recover.";
+const NOT_VERIFIABLE = "Not verifiable: P is no longer finite and positive definite, so the set is unbounded " +
+  "and its bounds are not guarantees.";
+
+function badge(id, ok) {
+  const el = $(id);
+  el.className = "badge " + (ok ? "ok" : "bad");
+  el.textContent = (ok ? "" : "not ") + id;
+}
+
+function notice(e) {
+  const text = [e.realizable ? "" : NOT_REALIZABLE, e.verifiable ? "" : NOT_VERIFIABLE].filter(Boolean).join(" ");
+  $("notice").hidden = !text;
+  $("notice").textContent = text;
+}
+
+function parameterText(e, param) {
+  if (!param) return "off";
+  if (!e.ident) return "–";
+  const unit = param.unit ? ` ${param.unit}` : "";
+  const [lo, hi] = e.ident.interval;
+  return `${fmtNum(e.ident.mean)} ± ${fmtNum(e.ident.std, 2)}${unit} [${fmtNum(lo)}, ${fmtNum(hi)}]`;
+}
+
+function status() {
+  const info = state.info;
+  $("count").textContent = info ? String(info.samples) : "–";
+  $("runstatus").textContent = info ? info.status : "–";
+  $("runstatus").className = "badge " + (info && info.status === "running" ? "ok" : "");
+  const e = state.main && state.main.last;
   if (!e) return;
   badge("realizable", e.realizable);
   badge("verifiable", e.verifiable);
-  $("t").textContent = e.t.toFixed(2);
-  $("count").textContent = String(s.count);
-  $("centre").textContent = e.centre ? `(${e.centre[0].toFixed(4)}, ${e.centre[1].toFixed(4)})` : "unbounded";
+  notice(e);
+  $("t").textContent = fmtTime(e.t);
+  $("centre").textContent = e.centre ? `(${e.centre.map((v) => v.toFixed(4)).join(", ")})` : "unbounded";
   $("rho").textContent = e.rho == null ? "–" : e.rho.toFixed(4);
-  $("area").textContent = e.volume == null ? "–" : e.volume.toPrecision(4);
-  const id = e.identification;
-  $("massest").textContent = id ? `${id.mass_mean.toFixed(1)} ± ${id.mass_std.toFixed(1)} kg [${id.mass_interval[0].toFixed(1)}, ${id.mass_interval[1].toFixed(1)}]` : "off";
+  $("area").textContent = !e.realizable ? "– (empty set)" : e.volume == null ? "–" : e.volume.toPrecision(4);
+  $("paramest").textContent = parameterText(e, state.view.param);
 }
 
 function draw() {
   if (state.dirty && state.main) {
     state.dirty = false;
-    const s = state.main;
-    lineChart($("theta"), s.t, [
-      { ys: s.lo0, color: COLORS.bound }, { ys: s.hi0, color: COLORS.bound },
-      { ys: s.m0, color: COLORS.mmae }, { ys: s.th, color: COLORS.truth, width: 1.6 },
-      { ys: s.cth, color: COLORS.centre, dash: [5, 3] },
-    ]);
-    lineChart($("thetadot"), s.t, [
-      { ys: s.lo1, color: COLORS.bound }, { ys: s.hi1, color: COLORS.bound },
-      { ys: s.m1, color: COLORS.mmae }, { ys: s.thd, color: COLORS.truth, width: 1.6 },
-      { ys: s.cthd, color: COLORS.centre, dash: [5, 3] },
-    ]);
-    lineChart($("kalpha"), s.t, [{ ys: s.ka, color: "#6a3d9a", width: 1.6 }]);
-    lineChart($("kbeta"), s.t, [{ ys: s.kb, color: "#b15928", width: 1.6 }]);
-    probabilityImage($("probs"), s);
-    ellipseChart($("ellipse"));
-    status(s);
+    for (const p of state.panels) if (!p.fig.hidden) p.draw();
+    status();
   }
   requestAnimationFrame(draw);
 }
@@ -344,7 +906,8 @@ function draw() {
 
 $("session").addEventListener("change", (ev) => open(ev.target.value));
 $("refresh").addEventListener("click", () => loadSessions().catch((e) => say(e.message)));
-$("simform").addEventListener("submit", async (ev) => {
+$("model").addEventListener("change", chooseModel);
+form.addEventListener("submit", async (ev) => {
   ev.preventDefault();
   say("");
   try {
@@ -363,6 +926,9 @@ $("compare").addEventListener("click", async () => {
   } catch (e) { say(e.message); }
 });
 window.addEventListener("resize", () => { state.dirty = true; });
+setInterval(poll, POLL_MS);
 
+fitForm(null);
+loadExamples().catch((e) => say(`examples: ${e.message}`));
 loadSessions().catch((e) => say(e.message));
 requestAnimationFrame(draw);
