@@ -181,8 +181,10 @@ async function loadSessions(select) {
     o.textContent = `${s.label || s.kind} · ${s.id} (${s.kind}${kind})`;
     sel.appendChild(o);
   }
-  const want = select || state.current || new URLSearchParams(location.search).get("session") || (list[0] && list[0].id);
-  if (want && list.some((s) => s.id === want)) {
+  // The session asked for, else the open one, else the page address's, else the first.
+  const asked = [select, state.current, new URLSearchParams(location.search).get("session"), list[0] && list[0].id];
+  const want = asked.find((id) => id && list.some((s) => s.id === id));
+  if (want) {
     sel.value = want;
     if (want !== state.current) open(want);
   }
@@ -341,7 +343,16 @@ function simulationBody(identification, seed) {
   }
   if (kind === "parametric") body.theta = Number($("theta").value);
   body.model = modelFor(identification, noise, body.disturbance);
+  body.label = simulationLabel(body, identification);
   return body;
+}
+
+// A label for the session list: the model, the truth, identification off.
+function simulationLabel(body, identification) {
+  const m = chosenModel();
+  const what = body.mass !== undefined ? `${m ? $("model").value : "HTS"}, ${body.mass} kg`
+    : body.theta !== undefined ? `${$("model").value}, ${m.parameter.name || "θ"} = ${body.theta}` : $("model").value;
+  return identification && form.dataset.ident === "yes" ? what : `${what}, no identification`;
 }
 
 async function startSimulation(identification, seed) {
@@ -402,9 +413,8 @@ function tickLabels(values, step) {
                     : -Math.floor(Math.log10(step) + 1e-9);
   for (let digits = Math.max(0, start); ; digits++) {
     const labels = values.map((v) => {
-      if (exp && Math.abs(v) < step * 1e-6) return "0";
-      const x = Math.abs(v) < step * 1e-6 ? 0 : v; // no "-0.00"
-      return exp ? x.toExponential(digits) : x.toFixed(digits);
+      const x = Math.abs(v) < step * 1e-6 ? 0 : v; // no "-0.00", no "0e+0"
+      return exp ? (x === 0 ? "0" : x.toExponential(digits)) : x.toFixed(digits);
     });
     if (new Set(labels).size === labels.length || digits >= 15) return labels;
   }
@@ -415,6 +425,7 @@ function tickLabels(values, step) {
 // axis) do not touch; always two ticks at least.
 function axisTicks(r, pixels, spacing, sizeOf) {
   const span = r[1] - r[0];
+  if (!(span > 0 && Number.isFinite(span))) return { values: [r[0]], labels: [fmtNum(r[0])] };
   let best = null;
   for (const step of tickSteps(span, Math.max(2, Math.floor(pixels / spacing)))) {
     const values = multiples(r[0], r[1], step);
@@ -486,6 +497,9 @@ function padRange(lo, hi) {
   return [lo - m, hi + m];
 }
 
+// A time span as an axis range (estimates at a single time still get one).
+const padTime = (t0, t1) => (t1 > t0 ? [t0, t1] : [t0 - 0.5, t0 + 0.5]);
+
 function note(ctx, w, h, text) {
   ctx.fillStyle = "#888"; ctx.textAlign = "center"; ctx.textBaseline = "middle";
   ctx.fillText(text, w / 2, h / 2);
@@ -505,7 +519,7 @@ function lineChart(canvas, lines, names) {
   const t1 = Math.max(...drawn.map((l) => l.s.last.t));
   // The value range skips the first second so the initial transient does not flatten the rest.
   const from = t1 - t0 > 5 ? t0 + 1 : t0;
-  const { X, Y, P } = frame(canvas, ctx, w, h, [t0, t1], valueRange(drawn, from), { x: "t (s)", y: names.y });
+  const { X, Y, P } = frame(canvas, ctx, w, h, padTime(t0, t1), valueRange(drawn, from), { x: "t (s)", y: names.y });
   clip(ctx, P);
   for (const l of drawn) (l.fill ? band : polyline)(ctx, l, X, Y, Math.max(1, Math.floor(l.s.est.length / (P.r - P.l))));
   ctx.restore();
@@ -704,8 +718,6 @@ function drawPosterior(canvas) {
   canvas.axes = { x: x.ticks, y: { name: axisName(param), ticks: rows } };
 }
 
-// The time span of an image (a single column still gets an axis).
-const padTime = (t0, t1) => (t1 > t0 ? [t0, t1] : [t0 - 0.5, t0 + 0.5]);
 
 function posteriorPixels(ctx, P, est, k) {
   const cols = Math.max(1, Math.min(est.length, Math.floor(P.r - P.l)));
@@ -760,6 +772,8 @@ function addPanel(id, caption, draw, extra) {
   const canvas = document.createElement("canvas");
   canvas.id = id;
   canvas.dataset.testid = `plot-${id}`;
+  canvas.setAttribute("role", "img");
+  canvas.setAttribute("aria-label", caption);
   fig.append(cap, canvas);
   $("plots").append(fig);
   state.panels.push({ fig, canvas, draw: () => draw(canvas) });
