@@ -517,8 +517,9 @@ function lineChart(canvas, lines, names) {
   if (!drawn.length) { canvas.axes = null; note(ctx, w, h, names.empty || "waiting for estimates"); return; }
   const t0 = Math.min(...drawn.map((l) => l.s.est[0].t));
   const t1 = Math.max(...drawn.map((l) => l.s.last.t));
-  // The value range skips the first second so the initial transient does not flatten the rest.
-  const from = t1 - t0 > 5 ? t0 + 1 : t0;
+  // Past two seconds, the value range skips the first one: the initial
+  // transient (the prior's wide bounds) would flatten the rest.
+  const from = t1 - t0 > 2 ? t0 + 1 : t0;
   const { X, Y, P } = frame(canvas, ctx, w, h, padTime(t0, t1), valueRange(drawn, from), { x: "t (s)", y: names.y });
   clip(ctx, P);
   for (const l of drawn) (l.fill ? band : polyline)(ctx, l, X, Y, Math.max(1, Math.floor(l.s.est.length / (P.r - P.l))));
