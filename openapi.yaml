@@ -8,8 +8,18 @@ info:
     Model, Sample and Estimate objects of ESTIMATOR.md section 6.
 
     **Sessions.** An *estimator* session is fed by clients (HTTP batches or a
-    producer WebSocket). A *simulation* session is fed by the server's own HTS
-    simulator at real time × `speed`; its estimates carry `truth`.
+    producer WebSocket). A *simulation* session is fed by the server's own
+    simulator at real time × `speed` (the HTS's nonlinear plant for an `hts`
+    model, the true linear system for a `linear` or `parametric` one); its
+    estimates carry `truth`.
+
+    **Models.** Three kinds (the `Model` schema): `hts` (the paper's Human
+    Transport System, rider mass identified online), `linear` (any linear
+    uncertain system) and `parametric` (a linear system whose A and B2
+    depend on one unknown parameter, identified online over a grid,
+    ESTIMATOR.md section 8). Every kind takes `forgetting` (ESTIMATOR.md
+    section 7) for runs of hours. Ready models to start from are served by
+    `GET /v1/examples`.
 
     **Security.** Creating a session returns its `token`, shown only once. Writes
     (samples, stream, delete) need `Authorization: Bearer <token>`; WebSocket
@@ -101,6 +111,7 @@ servers:
 tags:
   - name: sessions
   - name: streams
+  - name: models
   - name: operations
 paths:
   /:
@@ -193,6 +204,41 @@ paths:
         content:
           application/json:
             schema: {$ref: "#/components/schemas/SessionRequest"}
+            examples:
+              hts:
+                summary: The paper's HTS, every field at its default.
+                value: {model: {kind: hts}, label: rider 1}
+              parametric:
+                summary: A mass-spring-damper whose mass is unknown (examples/mass_spring_damper.json).
+                value:
+                  label: bench rig
+                  model: &mass_spring_damper
+                    kind: parametric
+                    parameter: {name: mass, grid: [0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5]}
+                    a: [[0, 1], [0, 0]]
+                    a_terms:
+                      - matrix: [[0, 0], [1, 0]]
+                        values: [-4.0, -3.333333, -2.857143, -2.5, -2.222222, -2.0, -1.818182, -1.666667, -1.538462, -1.428571, -1.333333]
+                      - matrix: [[0, 0], [0, 1]]
+                        values: [-0.8, -0.666667, -0.571429, -0.5, -0.444444, -0.4, -0.363636, -0.333333, -0.307692, -0.285714, -0.266667]
+                    b2: [[0], [0]]
+                    b2_terms:
+                      - matrix: [[0], [1]]
+                        values: [2.0, 1.666667, 1.428571, 1.25, 1.111111, 1.0, 0.909091, 0.833333, 0.769231, 0.714286, 0.666667]
+                    b1: [[0], [1]]
+                    q: [[100]]
+                    c: [[1, 0]]
+                    r: [[10]]
+                    p0: [[0.25, 0], [0, 0.25]]
+                    x0: [0, 0]
+                    d: 1
+                    forgetting: 0.2
+                    identification:
+                      process_noise: [[0.0001]]
+                      measurement_noise: [[0.0001]]
+                      confidence: 3
+                      min_half_width: 0.05
+                      probability_floor: 1.0e-9
       responses:
         "201":
           description: Created. The token is shown only here.
@@ -236,16 +282,54 @@ paths:
       operationId: createSimulation
       summary: Create a simulator session and start its run.
       description: |
-        The server runs the HTS simulator (ESTIMATOR.md section 5) and feeds the
-        session's estimator, sample j (t_j = j × 0.01 s) at creation time +
-        t_j / `speed` (`speed` 0: as fast as possible). Subscribers get each
-        estimate with `truth`. When the run ends the session stays (status
-        `finished`, or `fallen` if the vehicle fell) until deleted or expired.
+        The server simulates a plant and feeds the session's estimator with
+        its samples, sample j at creation time + t_j / `speed` (`speed` 0: as
+        fast as possible). The plant depends on the model's kind:
+
+        - `hts`, or no `model` (the paper's HTS, with identification matched
+          to `noise`): the HTS's nonlinear plant (ESTIMATOR.md section 5) at
+          the true rider `mass` (required) under the default controller,
+          t_j = j × 0.01 s; `disturbance` adds a sinusoid to the measured angle.
+        - `linear` or `parametric`: the model's own linear system, the true one
+          at `theta` for a parametric model (A(theta), B2(theta); `theta`
+          required, within the grid), stepped exactly over each `period`
+          (zero-order hold; the process noise through b1 with Van Loan's
+          covariance), driven by `input`, t_j = t0 + j × `period` for
+          j = 1 .. floor(`duration` / `period`). A plant whose state overflows
+          (an unstable A) ends its run there.
+
+        A field for the other kind of plant is refused (400 `invalid_request`,
+        so a typo does not silently simulate something else): `mass`,
+        `disturbance` and `identification` are for the HTS only; `theta`
+        for a parametric model only; `process_noise`, `input` and `period`
+        for a linear or parametric one only. A model that sets no
+        `forgetting` gets 0.1 1/s (ESTIMATOR.md section 7: the simulated
+        white noise would otherwise use up the budget d within minutes and
+        invalidate the model); the session's `model` shows the value used.
+        Subscribers get each estimate with `truth`, the plant's true state
+        (one entry per state). When the run ends the session stays (status
+        `finished`, or `fallen` if the vehicle fell) until deleted or
+        expired. A request field that is wrong (range, length, a field for
+        the other plant) is 400 `invalid_request`; a model that does not
+        validate is 422 `invalid_model`.
       requestBody:
         required: true
         content:
           application/json:
             schema: {$ref: "#/components/schemas/SimulationRequest"}
+            examples:
+              hts:
+                summary: The paper's HTS with a 75 kg rider, in real time.
+                value: {mass: 75, duration: 20, speed: 1}
+              parametric:
+                summary: "The mass-spring-damper of ESTIMATOR.md section 8: true mass 0.83 kg, 15 s at 50 Hz, as fast as possible."
+                value:
+                  model: *mass_spring_damper
+                  theta: 0.83
+                  duration: 15
+                  period: 0.02
+                  speed: 0
+                  input: {kind: multisine, amplitude: 1}
       responses:
         "201":
           description: Created and running. The token (to delete it) is shown only here.
@@ -263,6 +347,55 @@ paths:
         "415": {$ref: "#/components/responses/UnsupportedMediaType"}
         "422": {$ref: "#/components/responses/Unprocessable"}
         "503": {$ref: "#/components/responses/Unavailable"}
+  /v1/examples:
+    get:
+      tags: [models]
+      operationId: listExamples
+      summary: The ready models (the model files of `examples/`), by name.
+      description: |
+        Models to start from (the dashboard's model chooser uses them): the
+        paper's HTS, the HTS with forgetting, parametric models with an
+        unknown parameter and a plain linear system. Each is valid as it is,
+        as the `model` of `POST /v1/sessions` or `POST /v1/simulations`.
+      responses:
+        "200":
+          description: Every example, in a fixed order.
+          content:
+            application/json:
+              schema:
+                type: array
+                items: {$ref: "#/components/schemas/ExampleSummary"}
+              example:
+                - name: mass_spring_damper
+                  kind: parametric
+                  description: "a mass-spring-damper whose mass (0.5..1.5 kg) is unknown; position measured"
+                  links: {model: /v1/examples/mass_spring_damper}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+  /v1/examples/{name}:
+    get:
+      tags: [models]
+      operationId: getExample
+      summary: One ready model, as JSON.
+      description: The model file exactly as the project ships it (a `Model`), ready to send as a session's or a simulation's `model`.
+      parameters:
+        - name: name
+          in: path
+          required: true
+          description: The example's `name` (as listed by `GET /v1/examples`).
+          schema: {type: string}
+          examples:
+            mass_spring_damper: {value: mass_spring_damper}
+            hts_paper: {value: hts_paper}
+      responses:
+        "200":
+          description: The model.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Model"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
   /v1/sessions/{id}:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -483,7 +616,7 @@ components:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     NotFound:
-      description: "`not_found`: no such session (or no such route)."
+      description: "`not_found`: no such session or example (or no such route)."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
@@ -607,15 +740,29 @@ components:
       minItems: 2
       maxItems: 2
     Model:
-      description: A model (ESTIMATOR.md section 6); unknown fields are an error.
+      description: >-
+        A model (ESTIMATOR.md sections 6 to 8), told apart by `kind`; unknown
+        fields are an error (422 `invalid_model`, naming the field), so that
+        a misspelt field is not silently left at its default.
       oneOf:
         - $ref: "#/components/schemas/HtsModel"
         - $ref: "#/components/schemas/LinearModel"
+        - $ref: "#/components/schemas/ParametricModel"
       discriminator:
         propertyName: kind
         mapping:
           hts: "#/components/schemas/HtsModel"
           linear: "#/components/schemas/LinearModel"
+          parametric: "#/components/schemas/ParametricModel"
+    Forgetting:
+      type: number
+      minimum: 0
+      default: 0
+      description: >-
+        The forgetting rate lambda, 1/s (ESTIMATOR.md section 7): d then
+        bounds the energy of noise and uncertainty over roughly the last
+        1/lambda seconds instead of since t0, so that a long run is not
+        invalidated by noise that keeps arriving. 0 = the paper's IQC.
     HtsModel:
       type: object
       description: The Human Transport System preset; absent fields take the paper's values. Give at most one of p0 and p0_inv.
@@ -632,6 +779,7 @@ components:
         q: {$ref: "#/components/schemas/Matrix"}
         r: {$ref: "#/components/schemas/Matrix"}
         t0: {type: number}
+        forgetting: {$ref: "#/components/schemas/Forgetting"}
         identification:
           description: MMAE online identification; null or absent = constant bounds.
           oneOf:
@@ -648,24 +796,27 @@ components:
         g: {type: number}
     Identification:
       type: object
+      description: The HTS's MMAE settings (ESTIMATOR.md section 4); absent fields take its defaults.
       additionalProperties: false
       properties:
         masses:
+          description: The grid of rider masses, kg, strictly increasing, within mass_range.
           type: array
           items: {type: number}
           minItems: 2
           maxItems: 256
-        confidence: {type: number}
-        min_half_width: {type: number}
+          uniqueItems: true
+        confidence: {type: number, exclusiveMinimum: 0, description: "c of the interval mu -+ c sigma."}
+        min_half_width: {type: number, minimum: 0, description: Smallest half-width of the interval, kg.}
         process_noise: {$ref: "#/components/schemas/Matrix"}
         measurement_noise: {$ref: "#/components/schemas/Matrix"}
-        probability_floor: {type: number}
+        probability_floor: {type: number, minimum: 0, exclusiveMaximum: 0.5, description: "Smallest probability a mass keeps, in [0, 1/N) for N masses."}
     Integrator:
       type: object
       additionalProperties: false
       properties:
-        max_step: {type: number}
-        step_factor: {type: number}
+        max_step: {type: number, exclusiveMinimum: 0}
+        step_factor: {type: number, exclusiveMinimum: 0, maximum: 1}
     LinearModel:
       type: object
       description: A general linear uncertain system (dimensions at most 32). Give at most one of p0 and p0_inv; one is required.
@@ -688,7 +839,111 @@ components:
         x0: {$ref: "#/components/schemas/Vector"}
         d: {type: number, exclusiveMinimum: 0}
         t0: {type: number}
+        forgetting: {$ref: "#/components/schemas/Forgetting"}
         integrator: {$ref: "#/components/schemas/Integrator"}
+    ParametricModel:
+      type: object
+      description: >-
+        A linear uncertain system whose A and B2 depend on one unknown
+        constant parameter theta (ESTIMATOR.md section 8):
+        A(theta) = a + sum_k a_k(theta) A_k (`a_terms`) and
+        B2(theta) = b2 + sum_l b_l(theta) B2_l (`b2_terms`), each coefficient
+        given by its values on the parameter's grid and piecewise linear
+        between them. Every other field is the linear kind's, with the same
+        meaning and limits (dimensions at most 32; at most one of p0 and
+        p0_inv, one required). At least one term in a_terms and b2_terms
+        together, at most 32 in all. Without `identification` the estimator
+        uses each coefficient's bounds over the whole grid; with it, an
+        MMAE (one Kalman filter per grid point) narrows the interval of
+        theta, and with it the bounds, at every sample.
+      required: [kind, parameter, a, b1, c, q, r, x0]
+      additionalProperties: false
+      properties:
+        kind: {const: parametric}
+        parameter: {$ref: "#/components/schemas/Parameter"}
+        a: {$ref: "#/components/schemas/Matrix"}
+        a_terms:
+          description: The terms of A(theta); each matrix n x n.
+          type: array
+          items: {$ref: "#/components/schemas/Term"}
+          maxItems: 32
+        b2: {$ref: "#/components/schemas/Matrix"}
+        b2_terms:
+          description: The terms of B2(theta); each matrix n x m (m = the columns of b2).
+          type: array
+          items: {$ref: "#/components/schemas/Term"}
+          maxItems: 32
+        b1: {$ref: "#/components/schemas/Matrix"}
+        k: {$ref: "#/components/schemas/Matrix"}
+        g: {$ref: "#/components/schemas/Matrix"}
+        c: {$ref: "#/components/schemas/Matrix"}
+        q: {$ref: "#/components/schemas/Matrix"}
+        r: {$ref: "#/components/schemas/Matrix"}
+        kd: {$ref: "#/components/schemas/Matrix"}
+        gd: {$ref: "#/components/schemas/Matrix"}
+        p0: {$ref: "#/components/schemas/Matrix"}
+        p0_inv: {$ref: "#/components/schemas/Matrix"}
+        x0: {$ref: "#/components/schemas/Vector"}
+        d: {type: number, exclusiveMinimum: 0}
+        t0: {type: number}
+        forgetting: {$ref: "#/components/schemas/Forgetting"}
+        integrator: {$ref: "#/components/schemas/Integrator"}
+        identification:
+          description: MMAE online identification of theta; null or absent = the bounds of the whole grid.
+          oneOf:
+            - $ref: "#/components/schemas/ParametricIdentification"
+            - type: "null"
+    Parameter:
+      type: object
+      description: The unknown parameter theta of a parametric model.
+      required: [grid]
+      additionalProperties: false
+      properties:
+        name:
+          type: string
+          maxLength: 64
+          pattern: "^[^\\x00-\\x1f\\x7f-\\x9f]*$"
+          description: For labels and messages (e.g. `mass`); at most 64 characters, no control characters.
+        grid:
+          description: theta_1 < ... < theta_N, strictly increasing (N from 2 to 256); the MMAE's grid and the points where the terms' values are given.
+          type: array
+          items: {type: number}
+          minItems: 2
+          maxItems: 256
+          uniqueItems: true
+    Term:
+      type: object
+      description: One term of A(theta) or B2(theta), coefficient(theta) × matrix.
+      required: [matrix, values]
+      additionalProperties: false
+      properties:
+        matrix:
+          description: The fixed matrix A_k (n x n) or B2_l (n x m); not all zero.
+          $ref: "#/components/schemas/Matrix"
+        values:
+          description: The coefficient at each grid point, one per point of parameter.grid.
+          type: array
+          items: {type: number}
+          minItems: 2
+          maxItems: 256
+    ParametricIdentification:
+      type: object
+      description: >-
+        A parametric model's MMAE settings (ESTIMATOR.md section 8). W and V
+        are required (there is no preset to take them from); the interval
+        rule's settings take the defaults of section 4.
+      required: [process_noise, measurement_noise]
+      additionalProperties: false
+      properties:
+        process_noise:
+          description: W (r x r, positive semi-definite), the process-noise intensity entering through b1.
+          $ref: "#/components/schemas/Matrix"
+        measurement_noise:
+          description: V (p x p, positive definite), the measurement-noise covariance.
+          $ref: "#/components/schemas/Matrix"
+        confidence: {type: number, exclusiveMinimum: 0, default: 3, description: "c of the interval mu -+ c sigma."}
+        min_half_width: {type: number, minimum: 0, description: "Smallest half-width of the interval of theta (default: half the largest spacing of the grid)."}
+        probability_floor: {type: number, minimum: 0, exclusiveMaximum: 0.5, default: 1.0e-9, description: "Smallest probability a grid point keeps, in [0, 1/N) for N points."}
     Sample:
       type: object
       description: One measurement/control sample. t must not decrease within a session.
@@ -752,25 +1007,61 @@ components:
         verifiable: {type: boolean, description: P finite and positive definite.}
         identification: {$ref: "#/components/schemas/IdentificationOutput"}
         truth:
-          description: The true state (simulation sessions only).
+          description: The plant's true state at t, one entry per state, like centre (simulation sessions only).
           type: array
           items: {type: number}
     IdentificationOutput:
+      description: >-
+        MMAE outputs, where identification is on: an HTS model's (rider
+        masses, alpha and beta) or a parametric model's (theta, each term's
+        coefficient). The two have no field in common but the MMAE's own
+        (probabilities, mmae_centre, mmae_p), so a reader tells them apart
+        by their fields (`mass_mean` or `parameter_mean`).
+      oneOf:
+        - $ref: "#/components/schemas/HtsIdentificationOutput"
+        - $ref: "#/components/schemas/ParametricIdentificationOutput"
+    HtsIdentificationOutput:
       type: object
-      description: MMAE outputs, where identification is on.
+      description: The HTS's identification outputs (ESTIMATOR.md section 4).
       required: [probabilities, mass_mean, mass_std, mass_interval, alpha, beta, k_alpha, k_beta, mmae_centre, mmae_p]
       additionalProperties: false
       properties:
         probabilities:
+          description: Posterior probability of each mass of the grid (identification.masses), in order.
           type: array
           items: {type: number}
-        mass_mean: {type: number}
-        mass_std: {type: number}
+        mass_mean: {type: number, description: "mu, kg."}
+        mass_std: {type: number, description: "sigma, kg."}
         mass_interval: {$ref: "#/components/schemas/Interval"}
-        alpha: {type: number}
-        beta: {type: number}
+        alpha: {type: number, description: Nominal alpha set for the next interval.}
+        beta: {type: number, description: Nominal beta.}
         k_alpha: {type: number}
         k_beta: {type: number}
+        mmae_centre: {$ref: "#/components/schemas/Vector"}
+        mmae_p: {$ref: "#/components/schemas/Matrix"}
+    ParametricIdentificationOutput:
+      type: object
+      description: A parametric model's identification outputs (ESTIMATOR.md section 8).
+      required: [probabilities, parameter_mean, parameter_std, parameter_interval, coefficients, half_widths, mmae_centre, mmae_p]
+      additionalProperties: false
+      properties:
+        probabilities:
+          description: Posterior probability of each point of parameter.grid, in order.
+          type: array
+          items: {type: number}
+        parameter_mean: {type: number, description: "mu of theta."}
+        parameter_std: {type: number, description: "sigma of theta."}
+        parameter_interval:
+          description: The identified interval [lo, hi] of theta, within the grid.
+          $ref: "#/components/schemas/Interval"
+        coefficients:
+          description: Each term's nominal coefficient c_k over the interval (the mid-point of its min and max), a_terms first, then b2_terms.
+          type: array
+          items: {type: number}
+        half_widths:
+          description: Each term's half-width h_k over the interval, same order; the uncertainty the set covers.
+          type: array
+          items: {type: number, minimum: 0}
         mmae_centre: {$ref: "#/components/schemas/Vector"}
         mmae_p: {$ref: "#/components/schemas/Matrix"}
     SessionRequest:
@@ -782,42 +1073,104 @@ components:
         label: {type: [string, "null"], maxLength: 200}
     SimulationRequest:
       type: object
-      required: [mass]
+      description: >-
+        A simulation (see `createSimulation`): the plant, its noise and input,
+        and the estimator's model. Which fields apply depends on the model's
+        kind; a field for the other kind of plant is refused (400).
       additionalProperties: false
       properties:
-        mass: {type: number, exclusiveMinimum: 0, description: True rider mass M2, kg.}
+        mass: {type: number, exclusiveMinimum: 0, description: "True rider mass M2, kg: required for an HTS simulation (one the plant can carry, m0(M2) < 0), refused for the others."}
+        theta: {type: number, description: "True value of a parametric model's parameter, within its grid [theta_1, theta_N]: required for a parametric simulation, refused for the others."}
         duration: {type: number, exclusiveMinimum: 0, maximum: 86400, default: 20, description: Length of the run, s.}
         speed: {type: number, minimum: 0, maximum: 10000, default: 1, description: "Simulated seconds per wall-clock second, 0.01 to 10000; 0 = as fast as possible."}
-        seed: {type: integer, minimum: 0, default: 1}
+        seed: {type: integer, minimum: 0, default: 1, description: Seed of the noise; a run is reproducible from its request.}
         model:
-          description: The estimator's model (kind hts only); default the paper's, with identification matched to the noise. Not together with `identification`.
-          $ref: "#/components/schemas/HtsModel"
+          description: The estimator's model, any kind; its kind chooses the plant. Default the paper's HTS with identification matched to `noise` (HTS only, not together with `identification`).
+          $ref: "#/components/schemas/Model"
         noise:
-          description: Measurement-noise standard deviations [sd_theta, sd_rate] (default [0.002, 0.01]).
+          description: >-
+            Measurement-noise standard deviations, one per output. The HTS has
+            2, [sd_theta, sd_rate] (default [0.002, 0.01]); a linear or
+            parametric model one per row of c (default the square roots of the
+            diagonal of a parametric model's identification.measurement_noise,
+            else 0.01 each).
           type: array
           items: {type: number, minimum: 0}
-          minItems: 2
-          maxItems: 2
+          maxItems: 32
+        process_noise:
+          description: >-
+            Standard deviations of the white process noise w, one per column
+            of b1 (E[w w'] = diag(sd^2) delta); linear and parametric only.
+            Default the square roots of the diagonal of a parametric model's
+            identification.process_noise, else 0 (none).
+          type: array
+          items: {type: number, minimum: 0}
+          maxItems: 32
+        input:
+          description: The control on every input channel (linear and parametric only); default the multi-sine of amplitude 1.
+          $ref: "#/components/schemas/SimulationInput"
+        period: {type: number, minimum: 0.001, default: 0.01, description: "Sample period, s (linear and parametric only; the HTS samples at 0.01 s)."}
         disturbance:
           type: object
-          description: Sinusoidal disturbance on the measured angle, amplitude sin(2 pi frequency t).
+          description: Sinusoidal disturbance on the measured angle, amplitude sin(2 pi frequency t) (HTS only).
           required: [amplitude, frequency]
           additionalProperties: false
           properties:
             amplitude: {type: number, minimum: 0, description: rad.}
             frequency: {type: number, minimum: 0, description: Hz.}
-        identification: {type: boolean, default: true, description: Online identification (only without `model`).}
+        identification: {type: boolean, default: true, description: Online identification (HTS only, and only without `model`; a model sets its own).}
         initial_state:
-          description: True x(0) = [theta, theta_dot] (default [0, 0]); |theta| < 1.4.
+          description: >-
+            True x(0), one entry per state. The HTS: [theta, theta_dot]
+            (default [0, 0]), |theta| < 1.4; a linear or parametric model:
+            default the model's x0.
           type: array
           items: {type: number}
-          minItems: 2
-          maxItems: 2
+          maxItems: 32
         label: {type: [string, "null"], maxLength: 200}
+    SimulationInput:
+      description: The control of a simulated linear or parametric plant, the same signal on every input channel (the multi-sine in a different order of its frequencies on each, so that channels are not collinear).
+      oneOf:
+        - type: object
+          description: "A sum of sines at 0.1, 0.23, 0.51, 1.1 and 2.3 Hz (Schroeder phases) peaking near `amplitude`: it excites a plant over two decades, which identification needs."
+          required: [kind]
+          additionalProperties: false
+          properties:
+            kind: {const: multisine}
+            amplitude: {type: number, default: 1}
+        - type: object
+          description: u = amplitude sin(2 pi frequency t).
+          required: [kind, amplitude, frequency]
+          additionalProperties: false
+          properties:
+            kind: {const: sine}
+            amplitude: {type: number}
+            frequency: {type: number, minimum: 0, description: Hz.}
+        - type: object
+          description: u = amplitude from the start on.
+          required: [kind, amplitude]
+          additionalProperties: false
+          properties:
+            kind: {const: step}
+            amplitude: {type: number}
+        - type: object
+          description: u = 0 (the plant driven by its noise and initial state only).
+          required: [kind]
+          additionalProperties: false
+          properties:
+            kind: {const: zero}
+      discriminator:
+        propertyName: kind
     SimulationInfo:
+      description: The run as configured (the request with its defaults filled in), for either kind of plant.
+      oneOf:
+        - $ref: "#/components/schemas/HtsSimulationInfo"
+        - $ref: "#/components/schemas/LinearSimulationInfo"
+    HtsSimulationInfo:
       type: object
-      description: The run as configured.
+      description: An HTS run.
       required: [mass, duration, speed, seed, noise, disturbance, initial_state, period, samples]
+      additionalProperties: false
       properties:
         mass: {type: number}
         duration: {type: number}
@@ -833,6 +1186,20 @@ components:
         initial_state: {$ref: "#/components/schemas/Vector"}
         period: {type: number, description: Sample period, s.}
         samples: {type: integer, description: Samples in the whole run.}
+    LinearSimulationInfo:
+      type: object
+      description: A linear or parametric model's run. Unlike the HTS's it shows neither the true parameter (theta) nor the input.
+      required: [duration, speed, seed, noise, process_noise, initial_state, period, samples]
+      additionalProperties: false
+      properties:
+        duration: {type: number}
+        speed: {type: number}
+        seed: {type: integer}
+        noise: {$ref: "#/components/schemas/Vector"}
+        process_noise: {$ref: "#/components/schemas/Vector"}
+        initial_state: {$ref: "#/components/schemas/Vector"}
+        period: {type: number, description: Sample period, s.}
+        samples: {type: integer, description: "Samples in the whole run, floor(duration / period)."}
     Session:
       type: object
       required: [id, kind, label, created_at, status, model, samples, rejected, last_t, producers, subscribers, links]
@@ -899,3 +1266,18 @@ components:
           required: [token]
           properties:
             token: {type: string, pattern: "^[0-9a-f]{64}$"}
+    ExampleSummary:
+      type: object
+      description: One ready model of `GET /v1/examples`.
+      required: [name, kind, description, links]
+      additionalProperties: false
+      properties:
+        name: {type: string, description: "The model file's name, without .json (e.g. `dc_motor`)."}
+        kind: {type: string, enum: [hts, linear, parametric], description: The model's kind.}
+        description: {type: string, description: What the model is.}
+        links:
+          type: object
+          required: [model]
+          additionalProperties: false
+          properties:
+            model: {type: string, description: "Its path, `/v1/examples/{name}`."}
