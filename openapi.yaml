@@ -1129,38 +1129,51 @@ components:
           maxItems: 32
         label: {type: [string, "null"], maxLength: 200}
     SimulationInput:
-      description: The control of a simulated linear or parametric plant, the same signal on every input channel (the multi-sine in a different order of its frequencies on each, so that channels are not collinear).
+      description: The control of a simulated linear or parametric plant, the same signal on every input channel (the multi-sine with its frequencies in a different order on each, so that channels are not collinear).
       oneOf:
-        - type: object
-          description: "A sum of sines at 0.1, 0.23, 0.51, 1.1 and 2.3 Hz (Schroeder phases) peaking near `amplitude`: it excites a plant over two decades, which identification needs."
-          required: [kind]
-          additionalProperties: false
-          properties:
-            kind: {const: multisine}
-            amplitude: {type: number, default: 1}
-        - type: object
-          description: u = amplitude sin(2 pi frequency t).
-          required: [kind, amplitude, frequency]
-          additionalProperties: false
-          properties:
-            kind: {const: sine}
-            amplitude: {type: number}
-            frequency: {type: number, minimum: 0, description: Hz.}
-        - type: object
-          description: u = amplitude from the start on.
-          required: [kind, amplitude]
-          additionalProperties: false
-          properties:
-            kind: {const: step}
-            amplitude: {type: number}
-        - type: object
-          description: u = 0 (the plant driven by its noise and initial state only).
-          required: [kind]
-          additionalProperties: false
-          properties:
-            kind: {const: zero}
+        - $ref: "#/components/schemas/MultisineInput"
+        - $ref: "#/components/schemas/SineInput"
+        - $ref: "#/components/schemas/StepInput"
+        - $ref: "#/components/schemas/ZeroInput"
       discriminator:
         propertyName: kind
+        mapping:
+          multisine: "#/components/schemas/MultisineInput"
+          sine: "#/components/schemas/SineInput"
+          step: "#/components/schemas/StepInput"
+          zero: "#/components/schemas/ZeroInput"
+    MultisineInput:
+      type: object
+      description: "A sum of sines at 0.1, 0.23, 0.51, 1.1 and 2.3 Hz (Schroeder phases) peaking near `amplitude`: it excites a plant over two decades of frequency, which identification needs."
+      required: [kind]
+      additionalProperties: false
+      properties:
+        kind: {const: multisine}
+        amplitude: {type: number, default: 1}
+    SineInput:
+      type: object
+      description: u = amplitude sin(2 pi frequency t).
+      required: [kind, amplitude, frequency]
+      additionalProperties: false
+      properties:
+        kind: {const: sine}
+        amplitude: {type: number}
+        frequency: {type: number, minimum: 0, description: Hz.}
+    StepInput:
+      type: object
+      description: u = amplitude from the start on.
+      required: [kind, amplitude]
+      additionalProperties: false
+      properties:
+        kind: {const: step}
+        amplitude: {type: number}
+    ZeroInput:
+      type: object
+      description: u = 0 (the plant driven by its noise and initial state only).
+      required: [kind]
+      additionalProperties: false
+      properties:
+        kind: {const: zero}
     SimulationInfo:
       description: The run as configured (the request with its defaults filled in), for either kind of plant.
       oneOf:
