@@ -1201,10 +1201,12 @@ components:
         samples: {type: integer, description: Samples in the whole run.}
     LinearSimulationInfo:
       type: object
-      description: A linear or parametric model's run. Unlike the HTS's it shows neither the true parameter (theta) nor the input.
+      description: A linear or parametric model's run; `theta` and `input` as the request gave them (absent when it gave none).
       required: [duration, speed, seed, noise, process_noise, initial_state, period, samples]
       additionalProperties: false
       properties:
+        theta: {type: number, description: The true parameter of a parametric model.}
+        input: {$ref: "#/components/schemas/SimulationInput"}
         duration: {type: number}
         speed: {type: number}
         seed: {type: integer}
