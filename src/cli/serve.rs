@@ -86,6 +86,56 @@ pub struct ServeArgs {
     /// With --data-dir: snapshot a session (and compact its log) every this many samples.
     #[arg(long, env = "SVED_SNAPSHOT_EVERY", default_value_t = Config::default().snapshot_every)]
     pub snapshot_every: u64,
+    /// Close a connection whose request head (request line and headers) has
+    /// not arrived this long after its first byte (or after the connection
+    /// opened), s; 0 = no limit.
+    #[arg(
+        long,
+        env = "SVED_HEADER_READ_TIMEOUT",
+        default_value_t = 10.0,
+        value_name = "S"
+    )]
+    pub header_read_timeout: f64,
+    /// Answer 408 and close when a request's body has not arrived this long
+    /// after its head, s; 0 = no limit.
+    #[arg(
+        long,
+        env = "SVED_BODY_READ_TIMEOUT",
+        default_value_t = 30.0,
+        value_name = "S"
+    )]
+    pub body_read_timeout: f64,
+    /// Close an HTTP connection silent this long between requests, or whose
+    /// request or answer moves no byte this long, s; 0 = never. WebSockets
+    /// live by their pings instead.
+    #[arg(
+        long,
+        env = "SVED_CONNECTION_IDLE_TIMEOUT",
+        default_value_t = 60.0,
+        value_name = "S"
+    )]
+    pub connection_idle_timeout: f64,
+    /// Most connections open at once, WebSockets included (at the limit the
+    /// longest-idle one is closed, else new ones wait); 0 = from the
+    /// descriptor limit (raised to its hard limit at start), less a reserve.
+    #[arg(
+        long,
+        env = "SVED_MAX_CONNECTIONS",
+        default_value_t = 0,
+        value_name = "N"
+    )]
+    pub max_connections: usize,
+    /// Also answer requests for this host name (NAME or NAME:PORT), besides
+    /// IP addresses, localhost and the --listen name; repeat or
+    /// comma-separate for several, `*` for any (behind a proxy that checks
+    /// Host). Other hosts get 421 (DNS rebinding).
+    #[arg(
+        long = "allowed-host",
+        env = "SVED_ALLOWED_HOST",
+        value_delimiter = ',',
+        value_name = "NAME"
+    )]
+    pub allowed_host: Vec<String>,
     /// Log JSON lines instead of text (filter with RUST_LOG).
     #[arg(long, env = "SVED_LOG_JSON", value_parser = BoolishValueParser::new())]
     pub log_json: bool,
@@ -132,6 +182,9 @@ impl ServeArgs {
             .filter(|o| !o.is_empty())
             .collect();
         service::routes::cors(&cors_origins).map_err(|e| anyhow::anyhow!("--cors-origin: {e}"))?;
+        let mut allowed_hosts = self.allowed_host.clone();
+        allowed_hosts.extend(listen_name(&self.listen));
+        service::hosts::AllowedHosts::new(&allowed_hosts)?;
         Ok(Config {
             max_sessions: self.max_sessions,
             max_body_bytes: self.max_body_bytes,
@@ -150,8 +203,39 @@ impl ServeArgs {
             data_dir: self.data_dir.clone(),
             commit_interval: Duration::from_millis(self.commit_interval_ms.min(1_000)),
             snapshot_every: self.snapshot_every.max(1),
+            header_read_timeout: Self::seconds("header-read-timeout", self.header_read_timeout)?,
+            body_read_timeout: Self::seconds("body-read-timeout", self.body_read_timeout)?,
+            connection_idle_timeout: Self::seconds(
+                "connection-idle-timeout",
+                self.connection_idle_timeout,
+            )?,
+            max_connections: self.max_connections,
+            allowed_hosts,
             ..Config::default()
         })
+    }
+}
+
+/// The host name of a `--listen HOST:PORT` (not an IP address, not a Unix
+/// socket): requests naming it are answered.
+fn listen_name(listen: &str) -> Option<String> {
+    if listen.starts_with("unix:") || listen.starts_with('[') {
+        return None;
+    }
+    let host = listen.rsplit_once(':').map_or(listen, |(h, _)| h);
+    let is_ip = host.parse::<std::net::IpAddr>().is_ok();
+    (!host.is_empty() && !is_ip).then(|| host.to_string())
+}
+
+/// Raises the soft descriptor limit to the hard one (each connection holds
+/// a descriptor; the connection limit is derived from it).
+fn raise_descriptor_limit() {
+    match service::descriptors::raise_limit() {
+        Ok((before, after)) if after > before => {
+            tracing::info!(before, after, "descriptor limit raised")
+        }
+        Ok(_) => {}
+        Err(e) => tracing::warn!(error = %e, "descriptor limit not raised"),
     }
 }
 
@@ -197,6 +281,7 @@ async fn bind(listen: &str) -> Result<Listener> {
 pub fn command(a: ServeArgs) -> Result<()> {
     init_logs(a.log_json);
     let config = a.config()?;
+    raise_descriptor_limit();
     let mut builder = tokio::runtime::Builder::new_multi_thread();
     if a.workers > 0 {
         builder.worker_threads(a.workers.min(1024));
@@ -220,22 +305,18 @@ pub fn command(a: ServeArgs) -> Result<()> {
         let listener = bind(&a.listen)
             .await
             .with_context(|| format!("listening on {}", a.listen))?;
-        let (addr, dashboard) = match &listener {
-            Listener::Tcp(l) => {
-                let addr = l.local_addr()?.to_string();
-                (addr.clone(), format!("http://{addr}/"))
-            }
-            Listener::Unix(_) => (
-                a.listen.clone(),
-                format!("{} (curl --unix-socket)", a.listen),
-            ),
+        let dashboard = match &listener {
+            Listener::Tcp(l) => format!("http://{}/", l.local_addr()?),
+            Listener::Unix(_) => format!("{} (curl --unix-socket)", a.listen),
         };
-        println!(
-            "sved {} serving; dashboard: {dashboard}",
-            env!("CARGO_PKG_VERSION")
-        );
-        tracing::info!(%addr, demo = config.demo, data_dir = ?config.data_dir, "listening");
-        service::serve(config, listener).await?;
+        // Said once the store is open and connections are accepted.
+        let listening = move || {
+            println!(
+                "sved {} serving; dashboard: {dashboard}",
+                env!("CARGO_PKG_VERSION")
+            );
+        };
+        service::serve_announced(config, listener, service::shutdown_signal(), listening).await?;
         if let Some(path) = a.listen.strip_prefix("unix:") {
             let _ = std::fs::remove_file(path);
         }

@@ -77,6 +77,28 @@ pub struct Config {
     pub commit_interval: Duration,
     /// A durable session is snapshotted (and its log compacted) every this many samples.
     pub snapshot_every: u64,
+    /// Longest a request's head (request line and headers) may take to
+    /// arrive, from its first byte (or from the connection's opening);
+    /// zero: no limit. Then the connection is closed (slowloris).
+    pub header_read_timeout: Duration,
+    /// Longest a request's body may take to arrive, from the end of its
+    /// head; zero: no limit. Then the request is answered 408
+    /// `request_timeout` and the connection closed.
+    pub body_read_timeout: Duration,
+    /// An HTTP connection silent this long between requests, or whose
+    /// request or answer moves no byte this long, is closed; zero: never.
+    /// Upgraded connections (WebSockets) live by their own keep-alive.
+    pub connection_idle_timeout: Duration,
+    /// Most connections open at once (WebSockets included); the next ones
+    /// wait in the listen backlog, after the longest-idle connection has
+    /// been closed to make room. Zero: derived from the descriptor limit
+    /// (see [`super::descriptors`]).
+    pub max_connections: usize,
+    /// Host names (`name` or `name:port`) requests may be addressed to
+    /// besides IP addresses and `localhost` (any port); `*`: any host (behind
+    /// a proxy that checks it). A request for another host is refused (421
+    /// `misdirected_request`): the defence against DNS rebinding.
+    pub allowed_hosts: Vec<String>,
 }
 
 impl Default for Config {
@@ -99,6 +121,11 @@ impl Default for Config {
             data_dir: None,
             commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),
             snapshot_every: 10_000,
+            header_read_timeout: Duration::from_secs(10),
+            body_read_timeout: Duration::from_secs(30),
+            connection_idle_timeout: Duration::from_secs(60),
+            max_connections: 0,
+            allowed_hosts: Vec::new(),
         }
     }
 }

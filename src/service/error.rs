@@ -42,6 +42,11 @@ pub enum ErrorCode {
     TooManySubscribers,
     /// A WebSocket endpoint was requested without a WebSocket upgrade.
     UpgradeRequired,
+    /// The request names a host this server does not answer for (its
+    /// `Host`: DNS rebinding; see `--allowed-host`).
+    MisdirectedRequest,
+    /// The request's body did not arrive within `--body-read-timeout`.
+    RequestTimeout,
     /// The durable store could not record the samples (`--data-dir`):
     /// nothing was applied; retry later.
     StorageUnavailable,
@@ -51,7 +56,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 19] = [
+    pub const ALL: [ErrorCode; 21] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
@@ -69,6 +74,8 @@ impl ErrorCode {
         ErrorCode::TooManySessions,
         ErrorCode::TooManySubscribers,
         ErrorCode::UpgradeRequired,
+        ErrorCode::MisdirectedRequest,
+        ErrorCode::RequestTimeout,
         ErrorCode::StorageUnavailable,
         ErrorCode::Internal,
     ];
@@ -93,6 +100,8 @@ impl ErrorCode {
             ErrorCode::TooManySessions => "too_many_sessions",
             ErrorCode::TooManySubscribers => "too_many_subscribers",
             ErrorCode::UpgradeRequired => "upgrade_required",
+            ErrorCode::MisdirectedRequest => "misdirected_request",
+            ErrorCode::RequestTimeout => "request_timeout",
             ErrorCode::StorageUnavailable => "storage_unavailable",
             ErrorCode::Internal => "internal",
         }
@@ -116,6 +125,8 @@ impl ErrorCode {
             | ErrorCode::TooManySubscribers
             | ErrorCode::StorageUnavailable => StatusCode::SERVICE_UNAVAILABLE,
             ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
+            ErrorCode::MisdirectedRequest => StatusCode::MISDIRECTED_REQUEST,
+            ErrorCode::RequestTimeout => StatusCode::REQUEST_TIMEOUT,
             ErrorCode::Internal => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -188,6 +199,12 @@ pub enum ApiError {
     /// See [`ErrorCode::UpgradeRequired`].
     #[error("{0}")]
     UpgradeRequired(String),
+    /// See [`ErrorCode::MisdirectedRequest`].
+    #[error("{0}")]
+    MisdirectedRequest(String),
+    /// See [`ErrorCode::RequestTimeout`].
+    #[error("{0}")]
+    RequestTimeout(String),
     /// See [`ErrorCode::StorageUnavailable`].
     #[error("the store could not record this; nothing was applied: {0}")]
     StorageUnavailable(String),
@@ -217,6 +234,8 @@ impl ApiError {
             ApiError::TooManySessions(_) => ErrorCode::TooManySessions,
             ApiError::TooManySubscribers(_) => ErrorCode::TooManySubscribers,
             ApiError::UpgradeRequired(_) => ErrorCode::UpgradeRequired,
+            ApiError::MisdirectedRequest(_) => ErrorCode::MisdirectedRequest,
+            ApiError::RequestTimeout(_) => ErrorCode::RequestTimeout,
             ApiError::StorageUnavailable(_) => ErrorCode::StorageUnavailable,
             ApiError::Internal(_) => ErrorCode::Internal,
         }

@@ -7,6 +7,7 @@ use axum::http::{HeaderMap, StatusCode, header};
 use serde::de::DeserializeOwned;
 
 use super::batch::json_error;
+use super::deadline::BodyTimeout;
 use super::error::ApiError;
 use super::state::App;
 
@@ -50,6 +51,8 @@ impl FromRequest<App> for Body {
                         what: "request body",
                         max: limit,
                     }
+                } else if let Some(t) = BodyTimeout::find(&r) {
+                    ApiError::RequestTimeout(t.to_string())
                 } else {
                     ApiError::InvalidRequest(format!("reading the body: {r}"))
                 }

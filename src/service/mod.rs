@@ -8,18 +8,28 @@
 //!   [`end`]: the signal a session's sockets end on.
 //! - [`batch`], [`extract`], [`query`]: input, with errors that say where;
 //!   [`error`]: the error codes; [`auth`]: ids, tokens, API key.
+//! - [`listen`]: the serve loop; [`connection`]: one connection; [`slots`]:
+//!   the connection limit; [`activity`], [`watchdog`], [`deadline`]: the
+//!   header, idle, stall and body deadlines; [`descriptors`]: the descriptor
+//!   limit; [`hosts`]: the allowed `Host`s (DNS rebinding).
 //! - [`uds`]: Unix-socket connections registered for readability only.
 //! - [`metrics`]: Prometheus text; [`config`]: limits; [`state`]: shared state.
 
+pub mod activity;
 pub mod auth;
 pub mod batch;
 pub mod config;
+pub mod connection;
+pub mod deadline;
+pub mod descriptors;
 pub mod durable;
 pub mod end;
 pub mod error;
 pub mod expiry;
 pub mod extract;
+pub mod hosts;
 pub mod http;
+pub mod listen;
 pub mod metrics;
 pub mod process;
 pub mod query;
@@ -27,6 +37,7 @@ pub mod registry;
 pub mod routes;
 pub mod session;
 pub mod simulation;
+pub mod slots;
 pub mod socket;
 pub mod state;
 pub mod store;
@@ -34,6 +45,7 @@ pub mod stream;
 pub mod subscribe;
 pub mod time;
 pub mod uds;
+pub mod watchdog;
 pub mod ws;
 
 use std::future::Future;
@@ -81,12 +93,23 @@ pub async fn serve_with_shutdown(
     listener: impl Into<Listener>,
     signal: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
+    serve_announced(config, listener, signal, || {}).await
+}
+
+/// [`serve_with_shutdown`], calling `listening` once the state (the store,
+/// with `--data-dir`) is open and connections are accepted.
+pub async fn serve_announced(
+    config: Config,
+    listener: impl Into<Listener>,
+    signal: impl Future<Output = ()> + Send + 'static,
+    listening: impl FnOnce() + Send,
+) -> std::io::Result<()> {
     let app = if config.data_dir.is_some() {
         durable::open(config).await.map_err(std::io::Error::other)?
     } else {
         App::new(config)
     };
-    run(app, listener.into(), signal).await
+    run_announced(app, listener.into(), signal, listening).await
 }
 
 /// [`serve_with_shutdown`] with a state made by the caller.
@@ -94,6 +117,28 @@ pub async fn run(
     app: App,
     listener: Listener,
     signal: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    run_announced(app, listener, signal, || {}).await
+}
+
+fn allowed_hosts(app: &App) -> std::io::Result<hosts::AllowedHosts> {
+    hosts::AllowedHosts::new(&app.config.allowed_hosts).map_err(std::io::Error::other)
+}
+
+/// Logs that the server listens (and calls `then`), once it accepts.
+fn announce(app: &App, addr: String, then: impl FnOnce()) -> impl FnOnce(usize) {
+    let (demo, data_dir) = (app.config.demo, app.config.data_dir.clone());
+    move |max_connections| {
+        tracing::info!(%addr, max_connections, demo, ?data_dir, "listening");
+        then();
+    }
+}
+
+async fn run_announced(
+    app: App,
+    listener: Listener,
+    signal: impl Future<Output = ()> + Send + 'static,
+    listening: impl FnOnce() + Send,
 ) -> std::io::Result<()> {
     if app.config.demo {
         match start_demo(&app) {
@@ -103,31 +148,39 @@ pub async fn run(
     }
     tokio::spawn(expiry::run(app.clone()));
     let on_signal = app.clone();
-    let stop = async move {
+    let stop = tokio::spawn(async move {
         signal.await;
         tracing::info!("shutting down");
         on_signal.begin_shutdown();
-    };
-    let routes = router(app.clone());
+    });
     match listener {
         Listener::Tcp(listener) => {
+            let addr = listener.local_addr()?;
+            let routes = router(app.clone(), allowed_hosts(&app)?);
             // Nagle's algorithm would hold paced answers back by a frame interval.
             let listener = listener.tap_io(|tcp| {
                 if let Err(e) = tcp.set_nodelay(true) {
                     tracing::warn!(error = %e, "TCP_NODELAY not set");
                 }
             });
-            axum::serve(listener, routes)
-                .with_graceful_shutdown(stop)
-                .await?
+            let up = announce(&app, addr.to_string(), listening);
+            listen::serve(listener, &app, routes, 1, up).await;
         }
         Listener::Unix(listener) => {
-            // Writable interest only while a write waits (see `uds`).
-            axum::serve(uds::Accept(listener), routes)
-                .with_graceful_shutdown(stop)
-                .await?
+            let addr = listener.local_addr()?;
+            let path = addr.as_pathname().map(|p| p.display().to_string());
+            let routes = router(app.clone(), allowed_hosts(&app)?);
+            let up = announce(
+                &app,
+                format!("unix:{}", path.unwrap_or_default()),
+                listening,
+            );
+            // Writable interest only while a write waits (see `uds`); a
+            // blocked write holds a second descriptor.
+            listen::serve(uds::Accept(listener), &app, routes, 2, up).await;
         }
     }
+    stop.abort();
     app.begin_shutdown();
     if !app.wait_for_tasks(app.config.shutdown_grace).await {
         tracing::warn!("some sockets were still open at the end of the grace period");

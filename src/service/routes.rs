@@ -12,8 +12,11 @@ use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::trace::TraceLayer;
 
+use std::sync::Arc;
+
 use super::auth::check_api_key;
 use super::error::{ApiError, ErrorCode};
+use super::hosts::AllowedHosts;
 use super::state::App;
 use super::{http, stream, subscribe, ws};
 
@@ -83,11 +86,31 @@ async fn api_key(State(app): State<App>, req: Request, next: Next) -> Response {
     next.run(req).await
 }
 
+/// What the host and origin checks need.
+#[derive(Clone)]
+struct Gate {
+    app: App,
+    hosts: Arc<AllowedHosts>,
+}
+
+/// Refuses a request for a host this server does not answer for (see
+/// [`AllowedHosts`]), before anything else, on every route.
+async fn host(State(gate): State<Gate>, req: Request, next: Next) -> Response {
+    if let Err(e) = gate.hosts.check(req.headers(), req.uri()) {
+        // Outside `count`: counted here.
+        gate.app.metrics.request();
+        gate.app.metrics.error(e.code());
+        return e.into_response();
+    }
+    next.run(req).await
+}
+
 /// Refuses a WebSocket upgrade from a foreign page (see [`ws::check_origin`]),
 /// before any handler (so such a page learns nothing about the session).
-async fn ws_origin(State(app): State<App>, req: Request, next: Next) -> Response {
+async fn ws_origin(State(gate): State<Gate>, req: Request, next: Next) -> Response {
+    let cors = &gate.app.config.cors_origins;
     if ws::is_upgrade(req.headers())
-        && let Err(e) = ws::check_origin(req.headers(), req.uri(), &app.config.cors_origins)
+        && let Err(e) = ws::check_origin(req.headers(), req.uri(), cors, &gate.hosts)
     {
         return e.into_response();
     }
@@ -145,8 +168,12 @@ pub fn cors(origins: &[String]) -> Result<Option<CorsLayer>, String> {
     ))
 }
 
-/// The whole service.
-pub fn router(app: App) -> Router {
+/// The whole service, answering requests for `hosts`.
+pub fn router(app: App, hosts: AllowedHosts) -> Router {
+    let gate = Gate {
+        app: app.clone(),
+        hosts: Arc::new(hosts),
+    };
     let mut r = Router::new();
     for route in table() {
         r = r.route(route.path, route.handler);
@@ -157,7 +184,7 @@ pub fn router(app: App) -> Router {
         .layer(DefaultBodyLimit::max(app.config.max_body_bytes))
         .layer(CatchPanicLayer::custom(panicked))
         .layer(middleware::from_fn_with_state(app.clone(), api_key))
-        .layer(middleware::from_fn_with_state(app.clone(), ws_origin))
+        .layer(middleware::from_fn_with_state(gate.clone(), ws_origin))
         .layer(middleware::from_fn_with_state(app.clone(), count));
     // Outside the API key check: a preflight carries no credentials.
     match cors(&app.config.cors_origins) {
@@ -165,7 +192,9 @@ pub fn router(app: App) -> Router {
         Ok(None) => {}
         Err(e) => tracing::error!(error = %e, "no CORS origin allowed"),
     }
-    r.layer(
+    // Outermost but for the trace: a foreign host reaches nothing, not even CORS.
+    r.layer(middleware::from_fn_with_state(gate, host))
+        .layer(
             TraceLayer::new_for_http().make_span_with(|req: &Request| {
                 tracing::info_span!("request", method = %req.method(), path = %req.uri().path())
             }),

@@ -240,11 +240,16 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
     }
 
     /// Sends a close frame (unless one was sent) and ends the connection;
-    /// given up after [`CLOSE_LIMIT`] if the peer does not read. A close the
-    /// peer sent first was echoed by the reader: this sends that echo.
+    /// given up after [`CLOSE_LIMIT`] if the peer does not read or answer.
+    /// A close the peer sent first was echoed by the reader: this sends that
+    /// echo. Closing first, it then waits for the peer's close (RFC 6455
+    /// section 7.1.1), dropping what else comes: closing the socket with
+    /// bytes unread would reset the connection, and a reset destroys, at the
+    /// peer, the answers and the close frame it has not read yet.
     pub async fn close(mut self, code: u16, reason: &str) {
         let _ = tokio::time::timeout(CLOSE_LIMIT, async {
-            if self.reader.closing {
+            let echo = self.reader.closing;
+            if echo {
                 self.out.append(&mut self.reader.replies);
             } else {
                 self.reader.closing = true;
@@ -255,11 +260,25 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
                     &mut self.out,
                 );
             }
-            if self.write().await {
-                let _ = self.io.shutdown().await;
+            if !self.write().await {
+                return;
             }
+            if !echo {
+                self.peer_close().await;
+            }
+            let _ = self.io.shutdown().await;
         })
         .await;
+    }
+
+    /// Reads, and drops, what the peer sends until its close frame or the
+    /// end of the stream.
+    async fn peer_close(&mut self) {
+        while let Ok(Some(m)) = self.recv().await {
+            if matches!(m, Message::Close(_)) {
+                return;
+            }
+        }
     }
 }
 
@@ -347,15 +366,36 @@ mod tests {
     #[tokio::test]
     async fn close_sends_code_and_reason_then_ends_the_stream() {
         let (s, mut peer, mut client) = pair(1 << 20);
-        s.close(CLOSE_AWAY, "server shutting down").await;
-        let mut raw = Vec::new();
-        peer.read_to_end(&mut raw).await.unwrap();
-        assert_eq!(&raw[4..], b"server shutting down");
-        client.push(&raw);
+        // The peer is still sending when the server closes, then answers.
+        peer.write_all(&client_frame(TEXT, b"late")).await.unwrap();
+        let closing = tokio::spawn(s.close(CLOSE_AWAY, "server shutting down"));
+        let mut head = [0u8; 24];
+        peer.read_exact(&mut head).await.unwrap();
+        assert_eq!(&head[4..], b"server shutting down");
+        client.push(&head);
         assert_eq!(
             client.next_message().unwrap(),
             Some(Message::Close(Some(CLOSE_AWAY)))
         );
+        assert!(!closing.is_finished(), "waits for the peer's close");
+        peer.write_all(&client_frame(TEXT, b"later")).await.unwrap();
+        let reply = close_payload(CLOSE_AWAY, "");
+        peer.write_all(&client_frame(CLOSE, &reply)).await.unwrap();
+        tokio::time::timeout(Duration::from_secs(5), closing)
+            .await
+            .expect("closed once the peer answered")
+            .unwrap();
+        let mut rest = Vec::new();
+        peer.read_to_end(&mut rest).await.unwrap();
+        assert!(rest.is_empty(), "nothing after the close frame: {rest:?}");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_peer_that_never_answers_the_close_is_given_up_on() {
+        let (s, _peer, _) = pair(1 << 20);
+        let t0 = Instant::now();
+        s.close(CLOSE_AWAY, "").await;
+        assert!(t0.elapsed() >= CLOSE_LIMIT);
     }
 
     #[tokio::test]

@@ -16,6 +16,7 @@ use tracing::Instrument;
 
 use super::auth::authorize;
 use super::batch::{Frame, parse_frame};
+use super::end::End;
 use super::error::ApiError;
 use super::http::{SessionId, json_array};
 use super::metrics::{Metrics, Role};
@@ -153,6 +154,39 @@ async fn drain<F: Future<Output = (Utf8Bytes, Instant)>>(
     }
 }
 
+/// How long a producer's socket is still read at shutdown for frames that
+/// have arrived: the reactor may not have seen them yet when the shutdown
+/// wakes the socket's task.
+const ARRIVED_WAIT: std::time::Duration = std::time::Duration::from_millis(50);
+
+/// At shutdown, answers the frames that had already arrived (the producer
+/// sent them before it could know), at most [`PIPELINE`] of them, each
+/// read within [`ARRIVED_WAIT`]; hands them to `push` in order.
+async fn answer_arrived(
+    app: &App,
+    session: &Arc<Session>,
+    socket: &mut ServerSocket,
+    mut push: impl FnMut(Answer, Instant),
+) {
+    for _ in 0..PIPELINE {
+        let received = Instant::now();
+        let Ok(Ok(Some(msg))) = tokio::time::timeout(ARRIVED_WAIT, socket.recv()).await else {
+            return;
+        };
+        let answer = match msg {
+            Message::Text(text) => match std::str::from_utf8(text) {
+                Ok(text) => answer(app, session, text).await,
+                Err(_) => return,
+            },
+            Message::Binary(_) => {
+                Answer::Ready(error_frame(&app.metrics, &ApiError::UnsupportedFrame))
+            }
+            Message::Close(_) => return,
+        };
+        push(answer, received);
+    }
+}
+
 /// The producer's loop: this task alone reads and writes the socket.
 async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: ProducerSlot) {
     let span = tracing::info_span!("producer", session = %session.id);
@@ -172,6 +206,10 @@ async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: Pr
                 biased;
                 // Checked first: frames in flight are answered, then the socket closes.
                 why = &mut end => {
+                    if why == End::Stopping {
+                        let push = |a: Answer, r| inflight.push_back(a.resolve(r));
+                        answer_arrived(&app, &session, &mut socket, push).await;
+                    }
                     drain(&mut socket, &mut inflight).await;
                     break why.close_frame();
                 }

@@ -9,6 +9,7 @@ use tokio_tungstenite::tungstenite::Utf8Bytes;
 
 use super::end::End;
 use super::error::ApiError;
+use super::hosts::AllowedHosts;
 use super::metrics::Metrics;
 use super::session::Session;
 use super::state::App;
@@ -39,11 +40,17 @@ fn with_port(authority: &str, default: u16) -> String {
 /// Guards against cross-site WebSocket hijacking: browsers send `Origin` on
 /// a WebSocket upgrade and CORS does not apply to WebSockets, so a page of
 /// any site could otherwise open one with the user's network position. An
-/// upgrade whose `Origin` is present and is neither the server's own (the
-/// same host:port as its `Host` header) nor one of `allowed` (the
+/// upgrade whose `Origin` is present and is neither the server's own (an
+/// allowed host, `hosts`, and the same host:port as the request's `Host`,
+/// itself checked against `hosts` before this) nor one of `allowed` (the
 /// `--cors-origin` list; `*` allows any) is refused with 403 `forbidden`. No
 /// `Origin` (curl, Python, tungstenite: not a browser) is allowed.
-pub fn check_origin(headers: &HeaderMap, uri: &Uri, allowed: &[String]) -> Result<(), ApiError> {
+pub fn check_origin(
+    headers: &HeaderMap,
+    uri: &Uri,
+    allowed: &[String],
+    hosts: &AllowedHosts,
+) -> Result<(), ApiError> {
     let Some(origin) = headers.get(header::ORIGIN) else {
         return Ok(());
     };
@@ -68,6 +75,7 @@ pub fn check_origin(headers: &HeaderMap, uri: &Uri, allowed: &[String]) -> Resul
         .or_else(|| normal.strip_prefix("https://").map(|rest| (rest, 443)));
     if let (Some(host), Some((rest, port))) = (&host, own)
         && !rest.is_empty()
+        && hosts.allows(rest)
         && with_port(rest, port) == with_port(host, port)
     {
         return Ok(());
@@ -160,7 +168,8 @@ mod tests {
             h.insert(header::ORIGIN, o.parse().unwrap());
         }
         let allowed: Vec<String> = allowed.iter().map(|s| s.to_string()).collect();
-        check_origin(&h, &"/x".parse().unwrap(), &allowed).is_ok()
+        let hosts = AllowedHosts::new(&["example.org".into()]).unwrap();
+        check_origin(&h, &"/x".parse().unwrap(), &allowed, &hosts).is_ok()
     }
 
     #[test]
@@ -193,11 +202,18 @@ mod tests {
             &dash
         ));
         assert!(check(Some("null"), "127.0.0.1:8080", &["*"]));
+        // A rebinding page's origin is its own host's: not an allowed host.
+        assert!(!check(
+            Some("http://evil.example:8080"),
+            "evil.example:8080",
+            &[]
+        ));
         let mut h = HeaderMap::new();
         h.insert(header::ORIGIN, "http://evil.example".parse().unwrap());
         h.insert(header::UPGRADE, "WebSocket".parse().unwrap());
         assert!(is_upgrade(&h));
-        let e = check_origin(&h, &"/x".parse().unwrap(), &[]).unwrap_err();
+        let hosts = AllowedHosts::default();
+        let e = check_origin(&h, &"/x".parse().unwrap(), &[], &hosts).unwrap_err();
         assert!(e.to_string().contains("http://evil.example"), "{e}");
     }
 }
