@@ -273,12 +273,16 @@ fn the_first_interval_from_p0_takes_a_few_steps() {
     for model in [HtsModel::paper(), HtsModel::paper_with_identification()] {
         let mut est = Estimator::new(&Model::Hts(model));
         let steps = est
-            .step_counted(&Measurement {
-                t: 0.01,
-                y: &[Some(0.3), Some(0.0)],
-                u: Some(&[0.0]),
-            })
-            .unwrap();
+            .step_within(
+                &Measurement {
+                    t: 0.01,
+                    y: &[Some(0.3), Some(0.0)],
+                    u: Some(&[0.0]),
+                },
+                u32::MAX,
+            )
+            .unwrap()
+            .rk4_steps;
         assert!((1..=10).contains(&steps), "{steps} RK4 steps");
     }
 }

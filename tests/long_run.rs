@@ -20,7 +20,7 @@ fn demo(duration: f64) -> (Model, sved::core::simulation::SimulationConfig) {
         label: Some("demo".into()),
         ..SimulationRequest::default()
     }
-    .plan(0, 16)
+    .plan(&sved::service::Config::default())
     .expect("the demo's request is valid");
     let PlantConfig::Hts(config) = plan.plant else {
         panic!("the demo simulates the HTS")

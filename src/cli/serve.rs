@@ -86,6 +86,13 @@ pub struct ServeArgs {
     /// With --data-dir: snapshot a session (and compact its log) every this many samples.
     #[arg(long, env = "SVED_SNAPSHOT_EVERY", default_value_t = Config::default().snapshot_every)]
     pub snapshot_every: u64,
+    /// The most CPU time one request (an HTTP batch, a WebSocket frame) may
+    /// take, ms, by the estimator's cost model: longer batches are refused
+    /// whole, every interval's integration is limited to it, and a model one
+    /// sample of which could take longer is refused (1 to 60000).
+    #[arg(long, env = "SVED_MAX_REQUEST_MS", default_value_t = 100,
+          value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    pub max_request_ms: u64,
     /// Log JSON lines instead of text (filter with RUST_LOG).
     #[arg(long, env = "SVED_LOG_JSON", value_parser = BoolishValueParser::new())]
     pub log_json: bool,
@@ -150,6 +157,7 @@ impl ServeArgs {
             data_dir: self.data_dir.clone(),
             commit_interval: Duration::from_millis(self.commit_interval_ms.min(1_000)),
             snapshot_every: self.snapshot_every.max(1),
+            max_request: Duration::from_millis(self.max_request_ms),
             ..Config::default()
         })
     }

@@ -335,10 +335,13 @@ where
     }
 
     /// One sample: predict over `dt` with the held control `u`, then (if any
-    /// output is observed) update every filter and the posterior.
-    pub fn step(&mut self, dt: f64, u: &OVector<f64, M>, obs: Option<&Observation<P>>) {
+    /// output is observed) update every filter and the posterior. Returns how
+    /// many filters' discretisations of the interval were computed (0 when
+    /// the interval was cached, else one per filter).
+    pub fn step(&mut self, dt: f64, u: &OVector<f64, M>, obs: Option<&Observation<P>>) -> u32 {
+        let mut computed = 0;
         if dt > 0.0 {
-            let disc = discretisation(
+            let (disc, fresh) = discretisation(
                 &mut self.cache,
                 &mut self.extended,
                 &self.hypotheses,
@@ -346,6 +349,9 @@ where
                 self.reach,
                 dt,
             );
+            if fresh {
+                computed = disc.len() as u32;
+            }
             let w = &mut self.work;
             for (f, d) in self.filters.iter_mut().zip(disc.iter()) {
                 w.x.copy_from(&f.x);
@@ -364,6 +370,7 @@ where
         } else if dt > 0.0 {
             self.mix();
         }
+        computed
     }
 
     /// Kalman update of every filter and the log-domain posterior.
@@ -519,11 +526,12 @@ where
     (0..p).all(|i| (0..p).all(|j| i == j || v[(i, j)] == 0.0))
 }
 
-/// The bank's discretisations over `dt`: the cached ones if `dt` is held;
-/// else, if a held interval is within `reach` (|delta| |A_i| <= 0.1), the
-/// nearest one extended by delta into `extended` ([`zoh_extend`]), unless it
-/// differs from `dt` only by rounding; else computed directly and cached
-/// (reusing the storage of the entry it evicts).
+/// The bank's discretisations over `dt`, and whether they were computed now:
+/// the cached ones if `dt` is held; else, if a held interval is within
+/// `reach` (|delta| |A_i| <= 0.1), the nearest one extended by delta into
+/// `extended` ([`zoh_extend`]), unless it differs from `dt` only by
+/// rounding; else computed directly and cached (reusing the storage of the
+/// entry it evicts).
 fn discretisation<'a, N: Dim, M: Dim>(
     cache: &'a mut IntervalCache<(f64, Vec<Discrete<N, M>>)>,
     extended: &'a mut Vec<Discrete<N, M>>,
@@ -531,11 +539,14 @@ fn discretisation<'a, N: Dim, M: Dim>(
     bwb: &OMatrix<f64, N, N>,
     reach: f64,
     dt: f64,
-) -> &'a [Discrete<N, M>]
+) -> (&'a [Discrete<N, M>], bool)
 where
     DefaultAllocator: Allocator<N, N> + Allocator<N, M>,
 {
-    if !cache.promote(dt) {
+    if cache.promote(dt) {
+        return (cache.front().map_or(&[], |(_, disc)| disc), false);
+    }
+    {
         let nearest = cache
             .values()
             .map(|(dt0, disc)| (dt - dt0, *dt0, disc))
@@ -550,7 +561,7 @@ where
                     .zip(base)
                     .map(|(h, b)| zoh_extend(b, &h.a, &h.b2, bwb, delta)),
             );
-            return extended;
+            return (extended, true);
         }
         cache.get_or_insert_with(dt, |evicted| {
             let mut disc = evicted.map_or_else(|| Vec::with_capacity(hyps.len()), |(_, v)| v);
@@ -559,5 +570,5 @@ where
             (dt, disc)
         });
     }
-    cache.front().map_or(&[], |(_, disc)| disc)
+    (cache.front().map_or(&[], |(_, disc)| disc), true)
 }

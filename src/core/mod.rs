@@ -9,7 +9,9 @@
 //! - [`linear_simulation`]: the true system of a linear or parametric model, simulated.
 //! - [`model`]: validated models; [`estimator`]: one sample through the pipeline.
 //! - [`ellipsoid`]: derived outputs of the set (semi-axes, volume).
+//! - [`cost`]: the work a sample did, and its CPU time by dimension.
 
+pub mod cost;
 pub mod discretize;
 pub mod ellipsoid;
 pub mod estimator;

@@ -102,6 +102,16 @@ pub struct Integrator {
     pub max_steps_per_interval: u32,
 }
 
+impl Integrator {
+    /// These settings with at most `max_steps` RK4 steps per interval.
+    pub fn limited_to(&self, max_steps: u32) -> Self {
+        Self {
+            max_steps_per_interval: self.max_steps_per_interval.min(max_steps),
+            ..*self
+        }
+    }
+}
+
 impl Default for Integrator {
     fn default() -> Self {
         Self {

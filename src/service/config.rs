@@ -77,6 +77,9 @@ pub struct Config {
     pub commit_interval: Duration,
     /// A durable session is snapshotted (and its log compacted) every this many samples.
     pub snapshot_every: u64,
+    /// The most CPU time one request (a batch, a frame) may take, by the
+    /// cost model of `core::cost` (`--max-request-ms`).
+    pub max_request: Duration,
 }
 
 impl Default for Config {
@@ -99,6 +102,7 @@ impl Default for Config {
             data_dir: None,
             commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),
             snapshot_every: 10_000,
+            max_request: super::budget::DEFAULT_MAX_REQUEST,
         }
     }
 }

@@ -336,6 +336,7 @@ fn restore_one(app: &App, store: &Store, s: StoredSession) -> Result<Session, St
         simulation: rec.simulation,
         history: app.config.history,
         subscriber_buffer: app.config.subscriber_buffer,
+        max_request: app.config.max_request,
     };
     let mut session = Session::restored(s.id.clone(), token, init, created_at, state)
         .with_store(store.clone(), app.config.snapshot_every);

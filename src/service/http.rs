@@ -13,6 +13,7 @@ use serde_json::{Value, json};
 
 use super::auth::{TokenHash, authorize, authorize_read, new_id, new_token};
 use super::batch::{parse_array, parse_ndjson};
+use super::budget::Budget;
 use super::config::ReadAccess;
 use super::error::ApiError;
 use super::extract::{Body, BodyKind, JsonBody, body_kind};
@@ -68,6 +69,7 @@ pub fn create_with(
     init: SessionInit,
     durable: bool,
 ) -> Result<(Arc<Session>, String), ApiError> {
+    Budget::new(&init.model, app.config.max_request).check_model()?;
     let token = new_token();
     let hash = TokenHash::of(&token);
     let mut session = Session::new(new_id(), hash, init);
@@ -118,6 +120,7 @@ pub async fn create_session(
         simulation: None,
         history: app.config.history,
         subscriber_buffer: app.config.subscriber_buffer,
+        max_request: app.config.max_request,
     };
     let (session, token) = create(&app, init)?;
     created(&app, &session, token).await
@@ -138,7 +141,7 @@ pub fn start_simulation_with(
     durable: bool,
 ) -> Result<(Arc<Session>, String), ApiError> {
     check_label(&req.label)?;
-    let plan = req.plan(app.config.history, app.config.subscriber_buffer)?;
+    let plan = req.plan(&app.config)?;
     let (session, token) = create_with(app, plan.init, durable)?;
     tokio::spawn(drive(app.clone(), session.clone(), plan.plant, plan.speed));
     Ok((session, token))

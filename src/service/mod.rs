@@ -13,6 +13,7 @@
 
 pub mod auth;
 pub mod batch;
+pub mod budget;
 pub mod config;
 pub mod durable;
 pub mod end;

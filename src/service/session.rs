@@ -11,11 +11,13 @@ use tokio::sync::{Mutex, broadcast, oneshot};
 use tokio_tungstenite::tungstenite::Utf8Bytes;
 
 use super::auth::TokenHash;
+use super::budget::{Budget, heavy};
 use super::end::{EndSignal, Ended};
 use super::error::ApiError;
 use super::metrics::Metrics;
 use super::store::{Store, StoreError};
 use super::time::rfc3339;
+use crate::core::sve::SveError;
 use crate::core::{Estimator, Model, StepError};
 use crate::wire::{ModelSpec, Sample, write_estimate};
 
@@ -96,6 +98,8 @@ pub struct SessionInit {
     pub history: usize,
     /// Estimates buffered per subscriber.
     pub subscriber_buffer: usize,
+    /// The CPU budget of one request (`--max-request-ms`).
+    pub max_request: std::time::Duration,
 }
 
 struct State {
@@ -212,6 +216,7 @@ pub struct Session {
     store: Option<Store>,
     snapshot_every: u64,
     history_cap: usize,
+    budget: Budget,
     state: Mutex<State>,
     tx: broadcast::Sender<EstimateJson>,
     ended: Arc<EndSignal>,
@@ -241,6 +246,7 @@ impl Session {
             store: None,
             snapshot_every: u64::MAX,
             history_cap: init.history,
+            budget: Budget::new(&init.model, init.max_request),
             state: Mutex::new(State {
                 est: Estimator::new(&init.model),
                 history: VecDeque::with_capacity(init.history.min(1024)),
@@ -307,7 +313,16 @@ impl Session {
     ) -> Result<(), ApiError> {
         let cap = self.history_cap;
         let st = self.state.get_mut();
-        let out = run(&mut st.est, samples, truth, true, &Metrics::default())?;
+        // What was accepted once is replayed whatever the budget is now.
+        let budget = self.budget.unlimited();
+        let out = run(
+            &mut st.est,
+            samples,
+            truth,
+            true,
+            &Metrics::default(),
+            &budget,
+        )?;
         for (s, json) in samples.iter().zip(&out) {
             if cap > 0 {
                 if st.history.len() >= cap {
@@ -489,13 +504,34 @@ impl Session {
                     .into(),
             ));
         }
-        // A single step that fails changes nothing: no copy needed for it.
-        let result = if samples.len() == 1 {
+        let result = if self.budget.on_pool(samples.len()) {
+            // Off the runtime's workers, on a copy (it moves to the pool).
+            let (est, samples, truth) = (
+                state.est.clone(),
+                samples.to_vec(),
+                truth.map(<[_]>::to_vec),
+            );
+            let (metrics, budget) = (metrics.clone(), self.budget);
+            heavy::run(move || {
+                let mut est = est;
+                let r = run(
+                    &mut est,
+                    &samples,
+                    truth.as_deref(),
+                    indexed,
+                    &metrics,
+                    &budget,
+                );
+                r.map(|out| (out, Some(est)))
+            })
+            .await?
+        } else if samples.len() == 1 {
+            // A single step that fails changes nothing: no copy needed for it.
             let est = &mut state.est;
-            run(est, samples, truth, indexed, metrics).map(|o| (o, None))
+            run(est, samples, truth, indexed, metrics, &self.budget).map(|o| (o, None))
         } else {
             let mut work = state.est.clone();
-            let r = run(&mut work, samples, truth, indexed, metrics);
+            let r = run(&mut work, samples, truth, indexed, metrics, &self.budget);
             r.map(|out| (out, Some(work)))
         };
         let (out, work) = match result {
@@ -663,22 +699,27 @@ impl Session {
     }
 }
 
-fn step_error(e: StepError, i: usize, indexed: bool) -> ApiError {
-    let msg = if indexed {
-        format!("sample {i}: {e}")
+fn step_error(e: StepError, i: usize, indexed: bool, budget: &Budget) -> ApiError {
+    let at = if indexed {
+        format!("sample {i}")
     } else {
-        format!("sample: {e}")
+        "sample".to_string()
     };
     match e {
-        StepError::TimeWentBack { .. } => ApiError::StaleSample(msg),
-        _ => ApiError::InvalidSample(msg),
+        StepError::TimeWentBack { .. } => ApiError::StaleSample(format!("{at}: {e}")),
+        StepError::Integration(SveError::TooManySteps { limit, .. })
+            if limit == budget.max_steps() =>
+        {
+            ApiError::InvalidSample(format!(
+                "{at}: {e}: that many fit in the server's per-request budget of {:.0} ms for a \
+                 model of {} states (--max-request-ms); send samples closer together",
+                budget.max_ms(),
+                budget.states()
+            ))
+        }
+        _ => ApiError::InvalidSample(format!("{at}: {e}")),
     }
 }
-
-/// Most RK4 steps one batch may take (half a second of one core on the
-/// general linear path): a batch of long gaps cannot hold a worker for
-/// minutes. One sample is bounded by `max_steps_per_interval` (200,000).
-pub const BATCH_STEP_BUDGET: u64 = 500_000;
 
 thread_local! {
     /// Where each estimate is written before its exact-size copy is made:
@@ -689,28 +730,32 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<String> = std::cell::RefCell::new(String::with_capacity(4096));
 }
 
-/// Steps `est` through `samples`, serializing each estimate.
+/// Steps `est` through `samples` within `budget`, serializing each estimate.
 fn run(
     est: &mut Estimator,
     samples: &[Sample],
     truth: Option<&[Vec<f64>]>,
     indexed: bool,
     metrics: &Metrics,
+    budget: &Budget,
 ) -> Result<Vec<EstimateJson>, ApiError> {
     let mut out = Vec::with_capacity(samples.len());
-    let mut steps = 0u64;
+    let mut tally = budget.tally();
+    let max_steps = budget.max_steps();
     for (i, s) in samples.iter().enumerate() {
         let start = Instant::now();
-        steps += u64::from(
-            est.step_counted(&s.measurement())
-                .map_err(|e| step_error(e, i, indexed))?,
-        );
-        // A batch runs on a copy (one sample is bounded by the integrator's
-        // own per-interval limit): refusing it here changes nothing.
-        if steps > BATCH_STEP_BUDGET && samples.len() > 1 {
+        let work = est
+            .step_within(&s.measurement(), max_steps)
+            .map_err(|e| step_error(e, i, indexed, budget))?;
+        // A batch runs on a copy (one sample is bounded by the step limit):
+        // refusing it here changes nothing.
+        if !tally.add(&work) && samples.len() > 1 {
             return Err(ApiError::InvalidSample(format!(
-                "sample {i}: the batch needs more than {BATCH_STEP_BUDGET} integration steps \
-                 (long gaps between samples, or a stiff model); send it in smaller batches"
+                "sample {i}: the batch needs more than the server's per-request budget of \
+                 {:.0} ms of CPU (--max-request-ms; {:.0} ms by sample {i}: long gaps between \
+                 samples, or a large model); send it in smaller batches",
+                budget.max_ms(),
+                tally.spent_ms()
             )));
         }
         let json = SCRATCH.with_borrow_mut(|buf| {

@@ -10,6 +10,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 use tracing::Instrument;
 
+use super::config::Config;
 use super::error::ApiError;
 use super::session::{Kind, Session, SessionInit, Status};
 use super::state::App;
@@ -171,11 +172,7 @@ impl SimulationRequest {
     }
 
     /// Checks every field and builds the session and the run.
-    pub fn plan(
-        self,
-        history: usize,
-        subscriber_buffer: usize,
-    ) -> Result<SimulationPlan, ApiError> {
+    pub fn plan(self, config: &Config) -> Result<SimulationPlan, ApiError> {
         let duration = self.duration.unwrap_or(20.0);
         check(
             "duration",
@@ -228,8 +225,9 @@ impl SimulationRequest {
                 spec,
                 model,
                 simulation: Some(simulation),
-                history,
-                subscriber_buffer,
+                history: config.history,
+                subscriber_buffer: config.subscriber_buffer,
+                max_request: config.max_request,
             },
             plant,
             speed,

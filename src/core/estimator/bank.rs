@@ -111,9 +111,19 @@ impl Bank {
         }
     }
 
-    /// One sample (see [`Mmae::step`]).
-    pub fn step(&mut self, dt: f64, u: &DVector<f64>, obs: Option<&Observation<Dyn>>) {
+    /// One sample (see [`Mmae::step`]): the discretisations it computed.
+    pub fn step(&mut self, dt: f64, u: &DVector<f64>, obs: Option<&Observation<Dyn>>) -> u32 {
         each!(self, b => b.step(dt, u, obs))
+    }
+
+    /// Number of filters.
+    pub fn len(&self) -> usize {
+        self.probabilities().len()
+    }
+
+    /// True for a bank without filters (never: a grid has 2 points or more).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 
     /// Posterior probabilities.

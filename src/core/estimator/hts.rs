@@ -8,6 +8,7 @@ use super::{
     IdentificationState, IdentifiedBounds, Measurement, StepError, check_finite, check_len,
     check_time, check_y, effective_weight,
 };
+use crate::core::cost::Work;
 use crate::core::hts::ParameterTable;
 use crate::core::identification::{IntervalRule, NormBounds, norm_bounds};
 use crate::core::mmae::{Hypothesis, Mmae, MmaeConfig, Observation};
@@ -142,7 +143,7 @@ impl HtsEstimator {
         })
     }
 
-    pub(super) fn step(&mut self, s: &Measurement) -> Result<u32, StepError> {
+    pub(super) fn step(&mut self, s: &Measurement, max_steps: u32) -> Result<Work, StepError> {
         let dt = check_time(s.t, self.t)?;
         let mask = check_y(s.y, 2)?;
         let u_new = match s.u {
@@ -162,13 +163,8 @@ impl HtsEstimator {
             kg: Vector2::new(b.k_alpha * b.k_beta * self.u, 0.0),
             gg: (b.k_beta * self.u).powi(2),
         };
-        let steps = sve.propagate(
-            &self.params,
-            &input,
-            dt,
-            &self.model.integrator,
-            &mut self.work,
-        )?;
+        let integrator = self.model.integrator.limited_to(max_steps);
+        let steps = sve.propagate(&self.params, &input, dt, &integrator, &mut self.work)?;
         let y0 = Vector2::new(
             s.y.first().copied().flatten().unwrap_or(0.0),
             s.y.get(1).copied().flatten().unwrap_or(0.0),
@@ -184,10 +180,13 @@ impl HtsEstimator {
             &mut self.work,
         );
         std::mem::swap(&mut self.sve, &mut self.scratch);
+        let mut work = Work::of_steps(steps);
         if let Some(id) = &mut self.ident {
             let obs = Observation { values: y0, mask };
-            id.mmae
-                .step(dt, &Vector1::new(self.u), (mask != 0).then_some(&obs));
+            work.discretisations =
+                id.mmae
+                    .step(dt, &Vector1::new(self.u), (mask != 0).then_some(&obs));
+            work.filters = id.masses.len() as u32;
             let interval = id.rule.interval(&id.masses, id.mmae.probabilities());
             let bounds = norm_bounds(&self.table, interval.interval);
             id.state = IdentificationState { interval, bounds };
@@ -196,6 +195,6 @@ impl HtsEstimator {
         }
         self.t = s.t;
         self.u = u_new;
-        Ok(steps)
+        Ok(work)
     }
 }

@@ -180,7 +180,7 @@ impl LinearEstimator {
         self.masks.len() - 1
     }
 
-    pub(super) fn step(&mut self, s: &Measurement) -> Result<u32, StepError> {
+    pub(super) fn step(&mut self, s: &Measurement, max_steps: u32) -> Result<u32, StepError> {
         let m = &self.model;
         let dt = check_time(s.t, self.t)?;
         let mask = check_y(s.y, m.outputs())?;
@@ -220,7 +220,7 @@ impl LinearEstimator {
             &f.params,
             &w.input,
             dt,
-            &m.integrator,
+            &m.integrator.limited_to(max_steps),
             &w.terms,
             &mut w.sve,
         )?;

@@ -26,6 +26,7 @@ pub use state::{EstimatorState, IdentificationStateData, RestoreError, SveState}
 use nalgebra::allocator::Allocator;
 use nalgebra::{DMatrix, DefaultAllocator, Dim};
 
+use super::cost::Work;
 use super::identification::{NormBounds, ParameterInterval};
 use super::model::Model;
 use super::sve::{Sve, SveError};
@@ -100,16 +101,18 @@ impl Estimator {
 
     /// Applies one sample; on error nothing changes.
     pub fn step(&mut self, s: &Measurement) -> Result<(), StepError> {
-        self.step_counted(s).map(|_| ())
+        self.step_within(s, u32::MAX).map(|_| ())
     }
 
-    /// [`Estimator::step`], returning the RK4 steps the interval took (what
-    /// the sample cost: a caller can bound the work of a batch with it).
-    pub fn step_counted(&mut self, s: &Measurement) -> Result<u32, StepError> {
+    /// [`Estimator::step`] with the interval's RK4 steps limited to
+    /// `max_steps` as well as by the model's integrator, returning the work
+    /// the sample did (a caller bounds a request's CPU time with it and
+    /// [`super::cost::CostModel`]).
+    pub fn step_within(&mut self, s: &Measurement, max_steps: u32) -> Result<Work, StepError> {
         match self {
-            Estimator::Hts(e) => e.step(s),
-            Estimator::Linear(e) => e.step(s),
-            Estimator::Parametric(e) => e.step(s),
+            Estimator::Hts(e) => e.step(s, max_steps),
+            Estimator::Linear(e) => e.step(s, max_steps).map(Work::of_steps),
+            Estimator::Parametric(e) => e.step(s, max_steps),
         }
     }
 

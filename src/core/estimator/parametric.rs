@@ -8,6 +8,7 @@ use nalgebra::{DVector, Dyn};
 use super::bank::{Bank, BankSpec};
 use super::linear::{LinearEstimator, LinearFlow};
 use super::{IdentificationState, IdentificationView, IdentifiedBounds, Measurement, StepError};
+use crate::core::cost::Work;
 use crate::core::identification::IntervalRule;
 use crate::core::mmae::Observation;
 use crate::core::parametric::{Family, IntervalSystem, ParametricModel};
@@ -115,14 +116,14 @@ impl ParametricEstimator {
         })
     }
 
-    pub(super) fn step(&mut self, s: &Measurement) -> Result<u32, StepError> {
+    pub(super) fn step(&mut self, s: &Measurement, max_steps: u32) -> Result<Work, StepError> {
         let Some(id) = &mut self.ident else {
-            return self.linear.step(s);
+            return self.linear.step(s, max_steps).map(Work::of_steps);
         };
         // The interval and the control the MMAE predicts with, before the SVE moves on.
         let dt = s.t - self.linear.t;
         id.u.copy_from(&self.linear.u);
-        let steps = self.linear.step(s)?;
+        let steps = self.linear.step(s, max_steps)?;
         // y has been checked by the linear step.
         id.obs.mask = 0;
         for i in 0..id.obs.values.len() {
@@ -133,11 +134,15 @@ impl ParametricEstimator {
             }
         }
         let obs = (id.obs.mask != 0).then_some(&id.obs);
-        id.mmae.step(dt, &id.u, obs);
+        let discretisations = id.mmae.step(dt, &id.u, obs);
         id.state.interval = id.rule.interval(&self.grid, id.mmae.probabilities());
         self.family
             .over_into(id.state.interval.interval, &mut id.state.bounds);
         self.linear.flow.set_interval(&id.state.bounds);
-        Ok(steps)
+        Ok(Work {
+            rk4_steps: steps,
+            filters: id.mmae.len() as u32,
+            discretisations,
+        })
     }
 }

@@ -20,6 +20,9 @@ pub const MAX_DIMENSION: usize = 32;
 /// Largest number of masses (or grid points of a parametric model) in an
 /// identification grid.
 pub const MAX_MASSES: usize = 256;
+/// Smallest `integrator.max_step`, s: below it RK4's own error is far
+/// below rounding and a step only costs CPU.
+pub const MIN_MAX_STEP: f64 = 1e-6;
 /// Largest number of terms (a_terms and b2_terms together) of a parametric model.
 pub const MAX_TERMS: usize = 32;
 /// Longest parameter name, in characters.
@@ -330,6 +333,14 @@ fn integrator(spec: &Option<IntegratorSpec>) -> Result<Integrator, ModelError> {
     if let Some(s) = spec {
         if let Some(h) = s.max_step {
             i.max_step = positive("integrator.max_step", h)?;
+            if h < MIN_MAX_STEP {
+                return err(
+                    "integrator.max_step",
+                    format!(
+                        "must be at least {MIN_MAX_STEP} s (a step that small only burns CPU), got {h}"
+                    ),
+                );
+            }
         }
         if let Some(f) = s.step_factor {
             i.step_factor = positive("integrator.step_factor", f)?;
