@@ -86,8 +86,7 @@ impl Budget {
 
     /// Whether a batch of `len` samples goes to the blocking pool.
     pub fn on_pool(&self, len: usize) -> bool {
-        len >= POOL_BATCH
-            || self.cost.ordinary_sample_ns() > HEAVY_SAMPLE.as_secs_f64() * 1e9
+        len >= POOL_BATCH || self.cost.ordinary_sample_ns() > HEAVY_SAMPLE.as_secs_f64() * 1e9
     }
 
     /// The budget in ms, for messages.
