@@ -259,13 +259,29 @@ paths:
     get:
       tags: [sessions]
       operationId: listSessions
-      summary: List sessions, oldest first.
+      summary: List sessions, oldest first, a page at a time.
       description: |
-        Every session: in full (without its latest estimate) with
-        `--read-access public`; only its `SessionSummary` with `--read-access token`.
+        Sessions in pages of `limit` (default 100): in full (without their
+        latest estimate) with `--read-access public`; only their
+        `SessionSummary` with `--read-access token`. While more follow, the
+        answer has a `Link: </v1/sessions?limit=N&cursor=C>; rel="next"`
+        header: follow it as it is (the cursor is opaque).
+      parameters:
+        - name: limit
+          in: query
+          description: Sessions in the page.
+          schema: {type: integer, minimum: 1, maximum: 1000, default: 100}
+        - name: cursor
+          in: query
+          description: Where the previous page ended (from its `Link` header).
+          schema: {type: string, pattern: "^[0-9]+\\.[0-9a-f]{16}$"}
       responses:
         "200":
-          description: Every session (without its latest estimate; a `SessionSummary` with `--read-access token`).
+          description: One page of sessions (without their latest estimate; a `SessionSummary` with `--read-access token`).
+          headers:
+            Link:
+              description: '`<URL>; rel="next"` while more sessions follow.'
+              schema: {type: string}
           content:
             application/json:
               schema:
@@ -274,6 +290,7 @@ paths:
                   anyOf:
                     - $ref: "#/components/schemas/Session"
                     - $ref: "#/components/schemas/SessionSummary"
+        "400": {$ref: "#/components/responses/BadRequest"}
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
   /v1/simulations:

@@ -436,3 +436,40 @@ async fn idle_sessions_expire() {
     }
     s.stop().await;
 }
+
+/// `GET /v1/sessions` pages: `limit` sessions, oldest first, and a `Link:
+/// <...>; rel="next"` header while more follow; the pages together are the
+/// whole list, each session once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_session_list_is_paged_with_a_cursor() {
+    let s = start(common::config()).await;
+    let mut ids = Vec::new();
+    for _ in 0..5 {
+        ids.push(s.create(&common::linear_model()).await.0);
+    }
+    let mut url = s.url("/v1/sessions?limit=2");
+    let mut seen = Vec::new();
+    let mut pages = 0;
+    loop {
+        let r = s.http.get(&url).send().await.unwrap();
+        assert_eq!(r.status(), 200);
+        let next = r
+            .headers()
+            .get("link")
+            .map(|v| v.to_str().unwrap().to_string());
+        let page: Vec<serde_json::Value> = r.json().await.unwrap();
+        assert!(page.len() <= 2);
+        seen.extend(page.iter().map(|v| v["id"].as_str().unwrap().to_string()));
+        pages += 1;
+        let Some(link) = next else { break };
+        assert!(link.ends_with("rel=\"next\""), "{link}");
+        let path = link.trim_start_matches('<').split('>').next().unwrap();
+        url = s.url(path);
+    }
+    assert_eq!((pages, seen), (3, ids));
+    let (st, v) = s.get_json("/v1/sessions?limit=0").await;
+    assert_eq!((st, common::code(&v)), (400, "invalid_request"), "{v}");
+    let (st, v) = s.get_json("/v1/sessions?cursor=nonsense").await;
+    assert_eq!((st, common::code(&v)), (400, "invalid_request"), "{v}");
+    s.stop().await;
+}

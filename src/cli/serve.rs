@@ -93,6 +93,20 @@ pub struct ServeArgs {
     #[arg(long, env = "SVED_MAX_REQUEST_MS", default_value_t = 100,
           value_parser = clap::value_parser!(u64).range(1..=60_000))]
     pub max_request_ms: u64,
+    /// The most bytes one request's answer may take: a batch whose estimates
+    /// could take more is refused (413 batch_too_large, saying how many
+    /// samples fit).
+    #[arg(long, env = "SVED_MAX_ANSWER_BYTES", default_value_t = Config::default().max_answer_bytes)]
+    pub max_answer_bytes: usize,
+    /// The most bytes a session's history may take (its length is the lesser
+    /// of --history and what fits).
+    #[arg(long, env = "SVED_MAX_HISTORY_BYTES", default_value_t = Config::default().max_history_bytes)]
+    pub max_history_bytes: usize,
+    /// The memory budget of all sessions together, MiB: a session that would
+    /// pass it is refused (503 too_many_sessions).
+    #[arg(long, env = "SVED_MAX_SESSIONS_MEMORY_MB",
+          default_value_t = Config::default().max_sessions_memory_mb)]
+    pub max_sessions_memory_mb: u64,
     /// Log JSON lines instead of text (filter with RUST_LOG).
     #[arg(long, env = "SVED_LOG_JSON", value_parser = BoolishValueParser::new())]
     pub log_json: bool,
@@ -158,6 +172,9 @@ impl ServeArgs {
             commit_interval: Duration::from_millis(self.commit_interval_ms.min(1_000)),
             snapshot_every: self.snapshot_every.max(1),
             max_request: Duration::from_millis(self.max_request_ms),
+            max_answer_bytes: self.max_answer_bytes.max(4096),
+            max_history_bytes: self.max_history_bytes,
+            max_sessions_memory_mb: self.max_sessions_memory_mb,
             ..Config::default()
         })
     }

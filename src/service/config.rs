@@ -80,6 +80,12 @@ pub struct Config {
     /// The most CPU time one request (a batch, a frame) may take, by the
     /// cost model of `core::cost` (`--max-request-ms`).
     pub max_request: Duration,
+    /// The most bytes one request's answer may take (`--max-answer-bytes`).
+    pub max_answer_bytes: usize,
+    /// The most bytes a session's history may take (`--max-history-bytes`).
+    pub max_history_bytes: usize,
+    /// The memory budget of all sessions together, MiB (`--max-sessions-memory-mb`).
+    pub max_sessions_memory_mb: u64,
 }
 
 impl Default for Config {
@@ -103,6 +109,9 @@ impl Default for Config {
             commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),
             snapshot_every: 10_000,
             max_request: super::budget::DEFAULT_MAX_REQUEST,
+            max_answer_bytes: super::memory::DEFAULT_MAX_ANSWER_BYTES,
+            max_history_bytes: super::memory::DEFAULT_MAX_HISTORY_BYTES,
+            max_sessions_memory_mb: super::memory::DEFAULT_MAX_SESSIONS_MEMORY_MB,
         }
     }
 }

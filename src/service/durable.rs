@@ -18,7 +18,9 @@ use serde_json::Value;
 use tokio_tungstenite::tungstenite::Utf8Bytes;
 
 use super::auth::TokenHash;
-use super::session::{Kind, RestoredState, Session, SessionInit, SnapshotData, Status};
+use super::session::{
+    Kind, RestoredState, Session, SessionInit, SessionLimits, SnapshotData, Status,
+};
 use super::state::App;
 use super::store::{Store, StoreError, StoredSession, db_path};
 use crate::core::estimator::{IdentificationStateData, SveState};
@@ -334,9 +336,7 @@ fn restore_one(app: &App, store: &Store, s: StoredSession) -> Result<Session, St
         spec: rec.model,
         model,
         simulation: rec.simulation,
-        history: app.config.history,
-        subscriber_buffer: app.config.subscriber_buffer,
-        max_request: app.config.max_request,
+        limits: SessionLimits::of(&app.config),
     };
     let mut session = Session::restored(s.id.clone(), token, init, created_at, state)
         .with_store(store.clone(), app.config.snapshot_every);

@@ -145,6 +145,31 @@ pub enum ApiError {
         /// The limit.
         max: usize,
     },
+    /// See [`ErrorCode::BatchTooLarge`]: the answer would not fit in `--max-answer-bytes`.
+    #[error(
+        "the answer to {samples} samples of this model could take {} MB ({estimate_bytes} bytes \
+         per estimate), over the server's --max-answer-bytes: send at most {fits} samples per batch",
+        (samples * estimate_bytes) >> 20
+    )]
+    AnswerTooLarge {
+        /// Samples in the batch.
+        samples: usize,
+        /// The most bytes one estimate of the model takes.
+        estimate_bytes: usize,
+        /// The most samples that fit.
+        fits: usize,
+    },
+    /// See [`ErrorCode::TooManySessions`]: the sessions' memory budget is reached.
+    #[error(
+        "the server's memory budget for sessions ({max_mb} MiB, --max-sessions-memory-mb) is \
+         reached (this session would hold up to {needs_kib} KiB); delete a session first"
+    )]
+    MemoryBudget {
+        /// The budget.
+        max_mb: u64,
+        /// What the new session would hold.
+        needs_kib: u64,
+    },
     /// See [`ErrorCode::PayloadTooLarge`].
     #[error("{what} is larger than {max} bytes")]
     PayloadTooLarge {
@@ -205,7 +230,9 @@ impl ApiError {
             ApiError::InvalidModel(_) => ErrorCode::InvalidModel,
             ApiError::InvalidSample(_) => ErrorCode::InvalidSample,
             ApiError::StaleSample(_) => ErrorCode::StaleSample,
-            ApiError::BatchTooLarge { .. } => ErrorCode::BatchTooLarge,
+            ApiError::BatchTooLarge { .. } | ApiError::AnswerTooLarge { .. } => {
+                ErrorCode::BatchTooLarge
+            }
             ApiError::PayloadTooLarge { .. } => ErrorCode::PayloadTooLarge,
             ApiError::UnsupportedMediaType(_) => ErrorCode::UnsupportedMediaType,
             ApiError::UnsupportedFrame => ErrorCode::UnsupportedFrame,
@@ -214,7 +241,9 @@ impl ApiError {
             ApiError::NotFound(_) => ErrorCode::NotFound,
             ApiError::MethodNotAllowed { .. } => ErrorCode::MethodNotAllowed,
             ApiError::ReadOnlySession(_) => ErrorCode::ReadOnlySession,
-            ApiError::TooManySessions(_) => ErrorCode::TooManySessions,
+            ApiError::TooManySessions(_) | ApiError::MemoryBudget { .. } => {
+                ErrorCode::TooManySessions
+            }
             ApiError::TooManySubscribers(_) => ErrorCode::TooManySubscribers,
             ApiError::UpgradeRequired(_) => ErrorCode::UpgradeRequired,
             ApiError::StorageUnavailable(_) => ErrorCode::StorageUnavailable,

@@ -17,8 +17,8 @@ use super::budget::Budget;
 use super::config::ReadAccess;
 use super::error::ApiError;
 use super::extract::{Body, BodyKind, JsonBody, body_kind};
-use super::query::parsed;
-use super::session::{EstimateJson, Kind, Session, SessionInit};
+use super::query::{parsed, query_param};
+use super::session::{EstimateJson, Kind, Session, SessionInit, SessionLimits};
 use super::simulation::{SimulationRequest, drive, model_from_value};
 use super::state::App;
 
@@ -118,9 +118,7 @@ pub async fn create_session(
         spec,
         model,
         simulation: None,
-        history: app.config.history,
-        subscriber_buffer: app.config.subscriber_buffer,
-        max_request: app.config.max_request,
+        limits: SessionLimits::of(&app.config),
     };
     let (session, token) = create(&app, init)?;
     created(&app, &session, token).await
@@ -179,9 +177,21 @@ pub const SUMMARY_FIELDS: [&str; 5] = ["id", "kind", "created_at", "status", "li
 
 /// `GET /v1/sessions`: every session in full (`--read-access public`), or
 /// only its [`SUMMARY_FIELDS`] (`token`).
-pub async fn list_sessions(State(app): State<App>) -> Json<Vec<Value>> {
-    let mut out = Vec::new();
-    for s in app.registry.list() {
+pub async fn list_sessions(State(app): State<App>, uri: Uri) -> Result<Response, ApiError> {
+    let limit = parsed::<usize>(&uri, "limit")?.unwrap_or(DEFAULT_PAGE);
+    if !(1..=MAX_PAGE).contains(&limit) {
+        return Err(ApiError::InvalidRequest(format!(
+            "query parameter limit={limit}: must be in 1..={MAX_PAGE}"
+        )));
+    }
+    let after = query_param(&uri, "cursor")
+        .map(|c| Cursor::parse(&c))
+        .transpose()?;
+    let all = app.registry.list();
+    let start = after.map_or(0, |c| all.partition_point(|s| Cursor::of(s) <= c));
+    let page = &all[start..all.len().min(start + limit)];
+    let mut out = Vec::with_capacity(page.len());
+    for s in page {
         let mut v = s.view(false).await;
         if app.config.read_access == ReadAccess::Token
             && let Value::Object(map) = &mut v
@@ -190,7 +200,54 @@ pub async fn list_sessions(State(app): State<App>) -> Json<Vec<Value>> {
         }
         out.push(v);
     }
-    Json(out)
+    let mut response = Json(out).into_response();
+    if let (Some(last), true) = (page.last(), start + limit < all.len()) {
+        let next = format!(
+            "</v1/sessions?limit={limit}&cursor={}>; rel=\"next\"",
+            Cursor::of(last)
+        );
+        if let Ok(v) = header::HeaderValue::from_str(&next) {
+            response.headers_mut().insert(header::LINK, v);
+        }
+    }
+    Ok(response)
+}
+
+/// Sessions in one page of `GET /v1/sessions` unless `limit` says otherwise.
+pub const DEFAULT_PAGE: usize = 100;
+/// The most sessions one page may have.
+pub const MAX_PAGE: usize = 1000;
+
+/// Where a page of the session list ends: the last session's creation time
+/// (ns) and id, the order the list is in (oldest first). Opaque to clients,
+/// who follow the `Link: <...>; rel="next"` header.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+struct Cursor(u128, String);
+
+impl Cursor {
+    fn of(s: &Session) -> Self {
+        let ns = s
+            .created_at
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        Self(ns, s.id.clone())
+    }
+
+    fn parse(text: &str) -> Result<Self, ApiError> {
+        let bad = || {
+            ApiError::InvalidRequest(format!(
+                "query parameter cursor={text:?}: not a cursor of this list"
+            ))
+        };
+        let (ns, id) = text.split_once('.').ok_or_else(bad)?;
+        Ok(Self(ns.parse().map_err(|_| bad())?, id.to_string()))
+    }
+}
+
+impl std::fmt::Display for Cursor {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{}.{}", self.0, self.1)
+    }
 }
 
 /// `GET /v1/sessions/{id}`.
@@ -244,6 +301,30 @@ fn json_response(body: String) -> Response {
     ([(header::CONTENT_TYPE, "application/json")], body).into_response()
 }
 
+/// The JSON array of `items`, streamed: each estimate goes out as the
+/// string it already is (shared with the history and the subscribers),
+/// never copied into one answer-sized buffer.
+fn json_array_streamed(items: Vec<EstimateJson>) -> Response {
+    use axum::body::Bytes;
+    let last = items.len();
+    let chunks = items.into_iter().enumerate().flat_map(move |(i, e)| {
+        let open: &'static [u8] = if i == 0 { b"[" } else { b"," };
+        let close: &'static [u8] = if i + 1 == last { b"]" } else { b"" };
+        [
+            Bytes::from_static(open),
+            Bytes::from(e),
+            Bytes::from_static(close),
+        ]
+    });
+    let chunks: Vec<Result<Bytes, std::convert::Infallible>> = if last == 0 {
+        vec![Ok(Bytes::from_static(b"[]"))]
+    } else {
+        chunks.filter(|b| !b.is_empty()).map(Ok).collect()
+    };
+    let body = axum::body::Body::from_stream(futures_util::stream::iter(chunks));
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
 /// `POST /v1/sessions/{id}/samples`.
 pub async fn post_samples(
     State(app): State<App>,
@@ -272,7 +353,7 @@ pub async fn post_samples(
     };
     let samples = parsed.inspect_err(|_| session.reject())?;
     let out = session.apply(&samples, None, true, &app.metrics).await?;
-    let response = json_response(json_array(&out));
+    let response = json_array_streamed(out);
     app.metrics.latency_http.observe(start.elapsed());
     Ok(response)
 }

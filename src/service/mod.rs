@@ -21,6 +21,7 @@ pub mod error;
 pub mod expiry;
 pub mod extract;
 pub mod http;
+pub mod memory;
 pub mod metrics;
 pub mod process;
 pub mod query;

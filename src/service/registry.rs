@@ -5,21 +5,29 @@ use std::collections::HashMap;
 use std::sync::{Arc, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
 use super::error::ApiError;
+use super::memory::MemoryBudget;
 use super::session::{Kind, Session};
 
-/// All sessions of the server.
+/// All sessions of the server, within a count and a memory budget.
 pub struct Registry {
     map: RwLock<HashMap<String, Arc<Session>>>,
     max: usize,
+    memory: MemoryBudget,
 }
 
 impl Registry {
-    /// An empty registry holding at most `max` sessions.
-    pub fn new(max: usize) -> Self {
+    /// An empty registry holding at most `max` sessions and `memory_mb` MiB of them.
+    pub fn new(max: usize, memory_mb: u64) -> Self {
         Self {
             map: RwLock::new(HashMap::new()),
             max,
+            memory: MemoryBudget::new(memory_mb),
         }
+    }
+
+    /// The sessions' memory budget.
+    pub fn memory(&self) -> &MemoryBudget {
+        &self.memory
     }
 
     // A panic while holding the lock cannot leave the map half-changed.
@@ -31,7 +39,8 @@ impl Registry {
         self.map.write().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Adds a session, unless the registry is full.
+    /// Adds a session, unless the registry is full or its memory budget
+    /// would be passed.
     pub fn insert(&self, s: Arc<Session>) -> Result<(), ApiError> {
         let mut map = self.write();
         if map.len() >= self.max {
@@ -40,13 +49,22 @@ impl Registry {
         if map.contains_key(&s.id) {
             return Err(ApiError::Internal("session id collision; try again".into()));
         }
+        if !self.memory.reserve(s.bytes()) {
+            return Err(ApiError::MemoryBudget {
+                max_mb: self.memory.max_mb(),
+                needs_kib: s.bytes() >> 10,
+            });
+        }
         map.insert(s.id.clone(), s);
         Ok(())
     }
 
-    /// Adds a session read back from the store (the limit does not apply).
+    /// Adds a session read back from the store (the limits do not apply).
     pub fn restore(&self, s: Arc<Session>) {
-        self.write().insert(s.id.clone(), s);
+        self.memory.force(s.bytes());
+        if let Some(old) = self.write().insert(s.id.clone(), s) {
+            self.memory.release(old.bytes());
+        }
     }
 
     /// The session with this id.
@@ -61,6 +79,7 @@ impl Registry {
     pub fn remove(&self, id: &str) -> Option<Arc<Session>> {
         let s = self.write().remove(id);
         if let Some(s) = &s {
+            self.memory.release(s.bytes());
             s.close();
         }
         s

@@ -14,6 +14,7 @@ use super::auth::TokenHash;
 use super::budget::{Budget, heavy};
 use super::end::{EndSignal, Ended};
 use super::error::ApiError;
+use super::memory::Footprint;
 use super::metrics::Metrics;
 use super::store::{Store, StoreError};
 use super::time::rfc3339;
@@ -94,12 +95,36 @@ pub struct SessionInit {
     pub model: Model,
     /// The simulation's settings (simulator sessions).
     pub simulation: Option<Value>,
-    /// Estimates kept for `GET .../estimates`.
+    /// The server's limits that apply to the session.
+    pub limits: SessionLimits,
+}
+
+/// The limits of the server's configuration a session is made with.
+#[derive(Clone, Copy, Debug)]
+pub struct SessionLimits {
+    /// Estimates kept for `GET .../estimates` (`--history`).
     pub history: usize,
+    /// ... and the most bytes they may take (`--max-history-bytes`).
+    pub max_history_bytes: usize,
     /// Estimates buffered per subscriber.
     pub subscriber_buffer: usize,
     /// The CPU budget of one request (`--max-request-ms`).
     pub max_request: std::time::Duration,
+    /// The most bytes one request's answer may take (`--max-answer-bytes`).
+    pub max_answer_bytes: usize,
+}
+
+impl SessionLimits {
+    /// The limits of `config`.
+    pub fn of(config: &super::config::Config) -> Self {
+        Self {
+            history: config.history,
+            max_history_bytes: config.max_history_bytes,
+            subscriber_buffer: config.subscriber_buffer,
+            max_request: config.max_request,
+            max_answer_bytes: config.max_answer_bytes,
+        }
+    }
 }
 
 struct State {
@@ -217,6 +242,9 @@ pub struct Session {
     snapshot_every: u64,
     history_cap: usize,
     budget: Budget,
+    footprint: Footprint,
+    /// The most samples one batch may have for its answer to fit in `--max-answer-bytes`.
+    max_batch: usize,
     state: Mutex<State>,
     tx: broadcast::Sender<EstimateJson>,
     ended: Arc<EndSignal>,
@@ -234,7 +262,10 @@ pub struct Session {
 impl Session {
     /// A new session with id `id` whose write token hashes to `token`.
     pub fn new(id: String, token: TokenHash, init: SessionInit) -> Self {
-        let (tx, _) = broadcast::channel(init.subscriber_buffer.max(1));
+        let limits = init.limits;
+        let (tx, _) = broadcast::channel(limits.subscriber_buffer.max(1));
+        let footprint = Footprint::of(&init.model);
+        let history_cap = footprint.history(limits.history, limits.max_history_bytes);
         Self {
             id,
             kind: init.kind,
@@ -245,11 +276,13 @@ impl Session {
             token,
             store: None,
             snapshot_every: u64::MAX,
-            history_cap: init.history,
-            budget: Budget::new(&init.model, init.max_request),
+            history_cap,
+            budget: Budget::new(&init.model, limits.max_request),
+            footprint,
+            max_batch: footprint.batch(limits.max_answer_bytes),
             state: Mutex::new(State {
                 est: Estimator::new(&init.model),
-                history: VecDeque::with_capacity(init.history.min(1024)),
+                history: VecDeque::with_capacity(history_cap.min(1024)),
                 last_t: None,
                 latest: None,
                 seq: 0,
@@ -388,6 +421,12 @@ impl Session {
             .await
     }
 
+    /// What the session holds in memory at most, bytes (its estimator and a
+    /// full history), for the server's memory budget.
+    pub fn bytes(&self) -> u64 {
+        self.footprint.session_bytes(self.history_cap)
+    }
+
     /// The session's write token hash.
     pub fn token(&self) -> &TokenHash {
         &self.token
@@ -493,6 +532,14 @@ impl Session {
     ) -> Result<Applied, ApiError> {
         if samples.is_empty() {
             return Ok(Applied::ready(Vec::new()));
+        }
+        if samples.len() > self.max_batch {
+            self.reject();
+            return Err(ApiError::AnswerTooLarge {
+                samples: samples.len(),
+                estimate_bytes: self.footprint.estimate_bytes,
+                fits: self.max_batch,
+            });
         }
         let mut guard = self.state.lock().await;
         let state = &mut *guard;

@@ -12,7 +12,7 @@ use tracing::Instrument;
 
 use super::config::Config;
 use super::error::ApiError;
-use super::session::{Kind, Session, SessionInit, Status};
+use super::session::{Kind, Session, SessionInit, SessionLimits, Status};
 use super::state::App;
 use crate::core::Model;
 use crate::core::linear_simulation::{
@@ -225,9 +225,7 @@ impl SimulationRequest {
                 spec,
                 model,
                 simulation: Some(simulation),
-                history: config.history,
-                subscriber_buffer: config.subscriber_buffer,
-                max_request: config.max_request,
+                limits: SessionLimits::of(config),
             },
             plant,
             speed,

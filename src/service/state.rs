@@ -50,7 +50,7 @@ impl App {
     pub fn with_store(config: Config, store: Option<Store>) -> Self {
         Self(Arc::new(Inner {
             store,
-            registry: Registry::new(config.max_sessions),
+            registry: Registry::new(config.max_sessions, config.max_sessions_memory_mb),
             config,
             metrics: Arc::new(Metrics::default()),
             started: Instant::now(),

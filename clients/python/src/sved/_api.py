@@ -119,9 +119,16 @@ def example(name: str) -> Call[dict[str, Any]]:
     return Call("GET", f"/v1/examples/{quote(name, safe='')}", _object("example"))
 
 
+#: Sessions asked for per page of ``GET /v1/sessions`` (the server's most).
+PAGE = 1000
+
+
 def list_sessions() -> Call[list[dict[str, Any]]]:
-    """``GET /v1/sessions``."""
-    return cast(Call[list[dict[str, Any]]], Call("GET", "/v1/sessions", _array("sessions")))
+    """``GET /v1/sessions``, the first page (the next ones are in its ``Link`` header)."""
+    return cast(
+        Call[list[dict[str, Any]]],
+        Call("GET", "/v1/sessions", _array("sessions"), params={"limit": PAGE}),
+    )
 
 
 def get_session(session_id: str, token: str | None = None) -> Call[dict[str, Any]]:

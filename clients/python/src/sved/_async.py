@@ -179,8 +179,17 @@ class AsyncClient:
         return await self._call(_api.example(name))
 
     async def sessions(self) -> list[dict[str, Any]]:
-        """``GET /v1/sessions``: every session's summary, oldest first."""
-        return await self._call(_api.list_sessions())
+        """``GET /v1/sessions``: every session's summary, oldest first (every page)."""
+        call = _api.list_sessions()
+        out: list[dict[str, Any]] = []
+        path, params = call.path, call.params
+        while True:
+            resp = await self._http.request("GET", path, headers=call.headers, params=params)
+            out.extend(call.result(resp.status_code, resp.content))
+            next_page = resp.links.get("next", {}).get("url")
+            if not next_page:
+                return out
+            path, params = next_page, None
 
     async def session(self, session_id: str, token: str | None = None) -> AsyncSession:
         """A handle on an existing session; see :meth:`Client.session`."""

@@ -243,8 +243,18 @@ class Client:
 
     def sessions(self) -> list[dict[str, Any]]:
         """``GET /v1/sessions``: every session's summary (id, kind, label,
-        created_at, status, model, counters, links), oldest first."""
-        return self._call(_api.list_sessions())
+        created_at, status, model, counters, links), oldest first (the
+        server's pages, followed by their ``Link: rel="next"`` headers)."""
+        call = _api.list_sessions()
+        out: list[dict[str, Any]] = []
+        path, params = call.path, call.params
+        while True:
+            resp = self._http.request("GET", path, headers=call.headers, params=params)
+            out.extend(call.result(resp.status_code, resp.content))
+            next_page = resp.links.get("next", {}).get("url")
+            if not next_page:
+                return out
+            path, params = next_page, None
 
     def session(self, session_id: str, token: str | None = None) -> Session:
         """A handle on an existing session (``GET /v1/sessions/{id}``).
