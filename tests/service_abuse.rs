@@ -538,7 +538,7 @@ async fn an_answer_too_large_for_memory_is_refused_before_it_is_built() {
         body.len() >> 10,
         answer.len() >> 20
     );
-    assert!(fits >= 100 && fits < 10_000);
+    assert!((100..10_000).contains(&fits));
     assert!(answer.len() <= 32 << 20);
     assert!(
         rss1 - rss0 < 20 << 10,
