@@ -18,6 +18,7 @@
 pub mod activity;
 pub mod auth;
 pub mod batch;
+pub mod budget;
 pub mod config;
 pub mod connection;
 pub mod deadline;
@@ -30,6 +31,7 @@ pub mod extract;
 pub mod hosts;
 pub mod http;
 pub mod listen;
+pub mod memory;
 pub mod metrics;
 pub mod process;
 pub mod query;
