@@ -13,6 +13,8 @@
 //!   header, idle, stall and body deadlines; [`descriptors`]: the descriptor
 //!   limit; [`hosts`]: the allowed `Host`s (DNS rebinding).
 //! - [`uds`]: Unix-socket connections registered for readability only.
+//! - [`budget`]: a request's CPU budget and the blocking pool; [`memory`]:
+//!   answer, history and session-memory limits in bytes.
 //! - [`metrics`]: Prometheus text; [`config`]: limits; [`state`]: shared state.
 
 pub mod activity;
