@@ -689,6 +689,10 @@ components:
         `forbidden` 403, `not_found` 404, `method_not_allowed` 405,
         `read_only_session` 409, `too_many_sessions` 503,
         `too_many_subscribers` 503, `upgrade_required` 426,
+        `misdirected_request` 421 (the request's Host is not one the server
+        answers for: see `--allowed-host`), `request_timeout` 408 (the body
+        did not arrive within `--body-read-timeout`), `uri_too_long` 414 and
+        `headers_too_large` 431 (a request the server does not read whole),
         `storage_unavailable` 503 (with `--data-dir`: the store could not
         record the samples; nothing was applied), `internal` 500.
       enum:
@@ -709,6 +713,10 @@ components:
         - too_many_sessions
         - too_many_subscribers
         - upgrade_required
+        - misdirected_request
+        - request_timeout
+        - uri_too_long
+        - headers_too_large
         - storage_unavailable
         - internal
     Error:

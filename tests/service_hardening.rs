@@ -413,3 +413,56 @@ async fn shutdown_answers_every_frame_sent_then_closes_cleanly() {
         }
     }
 }
+
+/// A request hyper cannot parse is answered by hyper itself; the answer
+/// still carries the API's error body (400 `invalid_request`, 431
+/// `headers_too_large`), and a well-formed request on a fresh connection is
+/// answered as before.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unparsable_requests_get_the_stable_error_body() {
+    let s = start(common::config()).await;
+    let host = s.addr.to_string();
+    let many_headers: String = (0..200).map(|k| format!("X-H{k}: {k}\r\n")).collect();
+    let cases = [
+        (
+            "GET /healthz HTTP/1.1\r\nHost: h\r\nBad Header\r\n\r\n".to_string(),
+            400,
+            "invalid_request",
+        ),
+        (
+            "GET /he\x01lthz HTTP/1.1\r\n\r\n".to_string(),
+            400,
+            "invalid_request",
+        ),
+        (
+            format!("GET /healthz HTTP/1.1\r\nHost: {host}\r\n{many_headers}\r\n"),
+            431,
+            "headers_too_large",
+        ),
+    ];
+    for (request, status, expected) in cases {
+        let mut tcp = TcpStream::connect(s.addr).await.unwrap();
+        tcp.write_all(request.as_bytes()).await.unwrap();
+        let (got, body) = tokio::time::timeout(secs(10.0), read_answer(&mut tcp))
+            .await
+            .expect("an answer");
+        assert_eq!(got, status, "{request:?}: {body}");
+        let v: Value = serde_json::from_str(&body).unwrap_or_else(|e| panic!("{body:?}: {e}"));
+        assert_eq!(code(&v), expected, "{v}");
+        assert!(
+            v["error"]["message"]
+                .as_str()
+                .is_some_and(|m| !m.is_empty())
+        );
+        assert!(
+            until_closed(&mut tcp, secs(10.0)).await.is_some(),
+            "closed after"
+        );
+    }
+    let mut tcp = TcpStream::connect(s.addr).await.unwrap();
+    tcp.write_all(get("/healthz", &host).as_bytes())
+        .await
+        .unwrap();
+    assert_eq!(read_answer(&mut tcp).await.0, 200);
+    s.stop().await;
+}

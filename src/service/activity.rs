@@ -12,10 +12,14 @@ use std::io;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
 use std::task::{Context, Poll, ready};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::sync::Notify;
+// The runtime's clock: the watchdog's deadlines are on it (and so paused in tests).
+use tokio::time::Instant;
+
+use super::malformed;
 
 /// What a connection is doing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -175,6 +179,9 @@ impl Default for Activity {
 pub struct Watched<I, G> {
     io: I,
     activity: std::sync::Arc<Activity>,
+    /// hyper's bare answer to an unparsable request, replaced by the API's
+    /// (see [`malformed`]): that answer and how much of it is written.
+    replaced: Option<(Vec<u8>, usize)>,
     _guard: G,
 }
 
@@ -184,8 +191,45 @@ impl<I, G> Watched<I, G> {
         Self {
             io,
             activity,
+            replaced: None,
             _guard: guard,
         }
+    }
+}
+
+impl<I: AsyncWrite + Unpin, G> Watched<I, G> {
+    /// Writes the API's answer instead of hyper's bare one to an unparsable
+    /// request (and swallows what hyper writes after it); `None` when `bufs`
+    /// is not, or does not follow, such an answer.
+    fn poll_replaced(
+        &mut self,
+        cx: &mut Context<'_>,
+        bufs: &[io::IoSlice<'_>],
+    ) -> Option<Poll<io::Result<usize>>> {
+        let len = bufs.iter().map(|b| b.len()).sum();
+        if self.replaced.is_none() {
+            let first = bufs.iter().find(|b| !b.is_empty())?;
+            if self.activity.phase() != Phase::Head || !first.starts_with(b"HTTP/1.") {
+                return None;
+            }
+            let whole: Vec<u8> = bufs.iter().flat_map(|b| b.iter().copied()).collect();
+            self.replaced = Some((malformed::rewrite(&whole)?, 0));
+        }
+        let (ours, sent) = self.replaced.as_mut()?;
+        while *sent < ours.len() {
+            match Pin::new(&mut self.io).poll_write(cx, &ours[*sent..]) {
+                Poll::Ready(Ok(0)) => {
+                    return Some(Poll::Ready(Err(io::ErrorKind::WriteZero.into())));
+                }
+                Poll::Ready(Ok(n)) => {
+                    *sent += n;
+                    self.activity.moved(n);
+                }
+                Poll::Ready(Err(e)) => return Some(Poll::Ready(Err(e))),
+                Poll::Pending => return Some(Poll::Pending),
+            }
+        }
+        Some(Poll::Ready(Ok(len)))
     }
 }
 
@@ -210,6 +254,9 @@ impl<I: AsyncWrite + Unpin, G: Unpin> AsyncWrite for Watched<I, G> {
         buf: &[u8],
     ) -> Poll<io::Result<usize>> {
         let this = self.get_mut();
+        if let Some(p) = this.poll_replaced(cx, &[io::IoSlice::new(buf)]) {
+            return p;
+        }
         let n = ready!(Pin::new(&mut this.io).poll_write(cx, buf))?;
         this.activity.moved(n);
         Poll::Ready(Ok(n))
@@ -221,6 +268,9 @@ impl<I: AsyncWrite + Unpin, G: Unpin> AsyncWrite for Watched<I, G> {
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
         let this = self.get_mut();
+        if let Some(p) = this.poll_replaced(cx, bufs) {
+            return p;
+        }
         let n = ready!(Pin::new(&mut this.io).poll_write_vectored(cx, bufs))?;
         this.activity.moved(n);
         Poll::Ready(Ok(n))

@@ -47,6 +47,10 @@ pub enum ErrorCode {
     MisdirectedRequest,
     /// The request's body did not arrive within `--body-read-timeout`.
     RequestTimeout,
+    /// The request target is longer than the server reads (hyper's limit).
+    UriTooLong,
+    /// The request's headers are larger than the server reads (hyper's limit).
+    HeadersTooLarge,
     /// The durable store could not record the samples (`--data-dir`):
     /// nothing was applied; retry later.
     StorageUnavailable,
@@ -56,7 +60,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 21] = [
+    pub const ALL: [ErrorCode; 23] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
@@ -76,6 +80,8 @@ impl ErrorCode {
         ErrorCode::UpgradeRequired,
         ErrorCode::MisdirectedRequest,
         ErrorCode::RequestTimeout,
+        ErrorCode::UriTooLong,
+        ErrorCode::HeadersTooLarge,
         ErrorCode::StorageUnavailable,
         ErrorCode::Internal,
     ];
@@ -102,6 +108,8 @@ impl ErrorCode {
             ErrorCode::UpgradeRequired => "upgrade_required",
             ErrorCode::MisdirectedRequest => "misdirected_request",
             ErrorCode::RequestTimeout => "request_timeout",
+            ErrorCode::UriTooLong => "uri_too_long",
+            ErrorCode::HeadersTooLarge => "headers_too_large",
             ErrorCode::StorageUnavailable => "storage_unavailable",
             ErrorCode::Internal => "internal",
         }
@@ -127,6 +135,8 @@ impl ErrorCode {
             ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
             ErrorCode::MisdirectedRequest => StatusCode::MISDIRECTED_REQUEST,
             ErrorCode::RequestTimeout => StatusCode::REQUEST_TIMEOUT,
+            ErrorCode::UriTooLong => StatusCode::URI_TOO_LONG,
+            ErrorCode::HeadersTooLarge => StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
             ErrorCode::Internal => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }

@@ -11,7 +11,8 @@
 //! - [`listen`]: the serve loop; [`connection`]: one connection; [`slots`]:
 //!   the connection limit; [`activity`], [`watchdog`], [`deadline`]: the
 //!   header, idle, stall and body deadlines; [`descriptors`]: the descriptor
-//!   limit; [`hosts`]: the allowed `Host`s (DNS rebinding).
+//!   limit; [`hosts`]: the allowed `Host`s (DNS rebinding); [`malformed`]:
+//!   the error body on hyper's answers to unparsable requests.
 //! - [`uds`]: Unix-socket connections registered for readability only.
 //! - [`budget`]: a request's CPU budget and the blocking pool; [`memory`]:
 //!   answer, history and session-memory limits in bytes.
@@ -33,6 +34,7 @@ pub mod extract;
 pub mod hosts;
 pub mod http;
 pub mod listen;
+pub mod malformed;
 pub mod memory;
 pub mod metrics;
 pub mod process;
@@ -212,23 +214,35 @@ pub fn start_demo(app: &App) -> Result<String, ApiError> {
 }
 
 /// Completes on SIGINT (Ctrl-C) or SIGTERM.
-pub async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
+pub fn shutdown_signal() -> impl Future<Output = ()> + Send + 'static {
+    // Installed now, not when first polled: a SIGTERM just after the
+    // "serving" line would otherwise meet its default action and kill the
+    // process without a drain.
     #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
+    let (int, term) = {
+        use tokio::signal::unix::{SignalKind, signal};
+        (
+            signal(SignalKind::interrupt()).ok(),
+            signal(SignalKind::terminate()).ok(),
+        )
     };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => {}
-        _ = term => {}
+    async move {
+        #[cfg(unix)]
+        {
+            async fn recv(s: Option<tokio::signal::unix::Signal>) {
+                match s {
+                    Some(mut s) => {
+                        s.recv().await;
+                    }
+                    None => std::future::pending().await,
+                }
+            }
+            tokio::select! {
+                () = recv(int) => {}
+                () = recv(term) => {}
+            }
+        }
+        #[cfg(not(unix))]
+        let _ = tokio::signal::ctrl_c().await;
     }
 }

@@ -75,7 +75,6 @@ async fn sleep_until(t: Option<Instant>) {
 pub async fn overstayed(a: &Activity, limits: Limits) -> Overstay {
     loop {
         let (phase, since, progress) = (a.phase(), a.since(), a.progress());
-        let since = Instant::from_std(since);
         let (deadline, why) = match phase {
             Phase::Upgraded => std::future::pending().await,
             Phase::Head => (limits.header.map(|d| since + d), Overstay::HeaderTimeout),
@@ -94,7 +93,7 @@ pub async fn overstayed(a: &Activity, limits: Limits) -> Overstay {
             () = sleep_until(deadline) => {}
         }
         // The deadline holds if nothing happened meanwhile.
-        let unchanged = a.phase() == phase && Instant::from_std(a.since()) == since;
+        let unchanged = a.phase() == phase && a.since() == since;
         if unchanged && (phase != Phase::Busy || a.progress() == progress) {
             return why;
         }
