@@ -36,14 +36,15 @@ async def _stream_then_terminate(url: str, session_id: str, token: str, proc_pid
         for f in frames:
             await ws.send(json.dumps(f))
         os.kill(proc_pid, signal.SIGTERM)
-        with pytest.raises(ConnectionClosedOK):
+        with pytest.raises(ConnectionClosedOK) as closed:
             while True:
                 answer = json.loads(await asyncio.wait_for(ws.recv(), 20))
                 assert isinstance(answer, list) and len(answer) == PER_FRAME, answer
                 assert answer[0]["t"] == frames[answered][0]["t"]
                 answered += 1
-        assert ws.close_code == 1001, ws.close_code
-        assert ws.close_rcvd is not None and ws.close_sent is not None
+        # Both close frames exchanged: the server's 1001, and the client's reply.
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 1001, closed.value
+        assert closed.value.sent is not None, closed.value
     return answered
 
 
