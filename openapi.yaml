@@ -33,8 +33,8 @@ info:
     and `links` (`SessionSummary`): enough to find a session, nothing that
     reading it needs the token for (label, model, counters, estimates). An
     operator may also require an API key (`--api-key` / `SVED_API_KEY`) on every
-    `/v1` path and `/metrics`: header `X-Api-Key` or `?api_key=`. `/`, `/healthz`
-    and `/openapi.yaml` never need it. The server listens on 127.0.0.1 unless
+    `/v1` path and `/metrics`: header `X-Api-Key` or `?api_key=`. `/`, `/healthz`,
+    `/readyz` and `/openapi.yaml` never need it. The server listens on 127.0.0.1 unless
     told otherwise (`--listen`). Tokens are 256 random bits, kept only as a
     SHA-256 digest, compared in constant time and never logged.
 
@@ -72,6 +72,9 @@ info:
     | estimates buffered per subscriber | `--subscriber-buffer` | `SVED_SUBSCRIBER_BUFFER` | 1024 | subscriber gets `{"lagged": n}` |
     | idle-session expiry, s (0 = never) | `--idle-timeout` | `SVED_IDLE_TIMEOUT` | 3600 | session deleted |
     | WebSocket ping period, s | `--ping-interval` | `SVED_PING_INTERVAL` | 30 | silent for 3 periods: closed (1001) |
+    | WebSockets per session (producers and subscribers) | `--max-session-sockets` | `SVED_MAX_SESSION_SOCKETS` | 1024 | 503 `too_many_sockets` |
+    | time to complete a WebSocket message once begun, s (0 = none) | `--frame-timeout` | `SVED_FRAME_TIMEOUT` | 10 | closed with 1008 |
+    | bytes of unfinished WebSocket messages, all sockets together (0 = none) | `--max-partial-frame-bytes` | `SVED_MAX_PARTIAL_FRAME_BYTES` | 134217728 | closed with 1013 (try again later; 1009 if the message alone is larger) |
 
     A session is idle when no sample has been applied to it, no WebSocket is
     open on it and (simulations) its run is over, for the whole timeout.
@@ -89,6 +92,15 @@ info:
     is restored with status `interrupted` (it is not resumed). The demo
     session is never stored.
 
+    **Store health.** Once a commit fails (a full disk), redb refuses every
+    later one until the server restarts: `/healthz` and `/readyz` then
+    answer 503 (`"status": "degraded"` / `"not_ready"`, `"store": "failed"`
+    and the error), so that an orchestrator restarts it. A session whose
+    records do not parse or do not restore at start is moved to the store's
+    quarantine (`--quarantine-damaged`, default true; false: the server does
+    not start), kept byte for byte and tried again at each start; the others
+    are served. `GET /v1/quarantine` lists them, `/healthz` counts them.
+
     **Resuming after a restart.** A producer reads the session's `last_t`
     (`GET /v1/sessions/{id}`) and sends the samples with `t` strictly after
     it. Every answered sample is covered by `last_t`; samples the server
@@ -99,9 +111,14 @@ info:
     duplicate, so a resumed producer must not resend it.
 
     **WebSocket close codes.** 1000 session deleted; 1001 server shutting down
-    or keep-alive timeout; 1002 protocol error; 1007 a text frame that is not
-    UTF-8; 1009 frame too large. A peer that does not read (a write blocked for
-    three ping periods) is dropped without a close frame.
+    or keep-alive timeout; 1002 protocol error (a close code no endpoint may
+    send, RFC 6455 section 7.4, included: 0-999, 1004-1006, 1015-2999, 5000
+    and up); 1007 a text frame or close reason that is not UTF-8; 1008 a
+    message not completed within `--frame-timeout`; 1009 frame too large;
+    1013 try again later (the server holds `--max-partial-frame-bytes` of
+    unfinished messages). A close the peer sends with a code it may send is
+    echoed. A peer that does not read (a write blocked for three ping
+    periods) is dropped without a close frame.
     On SIGINT/SIGTERM the server answers in-flight requests and frames, then
     closes every socket with 1001.
   license:
@@ -151,6 +168,12 @@ paths:
       tags: [operations]
       operationId: health
       summary: Liveness.
+      description: |
+        200 while the server works. 503 with `"status": "degraded"` once its
+        store (`--data-dir`) cannot commit: redb then refuses every write
+        until the server restarts, so restart it. Quarantined sessions are
+        counted (`quarantined`) but do not make it fail: a restart would not
+        bring them back.
       security: []
       responses:
         "200":
@@ -158,6 +181,32 @@ paths:
           content:
             application/json:
               schema: {$ref: "#/components/schemas/Health"}
+        "503":
+          description: The store cannot commit (`"status": "degraded"`, `"store": "failed"`).
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Health"}
+  /readyz:
+    get:
+      tags: [operations]
+      operationId: ready
+      summary: Readiness.
+      description: |
+        Whether to send the server work: 503 `not_ready`, with the reasons,
+        while its store cannot commit (every write would be refused) or it is
+        shutting down; else 200 `ready`.
+      security: []
+      responses:
+        "200":
+          description: Ready.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Ready"}
+        "503":
+          description: Not ready (`reasons` says why).
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Ready"}
   /metrics:
     get:
       tags: [operations]
@@ -396,6 +445,27 @@ paths:
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
         "404": {$ref: "#/components/responses/NotFound"}
+  /v1/quarantine:
+    get:
+      tags: [operations]
+      operationId: listQuarantine
+      summary: Sessions set aside at start because their records did not restore.
+      description: |
+        With `--data-dir` and `--quarantine-damaged` (the default): each
+        session whose stored records did not parse or did not restore at a
+        start, with the reason. Its records are kept in the store's
+        quarantine tables, byte for byte; each start tries it again and
+        serves it if it restores then. Empty without `--data-dir`.
+      responses:
+        "200":
+          description: The quarantined sessions.
+          content:
+            application/json:
+              schema:
+                type: array
+                items: {$ref: "#/components/schemas/Quarantined"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
   /v1/sessions/{id}:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -520,8 +590,12 @@ paths:
         changes nothing; the socket stays open. Binary frames get an
         `unsupported_frame` error. Frames over `--max-frame-bytes` get
         `payload_too_large`. The server pings every `--ping-interval` and answers
-        pings. Estimator sessions only (`read_only_session` otherwise). An
-        upgrade from a foreign `Origin` is refused (403).
+        pings. A message must be completed within `--frame-timeout` of its
+        first byte (1008 otherwise) and fit the server's room for unfinished
+        messages (1013). Estimator sessions only (`read_only_session`
+        otherwise). At most `--max-session-sockets` producers and subscribers
+        on a session (503 `too_many_sockets`). An upgrade from a foreign
+        `Origin` is refused (403).
       security: [{bearer: []}, {tokenQuery: []}]
       parameters:
         - $ref: "#/components/parameters/TokenQuery"
@@ -533,6 +607,7 @@ paths:
         "404": {$ref: "#/components/responses/NotFound"}
         "409": {$ref: "#/components/responses/Conflict"}
         "426": {$ref: "#/components/responses/UpgradeRequired"}
+        "503": {$ref: "#/components/responses/Unavailable"}
   /v1/sessions/{id}/subscribe:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -549,7 +624,10 @@ paths:
         still buffered; it never slows the producer or other subscribers.
         Frames sent by the subscriber are ignored (pongs count as liveness).
         With `--read-access token`, needs the session's token (`?token=` from
-        a browser). An upgrade from a foreign `Origin` is refused (403).
+        a browser). At most `--max-subscribers` subscribers and
+        `--max-session-sockets` sockets in all on a session (503
+        `too_many_subscribers`, `too_many_sockets`). An upgrade from a
+        foreign `Origin` is refused (403).
       security: [{}, {bearer: []}, {tokenQuery: []}]
       parameters:
         - $ref: "#/components/parameters/TokenQuery"
@@ -646,7 +724,7 @@ components:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     Unavailable:
-      description: "`too_many_sessions` (`--max-sessions`), `too_many_subscribers` (`--max-subscribers`) or `storage_unavailable` (`--data-dir`: the store could not record the write; nothing was applied)."
+      description: "`too_many_sessions` (`--max-sessions`), `too_many_subscribers` (`--max-subscribers`), `too_many_sockets` (`--max-session-sockets`) or `storage_unavailable` (`--data-dir`: the store could not record the write; nothing was applied)."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
@@ -671,7 +749,7 @@ components:
         `unsupported_frame` (WebSocket error frames only), `unauthorized` 401,
         `forbidden` 403, `not_found` 404, `method_not_allowed` 405,
         `read_only_session` 409, `too_many_sessions` 503,
-        `too_many_subscribers` 503, `upgrade_required` 426,
+        `too_many_subscribers` 503, `too_many_sockets` 503, `upgrade_required` 426,
         `storage_unavailable` 503 (with `--data-dir`: the store could not
         record the samples; nothing was applied), `internal` 500.
       enum:
@@ -691,6 +769,7 @@ components:
         - read_only_session
         - too_many_sessions
         - too_many_subscribers
+        - too_many_sockets
         - upgrade_required
         - storage_unavailable
         - internal
@@ -718,13 +797,47 @@ components:
         lagged: {type: integer, minimum: 1}
     Health:
       type: object
-      required: [status, version, sessions, uptime_seconds]
+      required: [status, version, sessions, uptime_seconds, store]
       properties:
-        status: {type: string, enum: [ok, shutting_down]}
+        status:
+          type: string
+          enum: [ok, degraded, shutting_down]
+          description: "`degraded`: the store cannot commit (the answer is 503)."
         version: {type: string}
         sessions: {type: integer, minimum: 0}
         tasks: {type: integer, minimum: 0, description: Open WebSockets and running simulations (each one task).}
         uptime_seconds: {type: number, minimum: 0}
+        store: {$ref: "#/components/schemas/StoreState"}
+        store_error: {type: string, description: "With `store: failed`: the latest commit's error."}
+        store_failed_since: {type: string, format: date-time, description: "With `store: failed`: when the commits began to fail."}
+        store_failed_commits: {type: integer, minimum: 1, description: "With `store: failed`: commits failed in a row."}
+        quarantined: {type: integer, minimum: 0, description: "With `--data-dir`: sessions in the quarantine (`GET /v1/quarantine`)."}
+    StoreState:
+      type: string
+      enum: [none, ok, failed]
+      description: "`none`: no `--data-dir`; `ok`: the last commit succeeded (or none was tried); `failed`: the last commit failed, or the store's writer stopped."
+    Ready:
+      type: object
+      required: [status, reasons, store]
+      properties:
+        status: {type: string, enum: [ready, not_ready]}
+        reasons:
+          type: array
+          items: {type: string}
+          description: Why not ready (empty when ready).
+        store: {$ref: "#/components/schemas/StoreState"}
+        store_error: {type: string}
+        store_failed_since: {type: string, format: date-time}
+        store_failed_commits: {type: integer, minimum: 1}
+        quarantined: {type: integer, minimum: 0}
+    Quarantined:
+      type: object
+      required: [id, reason, quarantined_at]
+      additionalProperties: false
+      properties:
+        id: {type: string, description: The session's id.}
+        reason: {type: string, description: "Which record did not parse or restore, and why (e.g. `session 5d1f...: snapshot: EOF while parsing ...`)."}
+        quarantined_at: {type: string, format: date-time}
     Matrix:
       type: array
       description: A matrix as a list of rows.

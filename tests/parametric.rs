@@ -950,7 +950,7 @@ proptest::proptest! {
             }
         };
         match ModelSpec::from_json(&v.to_string()) {
-            Ok(_) if fault == 0 && size >= 2 && size <= 256 => {}
+            Ok(_) if fault == 0 && (2..=256).contains(&size) => {}
             Ok(_) => proptest::prop_assert!(false, "accepted a fault in {field}: {v}"),
             Err(e) => proptest::prop_assert!(
                 e.field == field || (fault == 0 && e.field.starts_with("a_terms")) || (fault == 0 && e.field.starts_with("b2_terms")),

@@ -436,3 +436,57 @@ async fn idle_sessions_expire() {
     }
     s.stop().await;
 }
+
+/// A key given twice in a model is refused, naming the key (422
+/// `invalid_model`), by `POST /v1/sessions` and `POST /v1/simulations` as by
+/// `sved replay`: the model is parsed from its text by the one model parser
+/// (before, the request went through a `serde_json::Value`, which keeps the
+/// last of the two silently).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_model_with_a_key_given_twice_is_refused_naming_the_key() {
+    let s = start(common::config()).await;
+    let json_ct = Some("application/json");
+    let cases = [
+        (
+            "/v1/sessions",
+            r#"{"model": {"kind": "hts", "d": 1, "d": 2}}"#,
+            "d",
+        ),
+        (
+            "/v1/sessions",
+            r#"{"model": {"kind": "hts", "identification": {"masses": [60, 70], "masses": [80]}}}"#,
+            "masses",
+        ),
+        (
+            "/v1/sessions",
+            r#"{"model": {"kind": "linear", "kind": "hts"}}"#,
+            "kind",
+        ),
+        (
+            "/v1/simulations",
+            r#"{"mass": 75, "speed": 0, "duration": 0.1,
+                "model": {"kind": "hts", "forgetting": 0.1, "forgetting": 0.2}}"#,
+            "forgetting",
+        ),
+    ];
+    for (path, body, key) in cases {
+        let (st, v) = raw_post(&s, path, json_ct, body).await;
+        assert_eq!((st, code(&v)), (422, "invalid_model"), "{body}: {v}");
+        let msg = v["error"]["message"].as_str().unwrap();
+        assert!(msg.contains(&format!("duplicate field `{key}`")), "{msg}");
+    }
+    // The same models without the second key are taken.
+    let (st, v) = raw_post(
+        &s,
+        "/v1/sessions",
+        json_ct,
+        r#"{"model": {"kind": "hts", "d": 1}}"#,
+    )
+    .await;
+    assert_eq!(st, 201, "{v}");
+    let body =
+        r#"{"mass": 75, "speed": 0, "duration": 0.1, "model": {"kind": "hts", "forgetting": 0.1}}"#;
+    let (st, v) = raw_post(&s, "/v1/simulations", json_ct, body).await;
+    assert_eq!(st, 201, "{v}");
+    s.stop().await;
+}

@@ -458,7 +458,155 @@ fn a_corrupt_store_is_a_startup_error() {
         .expect("run sved");
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("store"), "{err}");
+    let db = dir.path().join(store::FILE_NAME);
+    assert!(
+        err.contains(&format!("the store at {} is damaged", db.display())),
+        "{err}"
+    );
+}
+
+/// A store file cut short (a disk that filled mid-write, a copy that
+/// stopped) makes redb panic on open ("assertion failed:
+/// storage.raw_file_len()? >= header.layout().len()"): the server stops
+/// with "the store at PATH is damaged" and the reason, no panic report or
+/// backtrace.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_truncated_store_is_a_clear_startup_error_not_a_panic() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut server = Sved::start(dir.path(), &[]).await;
+    for _ in 0..3 {
+        let (id, token) = server.create(&common::hts_model()).await;
+        assert_eq!(
+            server.post(&id, &token, &common::samples(200, 1)).await.0,
+            200
+        );
+    }
+    server.terminate();
+    let db = dir.path().join(store::FILE_NAME);
+    let len = std::fs::metadata(&db).unwrap().len();
+    for cut in [len / 2, 4096, 100] {
+        let f = std::fs::OpenOptions::new().write(true).open(&db).unwrap();
+        f.set_len(cut).unwrap();
+        drop(f);
+        let out = server
+            .command()
+            .env("RUST_BACKTRACE", "1")
+            .output()
+            .expect("run sved");
+        assert!(!out.status.success(), "cut to {cut} bytes");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(&format!("the store at {} is damaged", db.display())),
+            "cut to {cut}: {err}"
+        );
+        for noise in ["thread '", "stack backtrace", "RUST_BACKTRACE"] {
+            assert!(!err.contains(noise), "cut to {cut}: {err}");
+        }
+        println!("a store cut to {cut} of {len} bytes: {}", err.trim());
+    }
+}
+
+/// Replaces the value of `key` in table `table` of the store at `db`.
+fn overwrite(db: &Path, table: &str, key: &str, value: &[u8]) -> Vec<u8> {
+    use redb::ReadableTable;
+    let db = redb::Database::open(db).expect("open the store");
+    let def = redb::TableDefinition::<&str, &[u8]>::new(table);
+    let txn = db.begin_write().unwrap();
+    let old = {
+        let mut t = txn.open_table(def).unwrap();
+        let old = t.get(key).unwrap().map(|v| v.value().to_vec());
+        t.insert(key, value).unwrap();
+        old.expect("the key is there")
+    };
+    txn.commit().unwrap();
+    old
+}
+
+/// One session's snapshot damaged on disk no longer stops the server: the
+/// session is moved to the store's quarantine (kept byte for byte, listed by
+/// `GET /v1/quarantine`, counted by `/healthz`, named in the log) and the
+/// others are served. Each start tries it again: repaired, it is served
+/// again. With `--quarantine-damaged false` a damaged session stops the
+/// start, naming it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_damaged_session_is_quarantined_and_the_others_are_served() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join(store::FILE_NAME);
+    let samples = common::samples(300, 2);
+    let mut server = Sved::start(dir.path(), &[]).await;
+    let mut ids = Vec::new();
+    for _ in 0..3 {
+        let (id, token) = server.create(&common::hts_model()).await;
+        assert_eq!(server.post(&id, &token, &samples[..200]).await.0, 200);
+        ids.push((id, token));
+    }
+    // A graceful stop snapshots all three.
+    server.terminate();
+    let (bad, bad_token) = ids[1].clone();
+    let snapshot = overwrite(&db, "snapshots", &bad, b"{\"seq\": 1, \"samples\": ");
+    server.spawn().await;
+    let (st, h) = server.get("/healthz").await;
+    assert_eq!(
+        (st, &h["status"], &h["sessions"]),
+        (200, &json!("ok"), &json!(2)),
+        "{h}"
+    );
+    assert_eq!(h["quarantined"], 1, "{h}");
+    let (st, q) = server.get("/v1/quarantine").await;
+    assert_eq!(st, 200);
+    let q = q.as_array().unwrap();
+    assert_eq!((q.len(), &q[0]["id"]), (1, &json!(bad)), "{q:?}");
+    let reason = q[0]["reason"].as_str().unwrap();
+    assert!(
+        reason.contains(&format!("session {bad}: snapshot")),
+        "{reason}"
+    );
+    assert!(q[0]["quarantined_at"].is_string());
+    assert_eq!(server.get(&format!("/v1/sessions/{bad}")).await.0, 404);
+    for (id, token) in [&ids[0], &ids[2]] {
+        let (_, v) = server.get(&format!("/v1/sessions/{id}")).await;
+        assert_eq!(v["samples"], 200, "{v}");
+        assert_eq!(server.post(id, token, &samples[200..250]).await.0, 200);
+    }
+    let log = std::fs::read_to_string(dir.path().join("server.log")).unwrap();
+    assert!(
+        log.lines()
+            .any(|l| l.contains(&bad) && l.contains("quarantined")),
+        "{log}"
+    );
+    server.terminate();
+    assert_eq!(store::stats(&db).unwrap().sessions, 2);
+
+    // A session already set aside does not stop a strict start.
+    server.extra = vec!["--quarantine-damaged".into(), "false".into()];
+    server.spawn().await;
+    assert_eq!(server.get("/healthz").await.1["quarantined"], 1);
+    server.terminate();
+
+    // Repaired in the quarantine: served again at the next start, as it was.
+    overwrite(&db, "quarantine_snapshots", &bad, &snapshot);
+    server.spawn().await;
+    let (st, v) = server.get(&format!("/v1/sessions/{bad}")).await;
+    assert_eq!((st, &v["samples"]), (200, &json!(200)), "{v}");
+    assert_eq!(server.get("/v1/quarantine").await.1, json!([]));
+    assert_eq!(
+        server.post(&bad, &bad_token, &samples[200..250]).await.0,
+        200
+    );
+    server.terminate();
+
+    // A live session damaged with --quarantine-damaged false: no start.
+    let (strict, _) = &ids[2];
+    overwrite(&db, "sessions", strict, b"{");
+    let out = server.command().output().expect("run sved");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("holds a damaged session and --quarantine-damaged is off")
+            && err.contains(&format!("session {strict}: creation record")),
+        "{err}"
+    );
+    assert_eq!(store::stats(&db).unwrap().sessions, 3, "nothing moved");
 }
 
 /// Durable sessions pipeline a producer's frames (the next ones are estimated

@@ -2,7 +2,9 @@
 //! filesystem failure, a full disk, made with a file-size limit
 //! (RLIMIT_FSIZE) set on the server process while it runs: the database file
 //! cannot grow, writes past its end fail with EFBIG. The write that hits it is
-//! answered 503 `storage_unavailable` and applies nothing; the server stays up.
+//! answered 503 `storage_unavailable` and applies nothing; the server stays up
+//! and says it is degraded (`/healthz` and `/readyz` 503: every later write
+//! fails until it restarts).
 
 mod common;
 
@@ -100,6 +102,37 @@ async fn post(
     (r.status().as_u16(), r.json().await.unwrap())
 }
 
+/// `/healthz` and `/readyz` say the store commits.
+async fn assert_healthy(http: &reqwest::Client, s: &Sved) {
+    let (st, h) = get(http, s.url("/healthz")).await;
+    assert_eq!(
+        (st, &h["status"], &h["store"]),
+        (200, &json!("ok"), &json!("ok")),
+        "{h}"
+    );
+    let (st, r) = get(http, s.url("/readyz")).await;
+    assert_eq!((st, &r["status"]), (200, &json!("ready")), "{r}");
+}
+
+/// `/healthz` and `/readyz` say the store cannot commit: the health.
+async fn assert_degraded(http: &reqwest::Client, s: &Sved) -> Value {
+    let (st, h) = get(http, s.url("/healthz")).await;
+    assert_eq!(
+        (st, &h["status"], &h["store"]),
+        (503, &json!("degraded"), &json!("failed")),
+        "{h}"
+    );
+    let error = h["store_error"].as_str().unwrap();
+    assert!(
+        !error.is_empty() && h["store_failed_since"].is_string(),
+        "{h}"
+    );
+    let (st, r) = get(http, s.url("/readyz")).await;
+    assert_eq!((st, &r["status"]), (503, &json!("not_ready")), "{r}");
+    assert!(r["reasons"][0].as_str().unwrap().contains("store"), "{r}");
+    h
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_failing_store_answers_503_applies_nothing_and_the_server_stays_up() {
     let dir = tempfile::tempdir().unwrap();
@@ -118,6 +151,7 @@ async fn a_failing_store_answers_503_applies_nothing_and_the_server_stays_up() {
     let data = linear_samples(200_000);
     let (st, _) = post(&http, &s, &id, &token, &data[..10]).await;
     assert_eq!(st, 200);
+    assert_healthy(&http, &s).await;
 
     // A subscriber, to see that nothing of the refused batch is published.
     let (mut sub, _) = tokio_tungstenite::connect_async(format!(
@@ -156,9 +190,9 @@ async fn a_failing_store_answers_503_applies_nothing_and_the_server_stays_up() {
     let nothing = tokio::time::timeout(Duration::from_millis(300), sub.next()).await;
     assert!(nothing.is_err(), "a subscriber got {nothing:?}");
 
-    // The server is up and answers everything else properly.
-    let (st, health) = get(&http, s.url("/healthz")).await;
-    assert_eq!((st, &health["status"]), (200, &json!("ok")));
+    // The server is up and answers everything else properly, but says that
+    // its store cannot commit: liveness and readiness fail.
+    assert_degraded(&http, &s).await;
     let (st, list) = get(&http, s.url("/v1/sessions")).await;
     assert_eq!((st, list.as_array().unwrap().len()), (200, 1));
     let (st, body) = post(&http, &s, &id, "wrong", &data[10..11]).await;
@@ -207,8 +241,12 @@ async fn a_failing_store_answers_503_applies_nothing_and_the_server_stays_up() {
     );
     let nothing = tokio::time::timeout(Duration::from_millis(100), sub.next()).await;
     assert!(nothing.is_err(), "a subscriber got {nothing:?}");
-    let (st, health) = get(&http, s.url("/healthz")).await;
-    assert_eq!((st, &health["status"]), (200, &json!("ok")));
+    // Even with room on the disk again, until the server restarts.
+    let health = assert_degraded(&http, &s).await;
+    assert!(
+        health["store_failed_commits"].as_u64().unwrap() >= 2,
+        "{health}"
+    );
 
     // After a restart the store has exactly what was acknowledged.
     drop(s);
@@ -222,7 +260,8 @@ async fn a_failing_store_answers_503_applies_nothing_and_the_server_stays_up() {
     assert_eq!(v["latest"], before["latest"]);
     let (_, list) = get(&http, s.url("/v1/sessions")).await;
     assert_eq!(list.as_array().unwrap().len(), 1, "{list}");
-    // And it works again.
+    // And it works again, and says so.
+    assert_healthy(&http, &s).await;
     let (st, out) = post(&http, &s, &id, &token, &data[10..12]).await;
     assert_eq!((st, out.as_array().map(Vec::len)), (200, Some(2)), "{out}");
 }

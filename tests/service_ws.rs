@@ -471,3 +471,124 @@ async fn the_server_end_follows_rfc_6455() {
     }
     s.stop().await;
 }
+
+/// Sends a close frame with `payload` on a fresh raw socket of `path`: the
+/// close code the server answers with.
+async fn close_answer(s: &common::Server, path: &str, payload: &[u8]) -> Option<u16> {
+    use sved::wire::websocket::{self, CLOSE, Role};
+    use tokio::io::AsyncWriteExt;
+    let mut tcp = raw_ws(s, path).await;
+    let mut frame = Vec::new();
+    websocket::encode(
+        CLOSE,
+        payload,
+        Role::Client { key: [3, 1, 4, 1] },
+        &mut frame,
+    );
+    tcp.write_all(&frame).await.unwrap();
+    tokio::time::timeout(Duration::from_secs(20), raw_close_code(&mut tcp))
+        .await
+        .expect("a close frame within 20 s")
+}
+
+/// RFC 6455 section 7.4: a close code no endpoint may send (0-999, 1004,
+/// 1005, 1006, 1015, 1016-2999, 5000 and up) fails the connection with 1002
+/// instead of being echoed; a close reason that is not UTF-8, with 1007.
+/// Codes an endpoint may send are echoed, on both roles' sockets.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_close_code_no_endpoint_may_send_is_answered_with_1002() {
+    use sved::wire::websocket::close_payload;
+    let s = start(common::config()).await;
+    let (id, token) = s.create(&hts_model()).await;
+    let stream = format!("/v1/sessions/{id}/stream?token={token}");
+    let subscribe = format!("/v1/sessions/{id}/subscribe");
+    for path in [&stream, &subscribe] {
+        for code in [0u16, 999, 1004, 1005, 1006, 1015, 1016, 2999, 5000, 65535] {
+            let answer = close_answer(&s, path, &close_payload(code, "bye")).await;
+            assert_eq!(answer, Some(1002), "{path}: close code {code}");
+        }
+        for code in [1000u16, 1001, 1003, 1011, 1013, 3000, 4999] {
+            let answer = close_answer(&s, path, &close_payload(code, "bye")).await;
+            assert_eq!(answer, Some(code), "{path}: close code {code} is echoed");
+        }
+        let mut bad_reason = 1000u16.to_be_bytes().to_vec();
+        bad_reason.extend([b'b', 0xff, b'e']);
+        assert_eq!(
+            close_answer(&s, path, &bad_reason).await,
+            Some(1007),
+            "{path}"
+        );
+    }
+    // The session is untouched.
+    let mut prod = s.ws(&stream).await;
+    send_text(&mut prod, r#"{"t": 0.01}"#.into()).await;
+    assert_eq!(next_json(&mut prod).await["t"], 0.01);
+    s.stop().await;
+}
+
+/// `--max-session-sockets` caps a session's producers and subscribers
+/// together (`--max-subscribers` still caps subscribers alone): an upgrade
+/// over it is refused with 503 `too_many_sockets`, and a place is free again
+/// once a socket closes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_holds_at_most_max_session_sockets() {
+    let config = Config {
+        max_session_sockets: 3,
+        max_subscribers: 2,
+        ..common::config()
+    };
+    let s = start(config).await;
+    let (id, token) = s.create(&hts_model()).await;
+    let (other, other_token) = s.create(&hts_model()).await;
+    let stream = format!("/v1/sessions/{id}/stream?token={token}");
+    let subscribe = format!("/v1/sessions/{id}/subscribe");
+    let refused = |path: String| async move {
+        match tokio_tungstenite::connect_async(path).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(r)) => {
+                let body: Value = serde_json::from_slice(r.body().as_deref().unwrap_or(b"{}"))
+                    .unwrap_or(Value::Null);
+                (r.status().as_u16(), code(&body).to_string())
+            }
+            other => panic!("expected a refusal: {other:?}"),
+        }
+    };
+    let p1 = s.ws(&stream).await;
+    let p2 = s.ws(&stream).await;
+    let sub1 = s.ws(&subscribe).await;
+    let too_many = (503, "too_many_sockets".to_string());
+    assert_eq!(refused(s.ws_url(&stream)).await, too_many);
+    assert_eq!(refused(s.ws_url(&subscribe)).await, too_many);
+    // Another session is not affected.
+    let mut p = s
+        .ws(&format!("/v1/sessions/{other}/stream?token={other_token}"))
+        .await;
+    send_text(&mut p, r#"{"t": 0.01}"#.into()).await;
+    assert_eq!(next_json(&mut p).await["t"], 0.01);
+    // A producer closes: a subscriber takes its place.
+    drop(p1);
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    let sub2 = loop {
+        match tokio_tungstenite::connect_async(s.ws_url(&subscribe)).await {
+            Ok((ws, _)) => break ws,
+            Err(_) if std::time::Instant::now() < deadline => {
+                tokio::time::sleep(Duration::from_millis(50)).await
+            }
+            Err(e) => panic!("the place was not given back: {e}"),
+        }
+    };
+    // Subscribers alone are held to --max-subscribers.
+    drop(p2);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(
+        refused(s.ws_url(&subscribe)).await,
+        (503, "too_many_subscribers".to_string())
+    );
+    let (_, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
+    assert_eq!(
+        (&v["producers"], &v["subscribers"]),
+        (&0.into(), &2.into()),
+        "{v}"
+    );
+    drop((sub1, sub2));
+    s.stop().await;
+}

@@ -86,6 +86,29 @@ pub struct ServeArgs {
     /// With --data-dir: snapshot a session (and compact its log) every this many samples.
     #[arg(long, env = "SVED_SNAPSHOT_EVERY", default_value_t = Config::default().snapshot_every)]
     pub snapshot_every: u64,
+    /// With --data-dir: at start, move a session whose records do not parse
+    /// or do not restore to the store's quarantine (kept, listed by GET
+    /// /v1/quarantine, tried again at each start) and serve the others;
+    /// false: such a session stops the server from starting.
+    #[arg(long, env = "SVED_QUARANTINE_DAMAGED", default_value_t = true, action = ArgAction::Set,
+          num_args = 0..=1, default_missing_value = "true", value_name = "BOOL",
+          value_parser = BoolishValueParser::new())]
+    pub quarantine_damaged: bool,
+    /// Longest a WebSocket peer may take to complete a message once it has
+    /// begun, s (time the server waits for it); then closed with 1008. 0 = no limit.
+    #[arg(long, env = "SVED_FRAME_TIMEOUT",
+          default_value_t = crate::service::config::DEFAULT_FRAME_TIMEOUT_S as f64)]
+    pub frame_timeout: f64,
+    /// Most WebSockets open on one session, producers and subscribers together.
+    #[arg(long, env = "SVED_MAX_SESSION_SOCKETS",
+          default_value_t = Config::default().max_session_sockets)]
+    pub max_session_sockets: usize,
+    /// Most bytes all WebSockets together may hold for messages still
+    /// arriving; a socket that would go over is closed with 1013 (try again
+    /// later). 0 = no limit.
+    #[arg(long, env = "SVED_MAX_PARTIAL_FRAME_BYTES",
+          default_value_t = Config::default().max_partial_frame_bytes)]
+    pub max_partial_frame_bytes: usize,
     /// Log JSON lines instead of text (filter with RUST_LOG).
     #[arg(long, env = "SVED_LOG_JSON", value_parser = BoolishValueParser::new())]
     pub log_json: bool,
@@ -150,6 +173,10 @@ impl ServeArgs {
             data_dir: self.data_dir.clone(),
             commit_interval: Duration::from_millis(self.commit_interval_ms.min(1_000)),
             snapshot_every: self.snapshot_every.max(1),
+            quarantine_damaged: self.quarantine_damaged,
+            frame_timeout: Self::seconds("frame-timeout", self.frame_timeout)?,
+            max_session_sockets: self.max_session_sockets,
+            max_partial_frame_bytes: self.max_partial_frame_bytes,
             ..Config::default()
         })
     }

@@ -9,6 +9,10 @@ use std::time::Duration;
 /// added latency and lowered throughput.
 pub const DEFAULT_COMMIT_INTERVAL_MS: u64 = 0;
 
+/// Default of [`Config::frame_timeout`], s: a frame of the largest size
+/// (twice `--max-frame-bytes`, 2 MiB) then needs 200 KiB/s from its sender.
+pub const DEFAULT_FRAME_TIMEOUT_S: u64 = 10;
+
 /// Who may read a session: its view, its estimates history and its
 /// `/subscribe` WebSocket (`--read-access`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -77,6 +81,23 @@ pub struct Config {
     pub commit_interval: Duration,
     /// A durable session is snapshotted (and its log compacted) every this many samples.
     pub snapshot_every: u64,
+    /// At start, a durable session whose records do not parse or do not
+    /// restore is moved to the store's quarantine (kept, listed by `GET
+    /// /v1/quarantine`) and the others are served; off: the server does
+    /// not start.
+    pub quarantine_damaged: bool,
+    /// Longest a WebSocket peer may take to complete a message once its
+    /// first byte has arrived (time the server spends waiting for it);
+    /// then the socket is closed with 1008. Zero: no limit.
+    pub frame_timeout: Duration,
+    /// Most WebSockets open on one session, producers and subscribers
+    /// together (subscribers alone are also held to `max_subscribers`).
+    pub max_session_sockets: usize,
+    /// Most bytes all WebSockets together may hold for messages still
+    /// arriving (a socket's first 64 KiB are not counted); a socket whose
+    /// unfinished message would go over is closed with 1013 (try again
+    /// later), or 1009 if it alone is over. Zero: no limit.
+    pub max_partial_frame_bytes: usize,
 }
 
 impl Default for Config {
@@ -99,6 +120,10 @@ impl Default for Config {
             data_dir: None,
             commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),
             snapshot_every: 10_000,
+            quarantine_damaged: true,
+            frame_timeout: Duration::from_secs(DEFAULT_FRAME_TIMEOUT_S),
+            max_session_sockets: 1_024,
+            max_partial_frame_bytes: 128 << 20,
         }
     }
 }

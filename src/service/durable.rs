@@ -8,7 +8,14 @@
 //! what it was after its last logged batch. A simulation is not resumed: one
 //! that was running is restored with status `interrupted`. The `rejected`
 //! counter is as of the latest snapshot (rejected batches are not logged).
+//!
+//! A session whose records do not parse or do not restore is a
+//! [`SessionDamage`]: with `--quarantine-damaged` (the default) it is set
+//! aside in the store's quarantine tables and the others are served;
+//! without, the server does not start. Each start tries the quarantined
+//! sessions again and serves any that restores now.
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -18,13 +25,14 @@ use serde_json::Value;
 use tokio_tungstenite::tungstenite::Utf8Bytes;
 
 use super::auth::TokenHash;
+use super::error::ApiError;
 use super::session::{Kind, RestoredState, Session, SessionInit, SnapshotData, Status};
 use super::state::App;
-use super::store::{Store, StoreError, StoredSession, db_path};
-use crate::core::estimator::{IdentificationStateData, SveState};
+use super::store::{OpenError, Opened, Quarantined, Store, StoredSession, db_path};
+use crate::core::estimator::{IdentificationStateData, RestoreError, SveState};
 use crate::core::mmae::MmaeState;
 use crate::core::{Estimator, EstimatorState};
-use crate::wire::{ModelSpec, Sample};
+use crate::wire::{ModelError, ModelSpec, Sample};
 
 use super::Config;
 
@@ -271,28 +279,106 @@ pub fn snapshot_json(d: &SnapshotData) -> Vec<u8> {
     })
 }
 
-fn corrupt(id: &str, what: &str, e: impl std::fmt::Display) -> StoreError {
-    StoreError(format!("the store is corrupt: session {id}: {what}: {e}"))
+/// Why a stored session cannot be restored.
+#[derive(Debug, thiserror::Error)]
+#[error("session {id}: {part}")]
+pub struct SessionDamage {
+    /// The session.
+    pub id: String,
+    /// Which record: "creation record", "snapshot", "log entry 12", ...
+    pub part: String,
+    /// What is wrong with it.
+    #[source]
+    pub cause: DamageCause,
 }
 
-fn restore_one(app: &App, store: &Store, s: StoredSession) -> Result<Session, StoreError> {
+/// What is wrong with a stored record.
+#[derive(Debug, thiserror::Error)]
+pub enum DamageCause {
+    /// Its JSON does not parse.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    /// Its model does not validate.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Its estimator state does not fit its model.
+    #[error(transparent)]
+    State(#[from] RestoreError),
+    /// A logged batch is refused by the estimator.
+    #[error(transparent)]
+    Replay(#[from] ApiError),
+    /// It parses but contradicts itself.
+    #[error("{0}")]
+    Inconsistent(String),
+}
+
+fn damage(id: &str, part: &str, cause: impl Into<DamageCause>) -> SessionDamage {
+    SessionDamage {
+        id: id.to_string(),
+        part: part.to_string(),
+        cause: cause.into(),
+    }
+}
+
+fn inconsistent(id: &str, part: &str, what: impl std::fmt::Display) -> SessionDamage {
+    damage(id, part, DamageCause::Inconsistent(what.to_string()))
+}
+
+/// Why the durable sessions could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum DurableError {
+    /// The store itself.
+    #[error(transparent)]
+    Store(#[from] OpenError),
+    /// A session does not restore and `--quarantine-damaged` is off.
+    #[error(
+        "the store at {} holds a damaged session and --quarantine-damaged is off (with it on, \
+         the session is set aside in the store and the others are served)",
+        path.display()
+    )]
+    Damaged {
+        /// The database file.
+        path: PathBuf,
+        /// The session and what is wrong with it.
+        #[source]
+        damage: Box<SessionDamage>,
+    },
+    /// The blocking task that opens the store failed.
+    #[error("opening the store")]
+    Task(#[source] tokio::task::JoinError),
+}
+
+/// `e` and its sources, joined by ": ".
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(cause) = next {
+        s.push_str(": ");
+        s.push_str(&cause.to_string());
+        next = cause.source();
+    }
+    s
+}
+
+fn restore_one(app: &App, store: &Store, s: StoredSession) -> Result<Session, SessionDamage> {
     let id = s.id.as_str();
     let rec: SessionRecord =
-        serde_json::from_slice(&s.record).map_err(|e| corrupt(id, "creation record", e))?;
+        serde_json::from_slice(&s.record).map_err(|e| damage(id, "creation record", e))?;
     if rec.id != id {
-        return Err(corrupt(id, "creation record", "id differs from its key"));
+        return Err(inconsistent(
+            id,
+            "creation record",
+            "id differs from its key",
+        ));
     }
-    let model = rec
-        .model
-        .validate()
-        .map_err(|e| corrupt(id, "model", format!("{}: {}", e.field, e.reason)))?;
+    let model = rec.model.validate().map_err(|e| damage(id, "model", e))?;
     let kind = match rec.kind.as_str() {
         "estimator" => Kind::Estimator,
         "simulation" => Kind::Simulation,
-        k => return Err(corrupt(id, "kind", k)),
+        k => return Err(inconsistent(id, "kind", k)),
     };
     let token = TokenHash::from_hex(&rec.token_sha256)
-        .ok_or_else(|| corrupt(id, "token hash", "not 64 hex digits"))?;
+        .ok_or_else(|| inconsistent(id, "token hash", "not 64 hex digits"))?;
     let created_at = UNIX_EPOCH + Duration::from_nanos(rec.created_at_ns);
     let state = match &s.snapshot {
         None => RestoredState {
@@ -307,9 +393,9 @@ fn restore_one(app: &App, store: &Store, s: StoredSession) -> Result<Session, St
         },
         Some(bytes) => {
             let snap: SnapshotJson =
-                serde_json::from_slice(bytes).map_err(|e| corrupt(id, "snapshot", e))?;
+                serde_json::from_slice(bytes).map_err(|e| damage(id, "snapshot", e))?;
             let est = Estimator::restore(&model, &(&snap.estimator).into())
-                .map_err(|e| corrupt(id, "snapshot", e))?;
+                .map_err(|e| damage(id, "snapshot", e))?;
             RestoredState {
                 est,
                 history: snap
@@ -323,7 +409,7 @@ fn restore_one(app: &App, store: &Store, s: StoredSession) -> Result<Session, St
                 samples: snap.samples,
                 rejected: snap.rejected,
                 status: Status::parse(&snap.status)
-                    .ok_or_else(|| corrupt(id, "snapshot status", &snap.status))?,
+                    .ok_or_else(|| inconsistent(id, "snapshot status", &snap.status))?,
             }
         }
     };
@@ -344,10 +430,10 @@ fn restore_one(app: &App, store: &Store, s: StoredSession) -> Result<Session, St
             continue;
         }
         let batch: Batch = serde_json::from_slice(bytes)
-            .map_err(|e| corrupt(id, &format!("log entry {seq}"), e))?;
+            .map_err(|e| damage(id, &format!("log entry {seq}"), e))?;
         session
             .replay(*seq, &batch.samples, batch.truth.as_deref())
-            .map_err(|e| corrupt(id, &format!("log entry {seq}"), e))?;
+            .map_err(|e| damage(id, &format!("log entry {seq}"), e))?;
     }
     if kind == Kind::Simulation && session.status() == Status::Running {
         session.set_status(Status::Interrupted);
@@ -357,36 +443,76 @@ fn restore_one(app: &App, store: &Store, s: StoredSession) -> Result<Session, St
 
 /// Opens the store of `config.data_dir`, restores every session in it, and
 /// returns the server state holding them. A store that cannot be read is an
-/// error (the server does not start).
-pub async fn open(config: Config) -> Result<App, StoreError> {
+/// error (the server does not start); so is a damaged session unless
+/// `config.quarantine_damaged`.
+pub async fn open(config: Config) -> Result<App, DurableError> {
     let Some(dir) = config.data_dir.clone() else {
         return Ok(App::new(config));
     };
-    let interval = config.commit_interval;
-    let (store, stored) = tokio::task::spawn_blocking(move || {
-        let path = db_path(&dir)?;
-        Store::open(&path, interval)
-    })
-    .await
-    .map_err(|e| StoreError(format!("opening the store: {e}")))??;
-    let app = App::with_store(config, Some(store.clone()));
-    let n = stored.len();
-    let mut logged = 0;
-    for s in stored {
-        logged += s.log.len();
-        match restore_one(&app, &store, s) {
-            Ok(session) => {
-                session.touch();
-                app.registry.restore(Arc::new(session));
+    tokio::task::spawn_blocking(move || open_blocking(config, &dir))
+        .await
+        .map_err(DurableError::Task)?
+}
+
+fn open_blocking(config: Config, dir: &Path) -> Result<App, DurableError> {
+    let path = db_path(dir)?;
+    let mut opened = Opened::new(&path)?;
+    let app = App::with_store(config, Some(opened.store().clone()));
+    let live = std::mem::take(&mut opened.sessions);
+    let (n, logged) = (live.len(), live.iter().map(|s| s.log.len()).sum::<usize>());
+    for s in live {
+        let id = s.id.clone();
+        match restore_one(&app, opened.store(), s) {
+            Ok(session) => register(&app, session),
+            Err(damage) if app.config.quarantine_damaged => {
+                let reason = chain(&damage);
+                tracing::error!(session = %id, %reason,
+                    "damaged session quarantined (its records are kept in the store)");
+                opened.quarantine(Quarantined::now(&id, reason))?;
             }
-            Err(e) => {
-                store.close().await;
-                return Err(e);
+            Err(damage) => {
+                let damage = Box::new(damage);
+                return Err(DurableError::Damaged { path, damage });
             }
         }
     }
-    tracing::info!(sessions = n, log_entries = logged, "sessions restored");
+    retry_quarantined(&app, &mut opened)?;
+    let store = opened.start(app.config.commit_interval)?;
+    let quarantined = store.quarantined();
+    for q in &quarantined {
+        tracing::warn!(session = %q.id, reason = %q.reason,
+            since = %super::time::rfc3339(q.since), "session quarantined, not served");
+    }
+    tracing::info!(
+        sessions = app.registry.len(),
+        stored = n,
+        log_entries = logged,
+        quarantined = quarantined.len(),
+        "sessions restored"
+    );
     Ok(app)
+}
+
+fn register(app: &App, session: Session) {
+    session.touch();
+    app.registry.restore(Arc::new(session));
+}
+
+/// Tries each quarantined session again: one that restores now is moved
+/// back and served; the others stay, with their first reason.
+fn retry_quarantined(app: &App, opened: &mut Opened) -> Result<(), DurableError> {
+    for s in std::mem::take(&mut opened.quarantined) {
+        let id = s.id.clone();
+        if app.registry.get(&id).is_ok() {
+            continue;
+        }
+        if let Ok(session) = restore_one(app, opened.store(), s) {
+            opened.release(&id)?;
+            tracing::warn!(session = %id, "a quarantined session restores now: served again");
+            register(app, session);
+        }
+    }
+    Ok(())
 }
 
 /// Snapshots every session (graceful shutdown), so that the next start

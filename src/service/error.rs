@@ -40,6 +40,8 @@ pub enum ErrorCode {
     TooManySessions,
     /// The session has as many subscribers as the server allows.
     TooManySubscribers,
+    /// The session has as many WebSockets (producers and subscribers) as the server allows.
+    TooManySockets,
     /// A WebSocket endpoint was requested without a WebSocket upgrade.
     UpgradeRequired,
     /// The durable store could not record the samples (`--data-dir`):
@@ -51,7 +53,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 19] = [
+    pub const ALL: [ErrorCode; 20] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
@@ -68,6 +70,7 @@ impl ErrorCode {
         ErrorCode::ReadOnlySession,
         ErrorCode::TooManySessions,
         ErrorCode::TooManySubscribers,
+        ErrorCode::TooManySockets,
         ErrorCode::UpgradeRequired,
         ErrorCode::StorageUnavailable,
         ErrorCode::Internal,
@@ -92,6 +95,7 @@ impl ErrorCode {
             ErrorCode::ReadOnlySession => "read_only_session",
             ErrorCode::TooManySessions => "too_many_sessions",
             ErrorCode::TooManySubscribers => "too_many_subscribers",
+            ErrorCode::TooManySockets => "too_many_sockets",
             ErrorCode::UpgradeRequired => "upgrade_required",
             ErrorCode::StorageUnavailable => "storage_unavailable",
             ErrorCode::Internal => "internal",
@@ -114,6 +118,7 @@ impl ErrorCode {
             ErrorCode::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ErrorCode::TooManySessions
             | ErrorCode::TooManySubscribers
+            | ErrorCode::TooManySockets
             | ErrorCode::StorageUnavailable => StatusCode::SERVICE_UNAVAILABLE,
             ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
             ErrorCode::Internal => StatusCode::INTERNAL_SERVER_ERROR,
@@ -185,6 +190,9 @@ pub enum ApiError {
     /// See [`ErrorCode::TooManySubscribers`].
     #[error("session already has {0} subscribers (the server's --max-subscribers)")]
     TooManySubscribers(usize),
+    /// See [`ErrorCode::TooManySockets`].
+    #[error("session already has {0} WebSockets open (the server's --max-session-sockets)")]
+    TooManySockets(usize),
     /// See [`ErrorCode::UpgradeRequired`].
     #[error("{0}")]
     UpgradeRequired(String),
@@ -216,6 +224,7 @@ impl ApiError {
             ApiError::ReadOnlySession(_) => ErrorCode::ReadOnlySession,
             ApiError::TooManySessions(_) => ErrorCode::TooManySessions,
             ApiError::TooManySubscribers(_) => ErrorCode::TooManySubscribers,
+            ApiError::TooManySockets(_) => ErrorCode::TooManySockets,
             ApiError::UpgradeRequired(_) => ErrorCode::UpgradeRequired,
             ApiError::StorageUnavailable(_) => ErrorCode::StorageUnavailable,
             ApiError::Internal(_) => ErrorCode::Internal,

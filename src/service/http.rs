@@ -18,7 +18,7 @@ use super::error::ApiError;
 use super::extract::{Body, BodyKind, JsonBody, body_kind};
 use super::query::parsed;
 use super::session::{EstimateJson, Kind, Session, SessionInit};
-use super::simulation::{SimulationRequest, drive, model_from_value};
+use super::simulation::{SimulationRequest, drive, model_from_json};
 use super::state::App;
 
 /// Longest label, characters.
@@ -41,8 +41,8 @@ impl FromRequestParts<App> for SessionId {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CreateSession {
-    /// The model (ESTIMATOR.md section 6).
-    pub model: Value,
+    /// The model (ESTIMATOR.md section 6), as its text (see [`model_from_json`]).
+    pub model: Box<serde_json::value::RawValue>,
     /// Free text.
     #[serde(default)]
     pub label: Option<String>,
@@ -109,7 +109,7 @@ pub async fn create_session(
     JsonBody(req): JsonBody<CreateSession>,
 ) -> Result<Response, ApiError> {
     check_label(&req.label)?;
-    let (spec, model) = model_from_value(req.model)?;
+    let (spec, model) = model_from_json(&req.model)?;
     let init = SessionInit {
         kind: Kind::Estimator,
         label: req.label,
@@ -308,15 +308,81 @@ fn limit_param(uri: &Uri) -> Result<Option<usize>, ApiError> {
     }
 }
 
-/// `GET /healthz`.
-pub async fn healthz(State(app): State<App>) -> Json<Value> {
-    Json(json!({
-        "status": if app.shutting_down() { "shutting_down" } else { "ok" },
+/// `GET /healthz`: the server's liveness. 200 while it works; 503 with
+/// `"status": "degraded"` once its store cannot commit (redb then refuses
+/// every write until the server restarts: restart it).
+pub async fn healthz(State(app): State<App>) -> Response {
+    let store = app.store.as_ref().map(|s| s.state());
+    let failed = store.as_ref().is_some_and(|s| !s.can_commit());
+    let status = match (app.shutting_down(), failed) {
+        (true, _) => "shutting_down",
+        (false, true) => "degraded",
+        (false, false) => "ok",
+    };
+    let mut v = json!({
+        "status": status,
         "version": env!("CARGO_PKG_VERSION"),
         "sessions": app.registry.len(),
         "tasks": app.tasks(),
         "uptime_seconds": app.started.elapsed().as_secs_f64(),
-    }))
+    });
+    add_store_fields(&app, store.as_ref(), &mut v);
+    let code = if failed {
+        StatusCode::SERVICE_UNAVAILABLE
+    } else {
+        StatusCode::OK
+    };
+    (code, Json(v)).into_response()
+}
+
+/// The `store` fields of `/healthz` and `/readyz`: `"none"` without
+/// `--data-dir`; else its state and the count of quarantined sessions.
+fn add_store_fields(app: &App, state: Option<&super::store::StoreState>, v: &mut Value) {
+    let (Some(store), Some(state), Some(obj)) = (&app.store, state, v.as_object_mut()) else {
+        v["store"] = json!("none");
+        return;
+    };
+    if let Value::Object(fields) = state.json() {
+        obj.extend(fields);
+    }
+    obj.insert("quarantined".into(), json!(store.quarantined().len()));
+}
+
+/// `GET /readyz`: whether to send the server work. 200 `ready`; 503
+/// `not_ready`, with the reasons, while its store cannot commit or it is
+/// shutting down.
+pub async fn readyz(State(app): State<App>) -> Response {
+    let state = app.store.as_ref().map(|s| s.state());
+    let mut reasons = Vec::new();
+    if app.shutting_down() {
+        reasons.push("the server is shutting down");
+    }
+    if state.as_ref().is_some_and(|s| !s.can_commit()) {
+        reasons.push("the store cannot commit: every write fails until the server restarts");
+    }
+    let ready = reasons.is_empty();
+    let mut v = json!({
+        "status": if ready { "ready" } else { "not_ready" },
+        "reasons": reasons,
+    });
+    add_store_fields(&app, state.as_ref(), &mut v);
+    let code = if ready {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (code, Json(v)).into_response()
+}
+
+/// `GET /v1/quarantine`: the sessions set aside at start because their
+/// records did not restore (id, reason, when); empty without `--data-dir`.
+pub async fn list_quarantine(State(app): State<App>) -> Json<Value> {
+    let list = app
+        .store
+        .as_ref()
+        .map(|s| s.quarantined().iter().map(|q| q.json()).collect())
+        .unwrap_or_default();
+    Json(Value::Array(list))
 }
 
 /// `GET /metrics` (Prometheus text format).

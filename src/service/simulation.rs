@@ -7,6 +7,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use serde::Deserialize;
+use serde_json::value::RawValue;
 use serde_json::{Value, json};
 use tracing::Instrument;
 
@@ -72,9 +73,10 @@ pub struct SimulationRequest {
     /// Noise seed (default 1).
     #[serde(default)]
     pub seed: Option<u64>,
-    /// The estimator's model (any kind); default: the paper's HTS.
+    /// The estimator's model (any kind); default: the paper's HTS. Kept as
+    /// its text, for [`model_from_json`].
     #[serde(default)]
-    pub model: Option<Value>,
+    pub model: Option<Box<RawValue>>,
     /// Measurement-noise standard deviations, one per output.
     #[serde(default)]
     pub noise: Option<Vec<f64>>,
@@ -134,12 +136,19 @@ fn invalid_model(e: crate::wire::ModelError) -> ApiError {
     ApiError::InvalidModel(format!("model.{}: {}", e.field, e.reason))
 }
 
-/// Parses a model given as JSON (named `model` in messages).
-pub fn model_from_value(v: Value) -> Result<(ModelSpec, Model), ApiError> {
-    let spec: ModelSpec =
-        serde_json::from_value(v).map_err(|e| ApiError::InvalidModel(format!("model: {e}")))?;
+/// Parses a model given as JSON (named `model` in messages) with the
+/// model's own parser ([`ModelSpec::parse`]: a key given twice is refused).
+pub fn model_from_json(raw: &RawValue) -> Result<(ModelSpec, Model), ApiError> {
+    let spec = ModelSpec::parse(raw.get())
+        .map_err(|e| ApiError::InvalidModel(format!("model: {}", super::batch::message(&e))))?;
     let model = spec.validate().map_err(invalid_model)?;
     Ok((spec, model))
+}
+
+/// The `kind` of a model given as JSON, if it has one.
+fn kind_of(raw: &RawValue) -> Option<String> {
+    let v: Value = serde_json::from_str(raw.get()).ok()?;
+    v.get("kind")?.as_str().map(str::to_string)
 }
 
 /// The model's own forgetting rate, or [`DEFAULT_FORGETTING`] where it sets none.
@@ -192,7 +201,7 @@ impl SimulationRequest {
         )?;
         let is_hts = match &self.model {
             None => true,
-            Some(v) => v.get("kind").and_then(Value::as_str) == Some("hts"),
+            Some(raw) => kind_of(raw).as_deref() == Some("hts"),
         };
         let (spec, plant) = if is_hts {
             self.hts_plan(duration)?
@@ -320,7 +329,7 @@ impl SimulationRequest {
                         "identification: give it in the model, not beside it".into(),
                     ));
                 }
-                model_from_value(v.clone())?.0
+                model_from_json(v)?.0
             }
             None => self.default_model(&config),
         };
@@ -340,7 +349,8 @@ impl SimulationRequest {
                 )));
             }
         }
-        let (spec, model) = model_from_value(self.model.clone().unwrap_or_default())?;
+        let null = RawValue::NULL;
+        let (spec, model) = model_from_json(self.model.as_deref().unwrap_or(null))?;
         let input = match &self.input {
             Some(i) => Some(i.signal().map_err(ApiError::InvalidRequest)?),
             None => None,

@@ -3,7 +3,14 @@
 //! framed by [`crate::wire::websocket`]. A frame is read in place, answered
 //! with one write of header and payload, and costs no allocation of its own:
 //! at one small frame per message this is most of what the socket costs.
+//!
+//! A message once begun must be completed within the frame timeout (time
+//! spent waiting for the peer; not time the server spends elsewhere), and
+//! what the reader reserves for it must fit the server's budget for
+//! unfinished messages ([`super::ws::budget`]): keep-alive alone would let
+//! a peer trickle one byte per ping period into a 2 MiB frame for ever.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::FromRequestParts;
@@ -18,12 +25,45 @@ use tokio::time::Instant;
 use tokio_tungstenite::tungstenite::handshake::derive_accept_key;
 
 use super::error::ApiError;
+use super::ws::budget::{FrameBudget, Held, OverBudget};
 use crate::wire::websocket::{
-    self, CLOSE, FrameError, Message, PING, Reader, Role, TEXT, close_payload,
+    self, CLOSE, CLOSE_POLICY, CLOSE_TOO_BIG, CLOSE_TRY_AGAIN, FrameError, Message, PING, Reader,
+    Role, TEXT, close_payload,
 };
 
 /// Longest a close handshake may block on a peer that does not read.
 pub const CLOSE_LIMIT: Duration = Duration::from_secs(5);
+
+/// What a socket's reader may hold without drawing on the budget: the
+/// buffers of small messages never touch the shared counter.
+pub const UNCHARGED: usize = 64 << 10;
+
+/// What one socket may read and how long it may wait.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    /// Largest message read at all.
+    pub max_message: usize,
+    /// A write blocked longer than this fails.
+    pub write_limit: Duration,
+    /// Longest wait for the rest of a message once its first byte is in;
+    /// zero: no limit.
+    pub frame_timeout: Duration,
+    /// The bytes all sockets may hold for messages still arriving.
+    pub budget: Arc<FrameBudget>,
+}
+
+impl Limits {
+    /// Messages up to `max_message` bytes, writes up to `write_limit`, no
+    /// frame timeout, an unlimited budget.
+    pub fn new(max_message: usize, write_limit: Duration) -> Self {
+        Self {
+            max_message,
+            write_limit,
+            frame_timeout: Duration::ZERO,
+            budget: FrameBudget::new(0),
+        }
+    }
+}
 
 /// A WebSocket upgrade request, checked: `GET` over HTTP/1.1 with
 /// `Connection: upgrade`, `Upgrade: websocket`, version 13 and a key.
@@ -83,14 +123,8 @@ impl<S: Send + Sync> FromRequestParts<S> for Upgrade {
 
 impl Upgrade {
     /// The 101 answer; once the client has it, `callback` runs with the
-    /// socket (messages up to `max_message` bytes; a write blocked longer
-    /// than `write_limit` fails).
-    pub fn on_upgrade<F, Fut>(
-        self,
-        max_message: usize,
-        write_limit: Duration,
-        callback: F,
-    ) -> Response
+    /// socket, held to `limits`.
+    pub fn on_upgrade<F, Fut>(self, limits: Limits, callback: F) -> Response
     where
         F: FnOnce(ServerSocket) -> Fut + Send + 'static,
         Fut: Future<Output = ()> + Send + 'static,
@@ -98,7 +132,7 @@ impl Upgrade {
         tokio::spawn(async move {
             match self.on_upgrade.await {
                 Ok(io) => {
-                    let socket = Socket::new(TokioIo::new(io), max_message, write_limit);
+                    let socket = Socket::new(TokioIo::new(io), limits);
                     callback(socket).await;
                 }
                 Err(e) => tracing::debug!(error = %e, "WebSocket upgrade failed"),
@@ -123,9 +157,86 @@ pub enum RecvError {
     /// The peer sent a frame it must not have.
     #[error("{0}")]
     Frame(#[from] FrameError),
+    /// The peer did not complete a message within the frame timeout.
+    #[error("the peer did not complete its message within {0:?}")]
+    FrameTimeout(Duration),
+    /// The message being received does not fit the budget.
+    #[error(transparent)]
+    OverBudget(#[from] OverBudget),
     /// The connection failed.
     #[error("{0}")]
     Io(#[from] std::io::Error),
+}
+
+impl RecvError {
+    /// The close frame that ends the socket; `None` when the connection
+    /// has failed (nothing can be sent).
+    pub fn close_frame(&self) -> Option<(u16, &'static str)> {
+        match self {
+            RecvError::Frame(e) => Some((e.close_code(), "unreadable frame")),
+            RecvError::FrameTimeout(_) => Some((
+                CLOSE_POLICY,
+                "message not completed in time (the server's --frame-timeout)",
+            )),
+            RecvError::OverBudget(e) if e.alone() => Some((
+                CLOSE_TOO_BIG,
+                "message larger than the server's room for unfinished messages",
+            )),
+            RecvError::OverBudget(_) => Some((
+                CLOSE_TRY_AGAIN,
+                "the server holds too many unfinished messages; try again later",
+            )),
+            RecvError::Io(_) => None,
+        }
+    }
+}
+
+/// How long the peer has been completing its message. Time the socket's
+/// task spends away from [`Socket::recv`] (estimating, writing answers, a
+/// full pipeline) does not count: the start moves on by it.
+#[derive(Debug, Default)]
+struct FrameClock {
+    /// When the unfinished message began (moved on by the time away).
+    started: Option<Instant>,
+    /// When `recv` last stopped reading: it returned, or was dropped
+    /// while it waited (a `select!` branch lost).
+    left: Option<Instant>,
+}
+
+impl FrameClock {
+    /// Back in `recv`: the time away does not count.
+    fn resume(&mut self) {
+        if let (Some(started), Some(left)) = (self.started, self.left.take()) {
+            self.started = Some(started + left.elapsed());
+        }
+    }
+
+    /// After parsing: `mid_frame`, whether bytes of a message are pending;
+    /// `completed`, whether a message was just completed (what follows it
+    /// starts now).
+    fn parsed(&mut self, mid_frame: bool, completed: bool) {
+        if !mid_frame {
+            self.started = None;
+        } else if completed || self.started.is_none() {
+            self.started = Some(Instant::now());
+        }
+    }
+
+    /// When the message must be complete, given the timeout (zero: never).
+    fn deadline(&self, timeout: Duration) -> Option<Instant> {
+        self.started
+            .filter(|_| !timeout.is_zero())
+            .map(|s| s + timeout)
+    }
+}
+
+/// Notes, when dropped, that `recv` stopped reading.
+struct Away<'a>(&'a mut FrameClock);
+
+impl Drop for Away<'_> {
+    fn drop(&mut self) {
+        self.0.left = Some(Instant::now());
+    }
 }
 
 /// A socket of an upgraded connection.
@@ -139,19 +250,25 @@ pub struct Socket<S> {
     out: Vec<u8>,
     sent: usize,
     write_limit: Duration,
+    frame_timeout: Duration,
+    clock: FrameClock,
+    /// This socket's share of the budget for unfinished messages.
+    held: Held,
     heard: Instant,
 }
 
 impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
-    /// A socket on `io` reading messages up to `max_message` bytes, whose
-    /// writes fail when blocked longer than `write_limit`.
-    pub fn new(io: S, max_message: usize, write_limit: Duration) -> Self {
+    /// A socket on `io` held to `limits`.
+    pub fn new(io: S, limits: Limits) -> Self {
         Self {
             io,
-            reader: Reader::new(Role::Server, max_message, &[]),
+            reader: Reader::new(Role::Server, limits.max_message, &[]),
             out: Vec::with_capacity(4096),
             sent: 0,
-            write_limit,
+            write_limit: limits.write_limit,
+            frame_timeout: limits.frame_timeout,
+            clock: FrameClock::default(),
+            held: Held::new(limits.budget),
             heard: Instant::now(),
         }
     }
@@ -162,23 +279,52 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
     }
 
     /// The next message; `None` once the peer has gone. Pings are answered
-    /// before the next read.
+    /// before the next read. Cancel-safe.
     pub async fn recv(&mut self) -> Result<Option<Message<'_>>, RecvError> {
+        self.clock.resume();
         loop {
             if self.reader.advance()? {
+                self.clock.parsed(self.reader.mid_frame(), true);
+                self.clock.left = Some(Instant::now());
                 return Ok(Some(self.reader.message()));
             }
+            self.clock.parsed(self.reader.mid_frame(), false);
+            self.hold()?;
             let pending = self.sent < self.out.len() || !self.reader.replies.is_empty();
             if pending && !self.reader.closing && !self.write().await {
                 return Err(std::io::Error::from(std::io::ErrorKind::TimedOut).into());
             }
-            let n = self.io.read(self.reader.spare()).await?;
+            let timeout = self.frame_timeout;
+            let deadline = self.clock.deadline(timeout);
+            let n = {
+                let _away = Away(&mut self.clock);
+                let read = self.io.read(self.reader.spare());
+                match deadline {
+                    None => read.await?,
+                    Some(at) => tokio::time::timeout_at(at, read)
+                        .await
+                        .map_err(|_| RecvError::FrameTimeout(timeout))??,
+                }
+            };
+            // Still reading: no time away.
+            self.clock.left = None;
             if n == 0 {
                 return Ok(None);
             }
             self.reader.filled(n);
             self.heard = Instant::now();
         }
+    }
+
+    /// Resizes this socket's share of the budget to what the reader will
+    /// hold once it reads on (before it reserves the room).
+    fn hold(&mut self) -> Result<(), OverBudget> {
+        let holding = self.reader.holding();
+        let share = if holding > UNCHARGED { holding } else { 0 };
+        if share != self.held.bytes() {
+            self.held.resize(share)?;
+        }
+        Ok(())
     }
 
     /// Sends a text message; false if the peer is gone or not reading.
@@ -280,7 +426,11 @@ mod tests {
     fn pair(max: usize) -> (Socket<DuplexStream>, DuplexStream, Reader) {
         let (a, b) = duplex(1 << 16);
         let client = Reader::new(Role::Client { key: KEY }, 1 << 20, &[]);
-        (Socket::new(a, max, Duration::from_secs(5)), b, client)
+        (
+            Socket::new(a, Limits::new(max, Duration::from_secs(5))),
+            b,
+            client,
+        )
     }
 
     /// Reads from `io` until `client` has a text message.
@@ -377,10 +527,104 @@ mod tests {
         assert_eq!(client.next_message().unwrap(), None, "one close frame only");
     }
 
+    /// The first `n` bytes of a masked binary frame of `len` bytes.
+    fn frame_start(len: usize, n: usize) -> Vec<u8> {
+        let mut f = client_frame(websocket::BINARY, &vec![7; len]);
+        f.truncate(n);
+        f
+    }
+
+    fn limited(
+        frame_timeout: Duration,
+        budget: &Arc<FrameBudget>,
+    ) -> (Socket<DuplexStream>, DuplexStream) {
+        let (a, b) = duplex(1 << 16);
+        let limits = Limits {
+            frame_timeout,
+            budget: budget.clone(),
+            ..Limits::new(1 << 20, Duration::from_secs(5))
+        };
+        (Socket::new(a, limits), b)
+    }
+
+    #[tokio::test]
+    async fn a_message_not_completed_in_time_fails_but_time_away_does_not_count() {
+        let limit = Duration::from_millis(300);
+        let (mut s, mut peer) = limited(limit, &FrameBudget::new(0));
+        // Whole messages, however slowly they come, are not timed.
+        tokio::time::sleep(limit * 2).await;
+        peer.write_all(&client_frame(TEXT, b"{}")).await.unwrap();
+        assert_eq!(s.recv().await.unwrap(), Some(Message::Text(b"{}")));
+        // Begun and never completed: closed with 1008 after the limit.
+        let wire = client_frame(TEXT, &[b' '; 1000]);
+        peer.write_all(&wire[..10]).await.unwrap();
+        let started = Instant::now();
+        let e = s.recv().await.unwrap_err();
+        assert!(matches!(e, RecvError::FrameTimeout(d) if d == limit), "{e}");
+        assert_eq!(e.close_frame().map(|c| c.0), Some(CLOSE_POLICY));
+        let took = started.elapsed();
+        assert!(took >= limit && took < limit * 4, "{took:?}");
+
+        // Time the socket's task spends away from recv does not count.
+        let (mut s, mut peer) = limited(limit, &FrameBudget::new(0));
+        peer.write_all(&wire[..10]).await.unwrap();
+        let waited = tokio::time::timeout(limit / 3, s.recv()).await;
+        assert!(waited.is_err(), "still waiting for the rest");
+        tokio::time::sleep(limit * 2).await;
+        peer.write_all(&wire[10..500]).await.unwrap();
+        let waited = tokio::time::timeout(limit / 3, s.recv()).await;
+        assert!(waited.is_err(), "still waiting for the rest");
+        peer.write_all(&wire[500..]).await.unwrap();
+        assert!(matches!(s.recv().await.unwrap(), Some(Message::Text(t)) if t.len() == 1000));
+    }
+
+    #[tokio::test]
+    async fn an_unfinished_message_must_fit_the_budget_shared_by_all_sockets() {
+        let budget = FrameBudget::new(200 << 10);
+        let (mut a, mut peer_a) = limited(Duration::ZERO, &budget);
+        let (mut b, mut peer_b) = limited(Duration::ZERO, &budget);
+        let (mut c, mut peer_c) = limited(Duration::ZERO, &budget);
+        let (mut d, mut peer_d) = limited(Duration::ZERO, &budget);
+        // Small frames never draw on it.
+        peer_d.write_all(&frame_start(1000, 20)).await.unwrap();
+        let _ = tokio::time::timeout(Duration::from_millis(50), d.recv()).await;
+        assert_eq!(budget.used(), 0);
+        // 120 KiB: held from the budget once its header is in.
+        peer_a.write_all(&frame_start(120 << 10, 20)).await.unwrap();
+        let _ = tokio::time::timeout(Duration::from_millis(50), a.recv()).await;
+        let held = budget.used();
+        assert!(held > 120 << 10, "{held}");
+        // Another 120 KiB does not fit beside it: try again later (1013).
+        peer_b.write_all(&frame_start(120 << 10, 20)).await.unwrap();
+        let e = b.recv().await.unwrap_err();
+        assert_eq!(e.close_frame().map(|c| c.0), Some(CLOSE_TRY_AGAIN), "{e}");
+        assert_eq!(budget.used(), held, "a refusal holds nothing");
+        // 300 KiB never fits: too big (1009).
+        peer_c.write_all(&frame_start(300 << 10, 20)).await.unwrap();
+        let e = c.recv().await.unwrap_err();
+        assert_eq!(e.close_frame().map(|c| c.0), Some(CLOSE_TOO_BIG), "{e}");
+        // The message completed and the next read given back its share.
+        let rest = client_frame(websocket::BINARY, &vec![7; 120 << 10]);
+        let (written, m) = tokio::join!(peer_a.write_all(&rest[20..]), a.recv());
+        written.unwrap();
+        assert!(matches!(m.unwrap(), Some(Message::Binary(m)) if m.len() == 120 << 10));
+        peer_a.write_all(&client_frame(TEXT, b"{}")).await.unwrap();
+        assert_eq!(a.recv().await.unwrap(), Some(Message::Text(b"{}")));
+        let _ = tokio::time::timeout(Duration::from_millis(50), a.recv()).await;
+        assert_eq!(budget.used(), 0);
+        // A socket dropped mid-message gives its share back.
+        let (mut b, mut peer_b) = limited(Duration::ZERO, &budget);
+        peer_b.write_all(&frame_start(120 << 10, 20)).await.unwrap();
+        let _ = tokio::time::timeout(Duration::from_millis(50), b.recv()).await;
+        assert!(budget.used() > 0);
+        drop(b);
+        assert_eq!(budget.used(), 0);
+    }
+
     #[tokio::test]
     async fn a_write_the_peer_never_reads_fails_after_the_limit() {
         let (a, _peer) = duplex(1024);
-        let mut s = Socket::new(a, 1 << 20, Duration::from_millis(50));
+        let mut s = Socket::new(a, Limits::new(1 << 20, Duration::from_millis(50)));
         let big = "x".repeat(4096);
         assert!(!s.send_text(&big).await);
     }

@@ -11,6 +11,7 @@ use super::config::Config;
 use super::metrics::Metrics;
 use super::registry::Registry;
 use super::store::Store;
+use super::ws::budget::FrameBudget;
 
 /// Shared server state (cheap to clone).
 #[derive(Clone)]
@@ -28,6 +29,8 @@ pub struct Inner {
     pub started: Instant,
     /// The durable store (`--data-dir`).
     pub store: Option<Store>,
+    /// What all WebSockets may hold for messages still arriving.
+    pub frame_budget: Arc<FrameBudget>,
     shutdown: watch::Sender<bool>,
     tasks: AtomicUsize,
     idle: Notify,
@@ -50,6 +53,7 @@ impl App {
     pub fn with_store(config: Config, store: Option<Store>) -> Self {
         Self(Arc::new(Inner {
             store,
+            frame_budget: FrameBudget::new(config.max_partial_frame_bytes),
             registry: Registry::new(config.max_sessions),
             config,
             metrics: Arc::new(Metrics::default()),

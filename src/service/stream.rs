@@ -3,7 +3,6 @@
 //! array of Estimates; a bad frame gets an error frame and changes nothing.
 
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
 use std::time::Instant;
 
 use axum::extract::State;
@@ -22,26 +21,9 @@ use super::metrics::{Metrics, Role};
 use super::session::{Applied, Kind, Session};
 use super::socket::{RecvError, ServerSocket, Upgrade};
 use super::state::App;
-use super::ws::{KeepAlive, error_frame, hard_frame_limit, session_end, write_limit};
+use super::ws::slots::Slot;
+use super::ws::{KeepAlive, error_frame, hard_frame_limit, limits, session_end};
 use crate::wire::websocket::{CLOSE_AWAY, CLOSE_INVALID_DATA, Message};
-
-/// Counts a producer on its session while alive.
-struct ProducerSlot(Arc<Session>);
-
-impl ProducerSlot {
-    fn take(s: &Arc<Session>) -> Self {
-        s.producers.fetch_add(1, Ordering::Relaxed);
-        s.touch();
-        Self(s.clone())
-    }
-}
-
-impl Drop for ProducerSlot {
-    fn drop(&mut self) {
-        self.0.producers.fetch_sub(1, Ordering::Relaxed);
-        self.0.touch();
-    }
-}
 
 /// The upgrade handler.
 pub async fn stream(
@@ -57,10 +39,9 @@ pub async fn stream(
         return Err(ApiError::ReadOnlySession(id));
     }
     let ws = ws?;
-    let slot = ProducerSlot::take(&session);
-    let hard = hard_frame_limit(app.config.max_frame_bytes);
-    let limit = write_limit(app.config.ping_interval);
-    Ok(ws.on_upgrade(hard, limit, move |socket| run(app, session, socket, slot)))
+    let slot = Slot::producer(&session, app.config.max_session_sockets)?;
+    let limits = limits(&app, hard_frame_limit(app.config.max_frame_bytes));
+    Ok(ws.on_upgrade(limits, move |socket| run(app, session, socket, slot)))
 }
 
 /// Most frames of one socket estimated ahead of their answers: a durable
@@ -154,7 +135,7 @@ async fn drain<F: Future<Output = (Utf8Bytes, Instant)>>(
 }
 
 /// The producer's loop: this task alone reads and writes the socket.
-async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: ProducerSlot) {
+async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: Slot) {
     let span = tracing::info_span!("producer", session = %session.id);
     async move {
         let _slot = slot;
@@ -205,10 +186,10 @@ async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: Pr
                             tracing::debug!("producer gone");
                             return;
                         }
-                        Err(RecvError::Frame(e)) => {
-                            tracing::debug!(error = %e, "producer sent a bad frame");
+                        Err(e) => {
+                            tracing::debug!(error = %e, "producer's socket refused");
                             drain(&mut socket, &mut inflight).await;
-                            break (e.close_code(), "unreadable frame");
+                            break e.close_frame().unwrap_or((CLOSE_AWAY, ""));
                         }
                     };
                     match answer {

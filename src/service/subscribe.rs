@@ -2,9 +2,6 @@
 //! of the session, as produced, from a broadcast of pre-serialized JSON; a
 //! subscriber that falls behind gets `{"lagged": n}` and never slows anyone.
 
-use std::sync::Arc;
-use std::sync::atomic::Ordering;
-
 use axum::extract::State;
 use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
@@ -15,36 +12,15 @@ use tracing::Instrument;
 use super::error::ApiError;
 use super::http::{SessionId, authorize_read_of};
 use super::metrics::Role;
-use super::session::{EstimateJson, Session};
+use super::session::EstimateJson;
 use super::socket::{RecvError as SocketError, ServerSocket, Upgrade};
 use super::state::App;
-use super::ws::{KeepAlive, session_end, write_limit};
+use super::ws::slots::Slot;
+use super::ws::{KeepAlive, limits, session_end};
 use crate::wire::websocket::{CLOSE_AWAY, Message};
 
 /// Most estimates written before one flush.
 const MAX_COALESCE: usize = 64;
-
-/// A subscriber's place on its session (the count is the limit).
-struct SubscriberSlot(Arc<Session>);
-
-impl SubscriberSlot {
-    fn take(s: &Arc<Session>, max: usize) -> Result<Self, ApiError> {
-        s.subscribers
-            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
-                (n < max).then_some(n + 1)
-            })
-            .map_err(|_| ApiError::TooManySubscribers(max))?;
-        s.touch();
-        Ok(Self(s.clone()))
-    }
-}
-
-impl Drop for SubscriberSlot {
-    fn drop(&mut self) {
-        self.0.subscribers.fetch_sub(1, Ordering::AcqRel);
-        self.0.touch();
-    }
-}
 
 /// The upgrade handler. The subscription starts before the upgrade answer,
 /// so a client that has its 101 misses nothing produced after it.
@@ -58,10 +34,14 @@ pub async fn subscribe(
     let session = app.registry.get(&id)?;
     authorize_read_of(&app, &session, &headers, &uri)?;
     let ws = ws?;
-    let slot = SubscriberSlot::take(&session, app.config.max_subscribers)?;
+    let slot = Slot::subscriber(
+        &session,
+        app.config.max_subscribers,
+        app.config.max_session_sockets,
+    )?;
     let rx = session.subscribe();
-    let limit = write_limit(app.config.ping_interval);
-    Ok(ws.on_upgrade(64 << 10, limit, move |socket| run(app, socket, rx, slot)))
+    let limits = limits(&app, 64 << 10);
+    Ok(ws.on_upgrade(limits, move |socket| run(app, socket, rx, slot)))
 }
 
 /// Queues `{"lagged": n}`, counted in the metrics.
@@ -83,13 +63,8 @@ async fn forward(app: &App, socket: &mut ServerSocket, rx: &mut Receiver<Estimat
     socket.flush().await
 }
 
-async fn run(
-    app: App,
-    mut socket: ServerSocket,
-    mut rx: Receiver<EstimateJson>,
-    slot: SubscriberSlot,
-) {
-    let session = slot.0.clone();
+async fn run(app: App, mut socket: ServerSocket, mut rx: Receiver<EstimateJson>, slot: Slot) {
+    let session = slot.session().clone();
     let span = tracing::info_span!("subscriber", session = %session.id);
     async move {
         let _slot = slot;
@@ -120,7 +95,7 @@ async fn run(
                     Ok(Some(Message::Close(_))) => break (CLOSE_AWAY, ""),
                     Ok(Some(_)) => {}
                     Ok(None) | Err(SocketError::Io(_)) => return,
-                    Err(SocketError::Frame(e)) => break (e.close_code(), "unreadable frame"),
+                    Err(e) => break e.close_frame().unwrap_or((CLOSE_AWAY, "")),
                 },
                 _ = keep.tick() => {
                     if keep.expired(socket.heard()) {

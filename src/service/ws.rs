@@ -1,5 +1,10 @@
 //! What both WebSocket roles share: the origin check, error frames, the
-//! ping/pong keep-alive and the end of a session's sockets.
+//! ping/pong keep-alive and the end of a session's sockets; the sockets'
+//! [`limits`], their shared [`budget`] for unfinished messages and their
+//! places on a session ([`slots`]).
+
+pub mod budget;
+pub mod slots;
 
 use std::time::Duration;
 
@@ -11,6 +16,7 @@ use super::end::End;
 use super::error::ApiError;
 use super::metrics::Metrics;
 use super::session::Session;
+use super::socket::Limits;
 use super::state::App;
 use crate::wire::websocket::{CLOSE_AWAY, CLOSE_NORMAL};
 
@@ -147,6 +153,16 @@ pub async fn session_end(app: &App, session: &Session) -> End {
 /// get an error frame; larger ones close the socket.
 pub fn hard_frame_limit(max_frame_bytes: usize) -> usize {
     max_frame_bytes.saturating_mul(2).max(64 << 10)
+}
+
+/// The limits of a socket reading messages up to `max_message` bytes.
+pub fn limits(app: &App, max_message: usize) -> Limits {
+    Limits {
+        max_message,
+        write_limit: write_limit(app.config.ping_interval),
+        frame_timeout: app.config.frame_timeout,
+        budget: app.frame_budget.clone(),
+    }
 }
 
 #[cfg(test)]

@@ -27,13 +27,27 @@ pub const CLOSE_AWAY: u16 = 1001;
 pub const CLOSE_PROTOCOL: u16 = 1002;
 /// Close code: invalid frame payload data (a text message that is not UTF-8).
 pub const CLOSE_INVALID_DATA: u16 = 1007;
+/// Close code: policy violation (a frame not completed in time).
+pub const CLOSE_POLICY: u16 = 1008;
 /// Close code: message too big.
 pub const CLOSE_TOO_BIG: u16 = 1009;
+/// Close code: try again later (IANA registry; the server is holding too much).
+pub const CLOSE_TRY_AGAIN: u16 = 1013;
+
+/// Whether a peer may send `code` in a close frame (RFC 6455 section 7.4):
+/// the codes it defines that an endpoint may send (not 1004, nor 1005,
+/// 1006 and 1015, which only say what an endpoint saw), the IANA-registered
+/// 1012-1014, and 3000-4999 (libraries, frameworks, applications). Anything
+/// else (0-999, 1016-2999, 5000 and up) fails the connection with 1002.
+pub fn close_code_allowed(code: u16) -> bool {
+    matches!(code, 1000..=1003 | 1007..=1014 | 3000..=4999)
+}
 
 /// Free space kept in a reader's buffer before each read.
 const READ_CHUNK: usize = 8 << 10;
-/// A buffer grown past this for a large message is given back once empty.
-const KEEP_BUFFER: usize = 1 << 20;
+/// A buffer grown past this for a large message is given back once empty
+/// (a socket's server then holds no more than this while idle).
+const KEEP_BUFFER: usize = 64 << 10;
 
 /// Which end of the connection this is: a client masks what it sends with
 /// `key` (section 5.3) and reads unmasked frames; a server the reverse.
@@ -78,6 +92,14 @@ pub enum FrameError {
     /// A close frame whose payload is a single byte.
     #[error("close frame with a 1-byte payload")]
     BadClose,
+    /// A close frame with a status code a peer may not send.
+    #[error(
+        "close frame with status code {0}, which an endpoint may not send (RFC 6455 section 7.4)"
+    )]
+    BadCloseCode(u16),
+    /// A close frame whose reason is not UTF-8 (section 5.5.1).
+    #[error("close frame whose reason is not UTF-8")]
+    CloseReasonNotUtf8,
 }
 
 impl FrameError {
@@ -85,6 +107,7 @@ impl FrameError {
     pub fn close_code(&self) -> u16 {
         match self {
             FrameError::TooBig { .. } => CLOSE_TOO_BIG,
+            FrameError::CloseReasonNotUtf8 => CLOSE_INVALID_DATA,
             _ => CLOSE_PROTOCOL,
         }
     }
@@ -252,6 +275,9 @@ pub struct Reader {
     assembled: bool,
     /// The message the last [`Reader::advance`] completed.
     found: Option<Found>,
+    /// Header and payload bytes of the frame being received, once its header
+    /// is in (0 otherwise): [`Reader::spare`] makes room for all of it.
+    want: usize,
     /// Control frames to write back (pongs, the close echo).
     pub replies: Vec<u8>,
     /// Set once this side has sent its close frame: the peer's close then
@@ -273,6 +299,7 @@ impl Reader {
             assembling: None,
             assembled: false,
             found: None,
+            want: 0,
             replies: Vec::new(),
             closing: false,
         };
@@ -287,11 +314,26 @@ impl Reader {
         self.end += bytes.len();
     }
 
-    /// Room to read into (at least a quarter of the read chunk); say how
-    /// much was read with [`Reader::filled`].
+    /// Room to read into (at least a quarter of the read chunk, and all the
+    /// rest of a frame whose header is in, so that it need not be moved
+    /// again); say how much was read with [`Reader::filled`].
     pub fn spare(&mut self) -> &mut [u8] {
-        self.make_room(READ_CHUNK / 4);
+        self.make_room(self.spare_need());
         &mut self.buf[self.end..]
+    }
+
+    /// The room [`Reader::spare`] makes.
+    fn spare_need(&self) -> usize {
+        let have = self.end - self.start;
+        self.want.saturating_sub(have).max(READ_CHUNK / 4)
+    }
+
+    /// Bytes the buffers will hold once [`Reader::spare`] has made its room:
+    /// what this reader costs in memory, most of it for a message still
+    /// arriving (a frame's whole length is reserved once its header is in).
+    /// A socket checks this against its budget before reading on.
+    pub fn holding(&self) -> usize {
+        self.len_after(self.spare_need()) + self.partial.capacity()
     }
 
     /// `n` bytes were read into [`Reader::spare`].
@@ -309,11 +351,30 @@ impl Reader {
         Ok((n, n == room))
     }
 
+    /// The buffer's length once [`Reader::make_room`] has kept `need` bytes of room.
+    fn len_after(&self, need: usize) -> usize {
+        let empty = self.start == self.end;
+        let len = if empty && self.buf.len() > KEEP_BUFFER {
+            0
+        } else {
+            self.buf.len()
+        };
+        // Room after the unparsed bytes where they are, or once moved to the front.
+        let end = if empty { 0 } else { self.end };
+        let used = self.end - self.start;
+        if len - end >= need || len - used >= need {
+            len
+        } else {
+            len + need.max(len).max(READ_CHUNK)
+        }
+    }
+
     /// Keeps at least `need` bytes of room after the unparsed bytes, moving
     /// them to the front or growing the buffer (zero-filled once, not per read).
     fn make_room(&mut self, need: usize) {
         // What `message` would point at may move.
         self.found = None;
+        let len = self.len_after(need);
         if self.start == self.end {
             (self.start, self.end) = (0, 0);
             if self.buf.len() > KEEP_BUFFER {
@@ -328,9 +389,8 @@ impl Reader {
             self.end -= self.start;
             self.start = 0;
         }
-        if self.buf.len() - self.end < need {
-            let grow = need.max(self.buf.len()).max(READ_CHUNK);
-            self.buf.resize(self.buf.len() + grow, 0);
+        if self.buf.len() < len {
+            self.buf.resize(len, 0);
         }
     }
 
@@ -361,13 +421,14 @@ impl Reader {
         }
         self.found = None;
         loop {
+            self.want = 0;
             let Some(h) = header(&self.buf[self.start..self.end], self.role, self.max)? else {
                 return Ok(false);
             };
             let total = h.size + h.len;
             if self.end - self.start < total {
-                // Room for the rest of the frame, so that it need not be moved again.
-                self.make_room(total - (self.end - self.start));
+                // The next `spare` makes room for the rest of the frame.
+                self.want = total;
                 return Ok(false);
             }
             let payload = self.start + h.size..self.start + total;
@@ -439,7 +500,16 @@ impl Reader {
                 let code = match &self.buf[payload] {
                     [] => None,
                     [_] => return Err(FrameError::BadClose),
-                    [a, b, ..] => Some(u16::from_be_bytes([*a, *b])),
+                    [a, b, reason @ ..] => {
+                        let code = u16::from_be_bytes([*a, *b]);
+                        if !close_code_allowed(code) {
+                            return Err(FrameError::BadCloseCode(code));
+                        }
+                        if std::str::from_utf8(reason).is_err() {
+                            return Err(FrameError::CloseReasonNotUtf8);
+                        }
+                        Some(code)
+                    }
                 };
                 if !self.closing {
                     // Echo the status code (section 5.5.1).
@@ -625,6 +695,72 @@ mod tests {
     }
 
     #[test]
+    fn a_close_code_a_peer_may_not_send_or_a_reason_not_utf8_fails_the_connection() {
+        for code in [
+            0u16, 999, 1004, 1005, 1006, 1015, 1016, 2000, 2999, 5000, 65535,
+        ] {
+            let close = frame(0x88, &close_payload(code, "bye"), CLIENT);
+            let mut r = Reader::new(Role::Server, MAX, &close);
+            let e = r.next_message().unwrap_err();
+            assert_eq!(e, FrameError::BadCloseCode(code));
+            assert_eq!(e.close_code(), CLOSE_PROTOCOL);
+            assert!(r.replies.is_empty() && !r.closing, "{code} is not echoed");
+        }
+        for code in [
+            1000u16, 1001, 1002, 1003, 1007, 1008, 1009, 1010, 1011, 1012, 1013, 1014, 3000, 3999,
+            4000, 4999,
+        ] {
+            let close = frame(0x88, &close_payload(code, "bye"), CLIENT);
+            let mut r = Reader::new(Role::Server, MAX, &close);
+            assert_eq!(r.next_message().unwrap(), Some(Message::Close(Some(code))));
+        }
+        let mut payload = 1000u16.to_be_bytes().to_vec();
+        payload.extend([b'o', 0xff, 0xfe]);
+        let mut r = Reader::new(Role::Server, MAX, &frame(0x88, &payload, CLIENT));
+        let e = r.next_message().unwrap_err();
+        assert_eq!(e, FrameError::CloseReasonNotUtf8);
+        assert_eq!(e.close_code(), CLOSE_INVALID_DATA);
+        assert!(r.replies.is_empty());
+    }
+
+    #[test]
+    fn a_frame_gets_its_room_only_when_read_on_and_holding_says_how_much_in_advance() {
+        let wire = frame(0x82, &vec![7; 1 << 20], CLIENT);
+        let mut r = Reader::new(Role::Server, 2 << 20, &wire[..100]);
+        assert_eq!(r.next_message().unwrap(), None);
+        assert!(r.mid_frame());
+        // The header is in: nothing is reserved yet, but `holding` says what will be.
+        assert!(r.buf.len() <= 2 * READ_CHUNK, "{}", r.buf.len());
+        let holding = r.holding();
+        assert!(holding >= wire.len(), "{holding}");
+        let room = r.spare().len();
+        assert_eq!(r.buf.len(), holding, "holding predicted the buffer");
+        assert!(
+            room >= wire.len() - 100,
+            "room for the rest at once: {room}"
+        );
+        r.filled(0);
+        let mut rest = &wire[100..];
+        loop {
+            let (n, _) = r.read_from(&mut rest).unwrap();
+            assert_eq!(r.buf.len(), holding, "never moved nor grown again");
+            if let Some(m) = r.next_message().unwrap() {
+                assert!(matches!(m, Message::Binary(b) if b.len() == 1 << 20));
+                break;
+            }
+            assert!(n > 0);
+        }
+        // Once emptied, the big buffer is given back (and `holding` says so first).
+        assert!(r.holding() <= 2 * READ_CHUNK, "{}", r.holding());
+        r.spare();
+        assert!(r.buf.len() <= 2 * READ_CHUNK);
+        // Small frames: holding stays at the base buffer.
+        let mut r = Reader::new(Role::Server, MAX, &frame(0x81, b"{}", CLIENT)[..3]);
+        assert_eq!(r.next_message().unwrap(), None);
+        assert!(r.holding() <= 2 * READ_CHUNK);
+    }
+
+    #[test]
     fn a_cut_frame_is_pending_and_stray_frames_are_errors() {
         let mut r = Reader::new(CLIENT, MAX, &frame(0x81, b"abcdef", Role::Server)[..4]);
         assert_eq!(r.next_message().unwrap(), None);
@@ -786,7 +922,7 @@ mod tests {
                             Ok(None) => break,
                             // A refusal ends the connection: nothing more is read.
                             Err(e) => {
-                                prop_assert!([CLOSE_PROTOCOL, CLOSE_TOO_BIG].contains(&e.close_code()));
+                                prop_assert!([CLOSE_PROTOCOL, CLOSE_TOO_BIG, CLOSE_INVALID_DATA].contains(&e.close_code()));
                                 break 'feed;
                             }
                         }

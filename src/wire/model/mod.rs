@@ -164,9 +164,19 @@ fn err<T>(field: &str, reason: impl Into<String>) -> Result<T, ModelError> {
 }
 
 impl ModelSpec {
-    /// Parses a JSON model, naming the field of any error.
+    /// Parses a JSON model without validating it: the one parser of the
+    /// command line (`sved replay`, `sved simulate`), the HTTP API and the
+    /// store. From the text, never from a `serde_json::Value` (which keeps
+    /// the last of a key given twice in an object, silently): every object
+    /// of a model is a struct whose parser refuses a key given twice
+    /// ("duplicate field `forgetting`"), as the sample parser does.
+    pub fn parse(text: &str) -> Result<ModelSpec, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+
+    /// Parses and validates a JSON model, naming the field of any error.
     pub fn from_json(text: &str) -> Result<Model, ModelError> {
-        let spec: ModelSpec = serde_json::from_str(text).map_err(|e| ModelError {
+        let spec = Self::parse(text).map_err(|e| ModelError {
             field: "model".into(),
             reason: e.to_string(),
         })?;
@@ -565,3 +575,6 @@ impl LinearSpec {
         })
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,11 +1,10 @@
 //! The durable store (`--data-dir`): one redb database, `DIR/sved.redb`,
 //! owned by one writer thread that commits with group commit.
 //!
-//! Tables (values are JSON, see [`super::durable`]):
-//! - `sessions`: id → creation record (kind, label, model, token hash, ...);
-//! - `log`: (id, seq) → one accepted batch of samples;
-//! - `snapshots`: id → the latest snapshot (estimator state, counters,
-//!   history, and the last seq it covers).
+//! - [`tables`]: what the database holds; [`open`]: opening and reading it,
+//!   and what goes wrong; [`quarantine`]: sessions whose records do not
+//!   restore, set aside; [`health`]: whether the store can commit;
+//!   [`unwind`]: a panic inside redb, caught.
 //!
 //! Every command sent to the writer is acknowledged only once the write
 //! transaction holding it has been committed with `Durability::Immediate`
@@ -15,19 +14,27 @@
 //! in the same transaction, so the log is compacted only once the snapshot
 //! is durable.
 
+pub mod health;
+pub mod open;
+pub mod quarantine;
+pub mod tables;
+pub mod unwind;
+
 use std::collections::HashSet;
-use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use redb::{Database, Durability, ReadableTable, ReadableTableMetadata, TableDefinition};
+use redb::{Database, Durability};
 use tokio::sync::oneshot;
 
-const SESSIONS: TableDefinition<&str, &[u8]> = TableDefinition::new("sessions");
-const LOG: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("log");
-const SNAPSHOTS: TableDefinition<&str, &[u8]> = TableDefinition::new("snapshots");
+pub use health::StoreState;
+pub use open::{Damage, OpenError, Opened, db_path, stats};
+pub use quarantine::Quarantined;
+
+use health::Health;
+use tables::LIVE;
 
 /// The file name of the database inside the data directory.
 pub const FILE_NAME: &str = "sved.redb";
@@ -37,7 +44,8 @@ const MAX_GROUP: usize = 8_192;
 /// Most payload bytes in one transaction.
 const MAX_GROUP_BYTES: usize = 16 << 20;
 
-/// Why the store failed.
+/// Why a write to the running store failed (one message, cloned to every
+/// command of the failed transaction: redb's errors are not `Clone`).
 #[derive(Clone, Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct StoreError(pub String);
@@ -121,6 +129,8 @@ pub struct StoreStats {
 struct Inner {
     tx: Mutex<Option<mpsc::Sender<Msg>>>,
     join: Mutex<Option<JoinHandle<()>>>,
+    health: Arc<Health>,
+    quarantined: Mutex<Vec<Quarantined>>,
 }
 
 /// A handle on the writer thread (cheap to clone).
@@ -133,105 +143,54 @@ impl std::fmt::Debug for Store {
     }
 }
 
-fn open_db(path: &Path) -> Result<Database, StoreError> {
-    let db = Database::create(path)
-        .map_err(|e| StoreError::of(&format!("opening the store {}", path.display()), e))?;
-    // Create the tables, so that readers find them.
-    let txn = db.begin_write().map_err(|e| StoreError::of("store", e))?;
-    {
-        txn.open_table(SESSIONS)
-            .map_err(|e| StoreError::of("store", e))?;
-        txn.open_table(LOG)
-            .map_err(|e| StoreError::of("store", e))?;
-        txn.open_table(SNAPSHOTS)
-            .map_err(|e| StoreError::of("store", e))?;
-    }
-    txn.commit().map_err(|e| StoreError::of("store", e))?;
-    Ok(db)
-}
-
-/// The database path in data directory `dir` (created if missing).
-pub fn db_path(dir: &Path) -> Result<PathBuf, StoreError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| StoreError::of(&format!("creating {}", dir.display()), e))?;
-    Ok(dir.join(FILE_NAME))
-}
-
-// redb::Error is large, and rare: not worth boxing on this path.
-#[allow(clippy::result_large_err)]
-fn load(db: &Database) -> Result<Vec<StoredSession>, redb::Error> {
-    let txn = db.begin_read()?;
-    let sessions = txn.open_table(SESSIONS)?;
-    let snapshots = txn.open_table(SNAPSHOTS)?;
-    let log = txn.open_table(LOG)?;
-    let mut out = Vec::new();
-    for row in sessions.iter()? {
-        let (id, record) = row?;
-        let id = id.value().to_string();
-        let snapshot = snapshots.get(id.as_str())?.map(|v| v.value().to_vec());
-        let mut entries = Vec::new();
-        for row in log.range((id.as_str(), 0u64)..=(id.as_str(), u64::MAX))? {
-            let (k, v) = row?;
-            entries.push((k.value().1, v.value().to_vec()));
-        }
-        out.push(StoredSession {
-            id,
-            record: record.value().to_vec(),
-            snapshot,
-            log: entries,
-        });
-    }
-    Ok(out)
-}
-
-#[allow(clippy::result_large_err)]
-fn live_ids(db: &Database) -> Result<HashSet<String>, redb::Error> {
-    let txn = db.begin_read()?;
-    let sessions = txn.open_table(SESSIONS)?;
-    let mut ids = HashSet::new();
-    for row in sessions.iter()? {
-        ids.insert(row?.0.value().to_string());
-    }
-    Ok(ids)
-}
-
-/// Counts the entries of the store at `path` (which no server may hold open).
-// redb::Error is large, and rare: not worth boxing on this path.
-#[allow(clippy::result_large_err)]
-pub fn stats(path: &Path) -> Result<StoreStats, StoreError> {
-    let db = Database::open(path).map_err(|e| StoreError::of("opening the store", e))?;
-    let f = || -> Result<StoreStats, redb::Error> {
-        let txn = db.begin_read()?;
-        Ok(StoreStats {
-            sessions: txn.open_table(SESSIONS)?.len()?,
-            log: txn.open_table(LOG)?.len()?,
-            snapshots: txn.open_table(SNAPSHOTS)?.len()?,
-        })
-    };
-    f().map_err(|e| StoreError::of("reading the store", e))
-}
-
 impl Store {
-    /// Opens (or creates) the database at `path`, reads every session, and
-    /// starts the writer with the given commit interval.
-    pub fn open(
-        path: &Path,
-        commit_interval: Duration,
-    ) -> Result<(Store, Vec<StoredSession>), StoreError> {
-        let db = open_db(path)?;
-        let sessions = load(&db)
-            .map_err(|e| StoreError::of(&format!("reading the store {}", path.display()), e))?;
-        let (tx, rx) = mpsc::channel();
-        let live = sessions.iter().map(|s| s.id.clone()).collect();
-        let join = std::thread::Builder::new()
-            .name("sved-store".into())
-            .spawn(move || writer(db, rx, commit_interval, live))
-            .map_err(|e| StoreError::of("starting the store writer", e))?;
-        let store = Store(Arc::new(Inner {
+    /// A handle whose commands wait in `tx` until [`Store::started`].
+    fn unstarted(tx: mpsc::Sender<Msg>) -> Self {
+        Store(Arc::new(Inner {
             tx: Mutex::new(Some(tx)),
-            join: Mutex::new(Some(join)),
-        }));
-        Ok((store, sessions))
+            join: Mutex::new(None),
+            health: Arc::new(Health::default()),
+            quarantined: Mutex::new(Vec::new()),
+        }))
+    }
+
+    /// The writer runs as `join`; `quarantined` are set aside.
+    fn started(&self, join: JoinHandle<()>, quarantined: Vec<Quarantined>) {
+        *self.0.join.lock().unwrap_or_else(|e| e.into_inner()) = Some(join);
+        *self.0.quarantined.lock().unwrap_or_else(|e| e.into_inner()) = quarantined;
+    }
+
+    /// Whether the store can commit now (as its last commit found).
+    pub fn state(&self) -> StoreState {
+        let closed = self
+            .0
+            .tx
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .is_none();
+        let ended = self
+            .0
+            .join
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .as_ref()
+            .is_none_or(JoinHandle::is_finished);
+        if closed || ended {
+            return StoreState::Stopped;
+        }
+        match self.0.health.failure() {
+            Some(f) => StoreState::Failed(f),
+            None => StoreState::Ok,
+        }
+    }
+
+    /// The sessions set aside at start, and why.
+    pub fn quarantined(&self) -> Vec<Quarantined> {
+        self.0
+            .quarantined
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
     fn send(&self, cmd: Cmd, ack: Option<Ack>) -> bool {
@@ -357,8 +316,14 @@ impl Store {
 
 /// The writer thread: group commit until stopped.
 /// `live`: the sessions with a record (kept in memory, so that an append
-/// needs no look-up in the database).
-fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration, mut live: HashSet<String>) {
+/// needs no look-up in the database). `health`: each commit's outcome.
+fn writer(
+    db: Database,
+    rx: mpsc::Receiver<Msg>,
+    interval: Duration,
+    mut live: HashSet<String>,
+    health: Arc<Health>,
+) {
     // Sessions with a batch that failed to commit.
     let mut failed = HashSet::new();
     let mut stop = false;
@@ -367,48 +332,15 @@ fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration, mut live: H
             Ok(Msg::Cmd(c, a)) => (c, a),
             Ok(Msg::Stop) | Err(_) => break,
         };
-        let mut bytes = first.0.size();
-        let mut group = vec![first];
-        let deadline = Instant::now() + interval;
-        while group.len() < MAX_GROUP && bytes < MAX_GROUP_BYTES {
-            let next = match rx.try_recv() {
-                Ok(m) => Ok(m),
-                Err(TryRecvError::Disconnected) => Err(true),
-                Err(TryRecvError::Empty) => {
-                    let now = Instant::now();
-                    if now >= deadline {
-                        break;
-                    }
-                    rx.recv_timeout(deadline - now)
-                        .map_err(|e| e == RecvTimeoutError::Disconnected)
-                }
-            };
-            match next {
-                Ok(Msg::Cmd(c, a)) => {
-                    bytes += c.size();
-                    group.push((c, a));
-                }
-                Ok(Msg::Stop) | Err(true) => {
-                    stop = true;
-                    break;
-                }
-                Err(false) => break,
-            }
-        }
+        let group;
+        (group, stop) = gather(&rx, first, interval);
         // Batches of a session whose earlier batch failed are refused, not
         // logged: the log must not have a gap.
         let refused: Vec<bool> = group
             .iter()
             .map(|(c, _)| c.session().is_some_and(|id| failed.contains(id)))
             .collect();
-        let result = commit(&db, &group, &refused, &mut live).map_err(|e| {
-            // What the failed transaction did to `live` is undone from the database.
-            if let Ok(ids) = live_ids(&db) {
-                live = ids;
-            }
-            tracing::error!(error = %e, commands = group.len(), "store commit failed");
-            StoreError::of("store commit", e)
-        });
+        let result = commit_checked(&db, &group, &refused, &mut live, &health);
         for (c, _) in &group {
             match c {
                 Cmd::Delete { id } => {
@@ -435,6 +367,67 @@ fn writer(db: Database, rx: mpsc::Receiver<Msg>, interval: Duration, mut live: H
     tracing::info!("store closed");
 }
 
+/// `first` and the commands that arrive within `interval` after it (up to
+/// the group limits); and whether the store is to stop after them.
+fn gather(
+    rx: &mpsc::Receiver<Msg>,
+    first: (Cmd, Option<Ack>),
+    interval: Duration,
+) -> (Vec<(Cmd, Option<Ack>)>, bool) {
+    let mut bytes = first.0.size();
+    let mut group = vec![first];
+    let deadline = Instant::now() + interval;
+    while group.len() < MAX_GROUP && bytes < MAX_GROUP_BYTES {
+        let next = match rx.try_recv() {
+            Ok(m) => Ok(m),
+            Err(TryRecvError::Disconnected) => Err(true),
+            Err(TryRecvError::Empty) => {
+                let now = Instant::now();
+                if now >= deadline {
+                    break;
+                }
+                rx.recv_timeout(deadline - now)
+                    .map_err(|e| e == RecvTimeoutError::Disconnected)
+            }
+        };
+        match next {
+            Ok(Msg::Cmd(c, a)) => {
+                bytes += c.size();
+                group.push((c, a));
+            }
+            Ok(Msg::Stop) | Err(true) => return (group, true),
+            Err(false) => break,
+        }
+    }
+    (group, false)
+}
+
+/// [`commit`], a panic inside redb included, its outcome recorded in `health`.
+#[allow(clippy::result_large_err)]
+fn commit_checked(
+    db: &Database,
+    group: &[(Cmd, Option<Ack>)],
+    refused: &[bool],
+    live: &mut HashSet<String>,
+    health: &Health,
+) -> Result<(), StoreError> {
+    let error = match unwind::catch(|| commit(db, group, refused, live)) {
+        Ok(Ok(())) => {
+            health.committed();
+            return Ok(());
+        }
+        Ok(Err(e)) => e.to_string(),
+        Err(p) => format!("redb panicked: {p}"),
+    };
+    // What the failed transaction did to `live` is undone from the database.
+    if let Ok(ids) = open::live_ids(db) {
+        *live = ids;
+    }
+    tracing::error!(error = %error, commands = group.len(), "store commit failed");
+    health.failed(&error);
+    Err(StoreError(format!("store commit: {error}")))
+}
+
 // redb::Error is large, and rare: not worth boxing on this path.
 #[allow(clippy::result_large_err)]
 fn commit(
@@ -446,9 +439,9 @@ fn commit(
     let mut txn = db.begin_write()?;
     txn.set_durability(Durability::Immediate);
     {
-        let mut sessions = txn.open_table(SESSIONS)?;
-        let mut log = txn.open_table(LOG)?;
-        let mut snapshots = txn.open_table(SNAPSHOTS)?;
+        let mut sessions = txn.open_table(LIVE.sessions)?;
+        let mut log = txn.open_table(LIVE.log)?;
+        let mut snapshots = txn.open_table(LIVE.snapshots)?;
         for ((cmd, _), &refused) in group.iter().zip(refused) {
             if refused {
                 continue;
