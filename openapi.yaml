@@ -182,7 +182,7 @@ paths:
             application/json:
               schema: {$ref: "#/components/schemas/Health"}
         "503":
-          description: The store cannot commit (`"status": "degraded"`, `"store": "failed"`).
+          description: 'The store cannot commit (`"status": "degraded"`, `"store": "failed"`).'
           content:
             application/json:
               schema: {$ref: "#/components/schemas/Health"}
