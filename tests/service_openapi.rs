@@ -124,6 +124,11 @@ async fn responses_validate_against_the_schemas() {
 
     let (_, health) = s.get_json("/healthz").await;
     assert_valid(&spec, "Health", &health);
+    let (st, ready) = s.get_json("/readyz").await;
+    assert_eq!(st, 200, "{ready}");
+    assert_valid(&spec, "Ready", &ready);
+    let (st, quarantine) = s.get_json("/v1/quarantine").await;
+    assert_eq!((st, &quarantine), (200, &json!([])));
 
     let r = s
         .http
@@ -214,6 +219,46 @@ async fn responses_validate_against_the_schemas() {
     bad_estimate["extra"] = json!(1);
     assert!(!validator(&spec, "Estimate").is_valid(&bad_estimate));
     assert!(!validator(&spec, "Model").is_valid(&json!({"kind": "hts", "foo": 1})));
+}
+
+/// With `--data-dir`: `/healthz` and `/readyz` with the store's fields, a
+/// store that cannot commit and a quarantine entry validate against their
+/// schemas.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn store_health_and_quarantine_validate_against_the_schemas() {
+    use sved::service::store::Quarantined;
+    use sved::service::store::health::{Failure, StoreState};
+    let spec = spec();
+    let dir = tempfile::tempdir().unwrap();
+    let config = sved::service::Config {
+        data_dir: Some(dir.path().to_path_buf()),
+        ..common::config()
+    };
+    let s = start(config).await;
+    let (st, health) = s.get_json("/healthz").await;
+    assert_eq!((st, &health["store"], &health["quarantined"]), (200, &json!("ok"), &json!(0)));
+    assert_valid(&spec, "Health", &health);
+    let (st, ready) = s.get_json("/readyz").await;
+    assert_eq!(st, 200, "{ready}");
+    assert_valid(&spec, "Ready", &ready);
+    s.stop().await;
+    // A store that cannot commit, as the server reports it.
+    let failed = StoreState::Failed(Failure {
+        error: "commit: No space left on device".into(),
+        since: std::time::SystemTime::now(),
+        failed_commits: 2,
+    });
+    let mut degraded = health.clone();
+    degraded["status"] = json!("degraded");
+    degraded.as_object_mut().unwrap().extend(failed.json().as_object().unwrap().clone());
+    assert_valid(&spec, "Health", &degraded);
+    let mut not_ready = ready.clone();
+    not_ready["status"] = json!("not_ready");
+    not_ready["reasons"] = json!(["the store cannot commit"]);
+    not_ready.as_object_mut().unwrap().extend(StoreState::Stopped.json().as_object().unwrap().clone());
+    assert_valid(&spec, "Ready", &not_ready);
+    let q = Quarantined::now("0123abcd", "session 0123abcd: snapshot: EOF".into()).json();
+    assert_valid(&spec, "Quarantined", &q);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
