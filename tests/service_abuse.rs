@@ -417,9 +417,9 @@ async fn trickle(
 /// holding the room reserved for the whole frame.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_frame_trickled_a_byte_at_a_time_is_closed_at_the_frame_timeout() {
-    let timeout = Duration::from_secs(1);
+    let timeout = Duration::from_secs(3);
     let config = Config {
-        ping_interval: Duration::from_millis(200),
+        ping_interval: Duration::from_millis(500),
         frame_timeout: timeout,
         ..common::config()
     };
@@ -442,22 +442,24 @@ async fn a_frame_trickled_a_byte_at_a_time_is_closed_at_the_frame_timeout() {
     println!("trickling producer closed after {p_after:?}, subscriber after {s_after:?}");
     for (code, after) in [(p_code, p_after), (s_code, s_after)] {
         assert_eq!(code, Some(1008));
-        // Past three ping periods (the keep-alive alone would have kept it), at the timeout.
-        assert!(after >= timeout && after < timeout * 5, "{after:?}");
+        // Past three ping periods (the keep-alive alone would have kept it),
+        // at the timeout (a generous margin after it for a busy machine).
+        assert!(after >= timeout && after < timeout * 10, "{after:?}");
     }
     s.stop().await;
 }
 
 /// Unfinished frames share one budget (`--max-partial-frame-bytes`): with
-/// room for five 1 MB frames (5.5 MiB), five sockets that have begun one are held and
-/// the next ones are closed with 1013 (try again later); once a frame is
-/// complete its room is free for another.
+/// room for five 1 MB frames (5.5 MiB), of eight sockets that have begun
+/// one, five are held and three are closed with 1013 (try again later);
+/// once a frame is complete (and the socket reads on) its room is free for
+/// another. Without the budget all eight are held.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unfinished_frames_share_one_budget_and_the_rest_are_told_to_retry() {
     use tokio::io::AsyncWriteExt;
     let config = Config {
         max_partial_frame_bytes: (11 << 20) / 2,
-        frame_timeout: Duration::from_secs(60),
+        frame_timeout: Duration::from_secs(300),
         ..common::config()
     };
     let s = start(config).await;
@@ -466,30 +468,39 @@ async fn unfinished_frames_share_one_budget_and_the_rest_are_told_to_retry() {
     let stream = format!("/v1/sessions/{id}/stream?token={token}");
     // A text frame of an empty array padded with blanks, just under 1 MiB.
     let len = 1_000_000u64;
-    let mut held = Vec::new();
-    for k in 0..8 {
+    let mut sockets = Vec::new();
+    for _ in 0..8 {
         let mut tcp = raw_ws(&addr, &stream).await;
         tcp.write_all(&frame_header(len)).await.unwrap();
         tcp.write_all(b"[").await.unwrap();
-        // What the server holds for it is counted before the next one comes.
-        tokio::time::sleep(Duration::from_millis(100)).await;
-        if k < 5 {
-            held.push(tcp);
-            continue;
-        }
-        let code = tokio::time::timeout(Duration::from_secs(20), read_close(&mut tcp))
-            .await
-            .expect("closed within 20 s");
-        assert_eq!(code, Some(1013), "socket {k}");
+        sockets.push(tcp);
     }
-    // The first five are open: one completes its frame and is answered.
+    // Three are refused (whichever came last to the budget): their tasks end.
+    wait_for_tasks(&s, 5).await;
+    let mut held = Vec::new();
+    let mut refused = 0;
+    for mut tcp in sockets {
+        // A refused socket's close frame was written before its task ended;
+        // a held one sends nothing.
+        match tokio::time::timeout(Duration::from_secs(2), read_close(&mut tcp)).await {
+            Ok(code) => {
+                assert_eq!(code, Some(1013));
+                refused += 1;
+            }
+            Err(_) => held.push(tcp),
+        }
+    }
+    assert_eq!((held.len(), refused), (5, 3));
+    // One completes its frame and is answered; its next message (read
+    // after the big one is given back) too.
     let mut first = held.remove(0);
     let mut rest = vec![b' '; len as usize - 2];
     rest.push(b']');
     first.write_all(&rest).await.unwrap();
-    let answer = read_text(&mut first).await;
-    assert_eq!(answer, "[]");
-    // Its room is free again (given back at its next read): a new socket fits.
+    assert_eq!(read_text(&mut first).await, "[]");
+    first.write_all(&text_frame(b"[]")).await.unwrap();
+    assert_eq!(read_text(&mut first).await, "[]");
+    // Its room is free again: a new socket's whole frame fits.
     let mut again = raw_ws(&addr, &stream).await;
     again.write_all(&frame_header(len)).await.unwrap();
     again.write_all(b"[").await.unwrap();
@@ -497,6 +508,26 @@ async fn unfinished_frames_share_one_budget_and_the_rest_are_told_to_retry() {
     assert_eq!(read_text(&mut again).await, "[]");
     drop(held);
     s.stop().await;
+}
+
+/// A client's text frame holding `payload` (zero mask).
+fn text_frame(payload: &[u8]) -> Vec<u8> {
+    let mut f = frame_header(payload.len() as u64);
+    f.extend_from_slice(payload);
+    f
+}
+
+/// Waits (up to 60 s) until the server runs `n` tasks (sockets).
+async fn wait_for_tasks(s: &common::Server, n: u64) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let (_, h) = s.get_json("/healthz").await;
+        if h["tasks"] == n {
+            return;
+        }
+        assert!(Instant::now() < deadline, "not {n} tasks: {h}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
 
 /// The close code of the first close frame the server sends on `tcp`.

@@ -578,7 +578,15 @@ async fn a_session_holds_at_most_max_session_sockets() {
     };
     // Subscribers alone are held to --max-subscribers.
     drop(p2);
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let (_, v) = s.get_json(&format!("/v1/sessions/{id}")).await;
+        if v["producers"] == 0 {
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "the producer stays: {v}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     assert_eq!(
         refused(s.ws_url(&subscribe)).await,
         (503, "too_many_subscribers".to_string())

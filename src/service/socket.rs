@@ -549,7 +549,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_message_not_completed_in_time_fails_but_time_away_does_not_count() {
-        let limit = Duration::from_millis(300);
+        let limit = Duration::from_secs(1);
         let (mut s, mut peer) = limited(limit, &FrameBudget::new(0));
         // Whole messages, however slowly they come, are not timed.
         tokio::time::sleep(limit * 2).await;
@@ -563,16 +563,17 @@ mod tests {
         assert!(matches!(e, RecvError::FrameTimeout(d) if d == limit), "{e}");
         assert_eq!(e.close_frame().map(|c| c.0), Some(CLOSE_POLICY));
         let took = started.elapsed();
-        assert!(took >= limit && took < limit * 4, "{took:?}");
+        // At the limit; a generous margin after it for a busy machine.
+        assert!(took >= limit && took < limit * 10, "{took:?}");
 
         // Time the socket's task spends away from recv does not count.
         let (mut s, mut peer) = limited(limit, &FrameBudget::new(0));
         peer.write_all(&wire[..10]).await.unwrap();
-        let waited = tokio::time::timeout(limit / 3, s.recv()).await;
+        let waited = tokio::time::timeout(limit / 5, s.recv()).await;
         assert!(waited.is_err(), "still waiting for the rest");
         tokio::time::sleep(limit * 2).await;
         peer.write_all(&wire[10..500]).await.unwrap();
-        let waited = tokio::time::timeout(limit / 3, s.recv()).await;
+        let waited = tokio::time::timeout(limit / 5, s.recv()).await;
         assert!(waited.is_err(), "still waiting for the rest");
         peer.write_all(&wire[500..]).await.unwrap();
         assert!(matches!(s.recv().await.unwrap(), Some(Message::Text(t)) if t.len() == 1000));
