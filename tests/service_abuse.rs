@@ -438,7 +438,13 @@ async fn a_frame_trickled_a_byte_at_a_time_is_closed_at_the_frame_timeout() {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     };
-    let ((p_code, p_after), (s_code, s_after), ()) = tokio::join!(producer, subscriber, served);
+    // Without the frame timeout both stay open for ever: a failure, not a hang.
+    let ((p_code, p_after), (s_code, s_after), ()) =
+        tokio::time::timeout(Duration::from_secs(120), async {
+            tokio::join!(producer, subscriber, served)
+        })
+        .await
+        .expect("the trickling sockets are closed within 120 s");
     println!("trickling producer closed after {p_after:?}, subscriber after {s_after:?}");
     for (code, after) in [(p_code, p_after), (s_code, s_after)] {
         assert_eq!(code, Some(1008));

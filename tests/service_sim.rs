@@ -320,15 +320,42 @@ async fn a_parametric_simulation_is_the_true_linear_system_at_theta() {
 }
 
 /// A zero measurement-noise component is a valid request (the schema allows
-/// 0): the default model's MMAE noise is floored, not refused.
+/// 0): the default model's MMAE noise is floored, not refused (it was
+/// refused with a message about `measurement_noise`, a field the client
+/// never sent); the run finishes. A noise that is refused is named as the
+/// client sent it, `noise`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_noise_free_output_is_accepted() {
     let s = start(common::config()).await;
+    for noise in [json!([0, 0.01]), json!([0.002, 0]), json!([0, 0])] {
+        let (st, v) = create_sim(
+            &s,
+            json!({"mass": 75, "noise": noise, "duration": 1, "speed": 0}),
+        )
+        .await;
+        assert_eq!(st, 201, "{noise}: {v}");
+        let id = v["id"].as_str().unwrap();
+        let done = wait_finished(&s, id, Duration::from_secs(60)).await;
+        assert_eq!(
+            (&done["status"], &done["samples"]),
+            (&json!("finished"), &json!(100)),
+            "{noise}: {done}"
+        );
+    }
     let (st, v) = create_sim(
         &s,
-        json!({"mass": 75, "noise": [0, 0.01], "duration": 1, "speed": 0}),
+        json!({"model": msd(), "theta": 1.0, "noise": [0], "duration": 1, "speed": 0}),
     )
     .await;
     assert_eq!(st, 201, "{v}");
+    for noise in [json!([-1, 0.01]), json!([0.01])] {
+        let (st, v) = create_sim(&s, json!({"mass": 75, "noise": noise, "speed": 0})).await;
+        let msg = v["error"]["message"].as_str().unwrap();
+        assert_eq!(st, 400, "{v}");
+        assert!(
+            msg.starts_with("noise") && !msg.contains("measurement_noise"),
+            "{msg}"
+        );
+    }
     s.stop().await;
 }
