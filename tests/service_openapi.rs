@@ -236,7 +236,10 @@ async fn store_health_and_quarantine_validate_against_the_schemas() {
     };
     let s = start(config).await;
     let (st, health) = s.get_json("/healthz").await;
-    assert_eq!((st, &health["store"], &health["quarantined"]), (200, &json!("ok"), &json!(0)));
+    assert_eq!(
+        (st, &health["store"], &health["quarantined"]),
+        (200, &json!("ok"), &json!(0))
+    );
     assert_valid(&spec, "Health", &health);
     let (st, ready) = s.get_json("/readyz").await;
     assert_eq!(st, 200, "{ready}");
@@ -250,12 +253,18 @@ async fn store_health_and_quarantine_validate_against_the_schemas() {
     });
     let mut degraded = health.clone();
     degraded["status"] = json!("degraded");
-    degraded.as_object_mut().unwrap().extend(failed.json().as_object().unwrap().clone());
+    degraded
+        .as_object_mut()
+        .unwrap()
+        .extend(failed.json().as_object().unwrap().clone());
     assert_valid(&spec, "Health", &degraded);
     let mut not_ready = ready.clone();
     not_ready["status"] = json!("not_ready");
     not_ready["reasons"] = json!(["the store cannot commit"]);
-    not_ready.as_object_mut().unwrap().extend(StoreState::Stopped.json().as_object().unwrap().clone());
+    not_ready
+        .as_object_mut()
+        .unwrap()
+        .extend(StoreState::Stopped.json().as_object().unwrap().clone());
     assert_valid(&spec, "Ready", &not_ready);
     let q = Quarantined::now("0123abcd", "session 0123abcd: snapshot: EOF".into()).json();
     assert_valid(&spec, "Quarantined", &q);

@@ -584,7 +584,10 @@ async fn a_session_holds_at_most_max_session_sockets() {
         if v["producers"] == 0 {
             break;
         }
-        assert!(std::time::Instant::now() < deadline, "the producer stays: {v}");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the producer stays: {v}"
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     assert_eq!(
