@@ -40,6 +40,8 @@ pub enum ErrorCode {
     TooManySessions,
     /// The session has as many subscribers as the server allows.
     TooManySubscribers,
+    /// The session has as many WebSockets (producers and subscribers) as the server allows.
+    TooManySockets,
     /// A WebSocket endpoint was requested without a WebSocket upgrade.
     UpgradeRequired,
     /// The request names a host this server does not answer for (its
@@ -60,7 +62,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 23] = [
+    pub const ALL: [ErrorCode; 24] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
@@ -77,6 +79,7 @@ impl ErrorCode {
         ErrorCode::ReadOnlySession,
         ErrorCode::TooManySessions,
         ErrorCode::TooManySubscribers,
+        ErrorCode::TooManySockets,
         ErrorCode::UpgradeRequired,
         ErrorCode::MisdirectedRequest,
         ErrorCode::RequestTimeout,
@@ -105,6 +108,7 @@ impl ErrorCode {
             ErrorCode::ReadOnlySession => "read_only_session",
             ErrorCode::TooManySessions => "too_many_sessions",
             ErrorCode::TooManySubscribers => "too_many_subscribers",
+            ErrorCode::TooManySockets => "too_many_sockets",
             ErrorCode::UpgradeRequired => "upgrade_required",
             ErrorCode::MisdirectedRequest => "misdirected_request",
             ErrorCode::RequestTimeout => "request_timeout",
@@ -131,6 +135,7 @@ impl ErrorCode {
             ErrorCode::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ErrorCode::TooManySessions
             | ErrorCode::TooManySubscribers
+            | ErrorCode::TooManySockets
             | ErrorCode::StorageUnavailable => StatusCode::SERVICE_UNAVAILABLE,
             ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
             ErrorCode::MisdirectedRequest => StatusCode::MISDIRECTED_REQUEST,
@@ -231,6 +236,9 @@ pub enum ApiError {
     /// See [`ErrorCode::TooManySubscribers`].
     #[error("session already has {0} subscribers (the server's --max-subscribers)")]
     TooManySubscribers(usize),
+    /// See [`ErrorCode::TooManySockets`].
+    #[error("session already has {0} WebSockets open (the server's --max-session-sockets)")]
+    TooManySockets(usize),
     /// See [`ErrorCode::UpgradeRequired`].
     #[error("{0}")]
     UpgradeRequired(String),
@@ -272,6 +280,7 @@ impl ApiError {
                 ErrorCode::TooManySessions
             }
             ApiError::TooManySubscribers(_) => ErrorCode::TooManySubscribers,
+            ApiError::TooManySockets(_) => ErrorCode::TooManySockets,
             ApiError::UpgradeRequired(_) => ErrorCode::UpgradeRequired,
             ApiError::MisdirectedRequest(_) => ErrorCode::MisdirectedRequest,
             ApiError::RequestTimeout(_) => ErrorCode::RequestTimeout,
