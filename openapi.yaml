@@ -4,8 +4,8 @@ info:
   version: 0.1.0
   summary: Sessions of an IQC ellipsoidal state estimator with MMAE online identification, over HTTP and WebSocket.
   description: |
-    The machine-readable form of the service contract (API.md). Bodies are the
-    Model, Sample and Estimate objects of ESTIMATOR.md section 6.
+    The machine-readable form of the service contract (docs/api.md). Bodies are the
+    Model, Sample and Estimate objects of docs/estimator.md section 6.
 
     **Sessions.** An *estimator* session is fed by clients (HTTP batches or a
     producer WebSocket). A *simulation* session is fed by the server's own
@@ -17,7 +17,7 @@ info:
     Transport System, rider mass identified online), `linear` (any linear
     uncertain system) and `parametric` (a linear system whose A and B2
     depend on one unknown parameter, identified online over a grid,
-    ESTIMATOR.md section 8). Every kind takes `forgetting` (ESTIMATOR.md
+    docs/estimator.md section 8). Every kind takes `forgetting` (docs/estimator.md
     section 7) for runs of hours. Ready models to start from are served by
     `GET /v1/examples`.
 
@@ -353,7 +353,7 @@ paths:
         fast as possible). The plant depends on the model's kind:
 
         - `hts`, or no `model` (the paper's HTS, with identification matched
-          to `noise`): the HTS's nonlinear plant (ESTIMATOR.md section 5) at
+          to `noise`): the HTS's nonlinear plant (docs/estimator.md section 5) at
           the true rider `mass` (required) under the default controller,
           t_j = j × 0.01 s; `disturbance` adds a sinusoid to the measured angle.
         - `linear` or `parametric`: the model's own linear system, the true one
@@ -369,7 +369,7 @@ paths:
         `disturbance` and `identification` are for the HTS only; `theta`
         for a parametric model only; `process_noise`, `input` and `period`
         for a linear or parametric one only. A model that sets no
-        `forgetting` gets 0.1 1/s (ESTIMATOR.md section 7: the simulated
+        `forgetting` gets 0.1 1/s (docs/estimator.md section 7: the simulated
         white noise would otherwise use up the budget d within minutes and
         invalidate the model); the session's `model` shows the value used.
         Subscribers get each estimate with `truth`, the plant's true state
@@ -388,7 +388,7 @@ paths:
                 summary: The paper's HTS with a 75 kg rider, in real time.
                 value: {mass: 75, duration: 20, speed: 1}
               parametric:
-                summary: "The mass-spring-damper of ESTIMATOR.md section 8: true mass 0.83 kg, 15 s at 50 Hz, as fast as possible."
+                summary: "The mass-spring-damper of docs/estimator.md section 8: true mass 0.83 kg, 15 s at 50 Hz, as fast as possible."
                 value:
                   model: *mass_spring_damper
                   theta: 0.83
@@ -879,7 +879,7 @@ components:
       maxItems: 2
     Model:
       description: >-
-        A model (ESTIMATOR.md sections 6 to 8), told apart by `kind`; unknown
+        A model (docs/estimator.md sections 6 to 8), told apart by `kind`; unknown
         fields are an error (422 `invalid_model`, naming the field), so that
         a misspelt field is not silently left at its default.
       oneOf:
@@ -897,7 +897,7 @@ components:
       minimum: 0
       default: 0
       description: >-
-        The forgetting rate lambda, 1/s (ESTIMATOR.md section 7): d then
+        The forgetting rate lambda, 1/s (docs/estimator.md section 7): d then
         bounds the energy of noise and uncertainty over roughly the last
         1/lambda seconds instead of since t0, so that a long run is not
         invalidated by noise that keeps arriving. 0 = the paper's IQC.
@@ -934,7 +934,7 @@ components:
         g: {type: number}
     Identification:
       type: object
-      description: The HTS's MMAE settings (ESTIMATOR.md section 4); absent fields take its defaults.
+      description: The HTS's MMAE settings (docs/estimator.md section 4); absent fields take its defaults.
       additionalProperties: false
       properties:
         masses:
@@ -983,7 +983,7 @@ components:
       type: object
       description: >-
         A linear uncertain system whose A and B2 depend on one unknown
-        constant parameter theta (ESTIMATOR.md section 8):
+        constant parameter theta (docs/estimator.md section 8):
         A(theta) = a + sum_k a_k(theta) A_k (`a_terms`) and
         B2(theta) = b2 + sum_l b_l(theta) B2_l (`b2_terms`), each coefficient
         given by its values on the parameter's grid and piecewise linear
@@ -1067,7 +1067,7 @@ components:
     ParametricIdentification:
       type: object
       description: >-
-        A parametric model's MMAE settings (ESTIMATOR.md section 8). W and V
+        A parametric model's MMAE settings (docs/estimator.md section 8). W and V
         are required (there is no preset to take them from); the interval
         rule's settings take the defaults of section 4.
       required: [process_noise, measurement_noise]
@@ -1160,7 +1160,7 @@ components:
         - $ref: "#/components/schemas/ParametricIdentificationOutput"
     HtsIdentificationOutput:
       type: object
-      description: The HTS's identification outputs (ESTIMATOR.md section 4).
+      description: The HTS's identification outputs (docs/estimator.md section 4).
       required: [probabilities, mass_mean, mass_std, mass_interval, alpha, beta, k_alpha, k_beta, mmae_centre, mmae_p]
       additionalProperties: false
       properties:
@@ -1179,7 +1179,7 @@ components:
         mmae_p: {$ref: "#/components/schemas/Matrix"}
     ParametricIdentificationOutput:
       type: object
-      description: A parametric model's identification outputs (ESTIMATOR.md section 8).
+      description: A parametric model's identification outputs (docs/estimator.md section 8).
       required: [probabilities, parameter_mean, parameter_std, parameter_interval, coefficients, half_widths, mmae_centre, mmae_p]
       additionalProperties: false
       properties:

@@ -1,5 +1,5 @@
 //! The default SVE integrator against a tight-tolerance integration of the
-//! same equations (ESTIMATOR.md section 2, 'Accuracy'): over a 20 s HTS run,
+//! same equations (docs/estimator.md section 2, 'Accuracy'): over a 20 s HTS run,
 //! P, xhat and rho agree to a relative error of 1e-6 or better.
 //!
 //! The reference is written here, independently of the crate: an adaptive

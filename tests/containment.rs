@@ -1,4 +1,4 @@
-//! Monte Carlo containment (ESTIMATOR.md sections 1-2): whenever the true
+//! Monte Carlo containment (docs/estimator.md sections 1-2): whenever the true
 //! system satisfies the IQC at every horizon, its state lies in the SVE's set
 //! X(s) = {x : (x - xhat)'P^-1(x - xhat) <= d + rho} at every sample.
 //!

@@ -1,4 +1,4 @@
-//! Online identification (ESTIMATOR.md section 4) on the HTS: the interval
+//! Online identification (docs/estimator.md section 4) on the HTS: the interval
 //! shrinks to the MMAE's resolution, k_alpha and k_beta saturate at their
 //! lowest admissible values, and the set at t = 20 s is smaller than with
 //! constant bounds.

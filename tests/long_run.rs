@@ -1,4 +1,4 @@
-//! Estimators that run for hours (ESTIMATOR.md section 7): one simulated
+//! Estimators that run for hours (docs/estimator.md section 7): one simulated
 //! hour of the demo's set-up (what `sved serve` runs unless `--no-demo`, the
 //! server's defaults for a simulation with forgetting), replayed in process:
 //! it stays realizable and verifiable, the truth inside the set, the budget

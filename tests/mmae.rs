@@ -1,4 +1,4 @@
-//! The MMAE (ESTIMATOR.md section 3) against a plain textbook Kalman filter
+//! The MMAE (docs/estimator.md section 3) against a plain textbook Kalman filter
 //! and Bayes' rule written here, independently of the crate; and the bank's
 //! behaviour on the HTS.
 

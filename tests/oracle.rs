@@ -1,4 +1,4 @@
-//! An independent oracle for the SVE's value function (ESTIMATOR.md section 2,
+//! An independent oracle for the SVE's value function (docs/estimator.md section 2,
 //! "Derivation check").
 //!
 //! V(x, s) = min over x(0), w(.) with x(s) = x of
@@ -168,7 +168,7 @@ impl Cost {
 
 /// Exact one-step maps for step h with u, w held: x+ = Phi x + Gu u + Gw w,
 /// and S with int_0^h e^{lambda t} |K x + G u|^2 dt = [x; u; w]' S [x; u; w]
-/// (the discounted IQC of ESTIMATOR.md section 7 weighs the step by
+/// (the discounted IQC of docs/estimator.md section 7 weighs the step by
 /// e^{-lambda (s - t_k)} e^{lambda t}; lambda = 0 is the plain integral).
 struct StepMaps {
     phi: DMatrix<f64>,
@@ -237,7 +237,7 @@ fn grid_steps(case: &Case, h_base: f64, refine: usize) -> Vec<usize> {
 
 /// The discretised value function at the last sample, via one KKT solve.
 /// With forgetting, every term of the cost is discounted to the last sample
-/// time s by e^{-lambda (s - t)} (ESTIMATOR.md section 7), exactly: the
+/// time s by e^{-lambda (s - t)} (docs/estimator.md section 7), exactly: the
 /// initial term and the samples by their own times, each grid step's
 /// integrals by the Van Loan weight of [`step_maps`] and the closed form
 /// int_0^h e^{lambda t} dt of its w'Qw.
@@ -582,7 +582,7 @@ struct Spec {
     partial: bool,
     /// Irregular sample times: each interval drawn from [0.5, 1.5] periods.
     jitter: bool,
-    /// lambda of the discounted IQC (ESTIMATOR.md section 7).
+    /// lambda of the discounted IQC (docs/estimator.md section 7).
     forgetting: f64,
 }
 
@@ -678,7 +678,7 @@ const TOL: f64 = 2e-5;
 /// errors are then O(1e-10); 1e-8 is what is left of a correct implementation.
 const TOL_EXACT: f64 = 1e-9;
 /// Richardson-extrapolated oracle against sved at its default integrator:
-/// the contract's accuracy (ESTIMATOR.md section 2, 'Accuracy').
+/// the contract's accuracy (docs/estimator.md section 2, 'Accuracy').
 const TOL_DEFAULT: f64 = 1e-6;
 
 #[test]
@@ -823,7 +823,7 @@ fn oracle_irregular_sample_times_over_one_second() {
     check_case(&random_case("n3 irregular Kd/Gd", 63, &spec3), H_BASE, TOL);
 }
 
-/// Forgetting (ESTIMATOR.md section 7): the estimator's P form, (8) with
+/// Forgetting (docs/estimator.md section 7): the estimator's P form, (8) with
 /// lambda P and (12) with -lambda rho, against the batch least squares of
 /// the discounted cost, on random systems with K, Kd/Gd, a partially missing
 /// output and a final sample without y; lambda large enough (0.5 to 3 over

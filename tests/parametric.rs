@@ -1,4 +1,4 @@
-//! Parametric models (ESTIMATOR.md section 8) against independent oracles:
+//! Parametric models (docs/estimator.md section 8) against independent oracles:
 //! the linear kind with the channels written out by hand, a textbook Kalman
 //! filter bank written here, and containment of the truth in Monte Carlo
 //! runs whose noise is admissible for the discounted IQC.
@@ -365,7 +365,7 @@ struct TruthRun {
     y: Vec<Vec<Option<f64>>>,
     u: Vec<Vec<f64>>,
     x: Vec<DVector<f64>>,
-    /// The discounted IQC's left-hand side at each sample (ESTIMATOR.md
+    /// The discounted IQC's left-hand side at each sample (docs/estimator.md
     /// section 7), for the initial error, w'Qw and v'Rv: at most d means
     /// the run is admissible (the channels' and K's terms only lower it).
     energy: Vec<f64>,
@@ -575,7 +575,7 @@ fn noise_far_beyond_d_takes_the_truth_out_of_the_set() {
     }
 }
 
-/// ESTIMATOR.md section 8's example: the mass-spring-damper of the
+/// docs/estimator.md section 8's example: the mass-spring-damper of the
 /// examples, true mass 0.83, 15 s at 50 Hz, forgetting 0.2. The MMAE
 /// settles on 0.8, the interval on [0.75, 0.85], and the final set is far
 /// smaller than with the bounds of the whole grid.

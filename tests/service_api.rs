@@ -469,8 +469,20 @@ async fn the_session_list_is_paged_with_a_cursor() {
     assert_eq!((pages, seen), (3, ids));
     let (st, v) = s.get_json("/v1/sessions?limit=0").await;
     assert_eq!((st, common::code(&v)), (400, "invalid_request"), "{v}");
-    let (st, v) = s.get_json("/v1/sessions?cursor=nonsense").await;
-    assert_eq!((st, common::code(&v)), (400, "invalid_request"), "{v}");
+    for bad in [
+        "nonsense",
+        "0.5",
+        "+1.0123456789abcdef",
+        "1.0123456789ABCDEF",
+        ".0123456789abcdef",
+    ] {
+        let (st, v) = s.get_json(&format!("/v1/sessions?cursor={bad}")).await;
+        assert_eq!(
+            (st, common::code(&v)),
+            (400, "invalid_request"),
+            "{bad}: {v}"
+        );
+    }
     s.stop().await;
 }
 

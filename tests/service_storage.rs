@@ -39,7 +39,12 @@ impl Sved {
         .arg(dir)
         // Room for a batch larger than the whole store file (the full disk's test).
         .args(["--max-batch", "1000000", "--max-body-bytes", "268435456"])
-        .args(["--max-answer-bytes", "1073741824", "--max-request-ms", "60000"])
+        .args([
+            "--max-answer-bytes",
+            "1073741824",
+            "--max-request-ms",
+            "60000",
+        ])
         .env("RUST_LOG", "error");
         // SAFETY: signal() is async-signal-safe; nothing else runs in the child.
         unsafe {

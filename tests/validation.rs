@@ -148,7 +148,7 @@ fn every_bad_model_gets_an_error_naming_the_field() {
         "unknown field `colour`",
     );
     expect_model_error(json!({"kind": "spaceship"}), "model", "unknown variant");
-    // Forgetting (ESTIMATOR.md section 7), every kind: finite and >= 0.
+    // Forgetting (docs/estimator.md section 7), every kind: finite and >= 0.
     expect_model_error(
         json!({"kind": "hts", "forgetting": -0.5}),
         "forgetting",

@@ -102,7 +102,7 @@ pub fn run(config: &SimulationConfig, model: &HtsModel, progress: impl Fn(u64)) 
 
 /// The two estimators of `sved simulate`: the paper's model with constant
 /// bounds, and the same with identification whose MMAE measurement noise
-/// matches `config` (ESTIMATOR.md section 5).
+/// matches `config` (docs/estimator.md section 5).
 pub fn models(config: &SimulationConfig) -> (HtsModel, HtsModel) {
     let constant = HtsModel::paper();
     let mut identified = constant.clone();

@@ -1,5 +1,5 @@
 //! Exact zero-order-hold discretisation with Van Loan's process-noise
-//! covariance (ESTIMATOR.md section 3), and a small cache keyed by the
+//! covariance (docs/estimator.md section 3), and a small cache keyed by the
 //! sample interval. Generic over nalgebra's dimensions: the HTS bank's are
 //! fixed (`U2`, `U1`), a parametric model's dynamic.
 

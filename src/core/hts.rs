@@ -1,4 +1,4 @@
-//! The Human Transport System (ESTIMATOR.md section 5): the nonlinear plant
+//! The Human Transport System (docs/estimator.md section 5): the nonlinear plant
 //! (17)-(18) and its linearisation (19), alpha(M2) and beta(M2).
 
 /// Physical constants of the HTS (the paper gives none; these are the defaults).

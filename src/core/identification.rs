@@ -1,4 +1,4 @@
-//! Online identification (ESTIMATOR.md sections 4 and 8): the MMAE's
+//! Online identification (docs/estimator.md sections 4 and 8): the MMAE's
 //! probability mass over the grid of the unknown parameter (the HTS's rider
 //! mass, or a parametric model's theta), approximated by a Gaussian, gives a
 //! confidence interval; for the HTS the extremes of alpha and beta over it

@@ -1,5 +1,5 @@
 //! A simulator for the true linear system of a linear or parametric model
-//! (ESTIMATOR.md sections 1 and 8): x' = A x + B2 u + B1 w, y_j = C x(t_j) + v_j,
+//! (docs/estimator.md sections 1 and 8): x' = A x + B2 u + B1 w, y_j = C x(t_j) + v_j,
 //! stepped by its exact zero-order-hold discretisation over the sample
 //! period (the control held, w white with the given intensities, so that
 //! its effect over a period is Gaussian with Van Loan's covariance), seeded

@@ -1,6 +1,6 @@
 //! Multiple Model Adaptive Estimator: a bank of discrete-time Kalman filters
 //! with a log-domain posterior over the hypotheses, (14)-(16) of the paper as
-//! corrected in ESTIMATOR.md section 3. Generic over nalgebra's dimensions
+//! corrected in docs/estimator.md section 3. Generic over nalgebra's dimensions
 //! (N states, M controls, P outputs): the HTS bank is `Mmae<U2, U1, U2>` on
 //! the stack, a parametric model's bank `Mmae<Dyn, Dyn, Dyn>`.
 

@@ -1,6 +1,6 @@
 //! The estimator core: pure computation, no I/O, no async, no serde.
 //!
-//! - [`sve`]: the set-valued state estimator (ESTIMATOR.md section 2);
+//! - [`sve`]: the set-valued state estimator (docs/estimator.md section 2);
 //!   [`sve_fixed`]: small dynamic-size ones run on fixed-size matrices.
 //! - [`mmae`], [`discretize`]: the Kalman filter bank (section 3).
 //! - [`identification`]: the MMAE feeding the SVE's bounds (section 4).

@@ -1,4 +1,4 @@
-//! Validated models (ESTIMATOR.md sections 1 and 5): what the estimators are
+//! Validated models (docs/estimator.md sections 1 and 5): what the estimators are
 //! built from. The wire module parses JSON into these; everything here is
 //! already checked (dimensions, definiteness, finiteness).
 
@@ -8,7 +8,7 @@ use super::hts::HtsPlant;
 use super::parametric::ParametricModel;
 use super::sve::Integrator;
 
-/// The general linear uncertain system of ESTIMATOR.md section 1.
+/// The general linear uncertain system of docs/estimator.md section 1.
 #[derive(Clone, Debug)]
 pub struct LinearSystem {
     /// A (n x n).
@@ -71,7 +71,7 @@ impl LinearSystem {
     }
 }
 
-/// Settings of the MMAE and the interval rule for the HTS (ESTIMATOR.md sections 3, 4).
+/// Settings of the MMAE and the interval rule for the HTS (docs/estimator.md sections 3, 4).
 #[derive(Clone, Debug)]
 pub struct IdentificationConfig {
     /// Mass grid of the filter bank, kg, increasing.
@@ -89,7 +89,7 @@ pub struct IdentificationConfig {
 }
 
 impl IdentificationConfig {
-    /// Defaults of ESTIMATOR.md: 11 masses over the range, c = 3, h_min half
+    /// Defaults of docs/estimator.md: 11 masses over the range, c = 3, h_min half
     /// the grid spacing, W = 3e-4, V = diag(0.002^2, 0.01^2), floor 1e-9.
     pub fn defaults_for(range: (f64, f64)) -> Self {
         let masses: Vec<f64> = (0..11)

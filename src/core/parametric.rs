@@ -1,4 +1,4 @@
-//! Parametric models (ESTIMATOR.md section 8): a linear system whose A and
+//! Parametric models (docs/estimator.md section 8): a linear system whose A and
 //! B2 depend on one unknown constant theta through coefficients given on a
 //! grid, A(theta) = A + sum_k a_k(theta) A_k, B2(theta) = B2 + sum_l b_l(theta) B2_l.
 //!
@@ -22,7 +22,7 @@ pub struct Term {
     pub values: Vec<f64>,
 }
 
-/// MMAE settings of a parametric model (ESTIMATOR.md sections 3, 4 and 8).
+/// MMAE settings of a parametric model (docs/estimator.md sections 3, 4 and 8).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParametricIdentification {
     /// W (r x r), the process-noise intensity entering through B1.
@@ -143,7 +143,7 @@ impl Channel {
 }
 
 /// The per-interval pieces of the SVE's flow: nominal A and B2, and the
-/// quadratic forms with the channels added (ESTIMATOR.md section 8).
+/// quadratic forms with the channels added (docs/estimator.md section 8).
 #[derive(Clone, Debug, PartialEq)]
 pub struct IntervalSystem {
     /// Nominal A.

@@ -1,4 +1,4 @@
-//! The HTS simulator (ESTIMATOR.md section 5): the nonlinear plant (17)-(18)
+//! The HTS simulator (docs/estimator.md section 5): the nonlinear plant (17)-(18)
 //! integrated by RK4 well below the sample period, a sampled state-feedback
 //! controller with zero-order hold, seeded measurement noise and optional
 //! sinusoidal output disturbance and reference.
@@ -82,7 +82,7 @@ impl Default for SimulationConfig {
 
 impl SimulationConfig {
     /// MMAE measurement-noise covariance matched to this run:
-    /// V = diag(sd_i^2 + a_i^2 / 2) (ESTIMATOR.md section 5).
+    /// V = diag(sd_i^2 + a_i^2 / 2) (docs/estimator.md section 5).
     pub fn matched_measurement_noise(&self) -> [f64; 2] {
         [0, 1].map(|i| {
             self.noise_sd[i] * self.noise_sd[i]

@@ -1,4 +1,4 @@
-//! The set-valued state estimator (ESTIMATOR.md section 2).
+//! The set-valued state estimator (docs/estimator.md section 2).
 //!
 //! The estimator is written on quadratic forms so that it is generic over the
 //! state dimension only: the model layer turns `B1, B2, K, G, C, R, Kd, Gd`
@@ -21,7 +21,7 @@ where
     pub s: OMatrix<f64, N, N>,
     /// K'K, the continuous uncertainty-output weight of (8).
     pub t: OMatrix<f64, N, N>,
-    /// lambda, the forgetting rate of the discounted IQC (ESTIMATOR.md
+    /// lambda, the forgetting rate of the discounted IQC (docs/estimator.md
     /// section 7), 1/s: (8) gains lambda P and (12) gains -lambda rho.
     pub lambda: f64,
     /// Frobenius norm of A, for step-size control.
@@ -74,7 +74,7 @@ where
 }
 
 /// The quadratic q(x) = x'H x - 2 x'h + c that a sample adds to the value
-/// function: (y - Cx)'R(y - Cx) - |Kd x + Gd u|^2 (ESTIMATOR.md section 2).
+/// function: (y - Cx)'R(y - Cx) - |Kd x + Gd u|^2 (docs/estimator.md section 2).
 #[derive(Clone, Debug)]
 pub struct JumpTerms<N: Dim>
 where
@@ -297,7 +297,7 @@ where
         symmetrize(&mut self.p);
     }
 
-    /// Applies the corrected jump of ESTIMATOR.md section 2 for one sample.
+    /// Applies the corrected jump of docs/estimator.md section 2 for one sample.
     pub fn jump(&mut self, terms: &JumpTerms<N>, w: &mut SveWork<N>) {
         if !self.verifiable {
             return;

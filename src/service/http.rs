@@ -42,7 +42,7 @@ impl FromRequestParts<App> for SessionId {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CreateSession {
-    /// The model (ESTIMATOR.md section 6), as its text (see [`model_from_json`]).
+    /// The model (docs/estimator.md section 6), as its text (see [`model_from_json`]).
     pub model: Box<serde_json::value::RawValue>,
     /// Free text.
     #[serde(default)]
@@ -240,6 +240,12 @@ impl Cursor {
             ))
         };
         let (ns, id) = text.split_once('.').ok_or_else(bad)?;
+        // Exactly the form `of` writes: decimal nanoseconds, a session id.
+        let digits = !ns.is_empty() && ns.bytes().all(|b| b.is_ascii_digit());
+        let hex = id.len() == 16 && id.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'));
+        if !(digits && hex) {
+            return Err(bad());
+        }
         Ok(Self(ns.parse().map_err(|_| bad())?, id.to_string()))
     }
 }

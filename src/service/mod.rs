@@ -1,5 +1,5 @@
 //! The networked service (`sved serve`): sessions over HTTP and WebSocket,
-//! simulator sessions, subscriptions (API.md; openapi.yaml at the repo root).
+//! simulator sessions, subscriptions (docs/api.md; openapi.yaml at the repo root).
 //!
 //! - [`routes`]: the router and its middleware; [`http`], [`stream`],
 //!   [`subscribe`]: the handlers; [`ws`]: what the WebSocket roles share.

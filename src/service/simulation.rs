@@ -35,7 +35,7 @@ pub const MIN_PERIOD: f64 = 1e-3;
 /// Samples between yields to the runtime at speed 0.
 const YIELD_EVERY: u64 = 32;
 /// The forgetting rate, 1/s, of a simulation whose model does not set one
-/// (ESTIMATOR.md section 7): the demo's white noise spends about 0.01 of
+/// (docs/estimator.md section 7): the demo's white noise spends about 0.01 of
 /// the budget d = 1 per second, so the discounted budget settles near
 /// 0.9 and the run stays realizable for as long as it runs (one simulated
 /// hour measured: d + rho >= 0.89, the truth at most 0.0064 of the way to

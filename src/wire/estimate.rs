@@ -1,4 +1,4 @@
-//! The Estimate wire format: one object per processed sample (ESTIMATOR.md
+//! The Estimate wire format: one object per processed sample (docs/estimator.md
 //! section 6). Numbers the estimator cannot give are null, never NaN.
 
 use serde::{Deserialize, Serialize};
@@ -53,9 +53,9 @@ pub struct Estimate {
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(untagged)]
 pub enum IdentificationOut {
-    /// The HTS (ESTIMATOR.md section 6).
+    /// The HTS (docs/estimator.md section 6).
     Hts(HtsIdentificationOut),
-    /// A parametric model (ESTIMATOR.md section 8).
+    /// A parametric model (docs/estimator.md section 8).
     Parametric(ParametricIdentificationOut),
 }
 

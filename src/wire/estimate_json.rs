@@ -66,7 +66,7 @@ fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
-/// Appends the Estimate of `est`'s current state (ESTIMATOR.md section 6) to
+/// Appends the Estimate of `est`'s current state (docs/estimator.md section 6) to
 /// `out`, with `truth` as its `truth` field if given: the same bytes as
 /// `serde_json::to_writer(&Estimate::of(est))` with that truth.
 pub fn write_estimate(est: &Estimator, truth: Option<&[f64]>, out: &mut String) {

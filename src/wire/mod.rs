@@ -1,4 +1,4 @@
-//! Wire formats shared by the command line and the server (ESTIMATOR.md
+//! Wire formats shared by the command line and the server (docs/estimator.md
 //! section 6): [`model::ModelSpec`], [`sample::Sample`], [`estimate::Estimate`],
 //! the simulator's [`Truth`] and a simulated plant's input ([`simulation::InputSpec`]).
 

@@ -14,7 +14,7 @@ import sved
 
 
 def _linear_hts(mass: float = 75.0) -> dict[str, Any]:
-    # The HTS linearised at `mass` (ESTIMATOR.md (19)-(23)), as a linear model.
+    # The HTS linearised at `mass` (docs/estimator.md (19)-(23)), as a linear model.
     m1, l2, i2, g = 80.0, 0.9, 10.0, 9.81
     m0 = mass * l2 - (mass + m1) * (mass * l2**2 + i2) / (mass * l2)
     alpha, beta = -(mass + m1) * g / m0, 1.0 / m0

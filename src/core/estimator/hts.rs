@@ -1,6 +1,6 @@
 //! The HTS estimator: the SVE on 2 x 2 stack matrices, with the optional
 //! MMAE over rider masses narrowing alpha, beta, k_alpha and k_beta
-//! (ESTIMATOR.md sections 4 and 5).
+//! (docs/estimator.md sections 4 and 5).
 
 use nalgebra::{DMatrix, Matrix2, U1, U2, Vector1, Vector2};
 

@@ -1,4 +1,4 @@
-//! The estimator of a general linear uncertain system (ESTIMATOR.md
+//! The estimator of a general linear uncertain system (docs/estimator.md
 //! sections 1 and 2), on dynamic-size matrices. Its flow between samples is
 //! a value of its own ([`LinearFlow`]) so that a parametric model can set a
 //! new one after every sample.

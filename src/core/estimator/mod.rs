@@ -1,4 +1,4 @@
-//! One sample through the whole pipeline, in the order of ESTIMATOR.md
+//! One sample through the whole pipeline, in the order of docs/estimator.md
 //! section 4: SVE propagate and jump; MMAE predict, update, posterior;
 //! identification sets the SVE parameters used from t_j on.
 //!
@@ -260,7 +260,7 @@ pub(super) fn check_y(y: &[Option<f64>], p: usize) -> Result<u64, StepError> {
 
 /// R restricted to the observed outputs by the Schur complement
 /// R_oo - R_om R_mm^+ R_mo, placed back in a p x p matrix with zero rows and
-/// columns for the missing outputs (ESTIMATOR.md section 2).
+/// columns for the missing outputs (docs/estimator.md section 2).
 pub fn effective_weight(r: &DMatrix<f64>, mask: u64) -> DMatrix<f64> {
     let p = r.nrows();
     let obs: Vec<usize> = (0..p).filter(|i| mask & (1 << i) != 0).collect();

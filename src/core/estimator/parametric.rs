@@ -1,4 +1,4 @@
-//! The estimator of a parametric model (ESTIMATOR.md section 8): the linear
+//! The estimator of a parametric model (docs/estimator.md section 8): the linear
 //! estimator with the flow of the nominal system and channels over an
 //! interval of theta; with identification, an MMAE over the grid sets that
 //! interval after every sample (the order of section 4).

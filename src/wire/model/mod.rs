@@ -1,4 +1,4 @@
-//! The Model wire format (ESTIMATOR.md section 6) and its validation into
+//! The Model wire format (docs/estimator.md section 6) and its validation into
 //! [`crate::core::Model`]. Unknown fields are errors; every error names the field.
 
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
@@ -73,7 +73,7 @@ pub struct HtsSpec {
     pub integrator: Option<IntegratorSpec>,
 }
 
-/// HTS plant constants; absent fields take the defaults of ESTIMATOR.md section 5.
+/// HTS plant constants; absent fields take the defaults of docs/estimator.md section 5.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct PlantSpec {

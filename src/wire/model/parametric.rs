@@ -1,4 +1,4 @@
-//! The parametric kind of the Model wire format (ESTIMATOR.md section 8)
+//! The parametric kind of the Model wire format (docs/estimator.md section 8)
 //! and its validation: the linear kind's fields are checked as the linear
 //! kind checks them, then the parameter's grid, the terms and identification.
 
@@ -30,7 +30,7 @@ pub struct TermSpec {
 }
 
 /// A parametric model's MMAE settings; W and V are required, the rest take
-/// the defaults of ESTIMATOR.md section 8.
+/// the defaults of docs/estimator.md section 8.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ParametricIdentificationSpec {
@@ -47,7 +47,7 @@ pub struct ParametricIdentificationSpec {
 }
 
 /// A linear uncertain system whose A and B2 depend on one unknown parameter
-/// (ESTIMATOR.md section 8); every field of the linear kind keeps its meaning.
+/// (docs/estimator.md section 8); every field of the linear kind keeps its meaning.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ParametricSpec {

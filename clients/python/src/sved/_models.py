@@ -1,4 +1,4 @@
-"""Model helpers: the Model objects of the wire format (ESTIMATOR.md
+"""Model helpers: the Model objects of the wire format (docs/estimator.md
 sections 6 and 8, forgetting section 7) as JSON-ready dicts: the HTS (:func:`hts_model`), a general
 linear system (:func:`linear_model`) and a linear system whose A and B2
 depend on one unknown parameter (:func:`parametric_model`)."""
@@ -225,7 +225,7 @@ def linear_model(
     integrator: Mapping[str, float] | None = None,
 ) -> dict[str, Any]:
     """The JSON model of a general linear uncertain system (kind ``"linear"``,
-    ESTIMATOR.md sections 1 and 6), for :meth:`Client.create_session` and
+    docs/estimator.md sections 1 and 6), for :meth:`Client.create_session` and
     :meth:`Client.start_simulation`.
 
     x' = A x + B1 w + B2 u, y = C x + v, with the IQC's uncertainty channels
@@ -245,7 +245,7 @@ def linear_model(
         x0: Initial centre (default zeros).
         d: The IQC's d > 0 (server default).
         t0: Initial time (default 0).
-        forgetting: lambda >= 0, 1/s: the discounted IQC (ESTIMATOR.md
+        forgetting: lambda >= 0, 1/s: the discounted IQC (docs/estimator.md
             section 7, see :func:`hts_model`); server default 0.
         integrator: Integrator settings ``{"max_step", "step_factor"}``.
 
@@ -330,7 +330,7 @@ def parametric_model(
     integrator: Mapping[str, float] | None = None,
 ) -> dict[str, Any]:
     """The JSON model of a linear system whose A and B2 depend on one
-    unknown constant parameter theta (kind ``"parametric"``, ESTIMATOR.md
+    unknown constant parameter theta (kind ``"parametric"``, docs/estimator.md
     section 8), for :meth:`Client.create_session` and
     :meth:`Client.start_simulation`.
 

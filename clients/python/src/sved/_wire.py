@@ -27,7 +27,7 @@ __all__ = [
     "dumps",
 ]
 
-#: One Estimate object as parsed from the server's JSON (ESTIMATOR.md section 6):
+#: One Estimate object as parsed from the server's JSON (docs/estimator.md section 6):
 #: ``t``, ``centre``, ``p``, ``rho``, ``shape``, ``bounds``, ``semi_axes``,
 #: ``axes``, ``volume``, ``realizable``, ``verifiable``, and where they apply
 #: ``identification`` (an HTS's or a parametric model's: see
