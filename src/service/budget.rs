@@ -10,11 +10,12 @@
 //!
 //! Sessions whose ordinary samples cost more than [`HEAVY_SAMPLE`] are
 //! heavy: their batches run on the blocking pool (bounded by the cores),
-//! never on the runtime's workers, and so do batches of [`POOL_BATCH`]
-//! samples or more of any session, so that `/healthz` and every other
+//! never on the runtime's workers, and so do batches of any session whose
+//! ordinary work passes [`POOL_WORK`], so that `/healthz` and every other
 //! session stay answered whatever one session does. A light session's small
 //! batch (the frame of a streaming producer) runs where it arrives: moving
-//! it would cost more than estimating it.
+//! it would cost more than estimating it (a 100-sample HTS frame sent to
+//! the pool cost the single producer 15-25 % of its throughput).
 
 use std::time::Duration;
 
@@ -29,8 +30,9 @@ pub const DEFAULT_MAX_REQUEST: Duration = Duration::from_millis(100);
 /// makes its session heavy.
 pub const HEAVY_SAMPLE: Duration = Duration::from_micros(50);
 
-/// Batches of this many samples or more run on the blocking pool.
-pub const POOL_BATCH: usize = 64;
+/// Batches whose ordinary work (samples times an ordinary sample's cost)
+/// passes this run on the blocking pool.
+pub const POOL_WORK: Duration = Duration::from_millis(1);
 
 /// One session's budget per request.
 #[derive(Clone, Copy, Debug)]
@@ -86,7 +88,9 @@ impl Budget {
 
     /// Whether a batch of `len` samples goes to the blocking pool.
     pub fn on_pool(&self, len: usize) -> bool {
-        len >= POOL_BATCH || self.cost.ordinary_sample_ns() > HEAVY_SAMPLE.as_secs_f64() * 1e9
+        let sample = self.cost.ordinary_sample_ns();
+        sample > HEAVY_SAMPLE.as_secs_f64() * 1e9
+            || len as f64 * sample > POOL_WORK.as_secs_f64() * 1e9
     }
 
     /// The budget in ms, for messages.
