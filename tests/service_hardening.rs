@@ -466,3 +466,58 @@ async fn unparsable_requests_get_the_stable_error_body() {
     assert_eq!(read_answer(&mut tcp).await.0, 200);
     s.stop().await;
 }
+
+/// A client that asks for a large answer and never reads it (the write
+/// timeout): once the answer has moved no byte for the idle timeout, the
+/// server closes the connection and drops the rest of the answer, rather
+/// than holding it for ever. The client, reading at last, gets a truncated
+/// answer and the end of the stream.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_answer_never_read_is_dropped_at_the_idle_timeout() {
+    let config = Config {
+        connection_idle_timeout: secs(2.0),
+        ..common::config()
+    };
+    let s = start(config).await;
+    let (id, token) = s.create(&common::hts_model()).await;
+    // About 9 MB of estimates: more than the kernel buffers hold.
+    let samples = common::samples(8_000, 7);
+    let whole = serde_json::to_string(&common::replay(&common::hts_model(), &samples))
+        .unwrap()
+        .len();
+    let body = serde_json::to_string(&samples).unwrap();
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let mut tcp = socket.connect(s.addr).await.unwrap();
+    let head = format!(
+        "POST /v1/sessions/{id}/samples HTTP/1.1\r\nHost: {}\r\nAuthorization: Bearer {token}\r\n\
+         Content-Type: application/json\r\nContent-Length: {}\r\n\r\n",
+        s.addr,
+        body.len()
+    );
+    tcp.write_all(head.as_bytes()).await.unwrap();
+    tcp.write_all(body.as_bytes()).await.unwrap();
+    tokio::time::sleep(secs(8.0)).await;
+    let got = until_closed(&mut tcp, secs(30.0))
+        .await
+        .expect("the server closed the connection");
+    let text = String::from_utf8_lossy(&got);
+    assert!(
+        text.starts_with("HTTP/1.1 200"),
+        "{}",
+        &text[..text.len().min(200)]
+    );
+    println!(
+        "{} of the answer's {whole} bytes reached a client that read too late",
+        got.len()
+    );
+    assert!(
+        got.len() < whole,
+        "the whole answer ({} bytes) was kept for a client that did not read",
+        got.len()
+    );
+    // The server is unharmed.
+    let (st, _) = s.get_json("/healthz").await;
+    assert_eq!(st, 200);
+    s.stop().await;
+}
