@@ -9,7 +9,7 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::{
-    ServerProcess, Ws, code, get_json, hts_model, linear_model, linear_samples, next_json,
+    ServerProcess, Ws, code, get_json, hts_model, linear_model, linear_samples, next_json, raw_ws,
     send_text, start,
 };
 use futures_util::{SinkExt, StreamExt};
@@ -645,27 +645,6 @@ async fn histories_and_sessions_are_bounded_in_bytes() {
         .unwrap();
     assert_eq!(r.status(), 204);
     assert_eq!(create().await.unwrap().status(), 201);
-}
-
-/// Opens `path` on `addr` over a raw TCP connection (handshake written by
-/// hand), so that a test can send a frame a byte at a time.
-async fn raw_ws(addr: &str, path: &str) -> tokio::net::TcpStream {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut tcp = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let req = format!(
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
-         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
-    );
-    tcp.write_all(req.as_bytes()).await.unwrap();
-    let mut head = Vec::new();
-    while !head.ends_with(b"\r\n\r\n") {
-        let mut b = [0u8; 1];
-        tcp.read_exact(&mut b).await.unwrap();
-        head.push(b[0]);
-    }
-    let head = String::from_utf8(head).unwrap();
-    assert!(head.starts_with("HTTP/1.1 101"), "{head}");
-    tcp
 }
 
 /// The header (and masking key) of a client's text frame of `len` bytes.

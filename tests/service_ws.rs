@@ -304,34 +304,6 @@ async fn shutdown_closes_sockets_with_close_frame() {
     stop.await.unwrap();
 }
 
-/// Opens `path` over a raw TCP connection (handshake written by hand), so
-/// that a test can send frames no WebSocket client library would.
-async fn raw_ws(s: &common::Server, path: &str) -> tokio::net::TcpStream {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut tcp = tokio::net::TcpStream::connect(s.addr).await.unwrap();
-    let req = format!(
-        "GET {path} HTTP/1.1\r\nHost: {}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
-         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
-        s.addr
-    );
-    tcp.write_all(req.as_bytes()).await.unwrap();
-    let mut head = Vec::new();
-    while !head.ends_with(b"\r\n\r\n") {
-        let mut b = [0u8; 1];
-        tcp.read_exact(&mut b).await.unwrap();
-        head.push(b[0]);
-    }
-    let head = String::from_utf8(head).unwrap();
-    assert!(head.starts_with("HTTP/1.1 101"), "{head}");
-    // RFC 6455 section 1.3's worked example of the accept key.
-    assert!(
-        head.to_ascii_lowercase()
-            .contains("sec-websocket-accept: s3pplmbitxaq9kygzzhzrbk+xoo="),
-        "{head}"
-    );
-    tcp
-}
-
 /// The close code of the first close frame the server sends on `tcp`.
 async fn raw_close_code(tcp: &mut tokio::net::TcpStream) -> Option<u16> {
     use sved::wire::websocket::{Message as Frame, Reader, Role};
@@ -395,7 +367,7 @@ async fn the_server_end_follows_rfc_6455() {
         Role::Client { key },
         &mut frames,
     );
-    let mut tcp = raw_ws(&s, &path).await;
+    let mut tcp = common::raw_ws(&s.addr.to_string(), &path).await;
     tcp.write_all(&frames).await.unwrap();
     // The answer arrives as one text frame; the second socket then goes on
     // as the first did (same session, t = 0.01 again is a stale sample).
@@ -477,7 +449,7 @@ async fn the_server_end_follows_rfc_6455() {
 async fn close_answer(s: &common::Server, path: &str, payload: &[u8]) -> Option<u16> {
     use sved::wire::websocket::{self, CLOSE, Role};
     use tokio::io::AsyncWriteExt;
-    let mut tcp = raw_ws(s, path).await;
+    let mut tcp = common::raw_ws(&s.addr.to_string(), path).await;
     let mut frame = Vec::new();
     websocket::encode(
         CLOSE,
