@@ -1,3 +1,5 @@
+//! `sved`: the command line (serve, replay, simulate, load, probe) over the library.
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 

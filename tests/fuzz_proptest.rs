@@ -12,7 +12,7 @@ mod common;
 use proptest::prelude::*;
 use serde_json::{Value, json};
 use sved::core::Estimator;
-use sved::service::batch::{parse_array, parse_frame, parse_ndjson};
+use sved::wire::batch::{parse_array, parse_frame, parse_ndjson};
 use sved::wire::{Control, Estimate, ModelSpec, Sample, write_estimate};
 
 fn cases() -> u32 {

@@ -8,7 +8,7 @@
 use nalgebra::{Matrix2, Vector2};
 use sved::core::simulation::Simulation;
 use sved::core::{Estimator, Measurement, Model};
-use sved::service::simulation::{PlantConfig, SimulationRequest};
+use sved::service::tasks::simulation::{PlantConfig, SimulationRequest};
 
 /// The demo's session (model and plant), as the server plans it.
 fn demo(duration: f64) -> (Model, sved::core::simulation::SimulationConfig) {
@@ -80,7 +80,7 @@ fn the_demo_runs_for_an_hour_realizable_with_the_truth_inside() {
     let (model, config) = demo(3600.0);
     assert_eq!(
         model.forgetting(),
-        sved::service::simulation::DEFAULT_FORGETTING
+        sved::service::tasks::simulation::DEFAULT_FORGETTING
     );
     let r = run(&model, config);
     println!(

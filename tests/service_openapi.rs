@@ -11,7 +11,7 @@ use sved::service::ErrorCode;
 use sved::wire::{Control, Sample};
 
 fn spec() -> Value {
-    serde_yaml_ng::from_str(sved::service::http::OPENAPI_YAML).expect("openapi.yaml parses")
+    serde_yaml_ng::from_str(sved::service::http::ops::OPENAPI_YAML).expect("openapi.yaml parses")
 }
 
 const METHODS: [&str; 8] = [
@@ -86,7 +86,11 @@ fn error_codes_documented_are_the_codes_used() {
         .unwrap();
     for c in ErrorCode::ALL {
         if c != ErrorCode::UnsupportedFrame {
-            let entry = format!("`{}` {}", c.as_str(), c.status().as_u16());
+            let entry = format!(
+                "`{}` {}",
+                c.as_str(),
+                sved::service::error::status(c).as_u16()
+            );
             assert!(description.contains(&entry), "ErrorCode lacks {entry}");
         }
     }

@@ -12,7 +12,7 @@ use sved::core::model::{HtsModel, IdentificationConfig};
 use sved::core::simulation::SimulationConfig;
 use sved::core::{Estimator, Measurement};
 use sved::service::Config;
-use sved::service::simulation::DEFAULT_FORGETTING;
+use sved::service::tasks::simulation::DEFAULT_FORGETTING;
 use sved::wire::{Estimate, ModelSpec};
 
 async fn create_sim(s: &common::Server, body: Value) -> (u16, Value) {

@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use sved::service::batch::{parse_array, parse_frame, parse_ndjson};
+use sved::wire::batch::{parse_array, parse_frame, parse_ndjson};
 use sved::wire::Sample;
 
 fn check(s: &Sample) {

@@ -32,7 +32,7 @@ use plan::{model_json, plan, reference_cost, replay_rate};
 pub use report::{CpuUse, Reference, Report, SubscriberReport};
 use server_metrics::ServerLatency;
 
-use crate::service::process;
+use crate::service::ops::process;
 use stats::{Samples, Summary};
 
 /// Arguments of `sved load`.

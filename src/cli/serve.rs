@@ -228,7 +228,7 @@ impl ServeArgs {
         service::routes::cors(&cors_origins).map_err(|e| anyhow::anyhow!("--cors-origin: {e}"))?;
         let mut allowed_hosts = self.allowed_host.clone();
         allowed_hosts.extend(listen_name(&self.listen));
-        service::hosts::AllowedHosts::new(&allowed_hosts)?;
+        service::net::hosts::AllowedHosts::new(&allowed_hosts)?;
         Ok(Config {
             max_sessions: self.max_sessions,
             max_body_bytes: self.max_body_bytes,
@@ -282,7 +282,7 @@ fn listen_name(listen: &str) -> Option<String> {
 /// Raises the soft descriptor limit to the hard one (each connection holds
 /// a descriptor; the connection limit is derived from it).
 fn raise_descriptor_limit() {
-    match service::descriptors::raise_limit() {
+    match service::limits::descriptors::raise_limit() {
         Ok((before, after)) if after > before => {
             tracing::info!(before, after, "descriptor limit raised")
         }

@@ -96,7 +96,7 @@ pub struct Config {
     /// Most connections open at once (WebSockets included); the next ones
     /// wait in the listen backlog, after the longest-idle connection has
     /// been closed to make room. Zero: derived from the descriptor limit
-    /// (see [`super::descriptors`]).
+    /// (see [`crate::service::limits::descriptors`]).
     pub max_connections: usize,
     /// Host names (`name` or `name:port`) requests may be addressed to
     /// besides IP addresses and `localhost` (any port); `*`: any host (behind
@@ -156,10 +156,10 @@ impl Default for Config {
             connection_idle_timeout: Duration::from_secs(60),
             max_connections: 0,
             allowed_hosts: Vec::new(),
-            max_request: super::budget::DEFAULT_MAX_REQUEST,
-            max_answer_bytes: super::memory::DEFAULT_MAX_ANSWER_BYTES,
-            max_history_bytes: super::memory::DEFAULT_MAX_HISTORY_BYTES,
-            max_sessions_memory_mb: super::memory::DEFAULT_MAX_SESSIONS_MEMORY_MB,
+            max_request: crate::service::limits::cpu::DEFAULT_MAX_REQUEST,
+            max_answer_bytes: crate::service::limits::memory::DEFAULT_MAX_ANSWER_BYTES,
+            max_history_bytes: crate::service::limits::memory::DEFAULT_MAX_HISTORY_BYTES,
+            max_sessions_memory_mb: crate::service::limits::memory::DEFAULT_MAX_SESSIONS_MEMORY_MB,
             quarantine_damaged: true,
             frame_timeout: Duration::from_secs(DEFAULT_FRAME_TIMEOUT_S),
             max_session_sockets: 1_024,

@@ -18,40 +18,18 @@
 //!   answer, history and session-memory limits in bytes.
 //! - [`metrics`]: Prometheus text; [`config`]: limits; [`state`]: shared state.
 
-pub mod activity;
-pub mod auth;
-pub mod batch;
-pub mod budget;
+pub mod app;
 pub mod config;
-pub mod connection;
-pub mod deadline;
-pub mod descriptors;
-pub mod durable;
-pub mod end;
 pub mod error;
-pub mod expiry;
-pub mod extract;
-pub mod hosts;
 pub mod http;
-pub mod listen;
-pub mod malformed;
-pub mod memory;
-pub mod metrics;
-pub mod process;
-pub mod query;
-pub mod registry;
+pub mod limits;
+pub mod net;
+pub mod ops;
+pub mod report;
 pub mod routes;
 pub mod session;
-pub mod simulation;
-pub mod slots;
-pub mod socket;
-pub mod state;
 pub mod store;
-pub mod stream;
-pub mod subscribe;
-pub mod time;
-pub mod uds;
-pub mod watchdog;
+pub mod tasks;
 pub mod ws;
 
 use std::future::Future;
@@ -59,12 +37,14 @@ use std::future::Future;
 use axum::serve::ListenerExt;
 use tokio::net::{TcpListener, UnixListener};
 
+pub use app::App;
 pub use config::{Config, ReadAccess};
 pub use error::{ApiError, ErrorCode};
 pub use routes::router;
-pub use state::App;
 
-use simulation::SimulationRequest;
+use net::{hosts, listen, uds};
+use tasks::expiry;
+use tasks::simulation::{self, SimulationRequest};
 
 /// Where the service accepts connections: a TCP address, or a Unix socket
 /// for clients on the same machine (no TCP stack between them and the
@@ -111,7 +91,7 @@ pub async fn serve_announced(
     listening: impl FnOnce() + Send,
 ) -> std::io::Result<()> {
     let app = if config.data_dir.is_some() {
-        durable::open(config).await.map_err(std::io::Error::other)?
+        app::open(config).await.map_err(std::io::Error::other)?
     } else {
         App::new(config)
     };
@@ -192,7 +172,7 @@ async fn run_announced(
         tracing::warn!("some sockets were still open at the end of the grace period");
     }
     if let Some(store) = &app.store {
-        durable::snapshot_all(&app).await;
+        app::snapshot_all(&app).await;
         store.close().await;
     }
     Ok(())
@@ -200,7 +180,7 @@ async fn run_announced(
 
 /// Starts the demo simulator session: HTS, 75 kg, identification, real time,
 /// 24 h, the default forgetting rate (never in the store: each start has its own).
-pub fn start_demo(app: &App) -> Result<String, ApiError> {
+pub fn start_demo(app: &App) -> Result<String, simulation::SimulationError> {
     let req = SimulationRequest {
         mass: Some(75.0),
         duration: Some(simulation::MAX_DURATION),
@@ -210,7 +190,7 @@ pub fn start_demo(app: &App) -> Result<String, ApiError> {
         ..SimulationRequest::default()
     };
     // In memory only: each start runs a demo of its own.
-    http::start_simulation_with(app, req, false).map(|(s, _)| s.id.clone())
+    simulation::start(app, req, app::Durability::InMemory).map(|(s, _)| s.id.clone())
 }
 
 /// Completes on SIGINT (Ctrl-C) or SIGTERM.

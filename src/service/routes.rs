@@ -14,11 +14,12 @@ use tower_http::trace::TraceLayer;
 
 use std::sync::Arc;
 
-use super::auth::check_api_key;
-use super::error::{ApiError, ErrorCode};
-use super::hosts::AllowedHosts;
-use super::state::App;
-use super::{http, stream, subscribe, ws};
+use crate::service::app::App;
+use crate::service::error::{ApiError, ErrorCode};
+use crate::service::http::auth::check_api_key;
+use crate::service::http::{ops, samples, sessions};
+use crate::service::net::hosts::AllowedHosts;
+use crate::service::ws::{self, stream, subscribe};
 
 /// One served route.
 pub struct Route {
@@ -46,22 +47,26 @@ where
 pub fn table() -> Vec<Route> {
     use Method as M;
     vec![
-        route(M::GET, "/", http::index),
-        route(M::GET, "/static/{file}", http::static_file),
-        route(M::GET, "/healthz", http::healthz),
-        route(M::GET, "/readyz", http::readyz),
-        route(M::GET, "/metrics", http::metrics),
-        route(M::GET, "/openapi.yaml", http::openapi),
-        route(M::POST, "/v1/sessions", http::create_session),
-        route(M::GET, "/v1/sessions", http::list_sessions),
-        route(M::POST, "/v1/simulations", http::create_simulation),
-        route(M::GET, "/v1/examples", http::list_examples),
-        route(M::GET, "/v1/examples/{name}", http::get_example),
-        route(M::GET, "/v1/quarantine", http::list_quarantine),
-        route(M::GET, "/v1/sessions/{id}", http::get_session),
-        route(M::DELETE, "/v1/sessions/{id}", http::delete_session),
-        route(M::POST, "/v1/sessions/{id}/samples", http::post_samples),
-        route(M::GET, "/v1/sessions/{id}/estimates", http::get_estimates),
+        route(M::GET, "/", ops::index),
+        route(M::GET, "/static/{file}", ops::static_file),
+        route(M::GET, "/healthz", ops::healthz),
+        route(M::GET, "/readyz", ops::readyz),
+        route(M::GET, "/metrics", ops::metrics),
+        route(M::GET, "/openapi.yaml", ops::openapi),
+        route(M::POST, "/v1/sessions", sessions::create_session),
+        route(M::GET, "/v1/sessions", sessions::list_sessions),
+        route(M::POST, "/v1/simulations", sessions::create_simulation),
+        route(M::GET, "/v1/examples", ops::list_examples),
+        route(M::GET, "/v1/examples/{name}", ops::get_example),
+        route(M::GET, "/v1/quarantine", ops::list_quarantine),
+        route(M::GET, "/v1/sessions/{id}", sessions::get_session),
+        route(M::DELETE, "/v1/sessions/{id}", sessions::delete_session),
+        route(M::POST, "/v1/sessions/{id}/samples", samples::post_samples),
+        route(
+            M::GET,
+            "/v1/sessions/{id}/estimates",
+            samples::get_estimates,
+        ),
         route(M::GET, "/v1/sessions/{id}/stream", stream::stream),
         route(M::GET, "/v1/sessions/{id}/subscribe", subscribe::subscribe),
     ]
@@ -181,8 +186,8 @@ pub fn router(app: App, hosts: AllowedHosts) -> Router {
         r = r.route(route.path, route.handler);
     }
     let mut r = r
-        .fallback(http::no_route)
-        .method_not_allowed_fallback(http::wrong_method)
+        .fallback(ops::no_route)
+        .method_not_allowed_fallback(ops::wrong_method)
         .layer(DefaultBodyLimit::max(app.config.max_body_bytes))
         .layer(CatchPanicLayer::custom(panicked))
         .layer(middleware::from_fn_with_state(app.clone(), api_key))

@@ -2,14 +2,18 @@
 //! section 6): [`model::ModelSpec`], [`sample::Sample`], [`estimate::Estimate`],
 //! the simulator's [`Truth`] and a simulated plant's input ([`simulation::InputSpec`]).
 
+pub mod batch;
+pub mod error_code;
 pub mod estimate;
 pub mod estimate_json;
 pub mod examples;
 pub mod model;
 pub mod sample;
+pub mod session;
 pub mod simulation;
 pub mod websocket;
 
+pub use error_code::ErrorCode;
 pub use estimate::{
     Estimate, HtsIdentificationOut, IdentificationOut, ParametricIdentificationOut,
 };

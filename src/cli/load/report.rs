@@ -110,7 +110,7 @@ pub struct CpuUse {
 
 /// What the generator's scheduling means for the latency it reports.
 fn scheduling_note(policy: &str) -> &'static str {
-    if crate::service::process::is_realtime(policy) {
+    if crate::service::ops::process::is_realtime(policy) {
         "it runs as soon as it is due, so its own waits for a core are not in the latency"
     } else {
         "it shares the cores with the server, and its waits for one count in the latency \

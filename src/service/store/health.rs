@@ -9,7 +9,7 @@ use std::time::SystemTime;
 
 use serde_json::{Value, json};
 
-use crate::service::time::rfc3339;
+use crate::service::ops::time::rfc3339;
 
 /// Why the store cannot commit.
 #[derive(Clone, Debug, PartialEq)]

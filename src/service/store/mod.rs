@@ -44,15 +44,42 @@ const MAX_GROUP: usize = 8_192;
 /// Most payload bytes in one transaction.
 const MAX_GROUP_BYTES: usize = 16 << 20;
 
-/// Why a write to the running store failed (one message, cloned to every
-/// command of the failed transaction: redb's errors are not `Clone`).
+/// Why a write to the running store failed. Cloned to every command of a
+/// failed transaction, so redb's error (not `Clone`) is shared.
 #[derive(Clone, Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct StoreError(pub String);
+pub enum StoreError {
+    /// The store was closed (the server is stopping).
+    #[error("the store is closed")]
+    Closed,
+    /// The writer thread ended before it answered.
+    #[error("the store writer stopped")]
+    WriterStopped,
+    /// An earlier batch of the session failed: the log would have a gap.
+    #[error("an earlier batch of this session could not be logged")]
+    EarlierBatchFailed,
+    /// The transaction holding the command did not commit.
+    #[error("store commit")]
+    Commit(#[source] Arc<redb::Error>),
+    /// redb panicked inside the transaction (caught; see [`unwind`]).
+    #[error("store commit: redb panicked: {0}")]
+    Panicked(String),
+    /// Opening or reading the store outside the server ([`stats`]).
+    #[error("{what}")]
+    Read {
+        /// "opening the store" or "reading the store".
+        what: &'static str,
+        /// redb's account.
+        #[source]
+        source: Arc<redb::Error>,
+    },
+}
 
 impl StoreError {
-    fn of(what: &str, e: impl std::fmt::Display) -> Self {
-        StoreError(format!("{what}: {e}"))
+    fn read(what: &'static str, e: impl Into<redb::Error>) -> Self {
+        StoreError::Read {
+            what,
+            source: Arc::new(e.into()),
+        }
     }
 }
 
@@ -204,10 +231,10 @@ impl Store {
     async fn call(&self, cmd: Cmd) -> Result<(), StoreError> {
         let (ack, done) = oneshot::channel();
         if !self.send(cmd, Some(ack)) {
-            return Err(StoreError("the store is closed".into()));
+            return Err(StoreError::Closed);
         }
         done.await
-            .unwrap_or_else(|_| Err(StoreError("the store writer stopped".into())))
+            .unwrap_or_else(|_| Err(StoreError::WriterStopped))
     }
 
     /// Records a new session; resolves once durable.
@@ -236,7 +263,7 @@ impl Store {
     pub async fn append(&self, id: &str, seq: u64, batch: Vec<u8>) -> Result<(), StoreError> {
         self.append_later(id, seq, batch)
             .await
-            .unwrap_or_else(|_| Err(StoreError("the store writer stopped".into())))
+            .unwrap_or_else(|_| Err(StoreError::WriterStopped))
     }
 
     /// [`Store::append`] without waiting: the receiver gets the outcome once
@@ -355,9 +382,7 @@ fn writer(
         for ((_, ack), refused) in group.into_iter().zip(refused) {
             if let Some(ack) = ack {
                 let _ = ack.send(if refused {
-                    Err(StoreError(
-                        "an earlier batch of this session could not be logged".into(),
-                    ))
+                    Err(StoreError::EarlierBatchFailed)
                 } else {
                     result.clone()
                 });
@@ -416,16 +441,17 @@ fn commit_checked(
             health.committed();
             return Ok(());
         }
-        Ok(Err(e)) => e.to_string(),
-        Err(p) => format!("redb panicked: {p}"),
+        Ok(Err(e)) => StoreError::Commit(Arc::new(e)),
+        Err(p) => StoreError::Panicked(p.to_string()),
     };
     // What the failed transaction did to `live` is undone from the database.
     if let Ok(ids) = open::live_ids(db) {
         *live = ids;
     }
-    tracing::error!(error = %error, commands = group.len(), "store commit failed");
-    health.failed(&error);
-    Err(StoreError(format!("store commit: {error}")))
+    let reason = crate::service::report::chain(&error);
+    tracing::error!(error = %reason, commands = group.len(), "store commit failed");
+    health.failed(reason.strip_prefix("store commit: ").unwrap_or(&reason));
+    Err(error)
 }
 
 // redb::Error is large, and rare: not worth boxing on this path.

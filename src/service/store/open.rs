@@ -164,7 +164,7 @@ pub(super) fn live_ids(db: &Database) -> Result<HashSet<String>, redb::Error> {
 /// Counts the entries of the store at `path` (which no server may hold open).
 #[allow(clippy::result_large_err)]
 pub fn stats(path: &Path) -> Result<StoreStats, StoreError> {
-    let db = Database::open(path).map_err(|e| StoreError::of("opening the store", e))?;
+    let db = Database::open(path).map_err(|e| StoreError::read("opening the store", e))?;
     let f = || -> Result<StoreStats, redb::Error> {
         let txn = db.begin_read()?;
         Ok(StoreStats {
@@ -173,7 +173,7 @@ pub fn stats(path: &Path) -> Result<StoreStats, StoreError> {
             snapshots: txn.open_table(LIVE.snapshots)?.len()?,
         })
     };
-    f().map_err(|e| StoreError::of("reading the store", e))
+    f().map_err(|e| StoreError::read("reading the store", e))
 }
 
 /// The database path in data directory `dir` (created if missing).

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use super::tables::{LIVE, QUARANTINE, QUARANTINED, Tables};
-use crate::service::time::rfc3339;
+use crate::service::ops::time::rfc3339;
 
 /// One quarantined session.
 #[derive(Clone, Debug, PartialEq)]

@@ -166,6 +166,26 @@ fn err<T>(field: &str, reason: impl Into<String>) -> Result<T, ModelError> {
     })
 }
 
+/// Why a model given as JSON was refused: it does not parse, or does not
+/// validate (the message names the field).
+#[derive(Debug, thiserror::Error)]
+pub enum ModelInputError {
+    /// Not JSON, or not a model's shape.
+    #[error("model: {}", crate::wire::batch::message(.0))]
+    Json(serde_json::Error),
+    /// A model that does not validate.
+    #[error("model.{}: {}", .0.field, .0.reason)]
+    Invalid(ModelError),
+}
+
+/// Parses a model given as JSON ([`ModelSpec::parse`]: a key given twice is
+/// refused) and validates it: the model as given, and the core's.
+pub fn parse_model(text: &str) -> Result<(ModelSpec, Model), ModelInputError> {
+    let spec = ModelSpec::parse(text).map_err(ModelInputError::Json)?;
+    let model = spec.validate().map_err(ModelInputError::Invalid)?;
+    Ok((spec, model))
+}
+
 impl ModelSpec {
     /// Parses a JSON model without validating it: the one parser of the
     /// command line (`sved replay`, `sved simulate`), the HTTP API and the

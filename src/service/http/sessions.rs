@@ -1,0 +1,180 @@
+//! The session resources: `POST /v1/sessions` and `/v1/simulations`,
+//! `GET /v1/sessions` (paged), `GET` and `DELETE /v1/sessions/{id}`.
+
+use axum::Json;
+use axum::extract::State;
+use axum::http::{HeaderMap, StatusCode, Uri, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::Value;
+
+use crate::service::app::{App, Durability};
+use crate::service::config::ReadAccess;
+use crate::service::error::ApiError;
+use crate::service::http::auth::{authorize, authorize_read_of};
+use crate::service::http::extract::{JsonBody, SessionId};
+use crate::service::http::query::{parsed, query_param};
+use crate::service::session::{Session, SessionInit, SessionLimits, View};
+use crate::service::tasks::simulation::{self, SimulationRequest};
+use crate::wire::model::parse_model;
+use crate::wire::session::Kind;
+
+/// The body of `POST /v1/sessions`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreateSession {
+    /// The model (docs/estimator.md section 6), as its text (see [`parse_model`]).
+    pub model: Box<serde_json::value::RawValue>,
+    /// Free text.
+    #[serde(default)]
+    pub label: Option<String>,
+}
+
+/// The answer to a creation: the session's view with its token (shown
+/// once), once the store has it.
+async fn created(app: &App, session: &Session, token: String) -> Result<Response, ApiError> {
+    app.confirm(session).await?;
+    let mut v = session.view(View::Summary).await;
+    v["token"] = Value::String(token);
+    let location = format!("/v1/sessions/{}", session.id);
+    Ok((StatusCode::CREATED, [(header::LOCATION, location)], Json(v)).into_response())
+}
+
+/// `POST /v1/sessions`.
+pub async fn create_session(
+    State(app): State<App>,
+    JsonBody(req): JsonBody<CreateSession>,
+) -> Result<Response, ApiError> {
+    let (spec, model) = parse_model(req.model.get())?;
+    let init = SessionInit {
+        kind: Kind::Estimator,
+        label: req.label,
+        spec,
+        model,
+        simulation: None,
+        limits: SessionLimits::of(&app.config),
+    };
+    let (session, token) = app.create(init, Durability::Stored)?;
+    created(&app, &session, token).await
+}
+
+/// `POST /v1/simulations`.
+pub async fn create_simulation(
+    State(app): State<App>,
+    JsonBody(req): JsonBody<SimulationRequest>,
+) -> Result<Response, ApiError> {
+    let (session, token) = simulation::start(&app, req, Durability::Stored)?;
+    created(&app, &session, token).await
+}
+
+/// What `GET /v1/sessions` shows of a session with `--read-access token`:
+/// enough to find it (id, kind, creation time, status, links), nothing that
+/// reading the session itself would need its token for (label, model,
+/// counters, last_t, estimates).
+pub const SUMMARY_FIELDS: [&str; 5] = ["id", "kind", "created_at", "status", "links"];
+
+/// `GET /v1/sessions`: every session in full (`--read-access public`), or
+/// only its [`SUMMARY_FIELDS`] (`token`).
+pub async fn list_sessions(State(app): State<App>, uri: Uri) -> Result<Response, ApiError> {
+    let limit = parsed::<usize>(&uri, "limit")?.unwrap_or(DEFAULT_PAGE);
+    if !(1..=MAX_PAGE).contains(&limit) {
+        return Err(ApiError::InvalidRequest(format!(
+            "query parameter limit={limit}: must be in 1..={MAX_PAGE}"
+        )));
+    }
+    let after = query_param(&uri, "cursor")
+        .map(|c| Cursor::parse(&c))
+        .transpose()?;
+    let all = app.registry.list();
+    let start = after.map_or(0, |c| all.partition_point(|s| Cursor::of(s) <= c));
+    let page = &all[start..all.len().min(start + limit)];
+    let mut out = Vec::with_capacity(page.len());
+    for s in page {
+        let mut v = s.view(View::Summary).await;
+        if app.config.read_access == ReadAccess::Token
+            && let Value::Object(map) = &mut v
+        {
+            map.retain(|k, _| SUMMARY_FIELDS.contains(&k.as_str()));
+        }
+        out.push(v);
+    }
+    let mut response = Json(out).into_response();
+    if let (Some(last), true) = (page.last(), start + limit < all.len()) {
+        let next = format!(
+            "</v1/sessions?limit={limit}&cursor={}>; rel=\"next\"",
+            Cursor::of(last)
+        );
+        if let Ok(v) = header::HeaderValue::from_str(&next) {
+            response.headers_mut().insert(header::LINK, v);
+        }
+    }
+    Ok(response)
+}
+
+/// Sessions in one page of `GET /v1/sessions` unless `limit` says otherwise.
+pub const DEFAULT_PAGE: usize = 100;
+/// The most sessions one page may have.
+pub const MAX_PAGE: usize = 1000;
+
+/// Where a page of the session list ends: the last session's creation time
+/// (ns) and id, the order the list is in (oldest first). Opaque to clients,
+/// who follow the `Link: <...>; rel="next"` header.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+struct Cursor(u128, String);
+
+impl Cursor {
+    fn of(s: &Session) -> Self {
+        let ns = s
+            .created_at
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        Self(ns, s.id.clone())
+    }
+
+    fn parse(text: &str) -> Result<Self, ApiError> {
+        let bad = || {
+            ApiError::InvalidRequest(format!(
+                "query parameter cursor={text:?}: not a cursor of this list"
+            ))
+        };
+        let (ns, id) = text.split_once('.').ok_or_else(bad)?;
+        // Exactly the form `of` writes: decimal nanoseconds, a session id.
+        let digits = !ns.is_empty() && ns.bytes().all(|b| b.is_ascii_digit());
+        let hex = id.len() == 16 && id.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'));
+        if !(digits && hex) {
+            return Err(bad());
+        }
+        Ok(Self(ns.parse().map_err(|_| bad())?, id.to_string()))
+    }
+}
+
+impl std::fmt::Display for Cursor {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{}.{}", self.0, self.1)
+    }
+}
+
+/// `GET /v1/sessions/{id}`.
+pub async fn get_session(
+    State(app): State<App>,
+    SessionId(id): SessionId,
+    headers: HeaderMap,
+    uri: Uri,
+) -> Result<Json<Value>, ApiError> {
+    let s = app.registry.get(&id)?;
+    authorize_read_of(&app, &s, &headers, &uri)?;
+    Ok(Json(s.view(View::Detail).await))
+}
+
+/// `DELETE /v1/sessions/{id}`.
+pub async fn delete_session(
+    State(app): State<App>,
+    SessionId(id): SessionId,
+    headers: HeaderMap,
+    uri: Uri,
+) -> Result<StatusCode, ApiError> {
+    let s = app.registry.get(&id)?;
+    authorize(s.token(), &headers, &uri)?;
+    app.delete(&id).await?;
+    Ok(StatusCode::NO_CONTENT)
+}

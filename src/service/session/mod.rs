@@ -1,0 +1,31 @@
+//! Sessions, each an estimator behind its own lock:
+//!
+//! - [`live`]: the session, its life cycle and counters; [`registry`]: all
+//!   of them, within the server's count and memory budget; [`end`]: the
+//!   signal its sockets and simulation end on; [`token`]: ids and tokens.
+//! - [`step`]: a batch stepped within the request's CPU budget, each
+//!   Estimate written once ([`estimate`]); [`pipeline`]: the write-ahead
+//!   path from a batch to its readers; [`error`]: why a batch is refused.
+//! - [`view`]: what reads show; [`snapshot`], [`records`], [`restore`]: the
+//!   session in the store and back.
+
+pub mod end;
+pub mod error;
+pub mod estimate;
+pub mod live;
+pub mod pipeline;
+pub mod records;
+pub mod registry;
+pub mod restore;
+pub mod snapshot;
+pub mod step;
+pub mod token;
+pub mod view;
+
+pub use error::SessionError;
+pub use estimate::EstimateJson;
+pub use live::{Session, SessionInit, SessionLimits};
+pub use pipeline::Applied;
+pub use registry::{Registry, RegistryError};
+pub use step::Batch;
+pub use view::View;

@@ -1,0 +1,270 @@
+//! The write-ahead pipeline of a batch: estimated on a copy (or on the
+//! blocking pool), handed to the log (durable sessions), and made visible to
+//! readers (history, subscribers, `last_t`, counters) only once logged.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use tokio::sync::oneshot;
+
+use crate::core::Estimator;
+use crate::service::limits::cpu::heavy;
+use crate::service::ops::metrics::Metrics;
+use crate::service::session::error::SessionError;
+use crate::service::session::estimate::EstimateJson;
+use crate::service::session::live::{Pending, Session, State};
+use crate::service::session::records;
+use crate::service::session::step::{self, Batch};
+use crate::service::store::{Store, StoreError};
+
+/// The estimates of an applied batch, once it is acknowledged (logged, for
+/// a durable session; at once otherwise).
+pub struct Applied {
+    out: Vec<EstimateJson>,
+    acknowledged: Option<oneshot::Receiver<Result<(), SessionError>>>,
+}
+
+impl Applied {
+    fn ready(out: Vec<EstimateJson>) -> Self {
+        Self {
+            out,
+            acknowledged: None,
+        }
+    }
+
+    /// Whether the estimates are acknowledged already (not durable).
+    pub fn is_ready(&self) -> bool {
+        self.acknowledged.is_none()
+    }
+
+    /// The estimates, once the batch is acknowledged (logged, if durable).
+    pub async fn acknowledged(self) -> Result<Vec<EstimateJson>, SessionError> {
+        match self.acknowledged {
+            None => Ok(self.out),
+            Some(rx) => match rx.await {
+                Ok(Ok(())) => Ok(self.out),
+                Ok(Err(e)) => Err(e),
+                Err(_) => Err(SessionError::Stopping),
+            },
+        }
+    }
+}
+
+/// The estimates of a batch, and the estimator after it when it was
+/// stepped on a copy.
+type Stepped = (Vec<EstimateJson>, Option<Estimator>);
+
+impl Session {
+    /// Applies a batch in order, all or nothing; resolves once it is
+    /// acknowledged (durable sessions: logged). A refused batch changes nothing.
+    pub async fn apply(
+        self: &Arc<Self>,
+        batch: Batch<'_>,
+        metrics: &Arc<Metrics>,
+    ) -> Result<Vec<EstimateJson>, SessionError> {
+        self.apply_pipelined(batch, metrics)
+            .await?
+            .acknowledged()
+            .await
+    }
+
+    /// [`Session::apply`] in two stages, so that a producer socket can
+    /// estimate its next frame while this one is being logged: the batch is
+    /// estimated and, for a durable session, handed to the log; the returned
+    /// [`Applied`] resolves to its estimates once the log has it.
+    pub async fn apply_pipelined(
+        self: &Arc<Self>,
+        batch: Batch<'_>,
+        metrics: &Arc<Metrics>,
+    ) -> Result<Applied, SessionError> {
+        let samples = batch.samples;
+        if samples.is_empty() {
+            return Ok(Applied::ready(Vec::new()));
+        }
+        if samples.len() > self.max_batch {
+            self.reject();
+            return Err(SessionError::AnswerTooLarge {
+                samples: samples.len(),
+                estimate_bytes: self.footprint.estimate_bytes,
+                fits: self.max_batch,
+            });
+        }
+        let mut guard = self.state.lock().await;
+        let state = &mut *guard;
+        if state.failed {
+            // Its estimator is ahead of its log: nothing can be applied to it.
+            return Err(SessionError::LogBroken);
+        }
+        let (out, work) = match self.step(state, batch, metrics).await {
+            Ok(r) => r,
+            Err(e) => {
+                self.reject();
+                return Err(e);
+            }
+        };
+        if let Some(work) = work {
+            state.est = work;
+        }
+        let Some(store) = &self.store else {
+            self.publish(state, samples.iter().map(|s| s.t), &out);
+            drop(guard);
+            metrics.samples(self.kind, samples.len() as u64);
+            self.touch();
+            return Ok(Applied::ready(out));
+        };
+        let logged = self.log(state, store, batch, &out);
+        drop(guard);
+        Ok(Applied {
+            acknowledged: Some(self.publish_when_logged(logged, samples.len(), metrics)),
+            out,
+        })
+    }
+
+    /// Steps the batch: a large one on the blocking pool, on a copy; one
+    /// sample in place (its failed step changes nothing); others on a copy.
+    async fn step(
+        &self,
+        state: &mut State,
+        batch: Batch<'_>,
+        metrics: &Arc<Metrics>,
+    ) -> Result<Stepped, SessionError> {
+        let n = batch.samples.len();
+        if self.budget.on_pool(n) {
+            // Off the runtime's workers, on a copy (it moves to the pool).
+            let est = state.est.clone();
+            let (samples, truth) = (batch.samples.to_vec(), batch.truth.map(<[_]>::to_vec));
+            let (metrics, budget, shape) = (metrics.clone(), self.budget, batch.shape);
+            return heavy::run(move || {
+                let mut est = est;
+                let batch = Batch {
+                    samples: &samples,
+                    truth: truth.as_deref(),
+                    shape,
+                };
+                step::run(&mut est, batch, &metrics, &budget).map(|out| (out, Some(est)))
+            })
+            .await
+            .map_err(SessionError::Pool)?;
+        }
+        if n == 1 {
+            return step::run(&mut state.est, batch, metrics, &self.budget).map(|o| (o, None));
+        }
+        let mut work = state.est.clone();
+        let out = step::run(&mut work, batch, metrics, &self.budget)?;
+        Ok((out, Some(work)))
+    }
+
+    /// Hands an estimated batch to the log, with a snapshot behind it when
+    /// one is due. Write ahead: what readers see changes only once logged.
+    fn log(
+        &self,
+        state: &mut State,
+        store: &Store,
+        batch: Batch<'_>,
+        out: &[EstimateJson],
+    ) -> Logged {
+        let seq = state.seq + 1;
+        state.seq = seq;
+        let record = records::batch_json(batch.samples, batch.truth);
+        let receiver = store.append_later(&self.id, seq, record);
+        state.pending.push_back(Pending {
+            seq,
+            times: batch.samples.iter().map(|s| s.t).collect(),
+            out: out.to_vec(),
+        });
+        state.since_snapshot += batch.samples.len() as u64;
+        if state.since_snapshot >= self.snapshot_every {
+            // Queued behind the batch: it covers what the log will hold.
+            state.since_snapshot = 0;
+            let data = self.snapshot_of(state);
+            store.snapshot_later(&self.id, data.seq, records::snapshot_json(&data));
+        }
+        Logged { seq, receiver }
+    }
+
+    /// Publishes the batch once the log has it, from a task of its own, so
+    /// that a producer that goes away before its answer does not leave a
+    /// logged batch unpublished; the receiver gets the outcome.
+    fn publish_when_logged(
+        self: &Arc<Self>,
+        logged: Logged,
+        n: usize,
+        metrics: &Arc<Metrics>,
+    ) -> oneshot::Receiver<Result<(), SessionError>> {
+        let (ack, acknowledged) = oneshot::channel();
+        let (session, metrics, start) = (self.clone(), metrics.clone(), Instant::now());
+        tokio::spawn(async move {
+            let result = match logged.receiver.await {
+                Ok(r) => r.map_err(SessionError::NotLogged),
+                Err(_) => Err(SessionError::NotLogged(
+                    crate::service::store::StoreError::WriterStopped,
+                )),
+            };
+            metrics.commit.observe(start.elapsed());
+            let mut state = session.state.lock().await;
+            let seq = logged.seq;
+            if result.is_ok() {
+                while state.pending.front().is_some_and(|b| b.seq <= seq) {
+                    let b = state.pending.pop_front().expect("front checked");
+                    session.publish(&mut state, b.times.iter().copied(), &b.out);
+                }
+                metrics.samples(session.kind, n as u64);
+            } else {
+                // Later batches of this session are refused by the log too.
+                state.failed = true;
+                state.pending.retain(|b| b.seq < seq);
+            }
+            drop(state);
+            session.touch();
+            let _ = ack.send(result);
+        });
+        acknowledged
+    }
+
+    /// Writes a snapshot now (shutdown, end of a simulation) and waits until
+    /// it is durable. Nothing to do for a session that is not durable.
+    pub async fn persist(&self) -> Result<(), StoreError> {
+        let Some(store) = &self.store else {
+            return Ok(());
+        };
+        let mut st = self.state.lock().await;
+        let data = self.snapshot_of(&st);
+        st.since_snapshot = 0;
+        store
+            .snapshot(&self.id, data.seq, records::snapshot_json(&data))
+            .await
+    }
+
+    /// Makes an applied (and, if durable, logged) batch visible: history,
+    /// subscribers, `last_t`, the latest estimate and the sample counter.
+    /// `times` are the samples' times, one per estimate of `out`.
+    pub(super) fn publish(
+        &self,
+        state: &mut State,
+        times: impl Iterator<Item = f64>,
+        out: &[EstimateJson],
+    ) {
+        // Nobody listening is the common case: no copy is made for nobody.
+        let listened = self.tx.receiver_count() > 0;
+        let mut last_t = None;
+        for (t, json) in times.zip(out) {
+            state.push_history(self.history_cap, t, json);
+            if listened {
+                // A subscriber that left meanwhile is not an error.
+                let _ = self.tx.send(json.clone());
+            }
+            last_t = Some(t);
+        }
+        if let (Some(t), Some(e)) = (last_t, out.last()) {
+            state.last_t = Some(t);
+            state.latest = Some(e.clone());
+        }
+        self.add_samples(out.len() as u64);
+    }
+}
+
+/// A batch handed to the log: its seq, and the log's answer to come.
+struct Logged {
+    seq: u64,
+    receiver: oneshot::Receiver<Result<(), crate::service::store::StoreError>>,
+}
