@@ -772,7 +772,9 @@ components:
         did not arrive within `--body-read-timeout`), `uri_too_long` 414 and
         `headers_too_large` 431 (a request the server does not read whole),
         `storage_unavailable` 503 (with `--data-dir`: the store could not
-        record the samples; nothing was applied), `internal` 500.
+        record the samples; nothing was applied), `timeout` 503 (not answered
+        within `--request-timeout`: whether a write took effect is unknown),
+        `internal` 500.
       enum:
         - invalid_json
         - invalid_request
@@ -797,6 +799,7 @@ components:
         - uri_too_long
         - headers_too_large
         - storage_unavailable
+        - timeout
         - internal
     Error:
       type: object

@@ -299,12 +299,12 @@ proptest! {
 
     #[test]
     fn parsers_never_panic_on_json(v in json_value()) {
-        if let Ok(spec) = serde_json::from_value::<ModelSpec>(v.clone()) {
-            if let Ok(model) = spec.validate() {
-                // A model that validates gives an estimator whose first estimate is clean.
-                let est = Estimator::new(&model);
-                check_estimate_json(&serde_json::to_string(&Estimate::of(&est)).unwrap());
-            }
+        if let Ok(spec) = serde_json::from_value::<ModelSpec>(v.clone())
+            && let Ok(model) = spec.validate()
+        {
+            // A model that validates gives an estimator whose first estimate is clean.
+            let est = Estimator::new(&model);
+            check_estimate_json(&serde_json::to_string(&Estimate::of(&est)).unwrap());
         }
         let text = v.to_string();
         let _ = parse_array(text.as_bytes(), 100);

@@ -80,7 +80,7 @@ async fn soak_sessions_come_and_go_without_leaks() {
         }
         prod.close(None).await.unwrap();
         // Half the subscribers leave by themselves, half are closed by the delete.
-        if rounds % 2 == 0 {
+        if rounds.is_multiple_of(2) {
             sub.close(None).await.unwrap();
         }
         let r = http

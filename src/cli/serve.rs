@@ -105,6 +105,25 @@ pub struct ServeArgs {
         value_name = "S"
     )]
     pub body_read_timeout: f64,
+    /// Answer 503 `timeout` to an HTTP request not answered this long after
+    /// its head was read (queued, waiting for a session or the store), s;
+    /// 0 = no limit. WebSockets are not held to it once upgraded.
+    #[arg(
+        long,
+        env = "SVED_REQUEST_TIMEOUT",
+        default_value_t = 30.0,
+        value_name = "S"
+    )]
+    pub request_timeout: f64,
+    /// Most HTTP requests handled at once (more wait their turn within
+    /// --request-timeout); 0 = no limit.
+    #[arg(
+        long,
+        env = "SVED_MAX_CONCURRENT_REQUESTS",
+        default_value_t = 1024,
+        value_name = "N"
+    )]
+    pub max_concurrent_requests: usize,
     /// Close an HTTP connection silent this long between requests, or whose
     /// request or answer moves no byte this long, s; 0 = never. WebSockets
     /// live by their pings instead.
@@ -249,6 +268,8 @@ impl ServeArgs {
             snapshot_every: self.snapshot_every.max(1),
             header_read_timeout: Self::seconds("header-read-timeout", self.header_read_timeout)?,
             body_read_timeout: Self::seconds("body-read-timeout", self.body_read_timeout)?,
+            request_timeout: Self::seconds("request-timeout", self.request_timeout)?,
+            max_concurrent_requests: self.max_concurrent_requests,
             connection_idle_timeout: Self::seconds(
                 "connection-idle-timeout",
                 self.connection_idle_timeout,
@@ -293,8 +314,10 @@ fn raise_descriptor_limit() {
 
 fn init_logs(json: bool) {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // Colour only on a terminal: a log file gets no escape codes.
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr);
     // Fails only if a subscriber is already set (then that one logs).
     let _ = if json {

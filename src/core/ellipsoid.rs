@@ -54,8 +54,8 @@ pub fn axes2(e: [f64; 4]) -> ([f64; 2], [[f64; 2]; 2], f64) {
 /// Volume of the unit ball in n dimensions, pi^(n/2) / Gamma(n/2 + 1).
 pub fn unit_ball_volume(n: usize) -> f64 {
     // V_n = V_{n-2} * 2 pi / n, V_0 = 1, V_1 = 2.
-    let mut v = if n % 2 == 0 { 1.0 } else { 2.0 };
-    let mut k = if n % 2 == 0 { 2 } else { 3 };
+    let mut v = if n.is_multiple_of(2) { 1.0 } else { 2.0 };
+    let mut k = if n.is_multiple_of(2) { 2 } else { 3 };
     while k <= n {
         v *= 2.0 * std::f64::consts::PI / k as f64;
         k += 2;

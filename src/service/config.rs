@@ -15,7 +15,8 @@ pub const DEFAULT_FRAME_TIMEOUT_S: u64 = 10;
 
 /// Who may read a session: its view, its estimates history and its
 /// `/subscribe` WebSocket (`--read-access`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum ReadAccess {
     /// Anyone who can reach the server (and has the API key, if one is set)
     /// may read any session; the session list shows every session in full.
@@ -96,7 +97,7 @@ pub struct Config {
     /// Most connections open at once (WebSockets included); the next ones
     /// wait in the listen backlog, after the longest-idle connection has
     /// been closed to make room. Zero: derived from the descriptor limit
-    /// (see [`crate::service::limits::descriptors`]).
+    /// (see `limits::descriptors`).
     pub max_connections: usize,
     /// Host names (`name` or `name:port`) requests may be addressed to
     /// besides IP addresses and `localhost` (any port); `*`: any host (behind
@@ -129,6 +130,14 @@ pub struct Config {
     /// unfinished message would go over is closed with 1013 (try again
     /// later), or 1009 if it alone is over. Zero: no limit.
     pub max_partial_frame_bytes: usize,
+    /// Longest an HTTP request may take, from its head read to its answer's
+    /// head (waiting for its turn, the session's lock, the store): then 503
+    /// `timeout`. Zero: no limit. Not the WebSockets' lives, which begin
+    /// once their upgrade is answered.
+    pub request_timeout: Duration,
+    /// Most HTTP requests handled at once; more wait their turn (within
+    /// `request_timeout`). Zero: no limit.
+    pub max_concurrent_requests: usize,
 }
 
 impl Default for Config {
@@ -164,6 +173,8 @@ impl Default for Config {
             frame_timeout: Duration::from_secs(DEFAULT_FRAME_TIMEOUT_S),
             max_session_sockets: 1_024,
             max_partial_frame_bytes: 128 << 20,
+            request_timeout: Duration::from_secs(30),
+            max_concurrent_requests: 1_024,
         }
     }
 }

@@ -32,7 +32,8 @@ pub fn status(code: ErrorCode) -> StatusCode {
         ErrorCode::TooManySessions
         | ErrorCode::TooManySubscribers
         | ErrorCode::TooManySockets
-        | ErrorCode::StorageUnavailable => StatusCode::SERVICE_UNAVAILABLE,
+        | ErrorCode::StorageUnavailable
+        | ErrorCode::Timeout => StatusCode::SERVICE_UNAVAILABLE,
         ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
         ErrorCode::MisdirectedRequest => StatusCode::MISDIRECTED_REQUEST,
         ErrorCode::RequestTimeout => StatusCode::REQUEST_TIMEOUT,
@@ -121,6 +122,12 @@ pub enum ApiError {
     /// See [`ErrorCode::RequestTimeout`].
     #[error("{0}")]
     RequestTimeout(String),
+    /// See [`ErrorCode::Timeout`].
+    #[error(
+        "the request was not answered within the server's --request-timeout of {0:?}; \
+         whether it took effect is unknown: read the session before sending it again"
+    )]
+    Timeout(std::time::Duration),
     /// See [`ErrorCode::Internal`].
     #[error("internal error: {0}")]
     Internal(String),
@@ -154,6 +161,7 @@ impl ApiError {
             ApiError::UpgradeRequired(_) => ErrorCode::UpgradeRequired,
             ApiError::MisdirectedRequest(_) => ErrorCode::MisdirectedRequest,
             ApiError::RequestTimeout(_) => ErrorCode::RequestTimeout,
+            ApiError::Timeout(_) => ErrorCode::Timeout,
             ApiError::Internal(_) => ErrorCode::Internal,
         }
     }

@@ -1,36 +1,30 @@
 //! The networked service (`sved serve`): sessions over HTTP and WebSocket,
-//! simulator sessions, subscriptions (docs/api.md; openapi.yaml at the repo root).
+//! simulator sessions, subscriptions (docs/api.md; openapi.yaml at the repo
+//! root). Each folder is a room whose `mod.rs` says what lives there; the
+//! imports between them go one way (docs/design.md, "The service's rooms"):
 //!
-//! - [`routes`]: the router and its middleware; [`http`], [`stream`],
-//!   [`subscribe`]: the handlers; [`ws`]: what the WebSocket roles share.
-//! - [`session`], [`registry`]: sessions, each with its own lock; [`simulation`]:
-//!   the task that drives the HTS simulator into a session; [`expiry`]: idle sessions;
-//!   [`end`]: the signal a session's sockets end on.
-//! - [`batch`], [`extract`], [`query`]: input, with errors that say where;
-//!   [`error`]: the error codes; [`auth`]: ids, tokens, API key.
-//! - [`listen`]: the serve loop; [`connection`]: one connection; [`slots`]:
-//!   the connection limit; [`activity`], [`watchdog`], [`deadline`]: the
-//!   header, idle, stall and body deadlines; [`descriptors`]: the descriptor
-//!   limit; [`hosts`]: the allowed `Host`s (DNS rebinding); [`malformed`]:
-//!   the error body on hyper's answers to unparsable requests.
-//! - [`uds`]: Unix-socket connections registered for readability only.
-//! - [`budget`]: a request's CPU budget and the blocking pool; [`memory`]:
-//!   answer, history and session-memory limits in bytes.
-//! - [`metrics`]: Prometheus text; [`config`]: limits; [`state`]: shared state.
+//! - [`routes`] assembles the `http` and `ws` ends over the transport in
+//!   `net` (the serve loop, connections and their deadlines).
+//! - `session`: a session, its estimator behind its own lock, its history,
+//!   store records and restore; `app`: the shared state, creating and
+//!   deleting sessions, opening the store; [`store`]: the redb database;
+//!   [`tasks`]: the simulator and the expiry of idle sessions.
+//! - `limits`: CPU, memory, frame and descriptor budgets; `ops`: metrics
+//!   and the process; [`config`]; [`error`]: the API's codes, mapped once.
 
-pub mod app;
+pub(crate) mod app;
 pub mod config;
 pub mod error;
 pub mod http;
-pub mod limits;
-pub mod net;
-pub mod ops;
-pub mod report;
+pub(crate) mod limits;
+pub(crate) mod net;
+pub(crate) mod ops;
+pub(crate) mod report;
 pub mod routes;
-pub mod session;
+pub(crate) mod session;
 pub mod store;
 pub mod tasks;
-pub mod ws;
+pub(crate) mod ws;
 
 use std::future::Future;
 

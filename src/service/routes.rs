@@ -2,17 +2,23 @@
 //! what the OpenAPI test checks against.
 
 use axum::Router;
+use axum::error_handling::HandleErrorLayer;
 use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::Method;
 use axum::http::{HeaderName, HeaderValue, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{MethodFilter, MethodRouter, on};
+use tokio::sync::Semaphore;
+use tower::limit::GlobalConcurrencyLimitLayer;
+use tower::timeout::TimeoutLayer;
+use tower::{BoxError, ServiceBuilder};
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::trace::TraceLayer;
 
 use std::sync::Arc;
+use std::time::Duration;
 
 use crate::service::app::App;
 use crate::service::error::{ApiError, ErrorCode};
@@ -181,6 +187,14 @@ pub fn router(app: App, hosts: AllowedHosts) -> Router {
         app: app.clone(),
         hosts: Arc::new(hosts),
     };
+    // Zero: no limit (tokio's timer takes a duration past its range as never).
+    let timeout = Some(app.config.request_timeout)
+        .filter(|t| !t.is_zero())
+        .unwrap_or(Duration::MAX);
+    let limit = match app.config.max_concurrent_requests {
+        0 => Semaphore::MAX_PERMITS,
+        n => n.min(Semaphore::MAX_PERMITS),
+    };
     let mut r = Router::new();
     for route in table() {
         r = r.route(route.path, route.handler);
@@ -192,6 +206,17 @@ pub fn router(app: App, hosts: AllowedHosts) -> Router {
         .layer(CatchPanicLayer::custom(panicked))
         .layer(middleware::from_fn_with_state(app.clone(), api_key))
         .layer(middleware::from_fn_with_state(gate.clone(), ws_origin))
+        // tower's request timeout and concurrency limit (--request-timeout,
+        // --max-concurrent-requests): a request waits for its turn, and its
+        // wait counts towards its time.
+        .layer(
+            ServiceBuilder::new()
+                .layer(HandleErrorLayer::<_, ()>::new(
+                    move |_: BoxError| async move { ApiError::Timeout(timeout).into_response() },
+                ))
+                .layer(TimeoutLayer::new(timeout))
+                .layer(GlobalConcurrencyLimitLayer::new(limit)),
+        )
         .layer(middleware::from_fn_with_state(app.clone(), count));
     // Outside the API key check: a preflight carries no credentials.
     match cors(&app.config.cors_origins) {

@@ -53,13 +53,16 @@ pub enum ErrorCode {
     /// The durable store could not record the samples (`--data-dir`):
     /// nothing was applied; retry later.
     StorageUnavailable,
+    /// The request was not answered within `--request-timeout`; whether a
+    /// write took effect is unknown: read before sending it again.
+    Timeout,
     /// A bug or an unexpected failure on the server.
     Internal,
 }
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 24] = [
+    pub const ALL: [ErrorCode; 25] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
@@ -83,6 +86,7 @@ impl ErrorCode {
         ErrorCode::UriTooLong,
         ErrorCode::HeadersTooLarge,
         ErrorCode::StorageUnavailable,
+        ErrorCode::Timeout,
         ErrorCode::Internal,
     ];
 
@@ -112,6 +116,7 @@ impl ErrorCode {
             ErrorCode::UriTooLong => "uri_too_long",
             ErrorCode::HeadersTooLarge => "headers_too_large",
             ErrorCode::StorageUnavailable => "storage_unavailable",
+            ErrorCode::Timeout => "timeout",
             ErrorCode::Internal => "internal",
         }
     }

@@ -7,6 +7,7 @@ pub mod error_code;
 pub mod estimate;
 pub mod estimate_json;
 pub mod examples;
+pub mod handshake;
 pub mod model;
 pub mod sample;
 pub mod session;

@@ -8,9 +8,8 @@ use anyhow::{Context, Result, bail};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
 use super::http::{Stream, Target};
+use crate::wire::handshake::{accept_key, new_key};
 use crate::wire::websocket::{self, Reader, Role};
-use tokio_tungstenite::tungstenite::handshake::client::generate_key;
-use tokio_tungstenite::tungstenite::handshake::derive_accept_key;
 
 /// Longest message accepted from the server.
 const MAX_MESSAGE: usize = 64 << 20;
@@ -54,7 +53,7 @@ pub async fn handshake<S: AsyncRead + AsyncWrite + Unpin>(
     host: &str,
     path: &str,
 ) -> Result<Vec<u8>> {
-    let nonce = generate_key();
+    let nonce = new_key();
     let request = format!(
         "GET {path} HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n\
          Connection: Upgrade\r\nSec-WebSocket-Key: {nonce}\r\n\
@@ -85,7 +84,7 @@ pub async fn handshake<S: AsyncRead + AsyncWrite + Unpin>(
             .eq_ignore_ascii_case("sec-websocket-accept")
             .then(|| value.trim().to_string())
     });
-    if accept.as_deref() != Some(derive_accept_key(nonce.as_bytes()).as_str()) {
+    if accept.as_deref() != Some(accept_key(nonce.as_bytes()).as_str()) {
         bail!("bad Sec-WebSocket-Accept in the handshake response");
     }
     Ok(buf.split_off(end))
@@ -113,7 +112,7 @@ mod tests {
         let resp = format!(
             "HTTP/1.1 101 Switching Protocols\r\nupgrade: websocket\r\n\
              connection: upgrade\r\nsec-websocket-accept: {}\r\n\r\n",
-            derive_accept_key(nonce.as_bytes())
+            accept_key(nonce.as_bytes())
         );
         b.write_all(resp.as_bytes()).await.unwrap();
         b.write_all(extra).await.unwrap();

@@ -6,8 +6,8 @@
 pub mod create;
 pub mod open;
 
-pub use create::{CreateError, Durability, MAX_LABEL};
-pub use open::{DurableError, open, snapshot_all};
+pub use create::{CreateError, Durability};
+pub use open::{open, snapshot_all};
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};

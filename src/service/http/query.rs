@@ -4,46 +4,12 @@ use axum::http::Uri;
 
 use crate::service::error::ApiError;
 
-fn hex_value(c: u8) -> Option<u8> {
-    match c {
-        b'0'..=b'9' => Some(c - b'0'),
-        b'a'..=b'f' => Some(c - b'a' + 10),
-        b'A'..=b'F' => Some(c - b'A' + 10),
-        _ => None,
-    }
-}
-
-/// Decodes `%XX` and `+` of a query component; invalid escapes stay as they are.
-pub fn percent_decode(s: &str) -> String {
-    let b = s.as_bytes();
-    let mut out = Vec::with_capacity(b.len());
-    let mut i = 0;
-    while i < b.len() {
-        match b[i] {
-            b'+' => out.push(b' '),
-            b'%' => {
-                let digit = |k: usize| b.get(k).copied().and_then(hex_value);
-                match (digit(i + 1), digit(i + 2)) {
-                    (Some(h), Some(l)) => {
-                        out.push(h * 16 + l);
-                        i += 2;
-                    }
-                    _ => out.push(b'%'),
-                }
-            }
-            c => out.push(c),
-        }
-        i += 1;
-    }
-    String::from_utf8_lossy(&out).into_owned()
-}
-
-/// The value of the first `name=` parameter of the query, decoded.
+/// The value of the first `name=` parameter of the query, decoded (`%XX`
+/// and `+`; an invalid escape stays as it is).
 pub fn query_param(uri: &Uri, name: &str) -> Option<String> {
-    uri.query()?.split('&').find_map(|pair| {
-        let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
-        (percent_decode(k) == name).then(|| percent_decode(v))
-    })
+    form_urlencoded::parse(uri.query()?.as_bytes())
+        .find(|(k, _)| k == name)
+        .map(|(_, v)| v.into_owned())
 }
 
 /// A parameter parsed as `T`, or `invalid_request` naming it.
@@ -67,9 +33,10 @@ mod tests {
 
     #[test]
     fn decodes() {
-        assert_eq!(percent_decode("a%20b+c%2"), "a b c%2");
-        assert_eq!(percent_decode("%4"), "%4");
-        assert_eq!(percent_decode("%41"), "A");
+        let q = |s: &str| query_param(&format!("/x?v={s}").parse().unwrap(), "v");
+        assert_eq!(q("a%20b+c%2").as_deref(), Some("a b c%2"));
+        assert_eq!(q("%4").as_deref(), Some("%4"));
+        assert_eq!(q("%41").as_deref(), Some("A"));
         let uri: Uri = "/x?since=1.5&limit=3&t%6fken=a%2Bb".parse().unwrap();
         assert_eq!(query_param(&uri, "token").as_deref(), Some("a+b"));
         assert_eq!(parsed::<f64>(&uri, "since").unwrap(), Some(1.5));

@@ -3,6 +3,9 @@
 //! descriptors can accept nobody, not even `/healthz` (measured: 20,000 idle
 //! connections left `accept` failing with EMFILE).
 
+// Without the command line (`raise_limit` is called by `sved serve`), parts are unused.
+#![cfg_attr(not(feature = "cli"), allow(dead_code))]
+
 use rustix::process::{Resource, Rlimit, getrlimit, setrlimit};
 
 /// Soft limit used when the hard limit is "unlimited" (Linux refuses

@@ -11,5 +11,6 @@ pub mod hosts;
 pub mod listen;
 pub mod malformed;
 pub mod slots;
+#[allow(unsafe_code)]
 pub mod uds;
 pub mod watchdog;

@@ -189,109 +189,103 @@ impl Metrics {
     /// The Prometheus text exposition; `sessions` is (estimator, simulation).
     pub fn render(&self, sessions: (usize, usize)) -> String {
         let mut o = String::with_capacity(8 << 10);
-        let _ = writeln!(o, "# HELP sved_sessions Sessions held, by kind.");
-        let _ = writeln!(o, "# TYPE sved_sessions gauge");
+        self.render_samples(&mut o, sessions);
+        self.render_latency(&mut o);
+        self.render_sockets(&mut o);
+        self.render_answers(&mut o);
+        render_process(&mut o);
+        o
+    }
+
+    /// Sessions held and samples applied, by kind; a sample's processing time.
+    fn render_samples(&self, o: &mut String, sessions: (usize, usize)) {
+        family(o, "sved_sessions", "gauge", "Sessions held, by kind.");
         let _ = writeln!(o, "sved_sessions{{kind=\"estimator\"}} {}", sessions.0);
         let _ = writeln!(o, "sved_sessions{{kind=\"simulation\"}} {}", sessions.1);
-        let _ = writeln!(
-            o,
-            "# HELP sved_samples_total Samples applied, by session kind."
-        );
-        let _ = writeln!(o, "# TYPE sved_samples_total counter");
+        let name = "sved_samples_total";
+        family(o, name, "counter", "Samples applied, by session kind.");
         for (k, c) in [
             ("estimator", &self.samples_estimator),
             ("simulation", &self.samples_simulation),
         ] {
-            let _ = writeln!(o, "sved_samples_total{{kind=\"{k}\"}} {}", c.get());
+            let _ = writeln!(o, "{name}{{kind=\"{k}\"}} {}", c.get());
         }
-        let _ = writeln!(
-            o,
-            "# HELP sved_sample_processing_seconds Time to step, describe and serialize one sample."
+        let name = "sved_sample_processing_seconds";
+        let help = "Time to step, describe and serialize one sample.";
+        family(o, name, "histogram", help);
+        self.processing.render(o, name, "");
+    }
+
+    /// Batch latency by transport, and the store's commit latency.
+    fn render_latency(&self, o: &mut String) {
+        let name = "sved_batch_latency_seconds";
+        let help = "Batch received to its answer written, by transport.";
+        family(o, name, "histogram", help);
+        self.latency_http.render(o, name, "transport=\"http\"");
+        self.latency_ws.render(o, name, "transport=\"websocket\"");
+        let name = "sved_store_commit_seconds";
+        let help = "Batch sent to the store to its group commit acknowledged.";
+        family(o, name, "histogram", help);
+        self.commit.render(o, name, "");
+    }
+
+    /// WebSockets open and opened, by role; estimates subscribers missed.
+    fn render_sockets(&self, o: &mut String) {
+        let (open, opened) = (
+            "sved_websocket_connections",
+            "sved_websocket_connections_total",
         );
-        let _ = writeln!(o, "# TYPE sved_sample_processing_seconds histogram");
-        self.processing
-            .render(&mut o, "sved_sample_processing_seconds", "");
-        let _ = writeln!(
-            o,
-            "# HELP sved_batch_latency_seconds Batch received to its answer written, by transport."
-        );
-        let _ = writeln!(o, "# TYPE sved_batch_latency_seconds histogram");
-        self.latency_http
-            .render(&mut o, "sved_batch_latency_seconds", "transport=\"http\"");
-        self.latency_ws.render(
-            &mut o,
-            "sved_batch_latency_seconds",
-            "transport=\"websocket\"",
-        );
-        let _ = writeln!(
-            o,
-            "# HELP sved_store_commit_seconds Batch sent to the store to its group commit acknowledged."
-        );
-        let _ = writeln!(o, "# TYPE sved_store_commit_seconds histogram");
-        self.commit.render(&mut o, "sved_store_commit_seconds", "");
-        let _ = writeln!(
-            o,
-            "# HELP sved_websocket_connections Open WebSockets, by role."
-        );
-        let _ = writeln!(o, "# TYPE sved_websocket_connections gauge");
-        let _ = writeln!(
-            o,
-            "# HELP sved_websocket_connections_total WebSockets opened, by role."
-        );
-        let _ = writeln!(o, "# TYPE sved_websocket_connections_total counter");
+        family(o, open, "gauge", "Open WebSockets, by role.");
+        family(o, opened, "counter", "WebSockets opened, by role.");
         for (i, r) in ["producer", "subscriber"].iter().enumerate() {
-            let open = self.open[i].load(Ordering::Relaxed);
-            let opened = self.opened[i].load(Ordering::Relaxed);
-            let _ = writeln!(o, "sved_websocket_connections{{role=\"{r}\"}} {open}");
-            let _ = writeln!(
-                o,
-                "sved_websocket_connections_total{{role=\"{r}\"}} {opened}"
+            let (n, total) = (
+                self.open[i].load(Ordering::Relaxed),
+                self.opened[i].load(Ordering::Relaxed),
             );
+            let _ = writeln!(o, "{open}{{role=\"{r}\"}} {n}");
+            let _ = writeln!(o, "{opened}{{role=\"{r}\"}} {total}");
         }
-        let _ = writeln!(
-            o,
-            "# HELP sved_lagged_messages_total Estimates subscribers missed."
-        );
-        let _ = writeln!(o, "# TYPE sved_lagged_messages_total counter");
-        let _ = writeln!(
-            o,
-            "sved_lagged_messages_total {}",
-            self.lagged.load(Ordering::Relaxed)
-        );
-        let _ = writeln!(o, "# HELP sved_errors_total Errors answered, by code.");
-        let _ = writeln!(o, "# TYPE sved_errors_total counter");
+        let name = "sved_lagged_messages_total";
+        family(o, name, "counter", "Estimates subscribers missed.");
+        let _ = writeln!(o, "{name} {}", self.lagged.load(Ordering::Relaxed));
+    }
+
+    /// Errors answered, by code; HTTP requests received.
+    fn render_answers(&self, o: &mut String) {
+        let name = "sved_errors_total";
+        family(o, name, "counter", "Errors answered, by code.");
         for (c, n) in ErrorCode::ALL.iter().zip(&self.errors) {
-            let _ = writeln!(
-                o,
-                "sved_errors_total{{code=\"{}\"}} {}",
-                c.as_str(),
-                n.load(Ordering::Relaxed)
-            );
+            let (code, n) = (c.as_str(), n.load(Ordering::Relaxed));
+            let _ = writeln!(o, "{name}{{code=\"{code}\"}} {n}");
         }
-        let _ = writeln!(o, "# HELP sved_http_requests_total HTTP requests received.");
-        let _ = writeln!(o, "# TYPE sved_http_requests_total counter");
-        let _ = writeln!(
+        let name = "sved_http_requests_total";
+        family(o, name, "counter", "HTTP requests received.");
+        let _ = writeln!(o, "{name} {}", self.requests.load(Ordering::Relaxed));
+    }
+}
+
+/// The `# HELP` and `# TYPE` lines of a metric family.
+fn family(o: &mut String, name: &str, kind: &str, help: &str) {
+    let _ = writeln!(o, "# HELP {name} {help}");
+    let _ = writeln!(o, "# TYPE {name} {kind}");
+}
+
+/// The server process's CPU time and resident memory, where the OS tells.
+fn render_process(o: &mut String) {
+    if let Some(cpu) = crate::service::ops::process::cpu_seconds() {
+        let name = "process_cpu_seconds_total";
+        family(
             o,
-            "sved_http_requests_total {}",
-            self.requests.load(Ordering::Relaxed)
+            name,
+            "counter",
+            "User and system CPU time of the server.",
         );
-        if let Some(cpu) = crate::service::ops::process::cpu_seconds() {
-            let _ = writeln!(
-                o,
-                "# HELP process_cpu_seconds_total User and system CPU time of the server."
-            );
-            let _ = writeln!(o, "# TYPE process_cpu_seconds_total counter");
-            let _ = writeln!(o, "process_cpu_seconds_total {cpu}");
-        }
-        if let Some(rss) = crate::service::ops::process::resident_bytes() {
-            let _ = writeln!(
-                o,
-                "# HELP process_resident_memory_bytes Resident memory of the server."
-            );
-            let _ = writeln!(o, "# TYPE process_resident_memory_bytes gauge");
-            let _ = writeln!(o, "process_resident_memory_bytes {rss}");
-        }
-        o
+        let _ = writeln!(o, "{name} {cpu}");
+    }
+    if let Some(rss) = crate::service::ops::process::resident_bytes() {
+        let name = "process_resident_memory_bytes";
+        family(o, name, "gauge", "Resident memory of the server.");
+        let _ = writeln!(o, "{name} {rss}");
     }
 }
 

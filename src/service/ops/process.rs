@@ -5,6 +5,9 @@
 //! load` reads to say what limits a figure.
 //! Elsewhere, or if `/proc` cannot be read, these are `None`.
 
+// Without the command line (the machine's busy time and the scheduling policy are read by `sved load`), parts are unused.
+#![cfg_attr(not(feature = "cli"), allow(dead_code))]
+
 /// `/proc` reports times in USER_HZ, which the kernel ABI fixes at 100.
 const USER_HZ: f64 = 100.0;
 

@@ -26,6 +26,6 @@ pub use error::SessionError;
 pub use estimate::EstimateJson;
 pub use live::{Session, SessionInit, SessionLimits};
 pub use pipeline::Applied;
-pub use registry::{Registry, RegistryError};
+pub use registry::RegistryError;
 pub use step::Batch;
 pub use view::View;

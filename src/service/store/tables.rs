@@ -1,4 +1,4 @@
-//! The store's tables. Values are JSON (see [`crate::service::session::durable`]).
+//! The store's tables. Values are JSON (written by `session::records`).
 //!
 //! The live sessions:
 //! - `sessions`: id → creation record (kind, label, model, token hash, ...);

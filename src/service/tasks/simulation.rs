@@ -77,7 +77,7 @@ pub struct SimulationRequest {
     #[serde(default)]
     pub seed: Option<u64>,
     /// The estimator's model (any kind); default: the paper's HTS. Kept as
-    /// its text, for [`model_from_json`].
+    /// its text, for [`crate::wire::model::parse_model`].
     #[serde(default)]
     pub model: Option<Box<RawValue>>,
     /// Measurement-noise standard deviations, one per output.

@@ -22,10 +22,10 @@ use hyper::upgrade::{OnUpgrade, Upgraded};
 use hyper_util::rt::TokioIo;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::time::Instant;
-use tokio_tungstenite::tungstenite::handshake::derive_accept_key;
 
 use crate::service::error::ApiError;
 use crate::service::limits::frames::{FrameBudget, Held, OverBudget};
+use crate::wire::handshake::accept_key;
 use crate::wire::websocket::{
     self, CLOSE, CLOSE_POLICY, CLOSE_TOO_BIG, CLOSE_TRY_AGAIN, FrameError, Message, PING, Reader,
     Role, TEXT, close_payload,
@@ -52,6 +52,7 @@ pub struct Limits {
     pub budget: Arc<FrameBudget>,
 }
 
+#[cfg(test)]
 impl Limits {
     /// Messages up to `max_message` bytes, writes up to `write_limit`, no
     /// frame timeout, an unlimited budget.
@@ -138,7 +139,7 @@ impl Upgrade {
                 Err(e) => tracing::debug!(error = %e, "WebSocket upgrade failed"),
             }
         });
-        let accept = derive_accept_key(self.key.as_bytes());
+        let accept = accept_key(self.key.as_bytes());
         let mut response = Response::new(axum::body::Body::empty());
         *response.status_mut() = StatusCode::SWITCHING_PROTOCOLS;
         let h = response.headers_mut();
@@ -212,12 +213,12 @@ impl FrameClock {
     }
 
     /// After parsing: `mid_frame`, whether bytes of a message are pending;
-    /// `completed`, whether a message was just completed (what follows it
-    /// starts now).
-    fn parsed(&mut self, mid_frame: bool, completed: bool) {
+    /// `parse`, what the parse did (after a completed message, what follows
+    /// it starts now).
+    fn parsed(&mut self, mid_frame: bool, parse: Parse) {
         if !mid_frame {
             self.started = None;
-        } else if completed || self.started.is_none() {
+        } else if parse == Parse::Completed || self.started.is_none() {
             self.started = Some(Instant::now());
         }
     }
@@ -228,6 +229,15 @@ impl FrameClock {
             .filter(|_| !timeout.is_zero())
             .map(|s| s + timeout)
     }
+}
+
+/// What one parse of the read buffer did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Parse {
+    /// It completed a message.
+    Completed,
+    /// It needs more bytes.
+    Wanting,
 }
 
 /// Notes, when dropped, that `recv` stopped reading.
@@ -284,11 +294,11 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
         self.clock.resume();
         loop {
             if self.reader.advance()? {
-                self.clock.parsed(self.reader.mid_frame(), true);
+                self.clock.parsed(self.reader.mid_frame(), Parse::Completed);
                 self.clock.left = Some(Instant::now());
                 return Ok(Some(self.reader.message()));
             }
-            self.clock.parsed(self.reader.mid_frame(), false);
+            self.clock.parsed(self.reader.mid_frame(), Parse::Wanting);
             self.hold()?;
             let pending = self.sent < self.out.len() || !self.reader.replies.is_empty();
             if pending && !self.reader.closing && !self.write().await {
