@@ -335,7 +335,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
     /// Queues a text message for the next [`Socket::flush`]: several
     /// messages then go out in one write.
     pub fn queue_text(&mut self, text: &str) {
-        websocket::encode(TEXT, text.as_bytes(), Role::Server, &mut self.out);
+        self.queue(TEXT, text.as_bytes());
     }
 
     /// Writes what is queued; false if the peer is gone or not reading.
@@ -349,8 +349,19 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
     }
 
     async fn send(&mut self, opcode: u8, payload: &[u8]) -> bool {
-        websocket::encode(opcode, payload, Role::Server, &mut self.out);
+        self.queue(opcode, payload);
         self.write().await
+    }
+
+    /// Queues a frame behind the control replies already due: a pong
+    /// answers a ping read before the message this frame may answer, so it
+    /// goes first (Autobahn cases 5.6-5.8, 5.19, 5.20: a ping between the
+    /// fragments of a message is answered before the message is).
+    fn queue(&mut self, opcode: u8, payload: &[u8]) {
+        if !self.reader.closing {
+            self.out.append(&mut self.reader.replies);
+        }
+        websocket::encode(opcode, payload, Role::Server, &mut self.out);
     }
 
     /// Writes the queued frames, then the control replies (held back once
@@ -391,7 +402,10 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
     /// echo. Closing first, it then waits for the peer's close (RFC 6455
     /// section 7.1.1), dropping what else comes: closing the socket with
     /// bytes unread would reset the connection, and a reset destroys, at the
-    /// peer, the answers and the close frame it has not read yet.
+    /// peer, the answers and the close frame it has not read yet. A peer
+    /// whose own close was malformed (the reader refused it) has closed
+    /// already: nothing is awaited, the connection ends at once (section
+    /// 7.1.1: the server closes the TCP connection first).
     pub async fn close(mut self, code: u16, reason: &str) {
         let _ = tokio::time::timeout(CLOSE_LIMIT, async {
             let echo = self.reader.closing;
@@ -409,7 +423,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
             if !self.write().await {
                 return;
             }
-            if !echo {
+            if !echo && !self.reader.peer_closed {
                 self.peer_close().await;
             }
             let _ = self.io.shutdown().await;
@@ -473,12 +487,12 @@ mod tests {
         peer.write_all(&wire).await.unwrap();
         assert_eq!(s.recv().await.unwrap(), Some(Message::Text(b"{\"t\":1}")));
         assert!(s.send_text("{\"t\":1,\"rho\":2}").await);
-        // The answer, and the pong in the same write.
+        // The pong, then the answer, in the same write: the ping came first.
         let answer = "{\"t\":1,\"rho\":2}";
-        let mut raw = vec![0u8; 2 + answer.len() + 3];
+        let mut raw = vec![0u8; 3 + 2 + answer.len()];
         peer.read_exact(&mut raw).await.unwrap();
-        assert_eq!(&raw[2 + answer.len()..], &[0x80 | PONG, 1, b'p']);
-        client.push(&raw);
+        assert_eq!(&raw[..3], &[0x80 | PONG, 1, b'p']);
+        client.push(&raw[3..]);
         assert_eq!(
             client.next_message().unwrap(),
             Some(Message::Text(answer.as_bytes()))
@@ -565,6 +579,66 @@ mod tests {
             Some(Message::Close(Some(1000)))
         );
         assert_eq!(client.next_message().unwrap(), None, "one close frame only");
+    }
+
+    /// RFC 6455 section 7.1.1: a peer whose close frame was refused (a code
+    /// no endpoint may send, a 1-byte payload, a reason not UTF-8) has sent
+    /// its close already; the server's close then ends the connection at
+    /// once, instead of awaiting a second close for up to CLOSE_LIMIT
+    /// (Autobahn cases 7.3.2, 7.5.1 and 7.9.*: "It is preferred that the
+    /// server close the TCP connection").
+    #[tokio::test]
+    async fn after_a_malformed_close_the_server_closes_without_waiting() {
+        let mut bad_reason = close_payload(1000, "").to_vec();
+        bad_reason.extend([b'b', 0xff]);
+        for (payload, code) in [
+            (close_payload(999, "bye"), websocket::CLOSE_PROTOCOL),
+            (vec![3], websocket::CLOSE_PROTOCOL),
+            (bad_reason, websocket::CLOSE_INVALID_DATA),
+        ] {
+            let (mut s, mut peer, mut client) = pair(1 << 20);
+            peer.write_all(&client_frame(CLOSE, &payload))
+                .await
+                .unwrap();
+            let e = s.recv().await.unwrap_err();
+            let (sent, reason) = e.close_frame().unwrap();
+            assert_eq!(sent, code, "{e}");
+            // The peer keeps its end open and sends nothing more.
+            tokio::time::timeout(CLOSE_LIMIT / 5, s.close(sent, reason))
+                .await
+                .expect("closed at once, no second close awaited");
+            let mut raw = Vec::new();
+            peer.read_to_end(&mut raw).await.unwrap();
+            client.push(&raw);
+            assert_eq!(
+                client.next_message().unwrap(),
+                Some(Message::Close(Some(code)))
+            );
+            assert_eq!(client.next_message().unwrap(), None, "one close frame only");
+        }
+    }
+
+    /// A ping between the fragments of a message is answered before the
+    /// message is (RFC 6455 section 5.5.2: as soon as is practical; Autobahn
+    /// cases 5.6-5.8, 5.19, 5.20 expect the pong first).
+    #[tokio::test]
+    async fn a_ping_inside_a_fragmented_message_is_answered_before_it() {
+        let (mut s, mut peer, mut client) = pair(1 << 20);
+        let mut wire = client_frame(TEXT, b"frag1");
+        wire[0] &= 0x7F; // not the last fragment
+        wire.extend(client_frame(PING, b"inside"));
+        wire.extend(client_frame(websocket::CONTINUATION, b"frag2"));
+        peer.write_all(&wire).await.unwrap();
+        assert_eq!(s.recv().await.unwrap(), Some(Message::Text(b"frag1frag2")));
+        assert!(s.send_text("answer").await);
+        let mut raw = vec![0u8; 2 + 6 + 2 + 6];
+        peer.read_exact(&mut raw).await.unwrap();
+        assert_eq!(&raw[..8], b"\x8a\x06inside", "the pong first");
+        client.push(&raw[8..]);
+        assert_eq!(
+            client.next_message().unwrap(),
+            Some(Message::Text(b"answer"))
+        );
     }
 
     /// The first `n` bytes of a masked binary frame of `len` bytes.

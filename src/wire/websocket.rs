@@ -283,6 +283,11 @@ pub struct Reader {
     /// Set once this side has sent its close frame: the peer's close then
     /// ends the handshake and is not echoed.
     pub closing: bool,
+    /// Set once the peer's close frame has arrived, even a malformed one
+    /// (a code no endpoint may send, a reason not UTF-8): the peer sends
+    /// nothing after it (section 5.5.1), so the close this side then sends
+    /// ends the handshake and no other close is to be awaited.
+    pub peer_closed: bool,
 }
 
 impl Reader {
@@ -302,6 +307,7 @@ impl Reader {
             want: 0,
             replies: Vec::new(),
             closing: false,
+            peer_closed: false,
         };
         r.push(leftover);
         r
@@ -497,6 +503,7 @@ impl Reader {
             }
             (PONG, _) => Ok(None),
             (CLOSE, _) => {
+                self.peer_closed = true;
                 let code = match &self.buf[payload] {
                     [] => None,
                     [_] => return Err(FrameError::BadClose),
