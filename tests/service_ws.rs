@@ -445,10 +445,13 @@ async fn the_server_end_follows_rfc_6455() {
 }
 
 /// Sends a close frame with `payload` on a fresh raw socket of `path`: the
-/// close code the server answers with.
+/// close code the server answers with. Its close ends the handshake, the
+/// client's having come first (even a malformed one: RFC 6455 section
+/// 7.1.1, Autobahn cases 7.3.2, 7.5.1, 7.9.*): the server then ends the
+/// connection at once, awaiting no second close.
 async fn close_answer(s: &common::Server, path: &str, payload: &[u8]) -> Option<u16> {
     use sved::wire::websocket::{self, CLOSE, Role};
-    use tokio::io::AsyncWriteExt;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let mut tcp = common::raw_ws(&s.addr.to_string(), path).await;
     let mut frame = Vec::new();
     websocket::encode(
@@ -458,9 +461,65 @@ async fn close_answer(s: &common::Server, path: &str, payload: &[u8]) -> Option<
         &mut frame,
     );
     tcp.write_all(&frame).await.unwrap();
-    tokio::time::timeout(Duration::from_secs(20), raw_close_code(&mut tcp))
+    let code = tokio::time::timeout(Duration::from_secs(20), raw_close_code(&mut tcp))
         .await
-        .expect("a close frame within 20 s")
+        .expect("a close frame within 20 s");
+    // Well before the 5 s a peer that owes its close is given.
+    let mut rest = Vec::new();
+    tokio::time::timeout(Duration::from_secs(2), tcp.read_to_end(&mut rest))
+        .await
+        .expect("the server ends the connection after its close")
+        .unwrap();
+    assert!(rest.is_empty(), "nothing after the close frame: {rest:?}");
+    code
+}
+
+/// RFC 6455 section 8.1: a text message that is not UTF-8 fails the
+/// connection with 1007 on both roles' sockets, a subscriber's too, though
+/// the server reads nothing a consumer sends (Autobahn cases 6.3-6.21), and
+/// in one message of several fragments (6.4: detected at its end).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_text_message_that_is_not_utf8_is_closed_with_1007() {
+    use sved::wire::websocket::{self, CONTINUATION, Role, TEXT};
+    use tokio::io::AsyncWriteExt;
+    let s = start(common::config()).await;
+    let (id, token) = s.create(&hts_model()).await;
+    let stream = format!("/v1/sessions/{id}/stream?token={token}");
+    let subscribe = format!("/v1/sessions/{id}/subscribe");
+    let client = Role::Client { key: [2, 7, 1, 8] };
+    for path in [&stream, &subscribe] {
+        for fragments in [1, 3] {
+            let mut tcp = common::raw_ws(&s.addr.to_string(), path).await;
+            let text = b"\xce\xba\xe1\xbd\xb9\xcf\x83\xce\xbc\xce\xb5\xed\xa0\x80edited";
+            let mut wire = Vec::new();
+            if fragments == 1 {
+                websocket::encode(TEXT, text, client, &mut wire);
+            } else {
+                // Fragments as encode writes them, FIN cleared on the first two.
+                for (i, part) in text.chunks(text.len().div_ceil(3)).enumerate() {
+                    let at = wire.len();
+                    let opcode = if i == 0 { TEXT } else { CONTINUATION };
+                    websocket::encode(opcode, part, client, &mut wire);
+                    if i < 2 {
+                        wire[at] &= 0x7F;
+                    }
+                }
+            }
+            tcp.write_all(&wire).await.unwrap();
+            let code = tokio::time::timeout(Duration::from_secs(20), raw_close_code(&mut tcp))
+                .await
+                .expect("a close frame within 20 s");
+            assert_eq!(code, Some(1007), "{path}, {fragments} fragment(s)");
+        }
+    }
+    // Valid UTF-8 to a subscriber is ignored: the socket stays open.
+    let mut sub = s.ws(&subscribe).await;
+    send_text(&mut sub, "κόσμε".into()).await;
+    let mut prod = s.ws(&stream).await;
+    send_text(&mut prod, r#"{"t": 0.01}"#.into()).await;
+    assert_eq!(next_json(&mut prod).await["t"], 0.01);
+    assert_eq!(next_json(&mut sub).await["t"], 0.01);
+    s.stop().await;
 }
 
 /// RFC 6455 section 7.4: a close code no endpoint may send (0-999, 1004,

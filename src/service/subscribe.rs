@@ -17,7 +17,7 @@ use super::socket::{RecvError as SocketError, ServerSocket, Upgrade};
 use super::state::App;
 use super::ws::slots::Slot;
 use super::ws::{KeepAlive, limits, session_end};
-use crate::wire::websocket::{CLOSE_AWAY, Message};
+use crate::wire::websocket::{CLOSE_AWAY, CLOSE_INVALID_DATA, Message};
 
 /// Most estimates written before one flush.
 const MAX_COALESCE: usize = 64;
@@ -93,6 +93,11 @@ async fn run(app: App, mut socket: ServerSocket, mut rx: Receiver<EstimateJson>,
                 msg = socket.recv() => match msg {
                     // The reader has queued the echo of the peer's close.
                     Ok(Some(Message::Close(_))) => break (CLOSE_AWAY, ""),
+                    // What a consumer sends is not read, but a text message
+                    // must be UTF-8 all the same (RFC 6455 section 8.1).
+                    Ok(Some(Message::Text(text))) if std::str::from_utf8(text).is_err() => {
+                        break (CLOSE_INVALID_DATA, "text frame is not UTF-8");
+                    }
                     Ok(Some(_)) => {}
                     Ok(None) | Err(SocketError::Io(_)) => return,
                     Err(e) => break e.close_frame().unwrap_or((CLOSE_AWAY, "")),
