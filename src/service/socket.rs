@@ -589,7 +589,7 @@ mod tests {
     /// server close the TCP connection").
     #[tokio::test]
     async fn after_a_malformed_close_the_server_closes_without_waiting() {
-        let mut bad_reason = close_payload(1000, "").to_vec();
+        let mut bad_reason = close_payload(1000, "");
         bad_reason.extend([b'b', 0xff]);
         for (payload, code) in [
             (close_payload(999, "bye"), websocket::CLOSE_PROTOCOL),
