@@ -1,0 +1,19 @@
+//! The service's tests, one binary: the HTTP API and its error codes, the
+//! OpenAPI document, WebSockets, security, abuse and hardening, durability
+//! and storage failures, simulations, the load generator, Unix sockets, and
+//! a soak. Servers run in this process or as the real binary (a child).
+
+mod support;
+
+mod abuse;
+mod api;
+mod durability;
+mod hardening;
+mod load;
+mod openapi;
+mod security;
+mod sim;
+mod soak;
+mod storage;
+mod unix;
+mod ws;
