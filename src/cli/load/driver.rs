@@ -16,7 +16,7 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use mio::event::Source;
+use mio::event::{Event, Source};
 use mio::net::{TcpStream, UnixStream};
 use mio::{Events, Interest, Poll, Registry, Token};
 
@@ -234,6 +234,41 @@ struct Producer {
 }
 
 impl Producer {
+    /// A producer whose first frame is intended at `start`.
+    fn new(conn: Conn, start: Instant, now: Instant) -> Self {
+        Self {
+            conn,
+            start,
+            next: 0,
+            answered: 0,
+            dues: VecDeque::new(),
+            last_progress: now,
+            phase: Phase::Running,
+            r: SocketResult::default(),
+        }
+    }
+
+    /// Handles a readiness event: writes what is queued, reads the answers,
+    /// refills an unpaced window and closes once everything is answered.
+    fn on_event(&mut self, ev: &Event, registry: &Registry, t: Token, run: &Run, paced: bool) {
+        if self.phase == Phase::Done {
+            return;
+        }
+        if ev.is_writable()
+            && let Err(e) = self.conn.flush()
+        {
+            return self.fail(format!("send: {e}"));
+        }
+        if ev.is_readable() || ev.is_read_closed() || ev.is_error() {
+            self.on_readable(&run.plan, run.start);
+        }
+        if !paced {
+            self.fill_window(&run.plan, run.end, run.window);
+        }
+        self.maybe_close(&run.plan, run.end, paced);
+        self.update_interest(registry, t);
+    }
+
     fn fail(&mut self, why: String) {
         if self.r.failure.is_none() {
             self.r.failure = Some(why);
@@ -369,6 +404,34 @@ struct Subscriber {
 }
 
 impl Subscriber {
+    /// A subscriber that has received nothing yet.
+    fn new(conn: Conn) -> Self {
+        Self {
+            conn,
+            index: 0,
+            last_t: f64::NEG_INFINITY,
+            done: false,
+            r: SubscriberResult {
+                received: 0,
+                lagged: 0,
+                in_order: true,
+                latency: Samples::default(),
+            },
+        }
+    }
+
+    /// Handles a readiness event (none once done).
+    fn on_event(&mut self, registry: &Registry, t: Token, run: &Run) {
+        if self.done {
+            return;
+        }
+        self.on_readable(&run.plan, run.start, run.expected_now());
+        if self.conn.update_interest(registry, t).is_err() {
+            self.done = true;
+        }
+    }
+
+    /// Reads the estimates that have arrived, up to `expected`.
     fn on_readable(&mut self, plan: &Plan, start: Instant, expected: u64) {
         let eof = self.conn.fill();
         let now = Instant::now();
@@ -467,181 +530,273 @@ impl Drop for Counted<'_> {
 
 /// Drives a shard to the end of the run.
 pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<SubscriberResult>)> {
-    // However this shard ends (done, an error, a panic), its producers stop
-    // counting, so that the other shards' subscribers are not waited for.
-    let counted = Counted {
-        left: &run.producers_left,
-        mine: shard.producers.len(),
-        done: std::cell::Cell::new(false),
-    };
-    let plan = &*run.plan;
-    let paced = plan.interval.is_some();
-    let poll_ticks = paced && !run.tick.is_zero();
-    let mut poll = Poll::new().context("creating the poller")?;
-    let now = Instant::now();
-    let mut producers: Vec<Producer> = shard
-        .producers
-        .into_iter()
-        .map(|(conn, start)| Producer {
-            conn,
-            start,
-            next: 0,
-            answered: 0,
-            dues: VecDeque::new(),
-            last_progress: now,
-            phase: Phase::Running,
-            r: SocketResult::default(),
-        })
-        .collect();
-    let mut subscribers: Vec<Subscriber> = shard
-        .subscribers
-        .into_iter()
-        .map(|conn| Subscriber {
-            conn,
-            index: 0,
-            last_t: f64::NEG_INFINITY,
-            done: false,
-            r: SubscriberResult {
-                received: 0,
-                lagged: 0,
-                in_order: true,
-                latency: Samples::default(),
-            },
-        })
-        .collect();
-    let np = producers.len();
-    for (i, p) in producers.iter_mut().enumerate() {
-        poll.registry()
-            .register(&mut p.conn.io, Token(i), Interest::READABLE)?;
-        p.conn.update_interest(poll.registry(), Token(i))?;
-    }
-    for (i, s) in subscribers.iter_mut().enumerate() {
-        poll.registry()
-            .register(&mut s.conn.io, Token(np + i), Interest::READABLE)?;
-        s.conn.update_interest(poll.registry(), Token(np + i))?;
-    }
-    // Paced: the next frame due is frame `k` of producer `i`, round-robin.
-    let (mut k, mut i) = (0usize, 0usize);
-    let interval = plan.interval.unwrap_or_default();
-    let due = |k: usize, start: Instant| start + interval.mul_f64(k as f64);
-    let mut events = Events::with_capacity(EVENTS);
-    let mut next_tick = run.start;
-    let mut last_housekeeping = now;
-    let mut mine_done = false;
-    let mut grace_end: Option<Instant> = None;
-    if !paced {
-        std::thread::sleep(run.start.saturating_duration_since(Instant::now()));
-        for (i, p) in producers.iter_mut().enumerate() {
-            p.fill_window(plan, run.end, run.window);
-            p.update_interest(poll.registry(), Token(i));
+    ShardDriver::new(shard, run)?.run_to_end()
+}
+
+/// A shard's sockets. A poll token is a producer's index, or the number of
+/// producers plus a subscriber's.
+struct Sockets {
+    producers: Vec<Producer>,
+    subscribers: Vec<Subscriber>,
+}
+
+impl Sockets {
+    /// The shard's connections, none of them started.
+    fn new(producers: Vec<(Conn, Instant)>, subscribers: Vec<Conn>, now: Instant) -> Self {
+        Self {
+            producers: producers
+                .into_iter()
+                .map(|(conn, start)| Producer::new(conn, start, now))
+                .collect(),
+            subscribers: subscribers.into_iter().map(Subscriber::new).collect(),
         }
     }
-    loop {
+
+    /// Registers every socket under its token.
+    fn register(&mut self, registry: &Registry) -> std::io::Result<()> {
+        let conns = self
+            .producers
+            .iter_mut()
+            .map(|p| &mut p.conn)
+            .chain(self.subscribers.iter_mut().map(|s| &mut s.conn));
+        for (t, conn) in conns.enumerate() {
+            registry.register(&mut conn.io, Token(t), Interest::READABLE)?;
+            conn.update_interest(registry, Token(t))?;
+        }
+        Ok(())
+    }
+
+    /// Hands a readiness event to the socket it is for.
+    fn on_event(&mut self, ev: &Event, registry: &Registry, run: &Run, paced: bool) {
+        let t = ev.token();
+        let np = self.producers.len();
+        if let Some(p) = self.producers.get_mut(t.0) {
+            p.on_event(ev, registry, t, run, paced);
+        } else if let Some(s) = self.subscribers.get_mut(t.0 - np) {
+            s.on_event(registry, t, run);
+        }
+    }
+}
+
+/// Paced runs: the next frame due is frame `k` of producer `i`, round-robin.
+struct Schedule {
+    k: usize,
+    i: usize,
+    interval: Duration,
+}
+
+impl Schedule {
+    /// When the next frame falls due, if one is left.
+    fn next_due(&self, producers: &[Producer], frames: usize) -> Option<Instant> {
+        let p = producers.get(self.i).filter(|_| self.k < frames)?;
+        Some(p.start + self.interval.mul_f64(self.k as f64))
+    }
+
+    /// Sends, in turn, every frame due by `now`.
+    fn send_due(&mut self, producers: &mut [Producer], plan: &Plan, r: &Registry, now: Instant) {
+        while let Some(due) = self.next_due(producers, plan.frames.len())
+            && due <= now
+        {
+            let p = &mut producers[self.i];
+            if p.phase == Phase::Running && p.next == self.k {
+                p.send_next(plan, due);
+                p.update_interest(r, Token(self.i));
+            }
+            self.i += 1;
+            if self.i == producers.len() {
+                (self.i, self.k) = (0, self.k + 1);
+            }
+        }
+    }
+}
+
+/// A shard on its thread: the poller, the sockets and where the run is.
+struct ShardDriver<'a> {
+    run: &'a Run,
+    /// However the shard ends (done, an error, a panic), its producers stop
+    /// counting, so that the other shards' subscribers are not waited for.
+    counted: Counted<'a>,
+    /// Its first producer is the first session's (see [`Shard`]).
+    first_session: bool,
+    paced: bool,
+    /// Paced with a tick: sleep to each tick, then poll without waiting.
+    poll_ticks: bool,
+    poll: Poll,
+    events: Events,
+    sockets: Sockets,
+    schedule: Schedule,
+    next_tick: Instant,
+    last_housekeeping: Instant,
+    /// Every producer of this shard is done (and released from the count).
+    mine_done: bool,
+    /// Subscribers receive until here once every producer is done.
+    grace_end: Option<Instant>,
+}
+
+impl<'a> ShardDriver<'a> {
+    /// Takes the shard's sockets onto a poller of its own.
+    fn new(shard: Shard, run: &'a Run) -> Result<Self> {
+        let counted = Counted {
+            left: &run.producers_left,
+            mine: shard.producers.len(),
+            done: std::cell::Cell::new(false),
+        };
+        let paced = run.plan.interval.is_some();
+        let poll = Poll::new().context("creating the poller")?;
         let now = Instant::now();
-        if paced {
-            while k < plan.frames.len() && np > 0 && due(k, producers[i].start) <= now {
-                let p = &mut producers[i];
-                if p.phase == Phase::Running && p.next == k {
-                    p.send_next(plan, due(k, p.start));
-                    p.update_interest(poll.registry(), Token(i));
-                }
-                i += 1;
-                if i == np {
-                    (i, k) = (0, k + 1);
-                }
+        let mut sockets = Sockets::new(shard.producers, shard.subscribers, now);
+        sockets.register(poll.registry())?;
+        Ok(Self {
+            run,
+            counted,
+            first_session: shard.first_session,
+            paced,
+            poll_ticks: paced && !run.tick.is_zero(),
+            poll,
+            events: Events::with_capacity(EVENTS),
+            sockets,
+            schedule: Schedule {
+                k: 0,
+                i: 0,
+                interval: run.plan.interval.unwrap_or_default(),
+            },
+            next_tick: run.start,
+            last_housekeeping: now,
+            mine_done: false,
+            grace_end: None,
+        })
+    }
+
+    /// Runs until the shard's producers are done and its subscribers have
+    /// every estimate (or the grace period is over).
+    fn run_to_end(mut self) -> Result<(Vec<SocketResult>, Vec<SubscriberResult>)> {
+        if !self.paced {
+            self.start_unpaced();
+        }
+        loop {
+            let now = Instant::now();
+            if self.paced {
+                let registry = self.poll.registry();
+                let producers = &mut self.sockets.producers;
+                self.schedule
+                    .send_due(producers, &self.run.plan, registry, now);
+            }
+            let timeout = self.wait(now);
+            self.take_events(timeout)?;
+            let now = Instant::now();
+            if now - self.last_housekeeping < HOUSEKEEPING {
+                continue;
+            }
+            self.last_housekeeping = now;
+            if self.housekeeping(now) {
+                break;
             }
         }
-        let timeout = if poll_ticks {
-            while next_tick <= now {
-                next_tick += run.tick;
+        Ok(self.finish())
+    }
+
+    /// Unpaced: waits for the run's start, then fills every window.
+    fn start_unpaced(&mut self) {
+        let run = self.run;
+        std::thread::sleep(run.start.saturating_duration_since(Instant::now()));
+        for (i, p) in self.sockets.producers.iter_mut().enumerate() {
+            p.fill_window(&run.plan, run.end, run.window);
+            p.update_interest(self.poll.registry(), Token(i));
+        }
+    }
+
+    /// How long the next poll may wait. A ticked run sleeps to its next tick
+    /// here and then does not wait; others wait for the next frame due. At
+    /// most one housekeeping period either way.
+    fn wait(&mut self, now: Instant) -> Duration {
+        let frames = self.run.plan.frames.len();
+        let timeout = if self.poll_ticks {
+            while self.next_tick <= now {
+                self.next_tick += self.run.tick;
             }
-            std::thread::sleep(next_tick - now);
+            std::thread::sleep(self.next_tick - now);
             Duration::ZERO
-        } else if paced && k < plan.frames.len() && np > 0 {
-            due(k, producers[i].start).saturating_duration_since(now)
+        } else if self.paced
+            && let Some(due) = self.schedule.next_due(&self.sockets.producers, frames)
+        {
+            due.saturating_duration_since(now)
         } else {
             HOUSEKEEPING
         };
-        let mut timeout = timeout.min(HOUSEKEEPING);
+        timeout.min(HOUSEKEEPING)
+    }
+
+    /// Polls once and handles the events, and again at once while a poll
+    /// fills the whole set.
+    fn take_events(&mut self, mut timeout: Duration) -> Result<()> {
         loop {
-            match poll.poll(&mut events, Some(timeout)) {
+            match self.poll.poll(&mut self.events, Some(timeout)) {
                 Ok(()) => {}
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(e) => return Err(e).context("polling the sockets"),
             }
             let mut count = 0;
-            for ev in events.iter() {
+            for ev in self.events.iter() {
                 count += 1;
-                let t = ev.token().0;
-                if let Some(p) = producers.get_mut(t) {
-                    if p.phase == Phase::Done {
-                        continue;
-                    }
-                    if ev.is_writable()
-                        && let Err(e) = p.conn.flush()
-                    {
-                        p.fail(format!("send: {e}"));
-                        continue;
-                    }
-                    if ev.is_readable() || ev.is_read_closed() || ev.is_error() {
-                        p.on_readable(plan, run.start);
-                    }
-                    if !paced {
-                        p.fill_window(plan, run.end, run.window);
-                    }
-                    p.maybe_close(plan, run.end, paced);
-                    p.update_interest(poll.registry(), Token(t));
-                } else if let Some(s) = subscribers.get_mut(t - np)
-                    && !s.done
-                {
-                    s.on_readable(plan, run.start, run.expected_now());
-                    if s.conn.update_interest(poll.registry(), Token(t)).is_err() {
-                        s.done = true;
-                    }
-                }
+                self.sockets
+                    .on_event(ev, self.poll.registry(), self.run, self.paced);
             }
             // A full set of events may have left others ready: take them now.
             if count < EVENTS {
-                break;
+                return Ok(());
             }
             timeout = Duration::ZERO;
         }
-        let now = Instant::now();
-        if now - last_housekeeping < HOUSEKEEPING {
-            continue;
-        }
-        last_housekeeping = now;
+    }
+
+    /// The periodic checks (stuck sockets, the closing handshakes, the end of
+    /// the run); true once the shard is done.
+    fn housekeeping(&mut self, now: Instant) -> bool {
+        let run = self.run;
+        let producers = &mut self.sockets.producers;
         for (i, p) in producers.iter_mut().enumerate() {
-            p.maybe_close(plan, run.end, paced);
+            p.maybe_close(&run.plan, run.end, self.paced);
             p.housekeeping(now);
-            p.update_interest(poll.registry(), Token(i));
+            p.update_interest(self.poll.registry(), Token(i));
         }
-        if shard.first_session
+        if self.first_session
             && let Some(first) = producers.first()
             && first.phase == Phase::Done
         {
             run.first_answered
                 .fetch_min(first.r.samples_answered, Ordering::AcqRel);
         }
-        if !mine_done && producers.iter().all(|p| p.phase == Phase::Done) {
-            mine_done = true;
-            counted.release();
+        if !self.mine_done && producers.iter().all(|p| p.phase == Phase::Done) {
+            self.mine_done = true;
+            self.counted.release();
         }
-        if mine_done && run.producers_left.load(Ordering::Acquire) == 0 {
-            let grace = *grace_end.get_or_insert(now + SUBSCRIBER_GRACE);
-            let expected = run.expected_now();
-            if now >= grace || subscribers.iter().all(|s| s.done || s.index >= expected) {
-                break;
-            }
+        if !self.mine_done || run.producers_left.load(Ordering::Acquire) != 0 {
+            return false;
         }
+        let grace = *self.grace_end.get_or_insert(now + SUBSCRIBER_GRACE);
+        let expected = run.expected_now();
+        now >= grace
+            || self
+                .sockets
+                .subscribers
+                .iter()
+                .all(|s| s.done || s.index >= expected)
     }
-    for s in &mut subscribers {
-        let _ = s.conn.send(&close_frame(plan.key));
+
+    /// Closes the subscribers and hands back what every socket saw.
+    fn finish(mut self) -> (Vec<SocketResult>, Vec<SubscriberResult>) {
+        for s in &mut self.sockets.subscribers {
+            let _ = s.conn.send(&close_frame(self.run.plan.key));
+        }
+        let Sockets {
+            producers,
+            subscribers,
+        } = self.sockets;
+        (
+            producers.into_iter().map(|p| p.r).collect(),
+            subscribers.into_iter().map(|s| s.r).collect(),
+        )
     }
-    Ok((
-        producers.into_iter().map(|p| p.r).collect(),
-        subscribers.into_iter().map(|s| s.r).collect(),
-    ))
 }
 
 /// The `t` of an estimate (`{"t": ...` first, as the server writes it), or the
