@@ -26,13 +26,14 @@ use clap::Args;
 use futures_util::StreamExt;
 
 use client::connect;
-use driver::{Conn, Run, Shard, drive};
+use driver::{Conn, Run, Shard, ShardResults, SocketResult, SubscriberResult, drive};
 use http::{Target, request};
-use plan::{model_json, plan, reference_cost, replay_rate};
+use plan::{Plan, model_json, plan, reference_cost, replay_rate};
 pub use report::{CpuUse, Reference, Report, SubscriberReport};
 use server_metrics::ServerLatency;
 
 use crate::service::process;
+use crate::wire::websocket::Reader;
 use stats::{Samples, Summary};
 
 /// Arguments of `sved load`.
@@ -158,8 +159,8 @@ fn cpu_use(
     })
 }
 
-/// Runs the load and returns its report.
-pub async fn run(a: &LoadArgs) -> Result<Report> {
+/// Checks the flags' ranges, which clap does not.
+fn check_args(a: &LoadArgs) -> Result<()> {
     if a.sessions == 0 || a.batch == 0 {
         bail!("--sessions and --batch must be at least 1");
     }
@@ -175,98 +176,226 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     if a.threads > 1024 {
         bail!("--threads must be at most 1024");
     }
-    let target = Target::parse(&a.url)?;
-    let identification = !a.no_identification;
-    let plan = Arc::new(plan(a)?);
-    let replay = if plan.interval.is_none() {
-        Some(replay_rate(&plan, identification)?)
-    } else {
-        None
-    };
-    let reference_before = reference_cost(&plan, identification)?;
+    Ok(())
+}
 
-    // Sessions, then sockets.
-    let body =
-        serde_json::json!({"model": model_json(identification), "label": "load"}).to_string();
-    let sessions: Vec<Session> = futures_util::stream::iter(0..a.sessions)
-        .map(|_| create_session(a, &target, &body))
-        .buffer_unordered(32)
-        .collect::<Vec<_>>()
-        .await
-        .into_iter()
-        .collect::<Result<_>>()?;
-    let mut subscriber_sockets = Vec::new();
-    if a.subscribers > 0 {
+/// A WebSocket opened by the runtime, before a driver thread takes it over.
+type Socket = (http::Stream, Reader);
+
+/// Every result of `futures`, or the first error once all have ended.
+async fn all_ok<T>(futures: impl futures_util::Stream<Item = Result<T>>) -> Result<Vec<T>> {
+    futures.collect::<Vec<_>>().await.into_iter().collect()
+}
+
+/// The CPU figures now.
+fn cpu_mark() -> CpuMark {
+    (Instant::now(), process::cpu_seconds(), process::machine())
+}
+
+/// One run of the load: its flags, the server and the frames to send.
+struct Load<'a> {
+    args: &'a LoadArgs,
+    target: Target,
+    identification: bool,
+    plan: Arc<Plan>,
+    /// In-process `replay` rate of the plan's samples (unpaced runs).
+    replay: Option<f64>,
+    /// In-process cost of a sample before the run, µs.
+    reference_before: f64,
+}
+
+impl<'a> Load<'a> {
+    /// Checks the flags and prepares the frames and the in-process figures.
+    fn prepare(args: &'a LoadArgs) -> Result<Self> {
+        check_args(args)?;
+        let target = Target::parse(&args.url)?;
+        let identification = !args.no_identification;
+        let plan = Arc::new(plan(args)?);
+        let replay = if plan.interval.is_none() {
+            Some(replay_rate(&plan, identification)?)
+        } else {
+            None
+        };
+        let reference_before = reference_cost(&plan, identification)?;
+        Ok(Self {
+            args,
+            target,
+            identification,
+            plan,
+            replay,
+            reference_before,
+        })
+    }
+
+    /// Creates the `--sessions` sessions.
+    async fn create_sessions(&self) -> Result<Vec<Session>> {
+        let body = serde_json::json!({"model": model_json(self.identification), "label": "load"})
+            .to_string();
+        let creations =
+            (0..self.args.sessions).map(|_| create_session(self.args, &self.target, &body));
+        all_ok(futures_util::stream::iter(creations).buffer_unordered(32)).await
+    }
+
+    /// Opens the `--subscribers` sockets on the first session.
+    async fn connect_subscribers(&self, first: &Session) -> Result<Vec<Socket>> {
+        if self.args.subscribers == 0 {
+            return Ok(Vec::new());
+        }
         let path = format!(
             "/v1/sessions/{}/subscribe?x=1{}",
-            sessions[0].id,
-            key_query(a)
+            first.id,
+            key_query(self.args)
         );
-        subscriber_sockets = futures_util::stream::iter(0..a.subscribers)
-            .map(|_| connect(&target, &path, plan.key))
-            .buffer_unordered(32)
-            .collect::<Vec<_>>()
-            .await
-            .into_iter()
-            .collect::<Result<_>>()?;
+        let opens = (0..self.args.subscribers).map(|_| connect(&self.target, &path, self.plan.key));
+        all_ok(futures_util::stream::iter(opens).buffer_unordered(32)).await
     }
-    let producers: Vec<_> = futures_util::stream::iter(&sessions)
-        .map(|s| {
+
+    /// Opens a producer socket on each session, in session order.
+    async fn connect_producers(&self, sessions: &[Session]) -> Result<Vec<Socket>> {
+        let opens = sessions.iter().map(|s| {
             let path = format!(
                 "/v1/sessions/{}/stream?token={}{}",
                 s.id,
                 s.token,
-                key_query(a)
+                key_query(self.args)
             );
-            let (target, key) = (&target, plan.key);
-            async move { connect(target, &path, key).await }
-        })
-        .buffered(64)
-        .collect::<Vec<_>>()
-        .await
-        .into_iter()
-        .collect::<Result<_>>()?;
+            async move { connect(&self.target, &path, self.plan.key).await }
+        });
+        all_ok(futures_util::stream::iter(opens).buffered(64)).await
+    }
 
-    let before = server_metrics::scrape(&target, &key_headers(a)).await.ok();
-    let cpu_before = (Instant::now(), process::cpu_seconds(), process::machine());
-    // Sessions start staggered over one frame period, dealt round-robin to
-    // the shards (each keeps them in start order).
-    let start = Instant::now() + Duration::from_millis(1000);
-    let end = start + Duration::from_secs_f64(a.duration);
-    let n = a.sessions;
-    let threads = match a.threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        t => t,
+    /// Driver threads: `--threads` (0: one per core), no more than sockets.
+    fn threads(&self) -> usize {
+        match self.args.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        }
+        .min(self.args.sessions + self.args.subscribers)
     }
-    .min(n + a.subscribers);
-    let mut shards: Vec<Shard> = (0..threads).map(|_| Shard::default()).collect();
-    // Session 0, the one subscribed to, is the first producer of shard 0.
-    shards[0].first_session = n > 0;
-    for (i, (stream, reader)) in producers.into_iter().enumerate() {
-        let offset = plan
-            .interval
-            .map(|iv| iv.mul_f64(i as f64 / n as f64))
-            .unwrap_or_default();
-        shards[i % threads]
-            .producers
-            .push((Conn::new(stream, reader)?, start + offset));
+
+    /// Deals the sockets to `threads` shards. Sessions start staggered over
+    /// one frame period, dealt round-robin to the shards (each keeps them in
+    /// start order); session 0, the one subscribed to, is the first producer
+    /// of shard 0.
+    fn deal(
+        &self,
+        producers: Vec<Socket>,
+        subscribers: Vec<Socket>,
+        threads: usize,
+        start: Instant,
+    ) -> Result<Vec<Shard>> {
+        let n = self.args.sessions;
+        let mut shards: Vec<Shard> = (0..threads).map(|_| Shard::default()).collect();
+        shards[0].first_session = n > 0;
+        for (i, (stream, reader)) in producers.into_iter().enumerate() {
+            let offset = self
+                .plan
+                .interval
+                .map(|iv| iv.mul_f64(i as f64 / n as f64))
+                .unwrap_or_default();
+            shards[i % threads]
+                .producers
+                .push((Conn::new(stream, reader)?, start + offset));
+        }
+        for (i, (stream, reader)) in subscribers.into_iter().enumerate() {
+            shards[(n + i) % threads]
+                .subscribers
+                .push(Conn::new(stream, reader)?);
+        }
+        Ok(shards)
     }
-    for (i, (stream, reader)) in subscriber_sockets.into_iter().enumerate() {
-        shards[(n + i) % threads]
-            .subscribers
-            .push(Conn::new(stream, reader)?);
+
+    /// What the shards share: the plan, the run's times and its counters.
+    fn run_state(&self, start: Instant) -> Run {
+        Run {
+            plan: self.plan.clone(),
+            start,
+            end: start + Duration::from_secs_f64(self.args.duration),
+            window: self.args.window.max(1),
+            tick: Duration::from_secs_f64(self.args.tick / 1000.0),
+            expected: self.plan.samples.len() as u64,
+            first_answered: Arc::new(AtomicU64::new(u64::MAX)),
+            producers_left: Arc::new(AtomicUsize::new(self.args.sessions)),
+        }
     }
-    let run = Arc::new(Run {
-        plan: plan.clone(),
-        start,
-        end,
-        window: a.window.max(1),
-        tick: Duration::from_secs_f64(a.tick / 1000.0),
-        expected: plan.samples.len() as u64,
-        first_answered: Arc::new(AtomicU64::new(u64::MAX)),
-        producers_left: Arc::new(AtomicUsize::new(n)),
-    });
-    let outcomes = tokio::task::spawn_blocking(move || {
+
+    /// Runs the sockets to the end and reports what they, the server and
+    /// the CPU figures saw.
+    async fn measure(&self, producers: Vec<Socket>, subscribers: Vec<Socket>) -> Result<Report> {
+        let headers = key_headers(self.args);
+        let before = server_metrics::scrape(&self.target, &headers).await.ok();
+        let cpu_before = cpu_mark();
+        let start = Instant::now() + Duration::from_millis(1000);
+        let threads = self.threads();
+        let shards = self.deal(producers, subscribers, threads, start)?;
+        let outcomes = drive_shards(shards, self.run_state(start)).await?;
+        let cpu_after = cpu_mark();
+        let (producer_results, subscriber_results) =
+            in_session_order(outcomes, self.args.sessions, threads);
+        let first_session_answered = producer_results.first().map_or(0, |r| r.samples_answered);
+
+        let mut report = self.empty_report();
+        add_producers(&mut report, producer_results, start);
+        if let (Some(b), Ok(after)) = (
+            &before,
+            server_metrics::scrape(&self.target, &headers).await,
+        ) {
+            report.server = Some(server_metrics::between(b, &after));
+        }
+        let frames = report.frames_sent - report.missing_frames;
+        report.cpu = cpu_use(start, cpu_before, cpu_after, frames, report.server.as_ref());
+        // Timed after the CPU marks, so that it is not in the run's figures.
+        report.reference = Some(Reference {
+            before_us: self.reference_before,
+            after_us: reference_cost(&self.plan, self.identification)?,
+        });
+        report.subscribers = subscriber_report(subscriber_results, first_session_answered);
+        Ok(report)
+    }
+
+    /// The report of this run before any socket's figures are in.
+    fn empty_report(&self) -> Report {
+        let a = self.args;
+        Report {
+            sessions: a.sessions,
+            rate: a.rate,
+            batch: a.batch,
+            identification: self.identification,
+            samples_sent: 0,
+            frames_sent: 0,
+            samples_answered: 0,
+            elapsed: 0.0,
+            throughput: 0.0,
+            error_frames: 0,
+            missing_frames: 0,
+            failures: Vec::new(),
+            latency: Summary::default(),
+            send_lag: Summary::default(),
+            timeline: Vec::new(),
+            server: None,
+            cpu: None,
+            subscribers: None,
+            replay_rate: self.replay,
+            reference: None,
+        }
+    }
+
+    /// Deletes the sessions (errors ignored: the report is what matters).
+    async fn delete_sessions(&self, sessions: &[Session]) {
+        for s in sessions {
+            let auth = format!("Bearer {}", s.token);
+            let mut h = key_headers(self.args);
+            h.push(("Authorization", &auth));
+            let path = format!("/v1/sessions/{}", s.id);
+            let _ = request(&self.target, "DELETE", &path, &h, "").await;
+        }
+    }
+}
+
+/// Runs each shard on a thread of its own; their results in shard order.
+async fn drive_shards(shards: Vec<Shard>, run: Run) -> Result<Vec<ShardResults>> {
+    let run = Arc::new(run);
+    tokio::task::spawn_blocking(move || {
         std::thread::scope(|scope| {
             let handles: Vec<_> = shards
                 .into_iter()
@@ -285,53 +414,35 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
         })
     })
     .await
-    .context("driver threads")??;
-    let cpu_after = (Instant::now(), process::cpu_seconds(), process::machine());
+    .context("driver threads")?
+}
+
+/// The shards' producer results back in session order (result i of shard j
+/// is session i * threads + j), and all the subscribers' results.
+fn in_session_order(
+    outcomes: Vec<ShardResults>,
+    sessions: usize,
+    threads: usize,
+) -> (Vec<SocketResult>, Vec<SubscriberResult>) {
     let mut producer_results = Vec::new();
     let mut subscriber_results = Vec::new();
     for (p, s) in outcomes {
         producer_results.push(p);
         subscriber_results.extend(s);
     }
-    // Back in session order: result i of shard j is session i * threads + j.
-    let mut ordered = Vec::with_capacity(n);
-    for i in 0..n {
-        ordered.push(std::mem::take(
-            &mut producer_results[i % threads][i / threads],
-        ));
-    }
+    let ordered = (0..sessions)
+        .map(|i| std::mem::take(&mut producer_results[i % threads][i / threads]))
+        .collect();
+    (ordered, subscriber_results)
+}
 
+/// Adds the producers' counts, latencies and failures into `report`.
+fn add_producers(report: &mut Report, results: Vec<SocketResult>, start: Instant) {
     let mut latency = Samples::default();
     let mut lag = Samples::default();
     let mut by_second: Vec<Samples> = Vec::new();
-    let mut report = Report {
-        sessions: n,
-        rate: a.rate,
-        batch: a.batch,
-        identification,
-        samples_sent: 0,
-        frames_sent: 0,
-        samples_answered: 0,
-        elapsed: 0.0,
-        throughput: 0.0,
-        error_frames: 0,
-        missing_frames: 0,
-        failures: Vec::new(),
-        latency: Summary::default(),
-        send_lag: Summary::default(),
-        timeline: Vec::new(),
-        server: None,
-        cpu: None,
-        subscribers: None,
-        replay_rate: replay,
-        reference: None,
-    };
     let mut last = start;
-    let mut first_session_answered = 0;
-    for (i, r) in ordered.into_iter().enumerate() {
-        if i == 0 {
-            first_session_answered = r.samples_answered;
-        }
+    for r in results {
         latency.extend(r.latency);
         lag.extend(r.lag);
         if by_second.len() < r.by_second.len() {
@@ -357,49 +468,44 @@ pub async fn run(a: &LoadArgs) -> Result<Report> {
     report.latency = latency.summary();
     report.send_lag = lag.summary();
     report.timeline = by_second.iter_mut().map(Samples::summary).collect();
-    if let (Some(b), Ok(after)) = (
-        &before,
-        server_metrics::scrape(&target, &key_headers(a)).await,
-    ) {
-        report.server = Some(server_metrics::between(b, &after));
-    }
-    let frames = report.frames_sent - report.missing_frames;
-    report.cpu = cpu_use(start, cpu_before, cpu_after, frames, report.server.as_ref());
-    // Timed after the CPU marks, so that it is not in the run's figures.
-    report.reference = Some(Reference {
-        before_us: reference_before,
-        after_us: reference_cost(&plan, identification)?,
-    });
+}
 
-    if !subscriber_results.is_empty() {
-        let mut sr = SubscriberReport {
-            count: subscriber_results.len(),
-            expected: first_session_answered,
-            complete: 0,
-            min_received: u64::MAX,
-            lagged: 0,
-            latency: Summary::default(),
-        };
-        let mut sub_latency = Samples::default();
-        for r in subscriber_results {
-            if r.received == sr.expected && r.lagged == 0 && r.in_order {
-                sr.complete += 1;
-            }
-            sr.min_received = sr.min_received.min(r.received);
-            sr.lagged += r.lagged;
-            sub_latency.extend(r.latency);
+/// What the subscribers saw, each expected to receive `expected` estimates
+/// (none without `--subscribers`).
+fn subscriber_report(results: Vec<SubscriberResult>, expected: u64) -> Option<SubscriberReport> {
+    if results.is_empty() {
+        return None;
+    }
+    let mut sr = SubscriberReport {
+        count: results.len(),
+        expected,
+        complete: 0,
+        min_received: u64::MAX,
+        lagged: 0,
+        latency: Summary::default(),
+    };
+    let mut latency = Samples::default();
+    for r in results {
+        if r.received == sr.expected && r.lagged == 0 && r.in_order {
+            sr.complete += 1;
         }
-        sr.latency = sub_latency.summary();
-        report.subscribers = Some(sr);
+        sr.min_received = sr.min_received.min(r.received);
+        sr.lagged += r.lagged;
+        latency.extend(r.latency);
     }
+    sr.latency = latency.summary();
+    Some(sr)
+}
 
+/// Runs the load and returns its report.
+pub async fn run(a: &LoadArgs) -> Result<Report> {
+    let load = Load::prepare(a)?;
+    let sessions = load.create_sessions().await?;
+    let subscribers = load.connect_subscribers(&sessions[0]).await?;
+    let producers = load.connect_producers(&sessions).await?;
+    let report = load.measure(producers, subscribers).await?;
     if !a.keep {
-        for s in &sessions {
-            let auth = format!("Bearer {}", s.token);
-            let mut h = key_headers(a);
-            h.push(("Authorization", &auth));
-            let _ = request(&target, "DELETE", &format!("/v1/sessions/{}", s.id), &h, "").await;
-        }
+        load.delete_sessions(&sessions).await;
     }
     Ok(report)
 }

@@ -528,8 +528,11 @@ impl Drop for Counted<'_> {
     }
 }
 
+/// What a shard's sockets saw: its producers', then its subscribers'.
+pub type ShardResults = (Vec<SocketResult>, Vec<SubscriberResult>);
+
 /// Drives a shard to the end of the run.
-pub fn drive(shard: Shard, run: &Run) -> Result<(Vec<SocketResult>, Vec<SubscriberResult>)> {
+pub fn drive(shard: Shard, run: &Run) -> Result<ShardResults> {
     ShardDriver::new(shard, run)?.run_to_end()
 }
 
@@ -669,7 +672,7 @@ impl<'a> ShardDriver<'a> {
 
     /// Runs until the shard's producers are done and its subscribers have
     /// every estimate (or the grace period is over).
-    fn run_to_end(mut self) -> Result<(Vec<SocketResult>, Vec<SubscriberResult>)> {
+    fn run_to_end(mut self) -> Result<ShardResults> {
         if !self.paced {
             self.start_unpaced();
         }
@@ -784,7 +787,7 @@ impl<'a> ShardDriver<'a> {
     }
 
     /// Closes the subscribers and hands back what every socket saw.
-    fn finish(mut self) -> (Vec<SocketResult>, Vec<SubscriberResult>) {
+    fn finish(mut self) -> ShardResults {
         for s in &mut self.sockets.subscribers {
             let _ = s.conn.send(&close_frame(self.run.plan.key));
         }
