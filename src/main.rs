@@ -1,3 +1,6 @@
+//! The `sved` binary: parses the command line and runs a subcommand of
+//! `sved::cli` (`sved serve` without one).
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 

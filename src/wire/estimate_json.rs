@@ -109,38 +109,7 @@ pub fn write_estimate(est: &Estimator, truth: Option<&[f64]>, out: &mut String) 
                 w.raw("]");
             }),
         );
-        if !shape_finite {
-            w.raw(",\"semi_axes\":null,\"axes\":null,\"volume\":null");
-        } else if n == 2 {
-            let (semi, dirs, volume) =
-                ellipsoid::axes2([p[0] * scale, p[1] * scale, p[2] * scale, p[3] * scale]);
-            w.field(
-                ",\"semi_axes\":",
-                finite(&semi).then_some(|w: &mut Json| w.list(2, |i| semi[i])),
-            );
-            w.field(
-                ",\"axes\":",
-                (finite(&dirs[0]) && finite(&dirs[1]))
-                    .then_some(|w: &mut Json| w.rows(2, |i, j| dirs[i][j])),
-            );
-            w.raw(",\"volume\":");
-            w.num(volume);
-        } else {
-            let shape: Vec<f64> = p.iter().map(|v| v * scale).collect();
-            let (semi, dirs, volume) = ellipsoid::axes(n, &shape);
-            w.field(
-                ",\"semi_axes\":",
-                finite(&semi).then_some(|w: &mut Json| w.list(semi.len(), |i| semi[i])),
-            );
-            w.field(
-                ",\"axes\":",
-                (!dirs.is_empty() && dirs.iter().all(|d| finite(d))).then_some(|w: &mut Json| {
-                    w.rows(dirs.len(), |i, j| dirs[i][j]);
-                }),
-            );
-            w.raw(",\"volume\":");
-            w.num(volume);
-        }
+        write_axes(&mut w, p, scale, n, shape_finite);
         w.raw(if sve.realizable() {
             ",\"realizable\":true,\"verifiable\":true"
         } else {
@@ -161,6 +130,43 @@ pub fn write_estimate(est: &Estimator, truth: Option<&[f64]>, out: &mut String) 
         w.list(x.len(), |i| x[i]);
     }
     w.raw("}");
+}
+
+/// `,"semi_axes":...,"axes":...,"volume":...` of the set with shape
+/// `scale * p` (n x n, column-major); all null when the shape overflowed.
+fn write_axes(w: &mut Json, p: &[f64], scale: f64, n: usize, shape_finite: bool) {
+    if !shape_finite {
+        w.raw(",\"semi_axes\":null,\"axes\":null,\"volume\":null");
+    } else if n == 2 {
+        let (semi, dirs, volume) =
+            ellipsoid::axes2([p[0] * scale, p[1] * scale, p[2] * scale, p[3] * scale]);
+        w.field(
+            ",\"semi_axes\":",
+            finite(&semi).then_some(|w: &mut Json| w.list(2, |i| semi[i])),
+        );
+        w.field(
+            ",\"axes\":",
+            (finite(&dirs[0]) && finite(&dirs[1]))
+                .then_some(|w: &mut Json| w.rows(2, |i, j| dirs[i][j])),
+        );
+        w.raw(",\"volume\":");
+        w.num(volume);
+    } else {
+        let shape: Vec<f64> = p.iter().map(|v| v * scale).collect();
+        let (semi, dirs, volume) = ellipsoid::axes(n, &shape);
+        w.field(
+            ",\"semi_axes\":",
+            finite(&semi).then_some(|w: &mut Json| w.list(semi.len(), |i| semi[i])),
+        );
+        w.field(
+            ",\"axes\":",
+            (!dirs.is_empty() && dirs.iter().all(|d| finite(d))).then_some(|w: &mut Json| {
+                w.rows(dirs.len(), |i, j| dirs[i][j]);
+            }),
+        );
+        w.raw(",\"volume\":");
+        w.num(volume);
+    }
 }
 
 /// `,"identification":{...}` of either kind, in the field order of

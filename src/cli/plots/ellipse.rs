@@ -2,6 +2,7 @@
 //! figure 13 of the paper (the HTS's (theta, theta_dot) plane, constant norm
 //! bounds against online identification), and the same for any model.
 
+use std::ops::Range;
 use std::path::Path;
 
 use anyhow::Result;
@@ -128,6 +129,45 @@ pub fn draw(path: &Path, constant: &[Estimate], identified: &[Estimate], mass: f
     )
 }
 
+/// The plot's x and y ranges around `points`, a tenth wider on each side
+/// and two tenths higher at the top (for the legend); the unit square when
+/// there is nothing to draw.
+fn plot_ranges(points: impl Iterator<Item = (f64, f64)>) -> (Range<f64>, Range<f64>) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in points {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if x0 > x1 {
+        (x0, x1, y0, y1) = (-1.0, 1.0, -1.0, 1.0);
+    }
+    let (px, py) = (0.1 * (x1 - x0).max(1e-9), 0.1 * (y1 - y0).max(1e-9));
+    (x0 - px..x1 + px, y0 - py..y1 + 2.0 * py)
+}
+
+/// The corner the sets leave free for the legend: upper left when states
+/// `(i, j)` of the first set are positively correlated, else upper right.
+fn legend_corner(first: Option<&Estimate>, (i, j): (usize, usize)) -> SeriesLabelPosition {
+    let correlation = first
+        .and_then(|e| e.shape.as_ref()?.get(i)?.get(j).copied())
+        .unwrap_or(0.0);
+    if correlation > 0.0 {
+        SeriesLabelPosition::UpperLeft
+    } else {
+        SeriesLabelPosition::UpperRight
+    }
+}
+
+/// The set's size for its legend entry: its area in a 2-D model, else its
+/// volume; or that it is empty.
+fn size_note(e: &Estimate) -> String {
+    match e.volume {
+        _ if !e.realizable => ", empty (not realizable)".to_string(),
+        Some(v) if e.centre.as_ref().is_some_and(|c| c.len() == 2) => format!(", area {v:.4}"),
+        Some(v) => format!(", volume {v:.4e}"),
+        None => String::new(),
+    }
+}
+
 /// Draws the sets of `sets` (each at its last sample) projected on
 /// `plane.states`, their centres and the true state (of the first run that
 /// has one). A run without a set at the end is left out.
@@ -148,26 +188,8 @@ pub fn draw_sets(path: &Path, plane: &Plane, sets: &[SetRef]) -> Result<()> {
         .iter()
         .flat_map(|d| d.1.iter().copied())
         .chain(truth.map(|x| (x[0], x[1])));
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (x, y) in all {
-        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
-    }
-    if x0 > x1 {
-        (x0, x1, y0, y1) = (-1.0, 1.0, -1.0, 1.0);
-    }
-    let (px, py) = (0.1 * (x1 - x0).max(1e-9), 0.1 * (y1 - y0).max(1e-9));
-    // The legend goes in the corner the sets leave free: upper left when
-    // the two states are positively correlated, else upper right.
-    let correlation = drawn
-        .first()
-        .and_then(|d| d.0.shape.as_ref()?.get(i)?.get(j).copied())
-        .unwrap_or(0.0);
-    let legend = if correlation > 0.0 {
-        SeriesLabelPosition::UpperLeft
-    } else {
-        SeriesLabelPosition::UpperRight
-    };
-    let (xr, yr) = (x0 - px..x1 + px, y0 - py..y1 + 2.0 * py);
+    let (xr, yr) = plot_ranges(all);
+    let legend = legend_corner(drawn.first().map(|d| d.0), (i, j));
     let root = BitMapBackend::new(path, (1000, 850)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
@@ -193,17 +215,9 @@ pub fn draw_sets(path: &Path, plane: &Plane, sets: &[SetRef]) -> Result<()> {
             points.clone(),
             colour.mix(0.12).filled(),
         )))?;
-        let area = match e.volume {
-            _ if !e.realizable => ", empty (not realizable)".to_string(),
-            Some(v) if e.centre.as_ref().is_some_and(|c| c.len() == 2) => {
-                format!(", area {v:.4}")
-            }
-            Some(v) => format!(", volume {v:.4e}"),
-            None => String::new(),
-        };
         chart
             .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
-            .label(format!("{label}{area}"))
+            .label(format!("{label}{}", size_note(e)))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 28, y)], colour.stroke_width(2))
             });
