@@ -201,8 +201,8 @@ pub struct SimulateArgs {
     /// parametric; default the square roots of identification's W, else 0).
     #[arg(long, value_parser = parse_list)]
     pub process_noise: Option<Numbers>,
-    /// The control (--model linear or parametric): zero, step:A, sine:A,HZ or
-    /// multisine[:A] (the default, peak about 1).
+    /// The control (--model linear or parametric): zero, step:A, sine:A,HZ,
+    /// multisine or multisine:A (the default, peak about 1).
     #[arg(long)]
     pub input: Option<crate::wire::simulation::InputSpec>,
     /// Sample period, s (--model linear or parametric; default 0.01).

@@ -2,12 +2,17 @@
 //! section 4: SVE propagate and jump; MMAE predict, update, posterior;
 //! identification sets the SVE parameters used from t_j on.
 //!
-//! - [`hts`]: the HTS on fixed-size matrices, identification over rider masses.
-//! - [`linear`]: a general linear system on dynamic-size matrices.
-//! - [`parametric`]: a parametric model: the linear estimator with the flow
-//!   of an interval of theta, set by an MMAE over the grid.
-//! - [`bank`]: a parametric model's MMAE bank, fixed-size where it is small.
-//! - [`state`]: the estimator's state as plain data, exported and restored.
+//! - `hts` ([`HtsEstimator`]): the HTS on fixed-size matrices,
+//!   identification over rider masses.
+//! - `linear` ([`LinearEstimator`]): a general linear system on dynamic-size
+//!   matrices.
+//! - `parametric` ([`ParametricEstimator`]): a parametric model: the linear
+//!   estimator with the flow of an interval of theta, set by an MMAE over the
+//!   grid.
+//! - `bank` ([`Bank`]): a parametric model's MMAE bank, fixed-size where it
+//!   is small.
+//! - `state` ([`EstimatorState`]): the estimator's state as plain data,
+//!   exported and restored.
 //!
 //! Here: [`Estimator`] over the three, the sample and its checks, the views.
 
@@ -69,7 +74,8 @@ pub enum StepError {
 
 /// What identification reports after a sample: the Gaussian summary and
 /// interval of the parameter, and what it sets for the next interval (the
-/// HTS's [`NormBounds`], a parametric model's [`IntervalSystem`]).
+/// HTS's [`NormBounds`], a parametric model's
+/// [`IntervalSystem`](crate::core::parametric::IntervalSystem)).
 #[derive(Clone, Debug)]
 pub struct IdentificationState<B> {
     /// Gaussian summary and interval of the parameter.
