@@ -1,4 +1,5 @@
-//! `sved`: the command line (serve, replay, simulate, load, probe) over the library.
+//! The `sved` binary: parses the command line and runs a subcommand of
+//! `sved::cli` (`sved serve` without one).
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
