@@ -27,5 +27,5 @@ pub fn beside_source(config: ProptestConfig) -> ProptestConfig {
 
 // The service's paths these tests use, in one place.
 pub use sved::service::Config as ServiceConfig;
-pub use sved::wire::batch::{parse_array, parse_frame, parse_ndjson};
 pub use sved::service::tasks::simulation::{DEFAULT_FORGETTING, PlantConfig, SimulationRequest};
+pub use sved::wire::batch::{parse_array, parse_frame, parse_ndjson};

@@ -37,7 +37,11 @@ fn error_codes_documented_are_the_codes_used() {
         .unwrap();
     for c in ErrorCode::ALL {
         if c != ErrorCode::UnsupportedFrame {
-            let entry = format!("`{}` {}", c.as_str(), sved::service::error::status(c).as_u16());
+            let entry = format!(
+                "`{}` {}",
+                c.as_str(),
+                sved::service::error::status(c).as_u16()
+            );
             assert!(description.contains(&entry), "ErrorCode lacks {entry}");
         }
     }
