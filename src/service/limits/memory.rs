@@ -24,7 +24,7 @@ const NUMBER_BYTES: usize = 25;
 const ESTIMATE_FIXED_BYTES: usize = 512;
 /// What a session holds besides its estimator and history (its maps,
 /// locks, channel, counters): measured about 100 KiB per HTS session with
-/// identification in all (`tests/service_abuse.rs`).
+/// identification in all (`tests/service/abuse/memory.rs`).
 const SESSION_FIXED_BYTES: u64 = 32 << 10;
 
 /// The sizes that follow from a session's model.

@@ -41,7 +41,7 @@ const YIELD_EVERY: u64 = 32;
 /// the budget d = 1 per second, so the discounted budget settles near
 /// 0.9 and the run stays realizable for as long as it runs (one simulated
 /// hour measured: d + rho >= 0.89, the truth at most 0.0064 of the way to
-/// the set's edge; `tests/long_run.rs`).
+/// the set's edge; `tests/estimator/long_run.rs`).
 pub const DEFAULT_FORGETTING: f64 = 0.1;
 /// The smallest MMAE measurement-noise variance of the default HTS model
 /// (a noise-free output would make V singular).
