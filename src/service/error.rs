@@ -46,7 +46,7 @@ pub fn status(code: ErrorCode) -> StatusCode {
 /// A failed request or frame: what went wrong, and where.
 #[derive(Debug, thiserror::Error)]
 pub enum ApiError {
-    /// A batch of samples or a frame that does not parse.
+    /// A batch of samples, a frame or a request body that does not parse.
     #[error(transparent)]
     Batch(#[from] BatchError),
     /// A model that does not parse or validate (`invalid_model`).

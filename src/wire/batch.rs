@@ -115,9 +115,10 @@ impl BatchError {
         }
     }
 
-    /// `json`, a failure to read something that is not a sample: of syntax,
-    /// or (with `expected` before serde_json's message) of shape.
-    fn shape(json: serde_json::Error, expected: &str) -> Self {
+    /// `json`, a failure to read something that is not a sample (a batch's
+    /// array, a frame, a request body): of syntax, or (with `expected` before
+    /// serde_json's message) of shape.
+    pub fn shape(json: serde_json::Error, expected: &str) -> Self {
         match json.classify() {
             Category::Data => BatchError::Shape {
                 what: format!("{expected}{}", message(&json)),

@@ -10,7 +10,7 @@ use serde::de::DeserializeOwned;
 use crate::service::app::App;
 use crate::service::error::ApiError;
 use crate::service::net::deadline::BodyTimeout;
-use crate::wire::batch::message;
+use crate::wire::batch::BatchError;
 
 /// What a body's Content-Type says it is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -75,21 +75,7 @@ impl<T: DeserializeOwned> FromRequest<App> for JsonBody<T> {
         let Body(bytes) = Body::from_request(req, state).await?;
         serde_json::from_slice(&bytes)
             .map(JsonBody)
-            .map_err(|e| request_error(&e))
-    }
-}
-
-/// A request body that is not JSON (`invalid_json`), or not of the
-/// request's shape (`invalid_request`).
-fn request_error(e: &serde_json::Error) -> ApiError {
-    match e.classify() {
-        serde_json::error::Category::Data => ApiError::InvalidRequest(message(e)),
-        _ => ApiError::InvalidJson(format!(
-            "invalid JSON: {} (line {}, column {})",
-            message(e),
-            e.line(),
-            e.column()
-        )),
+            .map_err(|e| BatchError::shape(e, "").into())
     }
 }
 

@@ -103,13 +103,3 @@ pub enum SessionError {
     #[error("the heavy-work pool")]
     Pool(#[source] PoolError),
 }
-
-impl SessionError {
-    /// Whether the session's store is why (the API's `storage_unavailable`).
-    pub fn is_storage(&self) -> bool {
-        matches!(
-            self,
-            SessionError::NotLogged(_) | SessionError::LogBroken | SessionError::Stopping
-        )
-    }
-}

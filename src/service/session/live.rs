@@ -81,14 +81,28 @@ pub(super) struct State {
 }
 
 impl State {
-    /// Appends `(t, json)` to the history, keeping at most `cap` entries
-    /// (none if 0).
-    pub(super) fn push_history(&mut self, cap: usize, t: f64, json: &EstimateJson) {
-        if cap > 0 {
-            if self.history.len() >= cap {
-                self.history.pop_front();
+    /// Records a batch's estimates `out` (sample times `times`, one each):
+    /// the history, keeping at most `cap` entries (none if 0), `last_t` and
+    /// the latest estimate.
+    pub(super) fn record(
+        &mut self,
+        cap: usize,
+        times: impl Iterator<Item = f64>,
+        out: &[EstimateJson],
+    ) {
+        let mut last_t = None;
+        for (t, json) in times.zip(out) {
+            if cap > 0 {
+                if self.history.len() >= cap {
+                    self.history.pop_front();
+                }
+                self.history.push_back((t, json.clone()));
             }
-            self.history.push_back((t, json.clone()));
+            last_t = Some(t);
+        }
+        if let (Some(t), Some(e)) = (last_t, out.last()) {
+            self.last_t = Some(t);
+            self.latest = Some(e.clone());
         }
     }
 }

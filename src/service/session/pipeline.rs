@@ -244,20 +244,13 @@ impl Session {
         times: impl Iterator<Item = f64>,
         out: &[EstimateJson],
     ) {
+        state.record(self.history_cap, times, out);
         // Nobody listening is the common case: no copy is made for nobody.
-        let listened = self.tx.receiver_count() > 0;
-        let mut last_t = None;
-        for (t, json) in times.zip(out) {
-            state.push_history(self.history_cap, t, json);
-            if listened {
+        if self.tx.receiver_count() > 0 {
+            for json in out {
                 // A subscriber that left meanwhile is not an error.
                 let _ = self.tx.send(json.clone());
             }
-            last_t = Some(t);
-        }
-        if let (Some(t), Some(e)) = (last_t, out.last()) {
-            state.last_t = Some(t);
-            state.latest = Some(e.clone());
         }
         self.add_samples(out.len() as u64);
     }

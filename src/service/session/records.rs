@@ -261,9 +261,13 @@ pub fn snapshot_json(d: &Snapshot) -> Vec<u8> {
 }
 
 impl SnapshotJson {
-    /// The snapshot's state; `None` for a status this server does not know.
-    pub(super) fn into_snapshot(self) -> Option<Snapshot> {
-        Some(Snapshot {
+    /// The snapshot's state; `Err` with its status if this server does not
+    /// know it.
+    pub(super) fn into_snapshot(self) -> Result<Snapshot, String> {
+        let Some(status) = Status::parse(&self.status) else {
+            return Err(self.status);
+        };
+        Ok(Snapshot {
             est: (&self.estimator).into(),
             history: self
                 .history
@@ -275,7 +279,7 @@ impl SnapshotJson {
             seq: self.seq,
             samples: self.samples,
             rejected: self.rejected,
-            status: Status::parse(&self.status)?,
+            status,
         })
     }
 }

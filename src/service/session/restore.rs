@@ -91,9 +91,8 @@ pub fn restore_one(
         Some(bytes) => {
             let snap: SnapshotJson =
                 serde_json::from_slice(bytes).map_err(|e| damage(id, "snapshot", e))?;
-            let status = snap.status.clone();
             let snap = snap.into_snapshot();
-            Some(snap.ok_or_else(|| inconsistent(id, "snapshot status", &status))?)
+            Some(snap.map_err(|status| inconsistent(id, "snapshot status", status))?)
         }
     };
     let covered = snapshot.as_ref().map_or(0, |s| s.seq);

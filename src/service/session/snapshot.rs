@@ -76,13 +76,7 @@ impl Session {
         let (cap, budget): (usize, Budget) = (self.history_cap, self.budget.unlimited());
         let st = self.state.get_mut();
         let out = step::run(&mut st.est, batch, &Metrics::default(), &budget)?;
-        for (s, json) in batch.samples.iter().zip(&out) {
-            st.push_history(cap, s.t, json);
-        }
-        if let (Some(s), Some(e)) = (batch.samples.last(), out.last()) {
-            st.last_t = Some(s.t);
-            st.latest = Some(e.clone());
-        }
+        st.record(cap, batch.samples.iter().map(|s| s.t), &out);
         st.seq = seq;
         st.since_snapshot += batch.samples.len() as u64;
         self.add_samples(batch.samples.len() as u64);

@@ -69,7 +69,7 @@ impl Outcome {
 
     /// Whether the answer can be sent now (nothing to wait for).
     fn is_ready(&self) -> bool {
-        self.applied.as_ref().is_ok_and(Applied::is_ready) || self.applied.is_err()
+        self.applied.as_ref().map_or(true, Applied::is_ready)
     }
 }
 
