@@ -240,6 +240,19 @@ where
         bank
     }
 
+    /// The bank with prior probabilities `prior` (one per hypothesis,
+    /// summing to 1) instead of uniform ones.
+    pub fn with_prior(mut self, prior: &[f64]) -> Self {
+        if prior.len() == self.probabilities.len() {
+            self.probabilities.copy_from_slice(prior);
+            for (lp, p) in self.log_p.iter_mut().zip(prior) {
+                *lp = p.ln();
+            }
+            self.mix();
+        }
+        self
+    }
+
     /// Posterior probabilities p_i, summing to 1.
     pub fn probabilities(&self) -> &[f64] {
         &self.probabilities

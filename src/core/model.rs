@@ -86,6 +86,8 @@ pub struct IdentificationConfig {
     pub measurement_noise: Matrix2<f64>,
     /// Floor applied to each probability.
     pub probability_floor: f64,
+    /// Prior probabilities of the masses (summing to 1); `None` = uniform.
+    pub prior: Option<Vec<f64>>,
 }
 
 impl IdentificationConfig {
@@ -102,6 +104,7 @@ impl IdentificationConfig {
             process_noise: 3e-4,
             measurement_noise: Matrix2::new(0.002 * 0.002, 0.0, 0.0, 0.01 * 0.01),
             probability_floor: 1e-9,
+            prior: None,
         }
     }
 }

@@ -35,6 +35,8 @@ pub struct ParametricIdentification {
     pub min_half_width: f64,
     /// Floor applied to each probability.
     pub probability_floor: f64,
+    /// Prior probabilities of the grid points (summing to 1); `None` = uniform.
+    pub prior: Option<Vec<f64>>,
 }
 
 /// A validated parametric model.

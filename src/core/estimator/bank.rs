@@ -58,6 +58,8 @@ pub struct BankSpec<'a> {
     pub x0: &'a DVector<f64>,
     /// P0.
     pub p0: &'a DMatrix<f64>,
+    /// Prior probabilities; `None` = uniform.
+    pub prior: Option<&'a [f64]>,
 }
 
 fn fixed<const N: usize>(spec: &BankSpec) -> Mmae<Const<N>, Dyn, Dyn> {
@@ -78,11 +80,15 @@ fn fixed<const N: usize>(spec: &BankSpec) -> Mmae<Const<N>, Dyn, Dyn> {
         probability_floor: spec.floor,
     };
     let x0 = OMatrix::from_column_slice_generic(Const::<N>, U1, spec.x0.as_slice());
-    Mmae::new(hyps, config, x0, square(spec.p0))
+    let bank = Mmae::new(hyps, config, x0, square(spec.p0));
+    match spec.prior {
+        Some(p) => bank.with_prior(p),
+        None => bank,
+    }
 }
 
 impl Bank {
-    /// A bank with uniform prior probabilities, every filter at (x0, P0).
+    /// A bank with the spec's prior probabilities, every filter at (x0, P0).
     pub fn new(spec: &BankSpec) -> Self {
         match spec.x0.len() {
             1 => Bank::N1(fixed::<1>(spec)),
@@ -106,7 +112,11 @@ impl Bank {
                     v: spec.v.clone(),
                     probability_floor: spec.floor,
                 };
-                Bank::Any(Mmae::new(hyps, config, spec.x0.clone(), spec.p0.clone()))
+                let bank = Mmae::new(hyps, config, spec.x0.clone(), spec.p0.clone());
+                Bank::Any(match spec.prior {
+                    Some(p) => bank.with_prior(p),
+                    None => bank,
+                })
             }
         }
     }

@@ -41,6 +41,8 @@ pub struct HtsEstimator {
     work: SveWork<U2>,
     pub(super) t: f64,
     pub(super) u: f64,
+    /// The last sample's diagnostics, where they are on.
+    pub(super) diag: Option<Box<super::Diagnostics>>,
 }
 
 impl HtsEstimator {
@@ -70,6 +72,10 @@ impl HtsEstimator {
                 probability_floor: cfg.probability_floor,
             };
             let mmae = Mmae::new(hyps, config, model.x0, model.p0);
+            let mmae = match &cfg.prior {
+                Some(p) => mmae.with_prior(p),
+                None => mmae,
+            };
             let rule = IntervalRule {
                 confidence: cfg.confidence,
                 min_half_width: cfg.min_half_width,
@@ -102,6 +108,7 @@ impl HtsEstimator {
             ident,
             t: model.t0,
             u: 0.0,
+            diag: None,
         }
     }
 
@@ -141,6 +148,18 @@ impl HtsEstimator {
             mmae_centre: id.mmae.mean().as_slice(),
             mmae_p: id.mmae.covariance().as_slice(),
         })
+    }
+
+    /// Identification after a sample (section 4): the interval of the
+    /// posterior, and the bounds it sets for the next interval.
+    pub(super) fn identify(&mut self) {
+        if let Some(id) = &mut self.ident {
+            let interval = id.rule.interval(&id.masses, id.mmae.probabilities());
+            let bounds = norm_bounds(&self.table, interval.interval);
+            id.state = IdentificationState { interval, bounds };
+            self.bounds = bounds;
+            self.params = Self::sve_params(&self.model, &bounds);
+        }
     }
 
     pub(super) fn step(&mut self, s: &Measurement, max_steps: u32) -> Result<Work, StepError> {
@@ -187,11 +206,7 @@ impl HtsEstimator {
                 id.mmae
                     .step(dt, &Vector1::new(self.u), (mask != 0).then_some(&obs));
             work.filters = id.masses.len() as u32;
-            let interval = id.rule.interval(&id.masses, id.mmae.probabilities());
-            let bounds = norm_bounds(&self.table, interval.interval);
-            id.state = IdentificationState { interval, bounds };
-            self.bounds = bounds;
-            self.params = Self::sve_params(&self.model, &bounds);
+            self.identify();
         }
         self.t = s.t;
         self.u = u_new;

@@ -128,6 +128,8 @@ pub struct LinearEstimator {
     work: LinearWork,
     pub(super) t: f64,
     pub(super) u: DVector<f64>,
+    /// The last sample's diagnostics, where they are on.
+    pub(super) diag: Option<Box<super::Diagnostics>>,
 }
 
 impl LinearEstimator {
@@ -147,6 +149,7 @@ impl LinearEstimator {
             t: m.t0,
             u: DVector::zeros(m.controls()),
             model: m.clone(),
+            diag: None,
         }
     }
 

@@ -13,16 +13,23 @@
 //!   is small.
 //! - `state` ([`EstimatorState`]): the estimator's state as plain data,
 //!   exported and restored.
+//! - `control` ([`ResetTo`], [`ModelChangeError`]): reset, and a running
+//!   estimator carried over to a new model.
+//! - `diagnostics` ([`Diagnostics`]): what one sample told the estimator.
 //!
 //! Here: [`Estimator`] over the three, the sample and its checks, the views.
 
 mod bank;
+mod control;
+mod diagnostics;
 mod hts;
 mod linear;
 mod parametric;
 mod state;
 
 pub use bank::Bank;
+pub use control::{ModelChangeError, ResetTo};
+pub use diagnostics::Diagnostics;
 pub use hts::{HtsEstimator, HtsIdentification};
 pub use linear::{LinearEstimator, LinearFlow};
 pub use parametric::{ParametricEstimator, ParametricIdentificationState};

@@ -52,6 +52,7 @@ impl ParametricEstimator {
                 floor: cfg.probability_floor,
                 x0: &sys.x0,
                 p0: &sys.p0,
+                prior: cfg.prior.as_deref(),
             });
             let rule = IntervalRule {
                 confidence: cfg.confidence,
@@ -116,6 +117,17 @@ impl ParametricEstimator {
         })
     }
 
+    /// Identification after a sample (section 4): the interval of the
+    /// posterior, and the flow it sets for the next interval.
+    pub(super) fn identify(&mut self) {
+        if let Some(id) = &mut self.ident {
+            id.state.interval = id.rule.interval(&self.grid, id.mmae.probabilities());
+            self.family
+                .over_into(id.state.interval.interval, &mut id.state.bounds);
+            self.linear.flow.set_interval(&id.state.bounds);
+        }
+    }
+
     pub(super) fn step(&mut self, s: &Measurement, max_steps: u32) -> Result<Work, StepError> {
         let Some(id) = &mut self.ident else {
             return self.linear.step(s, max_steps).map(Work::of_steps);
@@ -135,13 +147,11 @@ impl ParametricEstimator {
         }
         let obs = (id.obs.mask != 0).then_some(&id.obs);
         let discretisations = id.mmae.step(dt, &id.u, obs);
-        id.state.interval = id.rule.interval(&self.grid, id.mmae.probabilities());
-        self.family
-            .over_into(id.state.interval.interval, &mut id.state.bounds);
-        self.linear.flow.set_interval(&id.state.bounds);
+        let filters = id.mmae.len() as u32;
+        self.identify();
         Ok(Work {
             rk4_steps: steps,
-            filters: id.mmae.len() as u32,
+            filters,
             discretisations,
         })
     }

@@ -12,8 +12,10 @@ use crate::core::model::{
 use crate::core::sve::Integrator;
 
 mod parametric;
+mod reset;
 
 pub use parametric::{ParameterSpec, ParametricIdentificationSpec, ParametricSpec, TermSpec};
+pub use reset::ResetSpec;
 
 /// Largest dimension (n, m, p, q, r) a linear model may have.
 pub const MAX_DIMENSION: usize = 32;
@@ -103,6 +105,8 @@ pub struct IdentificationSpec {
     pub measurement_noise: Option<Rows>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub probability_floor: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior: Option<Vec<f64>>,
 }
 
 /// Integrator settings (see [`Integrator`]).
@@ -231,6 +235,42 @@ fn forgetting(v: Option<f64>) -> Result<f64, ModelError> {
         return err("forgetting", format!("must be >= 0 (1/s), got {v}"));
     }
     Ok(v)
+}
+
+/// Prior probabilities of an identification grid of `points` points
+/// (`identification.prior`): finite, >= 0, summing to 1 within 1e-6;
+/// normalised exactly. `None`: uniform.
+pub(crate) fn prior(p: Option<&[f64]>, points: usize) -> Result<Option<Vec<f64>>, ModelError> {
+    probabilities("identification.prior", p, points)
+}
+
+/// Probabilities of `points` hypotheses given in `field`: finite, >= 0,
+/// summing to 1 within 1e-6; normalised exactly.
+pub(crate) fn probabilities(
+    field: &str,
+    p: Option<&[f64]>,
+    points: usize,
+) -> Result<Option<Vec<f64>>, ModelError> {
+    let Some(p) = p else { return Ok(None) };
+    if p.len() != points {
+        return err(
+            field,
+            format!(
+                "must have {points} entries (one per grid point), has {}",
+                p.len()
+            ),
+        );
+    }
+    for (i, v) in p.iter().enumerate() {
+        if !(v.is_finite() && *v >= 0.0) {
+            return err(field, format!("entry [{i}] = {v} is not a probability"));
+        }
+    }
+    let sum: f64 = p.iter().sum();
+    if (sum - 1.0).abs() > 1e-6 {
+        return err(field, format!("must sum to 1, sums to {sum}"));
+    }
+    Ok(Some(p.iter().map(|v| v / sum).collect()))
 }
 
 fn positive(field: &str, v: f64) -> Result<f64, ModelError> {
@@ -532,6 +572,7 @@ impl IdentificationSpec {
             }
             cfg.probability_floor = p;
         }
+        cfg.prior = prior(self.prior.as_deref(), cfg.masses.len())?;
         Ok(cfg)
     }
 }

@@ -44,6 +44,8 @@ pub struct ParametricIdentificationSpec {
     pub min_half_width: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub probability_floor: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior: Option<Vec<f64>>,
 }
 
 /// A linear uncertain system whose A and B2 depend on one unknown parameter
@@ -288,6 +290,7 @@ impl ParametricIdentificationSpec {
             confidence,
             min_half_width,
             probability_floor,
+            prior: super::prior(self.prior.as_deref(), grid.len())?,
         })
     }
 }
