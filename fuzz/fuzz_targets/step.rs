@@ -188,7 +188,12 @@ fuzz_target!(|data: &[u8]| {
         });
         let u_len = if hostile { usize::from(b.u8() % 3) } else { nu };
         let u = (flags & 32 != 0).then(|| Control((0..u_len).map(|_| value(&mut b)).collect()));
-        let s = sved::wire::Sample { t, y, u };
+        let s = sved::wire::Sample {
+            t,
+            y,
+            u,
+            sensor: None,
+        };
         let before = est.clone();
         match est.step(&s.measurement()) {
             Ok(()) => assert_eq!(est.t().to_bits(), t.to_bits(), "t did not move to the sample's"),

@@ -50,9 +50,14 @@ fn estimate_batches(
     let mut json = String::with_capacity(4096);
     let mut count = 0u64;
     let mut outcome = Ok(());
+    let mut placed = Vec::new();
     'batches: for batch in rx {
         for (lineno, sample) in batch {
-            if let Err(e) = est.step(&sample.measurement()) {
+            let stepped = sample
+                .measurement_of(est.sensors(), est.outputs(), &mut placed)
+                .map_err(anyhow::Error::from)
+                .and_then(|m| est.step(&m).map_err(anyhow::Error::from));
+            if let Err(e) = stepped {
                 outcome = Err(anyhow::anyhow!("line {lineno}: {e}"));
                 break 'batches;
             }

@@ -47,6 +47,7 @@ pub fn simulate_with(
             t: step.t,
             y: Some(vec![Some(step.y[0]), Some(step.y[1])]),
             u: Some(Control(vec![step.u])),
+            sensor: None,
         });
         truth.push(Truth {
             t: step.t,

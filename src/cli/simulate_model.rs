@@ -153,6 +153,7 @@ fn run_plant(
             t: step.t,
             y: Some(step.y.iter().map(|v| Some(*v)).collect()),
             u: Some(Control(step.u)),
+            sensor: None,
         });
         truth.push(Truth {
             t: step.t,

@@ -181,6 +181,11 @@ where
     filters: Vec<Filter<N>>,
     log_p: Vec<f64>,
     probabilities: Vec<f64>,
+    /// Each filter's log-likelihood of the last sample's measurement
+    /// (-0.5 r'S^-1 r - 0.5 log det(2 pi S)), while `scored`.
+    log_likelihoods: Vec<f64>,
+    /// Whether the last sample had a measurement to score.
+    scored: bool,
     /// Keyed by the rounded interval; each entry keeps the exact dt it was
     /// computed from, so that a restored bank can rebuild the same entries.
     cache: IntervalCache<(f64, Vec<Discrete<N, M>>)>,
@@ -226,6 +231,8 @@ where
             filters,
             log_p: vec![uniform.ln(); k],
             probabilities: vec![uniform; k],
+            log_likelihoods: vec![0.0; k],
+            scored: false,
             cache: IntervalCache::new(8),
             extended: Vec::with_capacity(k),
             reach,
@@ -256,6 +263,12 @@ where
     /// Posterior probabilities p_i, summing to 1.
     pub fn probabilities(&self) -> &[f64] {
         &self.probabilities
+    }
+
+    /// Each filter's log-likelihood of the last sample's measurement, in
+    /// hypothesis order; `None` when that sample had none (section 3).
+    pub fn log_likelihoods(&self) -> Option<&[f64]> {
+        self.scored.then_some(&self.log_likelihoods[..])
     }
 
     /// The filters, in hypothesis order.
@@ -377,7 +390,9 @@ where
                 symmetrize(&mut f.p);
             }
         }
+        self.scored = false;
         if let Some(obs) = obs.filter(|o| o.count() > 0) {
+            self.scored = true;
             self.update(obs);
             self.mix();
         } else if dt > 0.0 {
@@ -404,7 +419,9 @@ where
     fn update_sequentially(&mut self, obs: &Observation<P>) {
         let w = &mut self.work;
         let p = self.c_t.ncols();
-        for (f, log_p) in self.filters.iter_mut().zip(self.log_p.iter_mut()) {
+        let scores = self.log_p.iter_mut().zip(self.log_likelihoods.iter_mut());
+        for (f, (log_p, ll)) in self.filters.iter_mut().zip(scores) {
+            *ll = 0.0;
             for i in (0..p).filter(|i| obs.mask & (1 << i) != 0) {
                 let row = self.c_t.column(i);
                 w.pc.gemv(1.0, &f.p, &row, 0.0);
@@ -412,10 +429,13 @@ where
                 if !(s > 0.0 && s.is_finite()) {
                     // A singular innovation variance cannot score this hypothesis.
                     *log_p = f64::NEG_INFINITY;
+                    *ll = f64::NEG_INFINITY;
                     break;
                 }
                 let r = obs.values[i] - row.dot(&f.x);
-                *log_p -= 0.5 * (r * r / s + s.ln() + LN_2PI);
+                let term = 0.5 * (r * r / s + s.ln() + LN_2PI);
+                *log_p -= term;
+                *ll -= term;
                 f.x.axpy(r / s, &w.pc, 1.0);
                 f.p.ger(-1.0 / s, &w.pc, &w.pc, 1.0);
             }
@@ -442,7 +462,8 @@ where
         }
         w.c.transpose_to(&mut w.ct);
         let observed = obs.count() as f64;
-        for (f, log_p) in self.filters.iter_mut().zip(self.log_p.iter_mut()) {
+        let scores = self.log_p.iter_mut().zip(self.log_likelihoods.iter_mut());
+        for (f, (log_p, ll)) in self.filters.iter_mut().zip(scores) {
             w.r.copy_from(&obs.values);
             w.r.gemv(-1.0, &w.c, &f.x, 1.0);
             for i in 0..p {
@@ -460,6 +481,7 @@ where
                 // A singular innovation covariance cannot score this hypothesis.
                 w.s = Some(OMatrix::zeros_generic(pd, pd));
                 *log_p = f64::NEG_INFINITY;
+                *ll = f64::NEG_INFINITY;
                 continue;
             };
             w.sr.copy_from(&w.r);
@@ -471,7 +493,9 @@ where
                     .iter()
                     .map(|d| d.ln())
                     .sum::<f64>();
-            *log_p -= 0.5 * w.r.dot(&w.sr) + 0.5 * (log_det + observed * LN_2PI);
+            let term = 0.5 * w.r.dot(&w.sr) + 0.5 * (log_det + observed * LN_2PI);
+            *log_p -= term;
+            *ll = -term;
             // K' = S^-1 (P C')', x += K r.
             w.pct.transpose_to(&mut w.kt);
             chol.solve_mut(&mut w.kt);

@@ -1,7 +1,8 @@
 //! The estimator core: pure computation, no I/O, no async, no serde.
 //!
 //! - [`sve`]: the set-valued state estimator (docs/estimator.md section 2);
-//!   [`sve_fixed`]: small dynamic-size ones run on fixed-size matrices.
+//!   [`sve_fixed`]: small dynamic-size ones run on fixed-size matrices;
+//!   [`inspection`]: a jump looked at first (diagnostics, the outlier gate).
 //! - [`mmae`], [`discretize`]: the Kalman filter bank (section 3).
 //! - [`identification`]: the MMAE feeding the SVE's bounds (section 4).
 //! - [`hts`], [`simulation`]: the Human Transport System and its simulator (section 5).
@@ -17,6 +18,7 @@ pub mod ellipsoid;
 pub mod estimator;
 pub mod hts;
 pub mod identification;
+pub mod inspection;
 pub mod linear_simulation;
 pub mod mmae;
 pub mod model;

@@ -43,6 +43,23 @@ pub struct LinearSystem {
     pub forgetting: f64,
     /// Integrator settings.
     pub integrator: Integrator,
+    /// The named sensors, whose outputs follow the default sensor's in C
+    /// and R (empty: only the default sensor).
+    pub sensors: Vec<Sensor>,
+    /// The outlier gate's budget share S, if any.
+    pub gate: Option<f64>,
+}
+
+/// A named sensor: its outputs are rows `offset..offset + len` of the
+/// model's C (and R, V), the other sensors' being missing in its samples.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sensor {
+    /// What samples call it.
+    pub name: String,
+    /// Its first output.
+    pub offset: usize,
+    /// Its number of outputs.
+    pub len: usize,
 }
 
 impl LinearSystem {
@@ -65,9 +82,19 @@ impl LinearSystem {
     pub fn controls(&self) -> usize {
         self.b2.ncols()
     }
-    /// Number of measured outputs p.
+    /// Number of measured outputs p (of every sensor).
     pub fn outputs(&self) -> usize {
         self.c.nrows()
+    }
+
+    /// The named sensor `name`.
+    pub fn sensor(&self, name: &str) -> Option<&Sensor> {
+        self.sensors.iter().find(|s| s.name == name)
+    }
+
+    /// The default sensor's outputs: those before the first named sensor's.
+    pub fn default_outputs(&self) -> usize {
+        self.sensors.first().map_or(self.outputs(), |s| s.offset)
     }
 }
 
@@ -139,6 +166,8 @@ pub struct HtsModel {
     pub identification: Option<IdentificationConfig>,
     /// Integrator settings.
     pub integrator: Integrator,
+    /// The outlier gate's budget share S, if any.
+    pub gate: Option<f64>,
 }
 
 impl HtsModel {
@@ -157,6 +186,7 @@ impl HtsModel {
             forgetting: 0.0,
             identification: None,
             integrator: Integrator::default(),
+            gate: None,
         }
     }
 
@@ -206,6 +236,24 @@ impl Model {
             Model::Parametric(p) => p.system.outputs(),
         }
     }
+    /// The outlier gate's budget share S, if any.
+    pub fn gate(&self) -> Option<f64> {
+        match self {
+            Model::Hts(h) => h.gate,
+            Model::Linear(l) => l.gate,
+            Model::Parametric(p) => p.system.gate,
+        }
+    }
+
+    /// The system's named sensors (the HTS has only its default pair).
+    pub fn sensors(&self) -> &[Sensor] {
+        match self {
+            Model::Hts(_) => &[],
+            Model::Linear(l) => &l.sensors,
+            Model::Parametric(p) => &p.system.sensors,
+        }
+    }
+
     /// The forgetting rate lambda of the discounted IQC (section 7).
     pub fn forgetting(&self) -> f64 {
         match self {

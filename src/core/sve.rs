@@ -329,6 +329,31 @@ where
         }
     }
 
+    /// The drop of rho that the quadratic q of `terms` alone would cause at
+    /// a jump: min over x of (x - xhat)'M(x - xhat) + q(x), which is
+    /// q(xhat) - g'(M + H)^-1 g with g = h - H xhat. For a measurement's
+    /// terms it is the innovation energy e'(W^-1 + C P C')^-1 e (the exact
+    /// jump of docs/estimator.md section 2 with Kd = 0). `None` once P has
+    /// escaped or the inverses fail.
+    pub fn jump_drop(&self, terms: &JumpTerms<N>, w: &mut SveWork<N>) -> Option<f64> {
+        if !self.verifiable || !spd_inverse_into(&self.p, &mut w.m_minus, &mut w.chol) {
+            return None;
+        }
+        w.tmp.copy_from(&w.m_minus);
+        w.tmp += &terms.h_mat;
+        if !spd_inverse_into(&w.tmp, &mut w.stage_p, &mut w.chol) {
+            return None;
+        }
+        w.tx.copy_from(&terms.h_vec);
+        w.tx.gemv(-1.0, &terms.h_mat, &self.xhat, 1.0);
+        w.stage_x.gemv(1.0, &w.stage_p, &w.tx, 0.0);
+        let g_term = w.tx.dot(&w.stage_x);
+        w.tx.gemv(1.0, &terms.h_mat, &self.xhat, 0.0);
+        let q = self.xhat.dot(&w.tx) - 2.0 * self.xhat.dot(&terms.h_vec) + terms.c;
+        let drop = q - g_term;
+        drop.is_finite().then_some(drop)
+    }
+
     fn p_is_sound(&self) -> bool {
         let norm = self.p.norm();
         norm.is_finite() && norm < ESCAPE_NORM && self.xhat.iter().all(|v| v.is_finite())

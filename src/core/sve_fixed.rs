@@ -8,14 +8,16 @@
 
 use nalgebra::{Const, DVector, Dyn, OMatrix, OVector};
 
+use super::inspection::Inspection;
 use super::sve::{Integrator, IntervalInput, JumpTerms, Sve, SveError, SveParams, SveWork};
 
 /// Largest state dimension run on fixed-size matrices.
 pub const MAX_FIXED: usize = 6;
 
 /// The estimator's per-sample SVE work for a dynamic-size SVE: propagate
-/// over `dt`, then the jump of `terms`; returns the RK4 steps taken. On an
-/// error `sve` is unchanged.
+/// over `dt`, then the jump of `terms` (looked at first with `look`);
+/// returns the RK4 steps taken. On an error `sve` is unchanged.
+#[allow(clippy::too_many_arguments)]
 pub fn propagate_and_jump(
     sve: &mut Sve<Dyn>,
     params: &SveParams<Dyn>,
@@ -23,15 +25,19 @@ pub fn propagate_and_jump(
     dt: f64,
     integrator: &Integrator,
     terms: &JumpTerms<Dyn>,
+    look: Option<&mut Inspection<Dyn>>,
     work: &mut SveWork<Dyn>,
 ) -> Result<u32, SveError> {
     macro_rules! fixed {
         ($($n:literal)*) => {
             match sve.xhat.len() {
-                $($n => on_stack::<$n>(sve, params, input, dt, integrator, terms),)*
+                $($n => on_stack::<$n>(sve, params, input, dt, integrator, terms, look),)*
                 _ => {
                     let steps = sve.propagate(params, input, dt, integrator, work)?;
-                    sve.jump(terms, work);
+                    match look {
+                        Some(look) => sve.inspect_and_jump(terms, look, work),
+                        None => sve.jump(terms, work),
+                    }
                     Ok(steps)
                 }
             }
@@ -47,6 +53,7 @@ fn on_stack<const N: usize>(
     dt: f64,
     integrator: &Integrator,
     terms: &JumpTerms<Dyn>,
+    look: Option<&mut Inspection<Dyn>>,
 ) -> Result<u32, SveError> {
     let mat = |m: &OMatrix<f64, Dyn, Dyn>| {
         OMatrix::<f64, Const<N>, Const<N>>::from_column_slice(m.as_slice())
@@ -66,14 +73,34 @@ fn on_stack<const N: usize>(
         kg: vec(&input.kg),
         gg: input.gg,
     };
-    let terms = JumpTerms {
-        h_mat: mat(&terms.h_mat),
-        h_vec: vec(&terms.h_vec),
-        c: terms.c,
+    let fix = |t: &JumpTerms<Dyn>| JumpTerms {
+        h_mat: mat(&t.h_mat),
+        h_vec: vec(&t.h_vec),
+        c: t.c,
     };
+    let terms = fix(terms);
     let mut work = SveWork::for_sve(&fixed);
     let steps = fixed.propagate(&params, &input, dt, integrator, &mut work)?;
-    fixed.jump(&terms, &mut work);
+    match look {
+        Some(look) => {
+            let mut on = Inspection {
+                measurement: fix(&look.measurement),
+                without: fix(&look.without),
+                measured: look.measured,
+                gate: look.gate,
+                xhat_minus: OVector::<f64, Const<N>>::zeros(),
+                energy: None,
+                budget: 0.0,
+                gated: false,
+            };
+            fixed.inspect_and_jump(&terms, &mut on, &mut work);
+            look.xhat_minus.copy_from_slice(on.xhat_minus.as_slice());
+            look.energy = on.energy;
+            look.budget = on.budget;
+            look.gated = on.gated;
+        }
+        None => fixed.jump(&terms, &mut work),
+    }
     sve.p.copy_from_slice(fixed.p.as_slice());
     sve.xhat.copy_from_slice(fixed.xhat.as_slice());
     sve.rho = fixed.rho;

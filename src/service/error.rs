@@ -184,6 +184,7 @@ fn session_code(e: &SessionError) -> ErrorCode {
             ..
         } => ErrorCode::StaleSample,
         SessionError::Step { .. }
+        | SessionError::Sensor { .. }
         | SessionError::StepsOverBudget { .. }
         | SessionError::OverBudget { .. } => ErrorCode::InvalidSample,
         SessionError::NotLogged(_) | SessionError::LogBroken | SessionError::Stopping => {

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::core::Estimator;
 use crate::core::ellipsoid;
-use crate::core::estimator::{IdentificationView, IdentifiedBounds};
+use crate::core::estimator::{Diagnostics, IdentificationView, IdentifiedBounds};
 
 /// A matrix as a list of rows.
 pub type Rows = Vec<Vec<f64>>;
@@ -41,9 +41,46 @@ pub struct Estimate {
     /// MMAE identification outputs, where identification is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub identification: Option<IdentificationOut>,
+    /// The gate refused this sample's measurement (models with a gate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gated: Option<bool>,
+    /// What the sample told the estimator (sessions with diagnostics).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnostics: Option<DiagnosticsOut>,
     /// True state (simulator sessions only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub truth: Option<Vec<f64>>,
+}
+
+/// What one sample told the estimator (docs/estimator.md, diagnostics).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DiagnosticsOut {
+    /// y - C xhat(t_j-), one per output of the model; null where missing.
+    pub innovation: Vec<Option<f64>>,
+    /// e'(W^-1 + C P(t_j-) C')^-1 e: the drop of rho the measurement causes
+    /// alone; null without a measurement or an escaped set.
+    pub energy: Option<f64>,
+    /// d + rho(t_j-), the budget left before the sample.
+    pub budget: Option<f64>,
+    /// energy / budget, in [0, inf); null without either.
+    pub budget_share: Option<f64>,
+    /// Each MMAE filter's log-likelihood of the measurement; null without
+    /// identification or without a measurement.
+    pub log_likelihoods: Option<Vec<f64>>,
+}
+
+impl DiagnosticsOut {
+    /// The estimator's diagnostics.
+    pub fn of(d: &Diagnostics) -> Self {
+        Self {
+            innovation: d.innovation.clone(),
+            energy: d.energy,
+            budget: Some(d.budget),
+            budget_share: d.budget_share(),
+            log_likelihoods: d.log_likelihoods().map(<[f64]>::to_vec),
+        }
+    }
 }
 
 /// Identification outputs of one sample: the HTS's (rider masses, alpha,
@@ -251,6 +288,8 @@ impl Estimate {
             realizable: false,
             verifiable: false,
             identification,
+            gated: None,
+            diagnostics: None,
             truth: None,
         }
     }
@@ -266,7 +305,11 @@ impl Estimate {
         // Verifiable means P finite and positive definite; a centre that
         // overflowed is no bounded set either.
         if !sve.verifiable || !finite(sve.centre) || !finite(sve.p) {
-            return Self::unbounded(est.t(), identification);
+            return Self {
+                gated: est.has_gate().then_some(est.gated()),
+                diagnostics: est.diagnostics().map(DiagnosticsOut::of),
+                ..Self::unbounded(est.t(), identification)
+            };
         }
         let scale = sve.d + sve.rho;
         let shape: Vec<f64> = sve.p.iter().map(|v| v * scale).collect();
@@ -296,6 +339,8 @@ impl Estimate {
             realizable: sve.realizable(),
             verifiable: true,
             identification,
+            gated: est.has_gate().then_some(est.gated()),
+            diagnostics: est.diagnostics().map(DiagnosticsOut::of),
             truth: None,
         }
     }

@@ -6,7 +6,7 @@
 
 use crate::core::Estimator;
 use crate::core::ellipsoid;
-use crate::core::estimator::{IdentificationView, IdentifiedBounds};
+use crate::core::estimator::{Diagnostics, IdentificationView, IdentifiedBounds};
 
 /// A JSON writer for numbers in serde_json's format (shortest round-trip
 /// digits, `null` for NaN and infinities).
@@ -125,6 +125,16 @@ pub fn write_estimate(est: &Estimator, truth: Option<&[f64]>, out: &mut String) 
     if let Some(id) = est.identification() {
         write_identification(&mut w, &id, n);
     }
+    if est.has_gate() {
+        w.raw(if est.gated() {
+            ",\"gated\":true"
+        } else {
+            ",\"gated\":false"
+        });
+    }
+    if let Some(d) = est.diagnostics() {
+        write_diagnostics(&mut w, d);
+    }
     if let Some(x) = truth {
         w.raw(",\"truth\":");
         w.list(x.len(), |i| x[i]);
@@ -236,6 +246,30 @@ fn write_identification(w: &mut Json, id: &IdentificationView, n: usize) {
     w.raw("}");
 }
 
+/// `,"diagnostics":{...}`, in the field order of
+/// [`DiagnosticsOut`](super::DiagnosticsOut).
+fn write_diagnostics(w: &mut Json, d: &Diagnostics) {
+    w.raw(",\"diagnostics\":{\"innovation\":[");
+    for (i, e) in d.innovation.iter().enumerate() {
+        if i > 0 {
+            w.raw(",");
+        }
+        w.num(e.unwrap_or(f64::NAN));
+    }
+    w.raw("],\"energy\":");
+    w.num(d.energy.unwrap_or(f64::NAN));
+    w.raw(",\"budget\":");
+    w.num(d.budget);
+    w.raw(",\"budget_share\":");
+    w.num(d.budget_share().unwrap_or(f64::NAN));
+    w.field(
+        ",\"log_likelihoods\":",
+        d.log_likelihoods()
+            .map(|ll| move |w: &mut Json| w.list(ll.len(), |i| ll[i])),
+    );
+    w.raw("}");
+}
+
 #[cfg(test)]
 mod tests {
     use super::write_estimate;
@@ -265,12 +299,21 @@ mod tests {
         let linear3 = r#"{"kind":"linear","a":[[0,1,0],[0,0,1],[-1,-2,-3]],
             "b1":[[0],[0],[1]],"c":[[1,0,0]],"q":[[1]],"r":[[1]],
             "p0":[[1,0,0],[0,1,0],[0,0,1]],"x0":[0,0,0]}"#;
-        for (model, ny, u) in [
-            (hts, 2, Some(&[0.1][..])),
-            (hts_id, 2, Some(&[0.1][..])),
-            (linear3, 1, None),
+        let gated = r#"{"kind":"hts","identification":{},"gate":{"budget_share":0.01}}"#;
+        let sensors = r#"{"kind":"linear","a":[[0,1],[-1,0]],"b1":[[0],[1]],"c":[[1,0]],
+            "q":[[1]],"r":[[1]],"p0":[[1,0],[0,1]],"x0":[0,0],"gate":{"budget_share":0.5},
+            "sensors":[{"name":"v","c":[[0,1]],"r":[[4]]}]}"#;
+        for (model, ny, u, diagnostics) in [
+            (hts, 2, Some(&[0.1][..]), false),
+            (hts_id, 2, Some(&[0.1][..]), false),
+            (linear3, 1, None, false),
+            (hts_id, 2, Some(&[0.1][..]), true),
+            (gated, 2, Some(&[0.1][..]), true),
+            (sensors, 2, None, true),
+            (linear3, 1, None, true),
         ] {
             let mut est = estimator(model);
+            est.set_diagnostics(diagnostics);
             same(&est);
             for k in 1..=300 {
                 let t = 0.01 * k as f64;

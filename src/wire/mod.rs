@@ -16,7 +16,7 @@ pub mod websocket;
 
 pub use error_code::ErrorCode;
 pub use estimate::{
-    Estimate, HtsIdentificationOut, IdentificationOut, ParametricIdentificationOut,
+    DiagnosticsOut, Estimate, HtsIdentificationOut, IdentificationOut, ParametricIdentificationOut,
 };
 pub use estimate_json::write_estimate;
 pub use model::{ModelError, ModelSpec};

@@ -4,6 +4,7 @@ use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
 
 use crate::core::Measurement;
+use crate::core::model::Sensor;
 
 /// One measurement/control sample as it appears on the wire.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
@@ -17,6 +18,32 @@ pub struct Sample {
     /// Control applied from t_j on; absent = unchanged. A bare number means `[u]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub u: Option<Control>,
+    /// The named sensor y comes from; absent = the default sensor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<String>,
+}
+
+/// Why a sample's sensor cannot take its y.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SensorError {
+    /// The model has no sensor of that name.
+    #[error("sensor: the model has no sensor \"{name}\" (its named sensors: {known})")]
+    Unknown {
+        /// The name the sample gave.
+        name: String,
+        /// The model's named sensors, comma-separated.
+        known: String,
+    },
+    /// y does not have the sensor's number of outputs.
+    #[error("y has {got} entries, {which} has {expected} outputs")]
+    WrongLength {
+        /// The sensor: `sensor "gps"` or `the default sensor`.
+        which: String,
+        /// Its outputs.
+        expected: usize,
+        /// y's entries.
+        got: usize,
+    },
 }
 
 /// A control vector; on the wire a number or an array of numbers.
@@ -31,6 +58,57 @@ impl Sample {
             y: self.y.as_deref().unwrap_or(&[]),
             u: self.u.as_ref().map(|c| c.0.as_slice()),
         }
+    }
+}
+
+impl Sample {
+    /// The core's view of this sample for a model with `outputs` outputs
+    /// and named `sensors`: the sensor's y (the default sensor's when none
+    /// is named) is placed among the model's outputs in `buf`, the other
+    /// outputs missing; a model without named sensors borrows y as it is.
+    pub fn measurement_of<'a>(
+        &'a self,
+        sensors: &[Sensor],
+        outputs: usize,
+        buf: &'a mut Vec<Option<f64>>,
+    ) -> Result<Measurement<'a>, SensorError> {
+        let y = self.y.as_deref().unwrap_or(&[]);
+        let (offset, len, which) = match &self.sensor {
+            // Without named sensors the default sensor's y is all of y.
+            None if sensors.is_empty() || y.is_empty() => return Ok(self.measurement()),
+            None => (0, sensors[0].offset, "the default sensor".to_string()),
+            Some(name) => match sensors.iter().find(|s| &s.name == name) {
+                Some(s) => (s.offset, s.len, format!("sensor \"{name}\"")),
+                None => {
+                    let known: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
+                    return Err(SensorError::Unknown {
+                        name: name.clone(),
+                        known: if known.is_empty() {
+                            "none".into()
+                        } else {
+                            known.join(", ")
+                        },
+                    });
+                }
+            },
+        };
+        buf.clear();
+        if !y.is_empty() {
+            if y.len() != len {
+                return Err(SensorError::WrongLength {
+                    which,
+                    expected: len,
+                    got: y.len(),
+                });
+            }
+            buf.resize(outputs, None);
+            buf[offset..offset + len].copy_from_slice(y);
+        }
+        Ok(Measurement {
+            t: self.t,
+            y: buf,
+            u: self.u.as_ref().map(|c| c.0.as_slice()),
+        })
     }
 }
 

@@ -149,6 +149,8 @@ fn scenario(run: usize, noise_factor: f64) -> Scenario {
         t0: 0.0,
         forgetting: 0.0,
         integrator: Integrator::default(),
+        sensors: Vec::new(),
+        gate: None,
     };
 
     let amp = rng.random_range(0.3..=1.0);

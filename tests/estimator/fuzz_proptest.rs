@@ -233,6 +233,7 @@ fn sequence(ny: usize, nu: usize) -> impl Strategy<Value = Vec<Sample>> {
                     t,
                     y,
                     u: u.map(Control),
+                    sensor: None,
                 }
             })
             .collect()

@@ -7,6 +7,8 @@ mod support;
 
 mod accuracy;
 mod containment;
+mod control;
+mod diagnostics;
 mod estimator_state;
 mod fuzz_proptest;
 mod fuzz_regressions;

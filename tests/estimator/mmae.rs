@@ -150,6 +150,15 @@ fn against_textbook(dt: impl Fn(usize) -> f64) -> Bank {
             kf[i].predict(&d, u_prev);
             lik[i] = kf[i].update(&y, &cfg.v);
         }
+        let ll = mmae.log_likelihoods().expect("a measurement was scored");
+        for i in 0..3 {
+            let d = (ll[i] - lik[i].ln()).abs();
+            assert!(
+                d < 1e-8,
+                "t = {}: log-likelihood {i} differs by {d:e}",
+                step.t
+            );
+        }
         let total: f64 = (0..3).map(|i| prob[i] * lik[i]).sum();
         if total > 0.0 && total.is_finite() {
             for i in 0..3 {

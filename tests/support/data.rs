@@ -41,6 +41,7 @@ pub fn samples(n: usize, seed: u64) -> Vec<Sample> {
             t: s.t,
             y: Some(vec![Some(s.y[0]), Some(s.y[1])]),
             u: Some(Control(vec![s.u])),
+            sensor: None,
         })
         .collect();
     assert_eq!(v.len(), n, "simulation long enough");
@@ -56,6 +57,7 @@ pub fn linear_samples(n: usize) -> Vec<Sample> {
                 t,
                 y: Some(vec![Some((t * 3.0).sin() * 0.1)]),
                 u: None,
+                sensor: None,
             }
         })
         .collect()

@@ -57,6 +57,7 @@ pub fn plan(a: &LoadArgs) -> Result<Plan> {
             t: s.t,
             y: Some(vec![Some(s.y[0]), Some(s.y[1])]),
             u: Some(Control(vec![s.u])),
+            sensor: None,
         })
         .collect();
     if samples.len() < n {

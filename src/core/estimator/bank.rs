@@ -141,6 +141,12 @@ impl Bank {
         each!(self, b => b.probabilities())
     }
 
+    /// Each filter's log-likelihood of the last sample (see
+    /// [`Mmae::log_likelihoods`]).
+    pub fn log_likelihoods(&self) -> Option<&[f64]> {
+        each!(self, b => b.log_likelihoods())
+    }
+
     /// The mixture mean.
     pub fn mean(&self) -> &[f64] {
         each!(self, b => b.mean().as_slice())

@@ -168,24 +168,6 @@ impl Estimator {
         Ok(est)
     }
 
-    /// The kind of model, as the wire names it.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Estimator::Hts(_) => "hts",
-            Estimator::Linear(_) => "linear",
-            Estimator::Parametric(_) => "parametric",
-        }
-    }
-
-    /// Number of measured outputs.
-    pub fn outputs(&self) -> usize {
-        match self {
-            Estimator::Hts(_) => 2,
-            Estimator::Linear(e) => e.model.outputs(),
-            Estimator::Parametric(e) => e.linear.model.outputs(),
-        }
-    }
-
     /// Recomputes the identified interval and what it sets from the
     /// current probabilities (after a model change).
     fn identify(&mut self) {

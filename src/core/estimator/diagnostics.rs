@@ -16,9 +16,11 @@ pub struct Diagnostics {
     pub energy: Option<f64>,
     /// d + rho(t_j-), the budget left before the sample.
     pub budget: f64,
-    /// Each filter's log-likelihood of the sample, empty without
-    /// identification; `None` when the filters saw no measurement.
-    pub log_likelihoods: Option<Vec<f64>>,
+    /// Each filter's log-likelihood of the sample (`None` without
+    /// identification); valid while `scored`.
+    log_likelihoods: Option<Vec<f64>>,
+    /// Whether the filters scored the last sample (it had a measurement).
+    scored: bool,
 }
 
 impl Diagnostics {
@@ -29,6 +31,7 @@ impl Diagnostics {
             energy: None,
             budget: 0.0,
             log_likelihoods: (filters > 0).then(|| vec![0.0; filters]),
+            scored: false,
         }
     }
 
@@ -40,7 +43,64 @@ impl Diagnostics {
     }
 }
 
+impl Diagnostics {
+    /// Records a sample before its jump: the innovation of each observed
+    /// output (`predicted(i)` = (C xhat(t_j-))_i), the measurement's energy
+    /// and the budget left.
+    pub(super) fn record(
+        &mut self,
+        y: &[Option<f64>],
+        predicted: impl Fn(usize) -> f64,
+        energy: Option<f64>,
+        budget: f64,
+    ) {
+        for (i, e) in self.innovation.iter_mut().enumerate() {
+            *e = y.get(i).copied().flatten().map(|v| v - predicted(i));
+        }
+        self.energy = energy;
+        self.budget = budget;
+    }
+
+    /// Records the filters' log-likelihoods of the sample (`None`: it had
+    /// no measurement for them).
+    pub(super) fn record_likelihoods(&mut self, ll: Option<&[f64]>) {
+        if let Some(out) = &mut self.log_likelihoods {
+            match ll {
+                Some(ll) if ll.len() == out.len() => {
+                    out.copy_from_slice(ll);
+                    self.scored = true;
+                }
+                _ => self.scored = false,
+            }
+        }
+    }
+
+    /// The filters' log-likelihoods of the last sample, where it had a
+    /// measurement and identification is on.
+    pub fn log_likelihoods(&self) -> Option<&[f64]> {
+        self.log_likelihoods.as_deref().filter(|_| self.scored)
+    }
+}
+
 impl Estimator {
+    /// Whether the gate refused the last sample's measurement.
+    pub fn gated(&self) -> bool {
+        match self {
+            Estimator::Hts(e) => e.gated,
+            Estimator::Linear(e) => e.gated,
+            Estimator::Parametric(e) => e.linear.gated,
+        }
+    }
+
+    /// Whether the model has an outlier gate.
+    pub fn has_gate(&self) -> bool {
+        match self {
+            Estimator::Hts(e) => e.model.gate.is_some(),
+            Estimator::Linear(e) => e.model.gate.is_some(),
+            Estimator::Parametric(e) => e.linear.model.gate.is_some(),
+        }
+    }
+
     /// Turns the per-sample diagnostics on or off.
     pub fn set_diagnostics(&mut self, on: bool) {
         let (outputs, filters) = (

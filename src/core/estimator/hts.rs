@@ -11,6 +11,7 @@ use super::{
 use crate::core::cost::Work;
 use crate::core::hts::ParameterTable;
 use crate::core::identification::{IntervalRule, NormBounds, norm_bounds};
+use crate::core::inspection::Inspection;
 use crate::core::mmae::{Hypothesis, Mmae, MmaeConfig, Observation};
 use crate::core::model::HtsModel;
 use crate::core::sve::{IntervalInput, JumpTerms, Sve, SveParams, SveWork};
@@ -43,6 +44,8 @@ pub struct HtsEstimator {
     pub(super) u: f64,
     /// The last sample's diagnostics, where they are on.
     pub(super) diag: Option<Box<super::Diagnostics>>,
+    /// Whether the gate refused the last sample's measurement.
+    pub(super) gated: bool,
 }
 
 impl HtsEstimator {
@@ -109,6 +112,7 @@ impl HtsEstimator {
             t: model.t0,
             u: 0.0,
             diag: None,
+            gated: false,
         }
     }
 
@@ -184,20 +188,46 @@ impl HtsEstimator {
         };
         let integrator = self.model.integrator.limited_to(max_steps);
         let steps = sve.propagate(&self.params, &input, dt, &integrator, &mut self.work)?;
-        let y0 = Vector2::new(
+        let mut y0 = Vector2::new(
             s.y.first().copied().flatten().unwrap_or(0.0),
             s.y.get(1).copied().flatten().unwrap_or(0.0),
         );
-        let w = &self.weights[mask as usize];
-        let wy = w * y0;
-        sve.jump(
-            &JumpTerms {
+        let jump_terms = |w: &Matrix2<f64>, y0: &Vector2<f64>| {
+            let wy = w * y0;
+            JumpTerms {
                 h_mat: *w,
                 h_vec: wy,
                 c: y0.dot(&wy),
-            },
-            &mut self.work,
-        );
+            }
+        };
+        let terms = jump_terms(&self.weights[mask as usize], &y0);
+        let mut mask = mask;
+        self.gated = false;
+        if self.diag.is_some() || self.model.gate.is_some() {
+            // C = I and no Kd: the jump is all measurement.
+            let mut look = Inspection {
+                measurement: terms.clone(),
+                without: jump_terms(&self.weights[0], &Vector2::zeros()),
+                measured: mask != 0,
+                gate: self.model.gate,
+                xhat_minus: Vector2::zeros(),
+                energy: None,
+                budget: 0.0,
+                gated: false,
+            };
+            sve.inspect_and_jump(&terms, &mut look, &mut self.work);
+            if let Some(d) = &mut self.diag {
+                d.record(s.y, |i| look.xhat_minus[i], look.energy, look.budget);
+            }
+            self.gated = look.gated;
+            if look.gated {
+                // The rest of the sample sees no y either.
+                mask = 0;
+                y0 = Vector2::zeros();
+            }
+        } else {
+            sve.jump(&terms, &mut self.work);
+        }
         std::mem::swap(&mut self.sve, &mut self.scratch);
         let mut work = Work::of_steps(steps);
         if let Some(id) = &mut self.ident {
@@ -206,6 +236,9 @@ impl HtsEstimator {
                 id.mmae
                     .step(dt, &Vector1::new(self.u), (mask != 0).then_some(&obs));
             work.filters = id.masses.len() as u32;
+            if let Some(d) = &mut self.diag {
+                d.record_likelihoods(id.mmae.log_likelihoods());
+            }
             self.identify();
         }
         self.t = s.t;

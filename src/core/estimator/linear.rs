@@ -7,6 +7,7 @@ use nalgebra::{DMatrix, DVector, Dyn};
 
 use super::effective_weight;
 use super::{Measurement, StepError, check_finite, check_len, check_time, check_y};
+use crate::core::inspection::Inspection;
 use crate::core::model::LinearSystem;
 use crate::core::parametric::IntervalSystem;
 use crate::core::sve::{IntervalInput, JumpTerms, Sve, SveParams, SveWork};
@@ -68,7 +69,55 @@ struct MaskTerms {
     mask: u64,
     w: DMatrix<f64>,
     ctw: DMatrix<f64>,
+    /// C'W C, the measurement's part of H.
+    cwc: DMatrix<f64>,
     h_mat: DMatrix<f64>,
+}
+
+impl MaskTerms {
+    fn of(m: &LinearSystem, mask: u64) -> Self {
+        let w = effective_weight(&m.r, mask);
+        let ctw = m.c.transpose() * &w;
+        let cwc = &ctw * &m.c;
+        let mut h_mat = cwc.clone();
+        if let Some(kd) = &m.kd {
+            h_mat -= kd.transpose() * kd;
+        }
+        Self {
+            mask,
+            w,
+            ctw,
+            cwc,
+            h_mat,
+        }
+    }
+
+    /// The jump's terms for `y0` (zeros at missing outputs) and Gd u:
+    /// H = C'W C - Kd'Kd, h = C'W y + Kd'Gd u, c = y'W y - |Gd u|^2. With
+    /// `look`, also the measurement's part alone.
+    fn fill(
+        &self,
+        m: &LinearSystem,
+        y0: &DVector<f64>,
+        wy: &mut DVector<f64>,
+        gdu: &DVector<f64>,
+        terms: &mut JumpTerms<Dyn>,
+        look: Option<&mut JumpTerms<Dyn>>,
+    ) {
+        terms.h_mat.copy_from(&self.h_mat);
+        terms.h_vec.gemv(1.0, &self.ctw, y0, 0.0);
+        wy.gemv(1.0, &self.w, y0, 0.0);
+        terms.c = y0.dot(wy);
+        if let Some(look) = look {
+            look.h_mat.copy_from(&self.cwc);
+            look.h_vec.copy_from(&terms.h_vec);
+            look.c = terms.c;
+        }
+        if let Some(kd) = &m.kd {
+            terms.h_vec.gemv_tr(1.0, kd, gdu, 1.0);
+            terms.c -= gdu.dot(gdu);
+        }
+    }
 }
 
 /// The per-sample scratch space of a linear estimator: nothing on its
@@ -89,6 +138,11 @@ struct LinearWork {
     gdu: DVector<f64>,
     /// The control from this sample on (m).
     u_next: DVector<f64>,
+    /// The jump looked at first (diagnostics, the gate).
+    look: Inspection<Dyn>,
+    /// The terms of a sample without y, and zeros for its y (p).
+    without: MaskTerms,
+    zeros: DVector<f64>,
 }
 
 impl LinearWork {
@@ -113,6 +167,26 @@ impl LinearWork {
             ggu: DVector::zeros(mu),
             gdu: DVector::zeros(qd),
             u_next: DVector::zeros(mu),
+            look: Inspection {
+                measurement: JumpTerms {
+                    h_mat: DMatrix::zeros(n, n),
+                    h_vec: DVector::zeros(n),
+                    c: 0.0,
+                },
+                without: JumpTerms {
+                    h_mat: DMatrix::zeros(n, n),
+                    h_vec: DVector::zeros(n),
+                    c: 0.0,
+                },
+                measured: false,
+                gate: m.gate,
+                xhat_minus: DVector::zeros(n),
+                energy: None,
+                budget: 0.0,
+                gated: false,
+            },
+            without: MaskTerms::of(m, 0),
+            zeros: DVector::zeros(p),
         }
     }
 }
@@ -130,6 +204,8 @@ pub struct LinearEstimator {
     pub(super) u: DVector<f64>,
     /// The last sample's diagnostics, where they are on.
     pub(super) diag: Option<Box<super::Diagnostics>>,
+    /// Whether the gate refused the last sample's measurement.
+    pub(super) gated: bool,
 }
 
 impl LinearEstimator {
@@ -150,6 +226,7 @@ impl LinearEstimator {
             u: DVector::zeros(m.controls()),
             model: m.clone(),
             diag: None,
+            gated: false,
         }
     }
 
@@ -163,19 +240,7 @@ impl LinearEstimator {
         if let Some(i) = self.masks.iter().position(|t| t.mask == mask) {
             return i;
         }
-        let m = &self.model;
-        let w = effective_weight(&m.r, mask);
-        let ctw = m.c.transpose() * &w;
-        let mut h_mat = &ctw * &m.c;
-        if let Some(kd) = &m.kd {
-            h_mat -= kd.transpose() * kd;
-        }
-        let terms = MaskTerms {
-            mask,
-            w,
-            ctw,
-            h_mat,
-        };
+        let terms = MaskTerms::of(&self.model, mask);
         if self.masks.len() >= WEIGHT_CACHE {
             self.masks.pop();
         }
@@ -202,19 +267,20 @@ impl LinearEstimator {
         w.input.kg.gemv(1.0, &f.kg, &self.u, 0.0);
         w.ggu.gemv(1.0, &f.gg, &self.u, 0.0);
         w.input.gg = self.u.dot(&w.ggu);
-        // The jump: H = C'W C - Kd'Kd, h = C'W y + Kd'Gd u, c = y'W y - |Gd u|^2.
         for i in 0..w.y0.len() {
             w.y0[i] = s.y.get(i).copied().flatten().unwrap_or(0.0);
         }
-        let mt = &self.masks[k];
-        w.terms.h_mat.copy_from(&mt.h_mat);
-        w.terms.h_vec.gemv(1.0, &mt.ctw, &w.y0, 0.0);
-        w.wy.gemv(1.0, &mt.w, &w.y0, 0.0);
-        w.terms.c = w.y0.dot(&w.wy);
-        if let (Some(kd), Some(gd)) = (&m.kd, &m.gd) {
+        if let (Some(_), Some(gd)) = (&m.kd, &m.gd) {
             w.gdu.gemv(1.0, gd, &w.u_next, 0.0);
-            w.terms.h_vec.gemv_tr(1.0, kd, &w.gdu, 1.0);
-            w.terms.c -= w.gdu.dot(&w.gdu);
+        }
+        let inspecting = self.diag.is_some() || m.gate.is_some();
+        let look = inspecting.then_some(&mut w.look.measurement);
+        self.masks[k].fill(m, &w.y0, &mut w.wy, &w.gdu, &mut w.terms, look);
+        if inspecting {
+            let without = &mut w.look.without;
+            w.without
+                .fill(m, &w.zeros, &mut w.wy, &w.gdu, without, None);
+            w.look.measured = mask != 0;
         }
         // Both on the scratch SVE, so that an error changes nothing.
         w.scratch.copy_from(&self.sve);
@@ -225,8 +291,16 @@ impl LinearEstimator {
             dt,
             &m.integrator.limited_to(max_steps),
             &w.terms,
+            inspecting.then_some(&mut w.look),
             &mut w.sve,
         )?;
+        self.gated = inspecting && w.look.gated;
+        if let Some(d) = &mut self.diag {
+            let look = &w.look;
+            // C xhat(t_j-), into wy (free again).
+            w.wy.gemv(1.0, &m.c, &look.xhat_minus, 0.0);
+            d.record(s.y, |i| w.wy[i], look.energy, look.budget);
+        }
         std::mem::swap(&mut self.sve, &mut w.scratch);
         std::mem::swap(&mut self.u, &mut w.u_next);
         self.t = s.t;

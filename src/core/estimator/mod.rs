@@ -40,7 +40,7 @@ use nalgebra::{DMatrix, DefaultAllocator, Dim};
 
 use super::cost::Work;
 use super::identification::{NormBounds, ParameterInterval};
-use super::model::Model;
+use super::model::{Model, Sensor};
 use super::sve::{Sve, SveError};
 
 /// Largest number of measured outputs (masks are 64-bit).
@@ -144,6 +144,33 @@ impl Estimator {
             Estimator::Hts(e) => SveView::of(&e.sve),
             Estimator::Linear(e) => SveView::of(&e.sve),
             Estimator::Parametric(e) => SveView::of(&e.linear.sve),
+        }
+    }
+
+    /// The kind of model, as the wire names it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Estimator::Hts(_) => "hts",
+            Estimator::Linear(_) => "linear",
+            Estimator::Parametric(_) => "parametric",
+        }
+    }
+
+    /// Number of measured outputs.
+    pub fn outputs(&self) -> usize {
+        match self {
+            Estimator::Hts(_) => 2,
+            Estimator::Linear(e) => e.model.outputs(),
+            Estimator::Parametric(e) => e.linear.model.outputs(),
+        }
+    }
+
+    /// The named sensors (see [`Sensor`]).
+    pub fn sensors(&self) -> &[Sensor] {
+        match self {
+            Estimator::Hts(_) => &[],
+            Estimator::Linear(e) => &e.model.sensors,
+            Estimator::Parametric(e) => &e.linear.model.sensors,
         }
     }
 

@@ -145,8 +145,12 @@ impl ParametricEstimator {
                 id.obs.mask |= 1 << i;
             }
         }
-        let obs = (id.obs.mask != 0).then_some(&id.obs);
+        // A gated sample is one without y for the filters too.
+        let obs = (id.obs.mask != 0 && !self.linear.gated).then_some(&id.obs);
         let discretisations = id.mmae.step(dt, &id.u, obs);
+        if let Some(d) = &mut self.linear.diag {
+            d.record_likelihoods(id.mmae.log_likelihoods());
+        }
         let filters = id.mmae.len() as u32;
         self.identify();
         Ok(Work {

@@ -52,6 +52,16 @@ pub enum SessionError {
         #[source]
         source: StepError,
     },
+    /// A sample names a sensor the model does not have, or gives it the
+    /// wrong number of outputs.
+    #[error("{at}")]
+    Sensor {
+        /// Which sample.
+        at: At,
+        /// What is wrong with its sensor.
+        #[source]
+        source: crate::wire::sample::SensorError,
+    },
     /// One interval needs more integration steps than the request's budget.
     #[error(
         "{at}: more integration steps than fit in the server's per-request budget of \

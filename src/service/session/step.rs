@@ -73,14 +73,19 @@ pub fn run(
     let mut out = Vec::with_capacity(samples.len());
     let mut tally = budget.tally();
     let max_steps = budget.max_steps();
+    // A named sensor's y among the model's outputs (allocated only if used).
+    let mut placed = Vec::new();
     for (i, s) in samples.iter().enumerate() {
         let start = Instant::now();
         let at = match batch.shape {
             Shape::Many => At::Index(i),
             Shape::One => At::Only,
         };
+        let m = s
+            .measurement_of(est.sensors(), est.outputs(), &mut placed)
+            .map_err(|source| SessionError::Sensor { at, source })?;
         let work = est
-            .step_within(&s.measurement(), max_steps)
+            .step_within(&m, max_steps)
             .map_err(|e| step_error(e, at, budget))?;
         // A batch runs on a copy (one sample is bounded by the step limit):
         // refusing it here changes nothing.

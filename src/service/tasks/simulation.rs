@@ -497,6 +497,7 @@ pub async fn drive(app: App, session: Arc<Session>, config: PlantConfig, speed: 
                 t: step.t,
                 y: Some(step.y.iter().map(|v| Some(*v)).collect()),
                 u: Some(Control(step.u)),
+                sensor: None,
             };
             let truth = [step.x];
             let batch = Batch {

@@ -13,9 +13,11 @@ use crate::core::sve::Integrator;
 
 mod parametric;
 mod reset;
+mod sensors;
 
 pub use parametric::{ParameterSpec, ParametricIdentificationSpec, ParametricSpec, TermSpec};
 pub use reset::ResetSpec;
+pub use sensors::{GateSpec, MAX_SENSORS, SensorSpec};
 
 /// Largest dimension (n, m, p, q, r) a linear model may have.
 pub const MAX_DIMENSION: usize = 32;
@@ -73,6 +75,8 @@ pub struct HtsSpec {
     pub identification: Option<IdentificationSpec>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integrator: Option<IntegratorSpec>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gate: Option<GateSpec>,
 }
 
 /// HTS plant constants; absent fields take the defaults of docs/estimator.md section 5.
@@ -151,6 +155,10 @@ pub struct LinearSpec {
     pub forgetting: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integrator: Option<IntegratorSpec>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensors: Option<Vec<SensorSpec>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gate: Option<GateSpec>,
 }
 
 /// A model that failed validation: which field and what is wrong.
@@ -506,6 +514,7 @@ impl HtsSpec {
             forgetting: forgetting(self.forgetting)?,
             identification,
             integrator: integrator(&self.integrator)?,
+            gate: GateSpec::validate(&self.gate)?,
         })
     }
 }
@@ -611,6 +620,7 @@ impl LinearSpec {
         }
         let q = positive_definite("q", matrix("q", &self.q, Some(r_in), Some(r_in))?)?;
         let r = positive_semidefinite("r", matrix("r", &self.r, Some(p), Some(p))?)?;
+        let sensors::Stacked { c, r, sensors } = sensors::stack(self.sensors.as_deref(), n, c, r)?;
         let (kd, gd) = match (&self.kd, &self.gd) {
             (None, None) => (None, None),
             (None, Some(_)) => return err("gd", "given without kd"),
@@ -644,6 +654,8 @@ impl LinearSpec {
             t0,
             forgetting: forgetting(self.forgetting)?,
             integrator: integrator(&self.integrator)?,
+            sensors,
+            gate: GateSpec::validate(&self.gate)?,
         })
     }
 }

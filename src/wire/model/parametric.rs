@@ -5,6 +5,7 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
+use super::sensors::{self, GateSpec, SensorSpec};
 use super::{
     IntegratorSpec, LinearSpec, MAX_MASSES, MAX_NAME, MAX_TERMS, ModelError, Rows, err, finite,
     matrix, positive, positive_definite, positive_semidefinite,
@@ -88,6 +89,10 @@ pub struct ParametricSpec {
     pub integrator: Option<IntegratorSpec>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub identification: Option<ParametricIdentificationSpec>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensors: Option<Vec<SensorSpec>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gate: Option<GateSpec>,
 }
 
 impl ParametricSpec {
@@ -111,6 +116,8 @@ impl ParametricSpec {
             t0: self.t0,
             forgetting: self.forgetting,
             integrator: self.integrator.clone(),
+            sensors: self.sensors.clone(),
+            gate: self.gate.clone(),
         }
     }
 
@@ -131,8 +138,18 @@ impl ParametricSpec {
         if a_terms.len() + b2_terms.len() > MAX_TERMS {
             return err("a_terms", format!("at most {MAX_TERMS} terms in all"));
         }
+        let named: usize = system.sensors.iter().map(|s| s.len).sum();
+        let default_outputs = system.outputs() - named;
         let identification = match &self.identification {
-            Some(spec) => Some(spec.validate(&grid, system.b1.ncols(), system.outputs())?),
+            Some(spec) => {
+                let mut id = spec.validate(&grid, system.b1.ncols(), default_outputs)?;
+                id.measurement_noise = sensors::stacked_noise(
+                    self.sensors.as_deref(),
+                    id.measurement_noise,
+                    &system.sensors,
+                )?;
+                Some(id)
+            }
             None => None,
         };
         Ok(ParametricModel {

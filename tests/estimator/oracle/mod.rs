@@ -343,6 +343,8 @@ fn random_case(name: &str, seed: u64, spec: &Spec) -> Case {
         t0: 0.0,
         forgetting: spec.forgetting,
         integrator: Integrator::default(),
+        sensors: Vec::new(),
+        gate: None,
     };
     let mut events = Vec::new();
     let mut t = 0.0;

@@ -205,6 +205,8 @@ fn random_model(seed: u64) -> ParametricModel {
         t0: 0.0,
         forgetting: if rng.random_bool(0.5) { 0.3 } else { 0.0 },
         integrator: Integrator::default(),
+        sensors: Vec::new(),
+        gate: None,
     };
     ParametricModel {
         name: None,

@@ -103,6 +103,7 @@ fn parametric_samples(model: &Value, theta: f64, duration: f64) -> Vec<Sample> {
             t: s.t,
             y: Some(s.y.iter().map(|v| Some(*v)).collect()),
             u: Some(Control(s.u)),
+            sensor: None,
         })
         .collect()
 }
