@@ -1,4 +1,6 @@
-//! `sved replay`: one Estimate per Sample, JSON lines in and out.
+//! `sved replay`: one Estimate per Sample, JSON lines in and out, from a
+//! model's initial set or from a session's exported state (`--state`, what
+//! `GET /v1/sessions/{id}/state` answers), which it continues bit for bit.
 
 use std::io::{BufRead, BufReader, BufWriter, Read, Write};
 
@@ -6,12 +8,24 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use crate::core::Estimator;
+use crate::wire::state::parse_export;
 use crate::wire::{ModelSpec, Sample, write_estimate};
 
 /// Reads a model file (`-` is not allowed for the model).
 pub fn read_model(path: &str) -> Result<crate::core::Model> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading model {path}"))?;
     ModelSpec::from_json(&text).map_err(|e| anyhow::anyhow!("model {path}: {e}"))
+}
+
+/// Reads an exported state (`{"model", "state", "diagnostics"?}`) and
+/// builds the estimator it describes.
+pub fn read_state(path: &str) -> Result<Estimator> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading state {path}"))?;
+    let e = parse_export(&text).map_err(|e| anyhow::anyhow!("state file {path}: {e}"))?;
+    let mut est = Estimator::restore(&e.model, &e.state)
+        .map_err(|err| anyhow::anyhow!("state file {path}: state: {err}"))?;
+    est.set_diagnostics(e.diagnostics);
+    Ok(est)
 }
 
 /// Samples per batch handed from the parsing thread to the estimating one.
@@ -26,9 +40,14 @@ pub fn replay(
     input: impl BufRead,
     output: impl Write + Send,
 ) -> Result<u64> {
+    replay_from(Estimator::new(model), input, output)
+}
+
+/// [`replay`] through `est` as it is (a restored state, say).
+pub fn replay_from(est: Estimator, input: impl BufRead, output: impl Write + Send) -> Result<u64> {
     let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(usize, Sample)>>(8);
     std::thread::scope(|scope| {
-        let estimator = scope.spawn(move || estimate_batches(model, rx, output));
+        let estimator = scope.spawn(move || estimate_batches(est, rx, output));
         let parsed = parse_lines(input, |batch| tx.send(batch).is_ok());
         drop(tx);
         // The estimator stops at its first bad sample, which comes before
@@ -41,11 +60,10 @@ pub fn replay(
 
 /// Estimates every sample received and writes its Estimate as a JSON line.
 fn estimate_batches(
-    model: &crate::core::Model,
+    mut est: Estimator,
     rx: std::sync::mpsc::Receiver<Vec<(usize, Sample)>>,
     output: impl Write,
 ) -> Result<u64> {
-    let mut est = Estimator::new(model);
     let mut out = BufWriter::with_capacity(1 << 16, output);
     let mut json = String::with_capacity(4096);
     let mut count = 0u64;
@@ -108,8 +126,12 @@ fn parse_lines(
 #[derive(Args, Debug)]
 pub struct ReplayArgs {
     /// Model JSON file.
+    #[arg(long, required_unless_present = "state", conflicts_with = "state")]
+    pub model: Option<String>,
+    /// A session's exported state (`GET /v1/sessions/{id}/state`, JSON): the
+    /// run continues from it, with its model.
     #[arg(long)]
-    pub model: String,
+    pub state: Option<String>,
     /// Samples, JSON lines (`-` = stdin).
     #[arg(long, default_value = "-")]
     pub samples: String,
@@ -120,7 +142,11 @@ pub struct ReplayArgs {
 
 /// Runs `sved replay`.
 pub fn command(a: ReplayArgs) -> Result<()> {
-    let model = read_model(&a.model)?;
+    let est = match (&a.state, &a.model) {
+        (Some(state), _) => read_state(state)?,
+        (None, Some(model)) => Estimator::new(&read_model(model)?),
+        (None, None) => bail!("give --model or --state"),
+    };
     let input: Box<dyn Read> = if a.samples == "-" {
         Box::new(std::io::stdin().lock())
     } else {
@@ -135,6 +161,6 @@ pub fn command(a: ReplayArgs) -> Result<()> {
             std::fs::File::create(&a.output).map_err(|e| anyhow::anyhow!("{}: {e}", a.output))?,
         )
     };
-    replay(&model, BufReader::with_capacity(1 << 16, input), output)?;
+    replay_from(est, BufReader::with_capacity(1 << 16, input), output)?;
     Ok(())
 }

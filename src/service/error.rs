@@ -8,19 +8,25 @@ use axum::response::{IntoResponse, Response};
 use crate::core::StepError;
 use crate::service::app::CreateError;
 use crate::service::report::chain;
-use crate::service::session::{RegistryError, SessionError};
+use crate::service::session::{ControlError, RegistryError, SessionError};
 use crate::service::store::StoreError;
 use crate::service::tasks::simulation::SimulationError;
 pub use crate::wire::ErrorCode;
 use crate::wire::batch::BatchError;
 use crate::wire::model::ModelInputError;
+use crate::wire::state::StateInputError;
 
 /// The HTTP status that goes with `code`.
 pub fn status(code: ErrorCode) -> StatusCode {
     match code {
         ErrorCode::InvalidJson | ErrorCode::InvalidRequest => StatusCode::BAD_REQUEST,
-        ErrorCode::InvalidModel | ErrorCode::InvalidSample => StatusCode::UNPROCESSABLE_ENTITY,
-        ErrorCode::StaleSample | ErrorCode::ReadOnlySession => StatusCode::CONFLICT,
+        ErrorCode::InvalidModel
+        | ErrorCode::InvalidSample
+        | ErrorCode::InvalidReset
+        | ErrorCode::InvalidState => StatusCode::UNPROCESSABLE_ENTITY,
+        ErrorCode::StaleSample | ErrorCode::ReadOnlySession | ErrorCode::IncompatibleModel => {
+            StatusCode::CONFLICT
+        }
         ErrorCode::BatchTooLarge | ErrorCode::PayloadTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
         ErrorCode::UnsupportedMediaType | ErrorCode::UnsupportedFrame => {
             StatusCode::UNSUPPORTED_MEDIA_TYPE
@@ -55,6 +61,12 @@ pub enum ApiError {
     /// A batch the session refused.
     #[error(transparent)]
     Session(#[from] SessionError),
+    /// A reset, a model change or a prediction the session refused.
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    /// An estimator state to start from that does not parse.
+    #[error(transparent)]
+    State(#[from] StateInputError),
     /// No such session, or no room for a new one.
     #[error(transparent)]
     Registry(#[from] RegistryError),
@@ -140,6 +152,9 @@ impl ApiError {
             ApiError::Batch(e) => e.code(),
             ApiError::Model(_) => ErrorCode::InvalidModel,
             ApiError::Session(e) => session_code(e),
+            ApiError::Control(e) => control_code(e),
+            ApiError::State(StateInputError::Model(_)) => ErrorCode::InvalidModel,
+            ApiError::State(_) => ErrorCode::InvalidState,
             ApiError::Registry(e) => registry_code(e),
             ApiError::Create(e) => create_code(e),
             ApiError::Simulation(SimulationError::Request(_)) => ErrorCode::InvalidRequest,
@@ -193,6 +208,18 @@ fn session_code(e: &SessionError) -> ErrorCode {
     }
 }
 
+fn control_code(e: &ControlError) -> ErrorCode {
+    match e {
+        ControlError::Reset(_) | ControlError::SimulationTime => ErrorCode::InvalidReset,
+        ControlError::Model(_) | ControlError::TooCostly(_) => ErrorCode::InvalidModel,
+        ControlError::Incompatible(_) | ControlError::Plant { .. } => ErrorCode::IncompatibleModel,
+        ControlError::Memory(e) => registry_code(e),
+        ControlError::Session(e) | ControlError::Predict { source: e, .. } => session_code(e),
+        ControlError::Broken => ErrorCode::StorageUnavailable,
+        ControlError::PredictBefore { .. } => ErrorCode::InvalidSample,
+    }
+}
+
 fn registry_code(e: &RegistryError) -> ErrorCode {
     match e {
         RegistryError::Full(_) | RegistryError::MemoryBudget { .. } => ErrorCode::TooManySessions,
@@ -205,6 +232,7 @@ fn create_code(e: &CreateError) -> ErrorCode {
     match e {
         CreateError::Label => ErrorCode::InvalidRequest,
         CreateError::TooCostly(_) => ErrorCode::InvalidModel,
+        CreateError::State(_) => ErrorCode::InvalidState,
         CreateError::Registry(e) => registry_code(e),
         CreateError::NotStored(_) => ErrorCode::StorageUnavailable,
     }

@@ -23,7 +23,7 @@ use std::time::Duration;
 use crate::service::app::App;
 use crate::service::error::{ApiError, ErrorCode};
 use crate::service::http::auth::check_api_key;
-use crate::service::http::{ops, samples, sessions};
+use crate::service::http::{control, ops, samples, sessions};
 use crate::service::net::hosts::AllowedHosts;
 use crate::service::ws::{self, stream, subscribe};
 
@@ -73,6 +73,10 @@ pub fn table() -> Vec<Route> {
             "/v1/sessions/{id}/estimates",
             samples::get_estimates,
         ),
+        route(M::POST, "/v1/sessions/{id}/reset", control::post_reset),
+        route(M::PUT, "/v1/sessions/{id}/model", control::put_model),
+        route(M::GET, "/v1/sessions/{id}/state", control::get_state),
+        route(M::GET, "/v1/sessions/{id}/predict", control::get_predict),
         route(M::GET, "/v1/sessions/{id}/stream", stream::stream),
         route(M::GET, "/v1/sessions/{id}/subscribe", subscribe::subscribe),
     ]
@@ -171,7 +175,7 @@ pub fn cors(origins: &[String]) -> Result<Option<CorsLayer>, String> {
     Ok(Some(
         CorsLayer::new()
             .allow_origin(allow)
-            .allow_methods([Method::GET, Method::POST, Method::DELETE])
+            .allow_methods([Method::GET, Method::POST, Method::PUT, Method::DELETE])
             .allow_headers([
                 header::AUTHORIZATION,
                 header::CONTENT_TYPE,

@@ -11,8 +11,15 @@ pub enum ErrorCode {
     InvalidRequest,
     /// The model does not parse or fails validation.
     InvalidModel,
-    /// A sample does not parse or the estimator refuses it.
+    /// A sample does not parse or the estimator refuses it (or a
+    /// prediction's `t`).
     InvalidSample,
+    /// A reset's body does not fit the session's model (`x0`, `p0`,
+    /// `probabilities`, `t` before `last_t`, ...).
+    InvalidReset,
+    /// An estimator state to start a session from does not parse or does
+    /// not fit its model.
+    InvalidState,
     /// A sample's `t` is before the session's last applied sample.
     StaleSample,
     /// More samples in one batch than the server allows.
@@ -33,6 +40,10 @@ pub enum ErrorCode {
     MethodNotAllowed,
     /// Samples sent to a simulator session (its samples come from the simulator).
     ReadOnlySession,
+    /// A new model that cannot take over the session's estimator state
+    /// (another kind, other dimensions, another identification grid):
+    /// `?reset=true` restarts the estimator with it.
+    IncompatibleModel,
     /// The server holds as many sessions as it allows.
     TooManySessions,
     /// The session has as many subscribers as the server allows.
@@ -62,11 +73,13 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 25] = [
+    pub const ALL: [ErrorCode; 28] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
         ErrorCode::InvalidSample,
+        ErrorCode::InvalidReset,
+        ErrorCode::InvalidState,
         ErrorCode::StaleSample,
         ErrorCode::BatchTooLarge,
         ErrorCode::PayloadTooLarge,
@@ -77,6 +90,7 @@ impl ErrorCode {
         ErrorCode::NotFound,
         ErrorCode::MethodNotAllowed,
         ErrorCode::ReadOnlySession,
+        ErrorCode::IncompatibleModel,
         ErrorCode::TooManySessions,
         ErrorCode::TooManySubscribers,
         ErrorCode::TooManySockets,
@@ -97,6 +111,8 @@ impl ErrorCode {
             ErrorCode::InvalidRequest => "invalid_request",
             ErrorCode::InvalidModel => "invalid_model",
             ErrorCode::InvalidSample => "invalid_sample",
+            ErrorCode::InvalidReset => "invalid_reset",
+            ErrorCode::InvalidState => "invalid_state",
             ErrorCode::StaleSample => "stale_sample",
             ErrorCode::BatchTooLarge => "batch_too_large",
             ErrorCode::PayloadTooLarge => "payload_too_large",
@@ -107,6 +123,7 @@ impl ErrorCode {
             ErrorCode::NotFound => "not_found",
             ErrorCode::MethodNotAllowed => "method_not_allowed",
             ErrorCode::ReadOnlySession => "read_only_session",
+            ErrorCode::IncompatibleModel => "incompatible_model",
             ErrorCode::TooManySessions => "too_many_sessions",
             ErrorCode::TooManySubscribers => "too_many_subscribers",
             ErrorCode::TooManySockets => "too_many_sockets",

@@ -1,6 +1,7 @@
 //! Wire formats shared by the command line and the server (docs/estimator.md
 //! section 6): [`model::ModelSpec`], [`sample::Sample`], [`estimate::Estimate`],
-//! the simulator's [`Truth`] and a simulated plant's input ([`simulation::InputSpec`]).
+//! the simulator's [`Truth`], a simulated plant's input ([`simulation::InputSpec`])
+//! and an estimator's exported state ([`state::StateExport`]).
 
 pub mod batch;
 pub mod error_code;
@@ -12,6 +13,7 @@ pub mod model;
 pub mod sample;
 pub mod session;
 pub mod simulation;
+pub mod state;
 pub mod websocket;
 
 pub use error_code::ErrorCode;

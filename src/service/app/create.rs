@@ -4,9 +4,10 @@
 
 use std::sync::Arc;
 
+use crate::core::RestoreError;
 use crate::service::app::App;
 use crate::service::limits::cpu::{Budget, TooCostly};
-use crate::service::session::records;
+use crate::service::session::records::{self, Origin};
 use crate::service::session::token::{TokenHash, new_id, new_token};
 use crate::service::session::{RegistryError, Session, SessionInit};
 use crate::service::store::StoreError;
@@ -32,6 +33,9 @@ pub enum CreateError {
     /// One sample of the model could cost more than the request's budget.
     #[error(transparent)]
     TooCostly(#[from] TooCostly),
+    /// The state to start from does not fit the model.
+    #[error("state")]
+    State(#[source] RestoreError),
     /// The server holds as many sessions, or as much memory, as it may.
     #[error(transparent)]
     Registry(#[from] RegistryError),
@@ -57,14 +61,22 @@ impl App {
             return Err(CreateError::Label);
         }
         Budget::new(&init.model, self.config.max_request).check_model()?;
-        let token = new_token();
-        let mut session = Session::new(new_id(), TokenHash::of(&token), init);
         let store = self
             .store
             .as_ref()
             .filter(|_| durability == Durability::Stored);
-        if let Some(store) = store {
-            store.create_later(&session.id, records::record_json(&session));
+        // What the creation record keeps beside the session itself.
+        let origin = store.map(|_| (init.spec.clone(), init.state.clone(), init.diagnostics));
+        let token = new_token();
+        let mut session =
+            Session::new(new_id(), TokenHash::of(&token), init).map_err(CreateError::State)?;
+        if let (Some(store), Some((spec, state, diagnostics))) = (store, &origin) {
+            let origin = Origin {
+                spec,
+                state: state.as_ref(),
+                diagnostics: *diagnostics,
+            };
+            store.create_later(&session.id, records::record_json(&session, &origin));
             session = session.with_store(store.clone(), self.config.snapshot_every);
         }
         let session = Arc::new(session);

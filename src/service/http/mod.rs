@@ -1,9 +1,11 @@
 //! The HTTP end: the session resources ([`sessions`]), their samples and
-//! estimates ([`samples`]), the server's own resources ([`ops`]); the
+//! estimates ([`samples`]), their control: reset, model, state, prediction
+//! ([`control`]), the server's own resources ([`ops`]); the
 //! request body, its deadline and the session id of a path ([`extract`]),
 //! query strings ([`query`]), and credentials ([`auth`]).
 
 pub mod auth;
+pub mod control;
 pub mod extract;
 pub mod ops;
 pub mod query;

@@ -18,6 +18,7 @@ use crate::service::session::{Session, SessionInit, SessionLimits, View};
 use crate::service::tasks::simulation::{self, SimulationRequest};
 use crate::wire::model::parse_model;
 use crate::wire::session::Kind;
+use crate::wire::state::parse_state;
 
 /// The body of `POST /v1/sessions`.
 #[derive(Debug, Deserialize)]
@@ -28,6 +29,13 @@ pub struct CreateSession {
     /// Free text.
     #[serde(default)]
     pub label: Option<String>,
+    /// An estimator state to continue from (`GET .../state`'s `state`),
+    /// as its text; none: the model's initial set.
+    #[serde(default)]
+    pub state: Option<Box<serde_json::value::RawValue>>,
+    /// The per-sample diagnostics on (default off).
+    #[serde(default)]
+    pub diagnostics: bool,
 }
 
 /// The answer to a creation: the session's view with its token (shown
@@ -46,6 +54,7 @@ pub async fn create_session(
     JsonBody(req): JsonBody<CreateSession>,
 ) -> Result<Response, ApiError> {
     let (spec, model) = parse_model(req.model.get())?;
+    let state = req.state.map(|s| parse_state(s.get())).transpose()?;
     let init = SessionInit {
         kind: Kind::Estimator,
         label: req.label,
@@ -53,6 +62,8 @@ pub async fn create_session(
         model,
         simulation: None,
         limits: SessionLimits::of(&app.config),
+        state,
+        diagnostics: req.diagnostics,
     };
     let (session, token) = app.create(init, Durability::Stored)?;
     created(&app, &session, token).await

@@ -145,6 +145,8 @@ pub struct Metrics {
     open: [AtomicI64; 2],
     opened: [AtomicU64; 2],
     lagged: AtomicU64,
+    resets: AtomicU64,
+    model_changes: AtomicU64,
     errors: [AtomicU64; ErrorCode::ALL.len()],
     requests: AtomicU64,
 }
@@ -176,6 +178,16 @@ impl Metrics {
         self.lagged.fetch_add(n, Ordering::Relaxed);
     }
 
+    /// Counts a session's estimator reset (`POST .../reset`).
+    pub fn reset_done(&self) {
+        self.resets.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts a session's model changed (`PUT .../model`).
+    pub fn model_changed(&self) {
+        self.model_changes.fetch_add(1, Ordering::Relaxed);
+    }
+
     /// Counts a WebSocket connection open until the guard drops.
     pub fn connection(self: &std::sync::Arc<Self>, role: Role) -> ConnectionGuard {
         self.open[role as usize].fetch_add(1, Ordering::Relaxed);
@@ -192,6 +204,7 @@ impl Metrics {
         self.render_samples(&mut o, sessions);
         self.render_latency(&mut o);
         self.render_sockets(&mut o);
+        self.render_control(&mut o);
         self.render_answers(&mut o);
         render_process(&mut o);
         o
@@ -248,6 +261,25 @@ impl Metrics {
         let name = "sved_lagged_messages_total";
         family(o, name, "counter", "Estimates subscribers missed.");
         let _ = writeln!(o, "{name} {}", self.lagged.load(Ordering::Relaxed));
+    }
+
+    /// Resets and model changes of sessions.
+    fn render_control(&self, o: &mut String) {
+        for (name, help, n) in [
+            (
+                "sved_resets_total",
+                "Session estimators reset.",
+                &self.resets,
+            ),
+            (
+                "sved_model_changes_total",
+                "Session models changed.",
+                &self.model_changes,
+            ),
+        ] {
+            family(o, name, "counter", help);
+            let _ = writeln!(o, "{name} {}", n.load(Ordering::Relaxed));
+        }
     }
 
     /// Errors answered, by code; HTTP requests received.
@@ -312,7 +344,12 @@ mod tests {
         m.processing.observe(Duration::from_millis(3));
         m.processing.observe(Duration::from_secs(30));
         m.error(ErrorCode::StaleSample);
+        m.reset_done();
+        m.model_changed();
+        m.model_changed();
         let text = m.render((2, 1));
+        assert!(text.contains("\nsved_resets_total 1\n"), "{text}");
+        assert!(text.contains("\nsved_model_changes_total 2\n"), "{text}");
         assert!(text.contains("sved_sample_processing_seconds_bucket{le=\"0.000005\"} 1"));
         assert!(text.contains("sved_sample_processing_seconds_bucket{le=\"0.005\"} 2"));
         assert!(text.contains("sved_sample_processing_seconds_bucket{le=\"+Inf\"} 3"));

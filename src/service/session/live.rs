@@ -1,5 +1,7 @@
-//! One session: its estimator behind its own lock, its bounded history, its
-//! broadcast of serialized estimates, its life cycle and its counters.
+//! One session: its estimator behind its own lock with what follows from
+//! its model ([`Fit`]), what readers see of it ([`Shown`]: its bounded
+//! history, `last_t`, its latest estimate), its broadcast of serialized
+//! estimates and event frames, its life cycle and its counters.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -9,12 +11,12 @@ use std::time::{Instant, SystemTime};
 use serde_json::Value;
 use tokio::sync::{Mutex, broadcast};
 
-use crate::core::{Estimator, Model};
-use crate::service::config::Config;
-use crate::service::limits::cpu::Budget;
-use crate::service::limits::memory::Footprint;
+use crate::core::{Estimator, EstimatorState, Model, RestoreError};
 use crate::service::session::end::{EndSignal, Ended};
 use crate::service::session::estimate::EstimateJson;
+use crate::service::session::fit::{Fit, SessionLimits};
+use crate::service::session::shown::{Shown, Visible};
+use crate::service::session::step::estimate_of;
 use crate::service::session::token::TokenHash;
 use crate::service::store::Store;
 use crate::wire::ModelSpec;
@@ -34,84 +36,51 @@ pub struct SessionInit {
     pub simulation: Option<Value>,
     /// The server's limits that apply to the session.
     pub limits: SessionLimits,
+    /// Where the estimator starts: an exported state (`POST /v1/sessions`
+    /// with `state`); none: the model's initial set.
+    pub state: Option<EstimatorState>,
+    /// The per-sample diagnostics on.
+    pub diagnostics: bool,
 }
 
-/// The limits of the server's configuration a session is made with.
-#[derive(Clone, Copy, Debug)]
-pub struct SessionLimits {
-    /// Estimates kept for `GET .../estimates` (`--history`).
-    pub history: usize,
-    /// ... and the most bytes they may take (`--max-history-bytes`).
-    pub max_history_bytes: usize,
-    /// Estimates buffered per subscriber.
-    pub subscriber_buffer: usize,
-    /// The CPU budget of one request (`--max-request-ms`).
-    pub max_request: std::time::Duration,
-    /// The most bytes one request's answer may take (`--max-answer-bytes`).
-    pub max_answer_bytes: usize,
-}
-
-impl SessionLimits {
-    /// The limits of `config`.
-    pub fn of(config: &Config) -> Self {
-        Self {
-            history: config.history,
-            max_history_bytes: config.max_history_bytes,
-            subscriber_buffer: config.subscriber_buffer,
-            max_request: config.max_request,
-            max_answer_bytes: config.max_answer_bytes,
-        }
+impl SessionInit {
+    /// The estimator the session starts with: the model's, or the model's
+    /// in the given state (which must fit it, its time and control finite).
+    pub fn estimator(&self) -> Result<Estimator, RestoreError> {
+        let mut est = match &self.state {
+            None => Estimator::new(&self.model),
+            Some(s) if !s.t.is_finite() => {
+                return Err(RestoreError("t: not a finite number".into()));
+            }
+            Some(s) if !s.u.iter().all(|u| u.is_finite()) => {
+                return Err(RestoreError("u: not finite numbers".into()));
+            }
+            Some(s) => Estimator::restore(&self.model, s)?,
+        };
+        est.set_diagnostics(self.diagnostics);
+        Ok(est)
     }
 }
 
 /// What the session's lock guards.
 pub(super) struct State {
     pub(super) est: Estimator,
-    pub(super) history: VecDeque<(f64, EstimateJson)>,
-    pub(super) last_t: Option<f64>,
-    pub(super) latest: Option<EstimateJson>,
-    /// Seq of the last batch logged (durable sessions).
+    pub(super) fit: Fit,
+    pub(super) shown: Shown,
+    /// Seq of the last entry logged (durable sessions).
     pub(super) seq: u64,
     /// Samples applied since the last snapshot (durable sessions).
     pub(super) since_snapshot: u64,
-    /// Batches applied and handed to the log, not yet logged (oldest first).
+    /// Entries applied and handed to the log, not yet logged (oldest first).
     pub(super) pending: VecDeque<Pending>,
-    /// A batch could not be logged: the session takes no more samples.
+    /// An entry could not be logged: the session takes no more writes.
     pub(super) failed: bool,
 }
 
-impl State {
-    /// Records a batch's estimates `out` (sample times `times`, one each):
-    /// the history, keeping at most `cap` entries (none if 0), `last_t` and
-    /// the latest estimate.
-    pub(super) fn record(
-        &mut self,
-        cap: usize,
-        times: impl Iterator<Item = f64>,
-        out: &[EstimateJson],
-    ) {
-        let mut last_t = None;
-        for (t, json) in times.zip(out) {
-            if cap > 0 {
-                if self.history.len() >= cap {
-                    self.history.pop_front();
-                }
-                self.history.push_back((t, json.clone()));
-            }
-            last_t = Some(t);
-        }
-        if let (Some(t), Some(e)) = (last_t, out.last()) {
-            self.last_t = Some(t);
-            self.latest = Some(e.clone());
-        }
-    }
-}
-
-/// A batch whose estimates wait for the log before readers see them.
+/// An entry whose effect waits for the log before readers see it.
 pub(super) struct Pending {
     pub(super) seq: u64,
-    pub(super) times: Vec<f64>,
-    pub(super) out: Vec<EstimateJson>,
+    pub(super) what: Visible,
 }
 
 /// A session of either kind.
@@ -122,8 +91,6 @@ pub struct Session {
     pub kind: Kind,
     /// The client's label.
     pub label: Option<String>,
-    /// The model as given.
-    pub spec: ModelSpec,
     /// Simulation settings (simulator sessions).
     pub simulation: Option<Value>,
     /// Creation time.
@@ -131,11 +98,9 @@ pub struct Session {
     pub(super) token: TokenHash,
     pub(super) store: Option<Store>,
     pub(super) snapshot_every: u64,
-    pub(super) history_cap: usize,
-    pub(super) budget: Budget,
-    pub(super) footprint: Footprint,
-    /// The most samples one batch may have for its answer to fit in `--max-answer-bytes`.
-    pub(super) max_batch: usize,
+    pub(super) limits: SessionLimits,
+    /// What the session holds at most, bytes (its [`Fit::bytes`]).
+    pub(super) bytes: AtomicU64,
     pub(super) state: Mutex<State>,
     pub(super) tx: broadcast::Sender<EstimateJson>,
     pub(super) ended: Arc<EndSignal>,
@@ -151,31 +116,35 @@ pub struct Session {
 }
 
 impl Session {
-    /// A new session with id `id` whose write token hashes to `token`.
-    pub fn new(id: String, token: TokenHash, init: SessionInit) -> Self {
+    /// A new session with id `id` whose write token hashes to `token`; an
+    /// error if the state it starts from does not fit its model.
+    pub fn new(id: String, token: TokenHash, init: SessionInit) -> Result<Self, RestoreError> {
         let limits = init.limits;
+        let est = init.estimator()?;
+        let mut shown = Shown::default();
+        if init.state.is_some() {
+            // It continues from its state: its time and its estimate there.
+            shown.last_t = Some(est.t());
+            shown.latest = Some(estimate_of(&est));
+        }
         let (tx, _) = broadcast::channel(limits.subscriber_buffer.max(1));
-        let footprint = Footprint::of(&init.model);
-        let history_cap = footprint.history(limits.history, limits.max_history_bytes);
-        Self {
+        let fit = Fit::new(init.spec, init.model, &limits);
+        shown.history = VecDeque::with_capacity(fit.history_cap.min(1024));
+        Ok(Self {
             id,
             kind: init.kind,
             label: init.label,
-            spec: init.spec,
             simulation: init.simulation,
             created_at: SystemTime::now(),
             token,
             store: None,
             snapshot_every: u64::MAX,
-            history_cap,
-            budget: Budget::new(&init.model, limits.max_request),
-            footprint,
-            max_batch: footprint.batch(limits.max_answer_bytes),
+            limits,
+            bytes: AtomicU64::new(fit.bytes()),
             state: Mutex::new(State {
-                est: Estimator::new(&init.model),
-                history: VecDeque::with_capacity(history_cap.min(1024)),
-                last_t: None,
-                latest: None,
+                est,
+                fit,
+                shown,
                 seq: 0,
                 since_snapshot: 0,
                 pending: VecDeque::new(),
@@ -190,7 +159,7 @@ impl Session {
             status: AtomicU8::new(Status::Running as u8),
             producers: AtomicUsize::new(0),
             subscribers: AtomicUsize::new(0),
-        }
+        })
     }
 
     /// Makes the session durable: every accepted batch is logged in `store`
@@ -205,7 +174,13 @@ impl Session {
     /// What the session holds in memory at most, bytes (its estimator and a
     /// full history), for the server's memory budget.
     pub fn bytes(&self) -> u64 {
-        self.footprint.session_bytes(self.history_cap)
+        self.bytes.load(Ordering::Relaxed)
+    }
+
+    /// Sets what the session holds (its model changed; the registry's
+    /// memory budget is the caller's).
+    pub(super) fn set_bytes(&self, bytes: u64) {
+        self.bytes.store(bytes, Ordering::Relaxed);
     }
 
     /// The session's write token hash.

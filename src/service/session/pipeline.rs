@@ -1,6 +1,8 @@
 //! The write-ahead pipeline of a batch: estimated on a copy (or on the
 //! blocking pool), handed to the log (durable sessions), and made visible to
-//! readers (history, subscribers, `last_t`, counters) only once logged.
+//! readers (history, subscribers, `last_t`, counters) only once logged. A
+//! control change (a reset, a model change) takes the same path, in order
+//! with the batches.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -14,6 +16,7 @@ use crate::service::session::error::SessionError;
 use crate::service::session::estimate::EstimateJson;
 use crate::service::session::live::{Pending, Session, State};
 use crate::service::session::records;
+use crate::service::session::shown::{Event, Visible};
 use crate::service::session::step::{self, Batch};
 use crate::service::store::{Store, StoreError};
 
@@ -81,16 +84,16 @@ impl Session {
         if samples.is_empty() {
             return Ok(Applied::ready(Vec::new()));
         }
-        if samples.len() > self.max_batch {
+        let mut guard = self.state.lock().await;
+        let state = &mut *guard;
+        if samples.len() > state.fit.max_batch {
             self.reject();
             return Err(SessionError::AnswerTooLarge {
                 samples: samples.len(),
-                estimate_bytes: self.footprint.estimate_bytes,
-                fits: self.max_batch,
+                estimate_bytes: state.fit.footprint.estimate_bytes,
+                fits: state.fit.max_batch,
             });
         }
-        let mut guard = self.state.lock().await;
-        let state = &mut *guard;
         if state.failed {
             // Its estimator is ahead of its log: nothing can be applied to it.
             return Err(SessionError::LogBroken);
@@ -112,7 +115,12 @@ impl Session {
             self.touch();
             return Ok(Applied::ready(out));
         };
-        let logged = self.log(state, store, batch, &out);
+        let record = records::batch_json(batch.samples, batch.truth);
+        let what = Visible::Batch {
+            times: samples.iter().map(|s| s.t).collect(),
+            out: out.clone(),
+        };
+        let logged = self.log(state, store, record, what, samples.len());
         drop(guard);
         Ok(Applied {
             acknowledged: Some(self.publish_when_logged(logged, samples.len(), metrics)),
@@ -128,12 +136,12 @@ impl Session {
         batch: Batch<'_>,
         metrics: &Arc<Metrics>,
     ) -> Result<Stepped, SessionError> {
-        let n = batch.samples.len();
-        if self.budget.on_pool(n) {
+        let (n, budget) = (batch.samples.len(), state.fit.budget);
+        if budget.on_pool(n) {
             // Off the runtime's workers, on a copy (it moves to the pool).
             let est = state.est.clone();
             let (samples, truth) = (batch.samples.to_vec(), batch.truth.map(<[_]>::to_vec));
-            let (metrics, budget, shape) = (metrics.clone(), self.budget, batch.shape);
+            let (metrics, shape) = (metrics.clone(), batch.shape);
             return heavy::run(move || {
                 let mut est = est;
                 let batch = Batch {
@@ -147,39 +155,60 @@ impl Session {
             .map_err(SessionError::Pool)?;
         }
         if n == 1 {
-            return step::run(&mut state.est, batch, metrics, &self.budget).map(|o| (o, None));
+            return step::run(&mut state.est, batch, metrics, &budget).map(|o| (o, None));
         }
         let mut work = state.est.clone();
-        let out = step::run(&mut work, batch, metrics, &self.budget)?;
+        let out = step::run(&mut work, batch, metrics, &budget)?;
         Ok((out, Some(work)))
     }
 
-    /// Hands an estimated batch to the log, with a snapshot behind it when
-    /// one is due. Write ahead: what readers see changes only once logged.
+    /// Hands an entry (its `record`; what it makes visible; its `samples`)
+    /// to the log, with a snapshot behind it when one is due. Write ahead:
+    /// what readers see changes only once logged.
     fn log(
         &self,
         state: &mut State,
         store: &Store,
-        batch: Batch<'_>,
-        out: &[EstimateJson],
+        record: Vec<u8>,
+        what: Visible,
+        samples: usize,
     ) -> Logged {
         let seq = state.seq + 1;
         state.seq = seq;
-        let record = records::batch_json(batch.samples, batch.truth);
         let receiver = store.append_later(&self.id, seq, record);
-        state.pending.push_back(Pending {
-            seq,
-            times: batch.samples.iter().map(|s| s.t).collect(),
-            out: out.to_vec(),
-        });
-        state.since_snapshot += batch.samples.len() as u64;
+        state.pending.push_back(Pending { seq, what });
+        state.since_snapshot += samples as u64;
         if state.since_snapshot >= self.snapshot_every {
-            // Queued behind the batch: it covers what the log will hold.
+            // Queued behind the entry: it covers what the log will hold.
             state.since_snapshot = 0;
             let data = self.snapshot_of(state);
             store.snapshot_later(&self.id, data.seq, records::snapshot_json(&data));
         }
         Logged { seq, receiver }
+    }
+
+    /// Hands a control change, already applied to `state` (its log entry
+    /// `record`, its `event`), to readers: at once, or once logged (durable
+    /// sessions), in order with the batches. The returned [`Applied`]
+    /// resolves to the change's estimate once acknowledged.
+    pub(super) fn hand_over(
+        self: &Arc<Self>,
+        state: &mut State,
+        record: impl FnOnce() -> Vec<u8>,
+        event: Event,
+        metrics: &Arc<Metrics>,
+    ) -> Applied {
+        let out = vec![event.latest.clone()];
+        let Some(store) = &self.store else {
+            self.show(state, &Visible::Control(event));
+            self.touch();
+            return Applied::ready(out);
+        };
+        let logged = self.log(state, store, record(), Visible::Control(event), 0);
+        Applied {
+            acknowledged: Some(self.publish_when_logged(logged, 0, metrics)),
+            out,
+        }
     }
 
     /// Publishes the batch once the log has it, from a task of its own, so
@@ -206,9 +235,11 @@ impl Session {
             if result.is_ok() {
                 while state.pending.front().is_some_and(|b| b.seq <= seq) {
                     let b = state.pending.pop_front().expect("front checked");
-                    session.publish(&mut state, b.times.iter().copied(), &b.out);
+                    session.show(&mut state, &b.what);
                 }
-                metrics.samples(session.kind, n as u64);
+                if n > 0 {
+                    metrics.samples(session.kind, n as u64);
+                }
             } else {
                 // Later batches of this session are refused by the log too.
                 state.failed = true;
@@ -235,6 +266,19 @@ impl Session {
             .await
     }
 
+    /// Makes an applied (and, if durable, logged) entry visible.
+    fn show(&self, state: &mut State, what: &Visible) {
+        match what {
+            Visible::Batch { times, out } => self.publish(state, times.iter().copied(), out),
+            Visible::Control(event) => {
+                state.shown.show(state.fit.history_cap, what);
+                if self.tx.receiver_count() > 0 {
+                    let _ = self.tx.send(event.frame.clone());
+                }
+            }
+        }
+    }
+
     /// Makes an applied (and, if durable, logged) batch visible: history,
     /// subscribers, `last_t`, the latest estimate and the sample counter.
     /// `times` are the samples' times, one per estimate of `out`.
@@ -244,7 +288,7 @@ impl Session {
         times: impl Iterator<Item = f64>,
         out: &[EstimateJson],
     ) {
-        state.record(self.history_cap, times, out);
+        state.shown.record(state.fit.history_cap, times, out);
         // Nobody listening is the common case: no copy is made for nobody.
         if self.tx.receiver_count() > 0 {
             for json in out {

@@ -1,180 +1,22 @@
 //! The JSON of a session's records in the store: its creation record (the
-//! token's SHA-256, never the token), a log entry (a batch), and a snapshot
-//! with the serde mirror of [`EstimatorState`] (the core has no serde).
+//! token's SHA-256, never the token; the state an imported session starts
+//! from), a log entry (a batch, or a control change: a reset, a model
+//! change), and a snapshot with the serde mirror of [`EstimatorState`]
+//! ([`crate::wire::state`]) and the model then.
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use serde::de::{self, Visitor};
-use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::core::EstimatorState;
-use crate::core::estimator::{IdentificationStateData, SveState};
-use crate::core::mmae::MmaeState;
 use crate::service::session::estimate::EstimateJson;
 use crate::service::session::live::Session;
 use crate::service::session::snapshot::Snapshot;
+use crate::wire::model::ResetSpec;
 use crate::wire::session::Status;
+use crate::wire::state::{EstimatorStateJson, F};
 use crate::wire::{ModelSpec, Sample};
-
-/// An f64 that survives JSON exactly: finite numbers as numbers (shortest
-/// round-trip form), others as `"NaN"`, `"inf"`, `"-inf"`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct F(pub f64);
-
-impl Serialize for F {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        let v = self.0;
-        if v.is_finite() {
-            s.serialize_f64(v)
-        } else if v.is_nan() {
-            s.serialize_str("NaN")
-        } else if v > 0.0 {
-            s.serialize_str("inf")
-        } else {
-            s.serialize_str("-inf")
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for F {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl Visitor<'_> for V {
-            type Value = F;
-            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("a number, \"NaN\", \"inf\" or \"-inf\"")
-            }
-            fn visit_f64<E>(self, v: f64) -> Result<F, E> {
-                Ok(F(v))
-            }
-            fn visit_u64<E>(self, v: u64) -> Result<F, E> {
-                Ok(F(v as f64))
-            }
-            fn visit_i64<E>(self, v: i64) -> Result<F, E> {
-                Ok(F(v as f64))
-            }
-            fn visit_str<E: de::Error>(self, v: &str) -> Result<F, E> {
-                match v {
-                    "NaN" => Ok(F(f64::NAN)),
-                    "inf" => Ok(F(f64::INFINITY)),
-                    "-inf" => Ok(F(f64::NEG_INFINITY)),
-                    _ => Err(E::invalid_value(de::Unexpected::Str(v), &self)),
-                }
-            }
-        }
-        d.deserialize_any(V)
-    }
-}
-
-fn fv(v: &[f64]) -> Vec<F> {
-    v.iter().map(|x| F(*x)).collect()
-}
-
-fn vf(v: &[F]) -> Vec<f64> {
-    v.iter().map(|x| x.0).collect()
-}
-
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SveJson {
-    p: Vec<F>,
-    xhat: Vec<F>,
-    rho: F,
-    d: F,
-    verifiable: bool,
-}
-
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct MmaeJson {
-    filters: Vec<(Vec<F>, Vec<F>)>,
-    log_p: Vec<F>,
-    probabilities: Vec<F>,
-    mean: Vec<F>,
-    cov: Vec<F>,
-    cached_intervals: Vec<F>,
-}
-
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct IdentificationJson {
-    mmae: MmaeJson,
-    mean: F,
-    std: F,
-    interval: [F; 2],
-    bounds: Vec<F>,
-}
-
-/// The serde mirror of [`EstimatorState`] (the core has no serde).
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EstimatorStateJson {
-    sve: SveJson,
-    t: F,
-    u: Vec<F>,
-    identification: Option<IdentificationJson>,
-}
-
-impl From<&EstimatorState> for EstimatorStateJson {
-    fn from(s: &EstimatorState) -> Self {
-        Self {
-            sve: SveJson {
-                p: fv(&s.sve.p),
-                xhat: fv(&s.sve.xhat),
-                rho: F(s.sve.rho),
-                d: F(s.sve.d),
-                verifiable: s.sve.verifiable,
-            },
-            t: F(s.t),
-            u: fv(&s.u),
-            identification: s.identification.as_ref().map(|i| IdentificationJson {
-                mmae: MmaeJson {
-                    filters: i.mmae.filters.iter().map(|(x, p)| (fv(x), fv(p))).collect(),
-                    log_p: fv(&i.mmae.log_p),
-                    probabilities: fv(&i.mmae.probabilities),
-                    mean: fv(&i.mmae.mean),
-                    cov: fv(&i.mmae.cov),
-                    cached_intervals: fv(&i.mmae.cached_intervals),
-                },
-                mean: F(i.mean),
-                std: F(i.std),
-                interval: [F(i.interval.0), F(i.interval.1)],
-                bounds: fv(&i.bounds),
-            }),
-        }
-    }
-}
-
-impl From<&EstimatorStateJson> for EstimatorState {
-    fn from(s: &EstimatorStateJson) -> Self {
-        Self {
-            sve: SveState {
-                p: vf(&s.sve.p),
-                xhat: vf(&s.sve.xhat),
-                rho: s.sve.rho.0,
-                d: s.sve.d.0,
-                verifiable: s.sve.verifiable,
-            },
-            t: s.t.0,
-            u: vf(&s.u),
-            identification: s.identification.as_ref().map(|i| IdentificationStateData {
-                mmae: MmaeState {
-                    filters: i.mmae.filters.iter().map(|(x, p)| (vf(x), vf(p))).collect(),
-                    log_p: vf(&i.mmae.log_p),
-                    probabilities: vf(&i.mmae.probabilities),
-                    mean: vf(&i.mmae.mean),
-                    cov: vf(&i.mmae.cov),
-                    cached_intervals: vf(&i.mmae.cached_intervals),
-                },
-                mean: i.mean.0,
-                std: i.std.0,
-                interval: (i.interval[0].0, i.interval[1].0),
-                bounds: vf(&i.bounds),
-            }),
-        }
-    }
-}
 
 /// A session's creation record (never its token: only the token's SHA-256).
 #[derive(Serialize, Deserialize)]
@@ -188,6 +30,12 @@ pub(super) struct SessionRecord {
     /// Unix time, ns.
     pub(super) created_at_ns: u64,
     pub(super) simulation: Option<Value>,
+    /// The state an imported session starts from (none: the model's initial set).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) state: Option<EstimatorStateJson>,
+    /// The per-sample diagnostics on (records from before them: off).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub(super) diagnostics: bool,
 }
 
 #[derive(Serialize)]
@@ -197,12 +45,32 @@ struct BatchRef<'a> {
     truth: Option<&'a [Vec<f64>]>,
 }
 
+/// A control change as the log keeps it.
+#[derive(Serialize, Deserialize)]
+#[serde(untagged, deny_unknown_fields)]
+pub(super) enum Control {
+    /// A model change (`PUT .../model`) and whether it reset the estimator.
+    Model { model: ModelSpec, reset: bool },
+    /// A reset, its `t` filled in.
+    Reset { reset: ResetSpec },
+}
+
+#[derive(Serialize)]
+struct ControlRef<'a> {
+    control: &'a Control,
+}
+
+/// A log entry: a batch (`{"samples", "truth"?}`, as every entry was before
+/// control changes) or a control change (`{"control"}`).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct Batch {
+    #[serde(default)]
     pub(super) samples: Vec<Sample>,
     #[serde(default)]
     pub(super) truth: Option<Vec<Vec<f64>>>,
+    #[serde(default)]
+    pub(super) control: Option<Control>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -216,6 +84,9 @@ pub(super) struct SnapshotJson {
     pub(super) latest: Option<String>,
     pub(super) history: Vec<(F, String)>,
     pub(super) estimator: EstimatorStateJson,
+    /// The model then (snapshots from before model changes: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) model: Option<ModelSpec>,
 }
 
 fn to_vec(v: &impl Serialize) -> Vec<u8> {
@@ -223,23 +94,40 @@ fn to_vec(v: &impl Serialize) -> Vec<u8> {
     serde_json::to_vec(v).unwrap_or_default()
 }
 
-/// The creation record of `s`.
-pub fn record_json(s: &Session) -> Vec<u8> {
+/// What a session was created from, beside what it holds itself.
+pub struct Origin<'a> {
+    /// The model as given.
+    pub spec: &'a ModelSpec,
+    /// The state it starts from, if imported.
+    pub state: Option<&'a EstimatorState>,
+    /// The per-sample diagnostics on.
+    pub diagnostics: bool,
+}
+
+/// The creation record of `s`, created from `origin`.
+pub fn record_json(s: &Session, origin: &Origin) -> Vec<u8> {
     let ns = unix_ns(s.created_at);
     to_vec(&SessionRecord {
         id: s.id.clone(),
         kind: s.kind.as_str().to_string(),
         label: s.label.clone(),
-        model: s.spec.clone(),
+        model: origin.spec.clone(),
         token_sha256: s.token().to_hex(),
         created_at_ns: ns,
         simulation: s.simulation.clone(),
+        state: origin.state.map(EstimatorStateJson::from),
+        diagnostics: origin.diagnostics,
     })
 }
 
 /// A log entry: the batch's samples (and the simulator's true states).
 pub fn batch_json(samples: &[Sample], truth: Option<&[Vec<f64>]>) -> Vec<u8> {
     to_vec(&BatchRef { samples, truth })
+}
+
+/// A log entry: a control change.
+pub(super) fn control_json(control: &Control) -> Vec<u8> {
+    to_vec(&ControlRef { control })
 }
 
 /// A snapshot.
@@ -257,6 +145,7 @@ pub fn snapshot_json(d: &Snapshot) -> Vec<u8> {
             .map(|(t, e)| (F(*t), e.as_str().to_string()))
             .collect(),
         estimator: (&d.est).into(),
+        model: d.model.clone(),
     })
 }
 
@@ -269,6 +158,7 @@ impl SnapshotJson {
         };
         Ok(Snapshot {
             est: (&self.estimator).into(),
+            model: self.model,
             history: self
                 .history
                 .into_iter()

@@ -92,6 +92,26 @@ impl Registry {
         }
     }
 
+    /// Sets what `s` holds to `bytes` (its model changed): the difference
+    /// reserved in (or given back to) the memory budget, unless that would
+    /// pass it. A session no longer registered just takes the new figure.
+    pub fn resize(&self, s: &Session, bytes: u64) -> Result<(), RegistryError> {
+        let map = self.write();
+        let old = s.bytes();
+        let registered = map.get(&s.id).is_some_and(|r| std::ptr::eq(&**r, s));
+        if registered && bytes > old && !self.memory.reserve(bytes - old) {
+            return Err(RegistryError::MemoryBudget {
+                max_mb: self.memory.max_mb(),
+                needs_kib: bytes >> 10,
+            });
+        }
+        if registered && bytes < old {
+            self.memory.release(old - bytes);
+        }
+        s.set_bytes(bytes);
+        Ok(())
+    }
+
     /// The session with this id.
     pub fn get(&self, id: &str) -> Result<Arc<Session>, RegistryError> {
         self.read()
@@ -102,9 +122,16 @@ impl Registry {
 
     /// Removes the session and closes it (sockets, simulation).
     pub fn remove(&self, id: &str) -> Option<Arc<Session>> {
-        let s = self.write().remove(id);
+        let s = {
+            // What it holds read under the lock, as `resize` changes it.
+            let mut map = self.write();
+            let s = map.remove(id);
+            if let Some(s) = &s {
+                self.memory.release(s.bytes());
+            }
+            s
+        };
         if let Some(s) = &s {
-            self.memory.release(s.bytes());
             s.close();
         }
         s

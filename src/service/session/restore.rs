@@ -1,7 +1,9 @@
 //! Restoring a session from its records: the latest snapshot (if any)
-//! gives its estimator state, counters and history; the log entries after
-//! it are replayed through that estimator, which is deterministic, so the
-//! session is exactly what it was after its last logged batch. A simulation
+//! gives its model, estimator state, counters and history (without one, the
+//! creation record's model, and the state an imported session started
+//! from); the log entries after it (batches, resets, model changes) are
+//! replayed through that estimator, which is deterministic, so the session
+//! is exactly what it was after its last logged entry. A simulation
 //! is not resumed: one that was running is restored as `interrupted`. The
 //! `rejected` counter is as of the latest snapshot (refusals are not logged).
 
@@ -9,8 +11,10 @@ use std::time::{Duration, UNIX_EPOCH};
 
 use crate::core::estimator::RestoreError;
 use crate::service::config::Config;
+use crate::service::session::control::ControlError;
 use crate::service::session::error::SessionError;
-use crate::service::session::live::{Session, SessionInit, SessionLimits};
+use crate::service::session::fit::SessionLimits;
+use crate::service::session::live::{Session, SessionInit};
 use crate::service::session::records::{Batch, SessionRecord, SnapshotJson};
 use crate::service::session::step;
 use crate::service::session::token::TokenHash;
@@ -47,6 +51,9 @@ pub enum DamageCause {
     /// A logged batch is refused by the estimator.
     #[error(transparent)]
     Replay(#[from] SessionError),
+    /// A logged reset or model change is refused.
+    #[error(transparent)]
+    Control(#[from] ControlError),
     /// It parses but contradicts itself.
     #[error("{0}")]
     Inconsistent(String),
@@ -81,12 +88,11 @@ pub fn restore_one(
             "id differs from its key",
         ));
     }
-    let model = rec.model.validate().map_err(|e| damage(id, "model", e))?;
     let kind = Kind::parse(&rec.kind).ok_or_else(|| inconsistent(id, "kind", &rec.kind))?;
     let token = TokenHash::from_hex(&rec.token_sha256)
         .ok_or_else(|| inconsistent(id, "token hash", "not 64 hex digits"))?;
     let created_at = UNIX_EPOCH + Duration::from_nanos(rec.created_at_ns);
-    let snapshot = match &s.snapshot {
+    let mut snapshot = match &s.snapshot {
         None => None,
         Some(bytes) => {
             let snap: SnapshotJson =
@@ -96,23 +102,61 @@ pub fn restore_one(
         }
     };
     let covered = snapshot.as_ref().map_or(0, |s| s.seq);
+    // The model then: the snapshot's, else the creation record's.
+    let (spec, part) = match snapshot.as_mut().and_then(|s| s.model.take()) {
+        Some(spec) => (spec, "snapshot model"),
+        None => (rec.model, "model"),
+    };
+    let model = spec.validate().map_err(|e| damage(id, part, e))?;
     let init = SessionInit {
         kind,
         label: rec.label,
-        spec: rec.model,
+        spec,
         model,
         simulation: rec.simulation,
         limits: SessionLimits::of(config),
+        // Where an imported session started, unless a snapshot says more.
+        state: match snapshot {
+            None => rec.state.as_ref().map(Into::into),
+            Some(_) => None,
+        },
+        diagnostics: rec.diagnostics,
+    };
+    let part = if snapshot.is_some() {
+        "snapshot"
+    } else {
+        "creation record state"
     };
     let session = Session::restored(s.id.clone(), token, init, created_at, snapshot)
-        .map_err(|e| damage(id, "snapshot", e))?;
+        .map_err(|e| damage(id, part, e))?;
     let mut session = session.with_store(store.clone(), config.snapshot_every);
-    for (seq, bytes) in &s.log {
+    replay_log(&mut session, &s.log, covered)?;
+    if kind == Kind::Simulation && session.status() == Status::Running {
+        session.set_status(Status::Interrupted);
+    }
+    Ok(session)
+}
+
+/// Replays the log entries after seq `covered` (batches, resets, model
+/// changes) through `session`.
+fn replay_log(
+    session: &mut Session,
+    log: &[(u64, Vec<u8>)],
+    covered: u64,
+) -> Result<(), SessionDamage> {
+    let id = session.id.clone();
+    for (seq, bytes) in log {
         if *seq <= covered {
             continue;
         }
         let at = format!("log entry {seq}");
-        let batch: Batch = serde_json::from_slice(bytes).map_err(|e| damage(id, &at, e))?;
+        let batch: Batch = serde_json::from_slice(bytes).map_err(|e| damage(&id, &at, e))?;
+        if let Some(control) = batch.control {
+            session
+                .replay_control(*seq, control)
+                .map_err(|e| damage(&id, &at, e))?;
+            continue;
+        }
         let replayed = step::Batch {
             samples: &batch.samples,
             truth: batch.truth.as_deref(),
@@ -120,10 +164,7 @@ pub fn restore_one(
         };
         session
             .replay(*seq, replayed)
-            .map_err(|e| damage(id, &at, e))?;
+            .map_err(|e| damage(&id, &at, e))?;
     }
-    if kind == Kind::Simulation && session.status() == Status::Running {
-        session.set_status(Status::Interrupted);
-    }
-    Ok(session)
+    Ok(())
 }

@@ -60,6 +60,16 @@ fn step_error(e: StepError, at: At, budget: &Budget) -> SessionError {
     }
 }
 
+/// The Estimate of `est` as it stands, no sample applied (after a reset, a
+/// model change, an import), written as any estimate is (no true state).
+pub fn estimate_of(est: &Estimator) -> EstimateJson {
+    SCRATCH.with_borrow_mut(|buf| {
+        buf.clear();
+        write_estimate(est, None, buf);
+        EstimateJson::from(buf.as_str())
+    })
+}
+
 /// Steps `est` through `batch` within `budget`, serializing each estimate.
 /// On an error `est` may have moved: callers step a copy, or one sample
 /// (whose failed step changes nothing).

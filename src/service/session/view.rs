@@ -21,7 +21,7 @@ impl Session {
     /// Estimates with `t > since` (the first `limit`), or the latest `limit`.
     pub async fn estimates(&self, since: Option<f64>, limit: usize) -> Vec<EstimateJson> {
         let state = self.state.lock().await;
-        let all = state.history.iter();
+        let all = state.shown.history.iter();
         match since {
             Some(since) => all
                 .filter(|(t, _)| *t > since)
@@ -29,7 +29,7 @@ impl Session {
                 .map(|(_, e)| e.clone())
                 .collect(),
             None => {
-                let skip = state.history.len().saturating_sub(limit);
+                let skip = state.shown.history.len().saturating_sub(limit);
                 all.skip(skip).map(|(_, e)| e.clone()).collect()
             }
         }
@@ -38,9 +38,14 @@ impl Session {
     /// The session as JSON: everything but the token; the latest estimate
     /// with [`View::Detail`].
     pub async fn view(&self, view: View) -> Value {
-        let (last_t, latest) = {
+        let (last_t, latest, model, diagnostics) = {
             let state = self.state.lock().await;
-            (state.last_t, state.latest.clone())
+            (
+                state.shown.last_t,
+                state.shown.latest.clone(),
+                serde_json::to_value(&state.fit.spec).unwrap_or(Value::Null),
+                state.est.diagnostics_enabled(),
+            )
         };
         let id = &self.id;
         let mut v = json!({
@@ -49,7 +54,8 @@ impl Session {
             "label": self.label,
             "created_at": rfc3339(self.created_at),
             "status": self.status().as_str(),
-            "model": self.spec,
+            "model": model,
+            "diagnostics": diagnostics,
             "samples": self.samples(),
             "rejected": self.rejected(),
             "last_t": last_t,
@@ -61,6 +67,10 @@ impl Session {
                 "estimates": format!("/v1/sessions/{id}/estimates"),
                 "stream": format!("/v1/sessions/{id}/stream"),
                 "subscribe": format!("/v1/sessions/{id}/subscribe"),
+                "reset": format!("/v1/sessions/{id}/reset"),
+                "model": format!("/v1/sessions/{id}/model"),
+                "state": format!("/v1/sessions/{id}/state"),
+                "predict": format!("/v1/sessions/{id}/predict"),
             },
         });
         if let Some(sim) = &self.simulation {

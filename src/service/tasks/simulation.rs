@@ -104,6 +104,9 @@ pub struct SimulationRequest {
     /// Free text.
     #[serde(default)]
     pub label: Option<String>,
+    /// The estimator's per-sample diagnostics on (default off).
+    #[serde(default)]
+    pub diagnostics: bool,
 }
 
 /// The plant a simulation runs.
@@ -255,6 +258,8 @@ impl SimulationRequest {
                 model,
                 simulation: Some(simulation),
                 limits: SessionLimits::of(config),
+                state: None,
+                diagnostics: self.diagnostics,
             },
             plant,
             speed,
