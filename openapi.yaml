@@ -22,7 +22,8 @@ info:
     `GET /v1/examples`.
 
     **Security.** Creating a session returns its `token`, shown only once. Writes
-    (samples, stream, delete) need `Authorization: Bearer <token>`; WebSocket
+    (samples, stream, delete, reset, model) and the export of a session's
+    state need `Authorization: Bearer <token>`; WebSocket
     clients that cannot set headers may pass `?token=`. Reads (a session, its
     estimates, its `/subscribe` WebSocket) are public by default
     (`--read-access public`); with `--read-access token` (`SVED_READ_ACCESS`)
@@ -42,7 +43,7 @@ info:
     no `Access-Control-Allow-Origin` and a preflight (`OPTIONS`) is refused, so
     only the dashboard the server serves itself (same origin) works.
     `--cors-origin <scheme://host[:port]>` (repeatable, or comma-separated in
-    `SVED_CORS_ORIGIN`) allows those origins (methods GET, POST, DELETE;
+    `SVED_CORS_ORIGIN`) allows those origins (methods GET, POST, PUT, DELETE;
     headers `Authorization`, `Content-Type`, `X-Api-Key`); `*` allows any.
 
     **WebSocket origins.** CORS does not apply to WebSockets, so the server
@@ -592,6 +593,154 @@ paths:
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
         "404": {$ref: "#/components/responses/NotFound"}
+  /v1/sessions/{id}/reset:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    post:
+      tags: [sessions]
+      operationId: resetSession
+      summary: Restart the session's estimator from a stated set.
+      description: |
+        Replaces the session's estimator by a fresh one of its model started
+        at `t` (default: the session's `last_t`; before any sample, the
+        model's `t0`), with `x0` and `p0` (or `p0_inv`) and, where the model
+        identifies, the MMAE's `probabilities` where given, the model's
+        otherwise. The held control is kept (it is the plant's input, not
+        something the estimator learnt), and so are the history, the
+        subscribers and the diagnostics setting. An empty body (or `{}`) restarts
+        at the model's initial set. `last_t` becomes `t`: later samples must
+        not be before it. Subscribers get `{"event": "reset", "t", "estimate"}`
+        (`ControlEvent`) in order with the estimates. With `--data-dir` the
+        reset is logged like a batch (answered once in the store's log) and
+        a restart replays it. A simulation may be reset too (its server-side
+        estimator restarts; the simulator goes on), but without `t`: it
+        restarts at its last sample time.
+      security: [{bearer: []}]
+      requestBody:
+        required: false
+        content:
+          application/json:
+            schema: {$ref: "#/components/schemas/ResetRequest"}
+      responses:
+        "200":
+          description: The Estimate of the restarted set at `t`.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Estimate"}
+        "400": {$ref: "#/components/responses/BadRequest"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+        "413": {$ref: "#/components/responses/PayloadTooLarge"}
+        "415": {$ref: "#/components/responses/UnsupportedMediaType"}
+        "422": {$ref: "#/components/responses/Unprocessable"}
+        "503": {$ref: "#/components/responses/Unavailable"}
+  /v1/sessions/{id}/model:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    put:
+      tags: [sessions]
+      operationId: changeModel
+      summary: Give the session another model.
+      description: |
+        The body is a Model, parsed and checked as at creation. Without
+        `reset`, the estimator's state (the set, the held control, and the
+        MMAE's filters and probabilities where both models identify over the
+        same grid) carries over to the new model, `d` and everything else
+        taken from it; a model of another kind, other dimensions, another
+        grid, or one that starts identification cannot take the state over
+        (409 `incompatible_model`). With `reset=true` the estimator restarts
+        with the new model at the session's `last_t` (the held control kept;
+        the new model's `t0` is not used). The session's `model` becomes the
+        new one, and its CPU budget, history size and largest batch follow
+        it. Subscribers get `{"event": "model", "t", "reset", "estimate"}`
+        (`ControlEvent`). With `--data-dir` the change is logged like a
+        batch. A simulation's model must keep its plant's dimensions.
+      security: [{bearer: []}]
+      parameters:
+        - name: reset
+          in: query
+          required: false
+          description: Restart the estimator with the new model instead of carrying its state over.
+          schema: {type: boolean, default: false}
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: {$ref: "#/components/schemas/Model"}
+      responses:
+        "200":
+          description: The session with its new model; `latest` is the estimate of the estimator as it now stands.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/SessionDetail"}
+        "400": {$ref: "#/components/responses/BadRequest"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+        "409": {$ref: "#/components/responses/Conflict"}
+        "413": {$ref: "#/components/responses/PayloadTooLarge"}
+        "415": {$ref: "#/components/responses/UnsupportedMediaType"}
+        "422": {$ref: "#/components/responses/Unprocessable"}
+        "503": {$ref: "#/components/responses/Unavailable"}
+  /v1/sessions/{id}/state:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    get:
+      tags: [sessions]
+      operationId: getState
+      summary: Export the session's model and estimator state.
+      description: |
+        Everything the estimator has learnt, exactly: `POST /v1/sessions`
+        with this body (`model`, `state`, `diagnostics`; a `label` may be
+        added) starts a session that continues bit for bit, and so does
+        `sved replay --state FILE`. It exports everything, so it needs the
+        session's token whatever `--read-access` says.
+      security: [{bearer: []}]
+      responses:
+        "200":
+          description: The export.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/StateExport"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+        "503": {$ref: "#/components/responses/Unavailable"}
+  /v1/sessions/{id}/predict:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    get:
+      tags: [sessions]
+      operationId: predict
+      summary: The estimate at a later time, nothing changed.
+      description: |
+        The Estimate the session would give at `t` if a sample without a
+        measurement came then (the set propagated over the interval with the
+        held control), computed on a copy: the session does not change. `t`
+        must not be before `last_t` (422 `invalid_sample`), and the interval
+        must fit the server's per-request CPU budget as a sample's does.
+        With `--read-access token`, needs the session's token.
+      security: [{}, {bearer: []}, {tokenQuery: []}]
+      parameters:
+        - $ref: "#/components/parameters/TokenQuery"
+        - name: t
+          in: query
+          required: true
+          description: The time to predict the estimate at, s.
+          schema: {type: number}
+      responses:
+        "200":
+          description: The predicted Estimate.
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Estimate"}
+        "400": {$ref: "#/components/responses/BadRequest"}
+        "401": {$ref: "#/components/responses/Unauthorized"}
+        "403": {$ref: "#/components/responses/Forbidden"}
+        "404": {$ref: "#/components/responses/NotFound"}
+        "422": {$ref: "#/components/responses/Unprocessable"}
+        "503": {$ref: "#/components/responses/Unavailable"}
   /v1/sessions/{id}/stream:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -635,7 +784,8 @@ paths:
       description: |
         Upgrades to a WebSocket that receives every estimate the session
         produces from the moment of the upgrade, from any producer (or the
-        simulator), one Estimate per text frame. A subscriber that falls more
+        simulator), one Estimate per text frame, and a `ControlEvent` when
+        the session is reset or its model changes, in order with them. A subscriber that falls more
         than `--subscriber-buffer` estimates behind receives a `Lagged` object
         `{"lagged": n}` (n estimates skipped) and continues with the oldest
         still buffered; it never slows the producer or other subscribers.
@@ -650,7 +800,7 @@ paths:
         - $ref: "#/components/parameters/TokenQuery"
       responses:
         "101":
-          description: Switching protocols (WebSocket). Text frames of `Estimate` or `Lagged`.
+          description: Switching protocols (WebSocket). Text frames of `Estimate`, `ControlEvent` or `Lagged`.
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
         "404": {$ref: "#/components/responses/NotFound"}
@@ -716,7 +866,7 @@ components:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     Conflict:
-      description: "`stale_sample` (a sample's t is before the session's last_t; a sample at t == last_t is accepted as a new sample, so a producer resuming after a restart sends strictly after last_t) or `read_only_session` (samples sent to a simulation)."
+      description: "`stale_sample` (a sample's t is before the session's last_t; a sample at t == last_t is accepted as a new sample, so a producer resuming after a restart sends strictly after last_t), `read_only_session` (samples sent to a simulation) or `incompatible_model` (a new model that cannot take the estimator's state over: send it with `?reset=true`)."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
@@ -731,7 +881,7 @@ components:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     Unprocessable:
-      description: "`invalid_model` (the model does not parse or validate; the message names the field) or `invalid_sample` (a sample does not parse or the estimator refuses it; the message names the index)."
+      description: "`invalid_model` (the model does not parse or validate; the message names the field), `invalid_sample` (a sample does not parse or the estimator refuses it, the message naming the index; a prediction's `t`), `invalid_reset` (a reset that does not fit the model, naming the field) or `invalid_state` (a state to start from that does not parse or fit the model)."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
@@ -761,11 +911,16 @@ components:
       description: |
         Stable error codes and their HTTP status:
         `invalid_json` 400, `invalid_request` 400, `invalid_model` 422,
-        `invalid_sample` 422, `stale_sample` 409, `batch_too_large` 413,
+        `invalid_sample` 422, `invalid_reset` 422 (a reset's body does not
+        fit the session's model), `invalid_state` 422 (a state to start a
+        session from does not parse or fit its model), `stale_sample` 409,
+        `batch_too_large` 413,
         `payload_too_large` 413, `unsupported_media_type` 415,
         `unsupported_frame` (WebSocket error frames only), `unauthorized` 401,
         `forbidden` 403, `not_found` 404, `method_not_allowed` 405,
-        `read_only_session` 409, `too_many_sessions` 503,
+        `read_only_session` 409, `incompatible_model` 409 (a new model that
+        cannot take the estimator's state over: `?reset=true` restarts
+        with it), `too_many_sessions` 503,
         `too_many_subscribers` 503, `too_many_sockets` 503, `upgrade_required` 426,
         `misdirected_request` 421 (the request's Host is not one the server
         answers for: see `--allowed-host`), `request_timeout` 408 (the body
@@ -780,6 +935,8 @@ components:
         - invalid_request
         - invalid_model
         - invalid_sample
+        - invalid_reset
+        - invalid_state
         - stale_sample
         - batch_too_large
         - payload_too_large
@@ -790,6 +947,7 @@ components:
         - not_found
         - method_not_allowed
         - read_only_session
+        - incompatible_model
         - too_many_sessions
         - too_many_subscribers
         - too_many_sockets
@@ -952,6 +1110,7 @@ components:
         process_noise: {$ref: "#/components/schemas/Matrix"}
         measurement_noise: {$ref: "#/components/schemas/Matrix"}
         probability_floor: {type: number, minimum: 0, exclusiveMaximum: 0.5, description: "Smallest probability a mass keeps, in [0, 1/N) for N masses."}
+        prior: {$ref: "#/components/schemas/Prior"}
     Integrator:
       type: object
       additionalProperties: false
@@ -1085,6 +1244,13 @@ components:
         confidence: {type: number, exclusiveMinimum: 0, default: 3, description: "c of the interval mu -+ c sigma."}
         min_half_width: {type: number, minimum: 0, description: "Smallest half-width of the interval of theta (default: half the largest spacing of the grid)."}
         probability_floor: {type: number, minimum: 0, exclusiveMaximum: 0.5, default: 1.0e-9, description: "Smallest probability a grid point keeps, in [0, 1/N) for N points."}
+        prior: {$ref: "#/components/schemas/Prior"}
+    Prior:
+      type: array
+      description: The MMAE's probabilities before the first sample, one per grid point (mass), each >= 0, summing to 1 (within 1e-6; normalised). Default uniform.
+      items: {type: number, minimum: 0}
+      minItems: 2
+      maxItems: 256
     Sample:
       type: object
       description: One measurement/control sample. t must not decrease within a session.
@@ -1207,11 +1373,122 @@ components:
         mmae_p: {$ref: "#/components/schemas/Matrix"}
     SessionRequest:
       type: object
+      description: >-
+        A new session of `model`; with `state` (what `GET .../state`
+        exports), one that continues from that state bit for bit, its
+        `last_t` the state's `t` (422 `invalid_state` if the state does not
+        parse or fit the model).
       required: [model]
       additionalProperties: false
       properties:
         model: {$ref: "#/components/schemas/Model"}
         label: {type: [string, "null"], maxLength: 200}
+        state: {$ref: "#/components/schemas/EstimatorState"}
+        diagnostics: {type: boolean, default: false, description: "Per-sample diagnostics in each Estimate (kept through resets, model changes and restarts)."}
+    ResetRequest:
+      type: object
+      description: >-
+        Where the estimator restarts; what is not given comes from the model.
+        Give at most one of p0 and p0_inv; `probabilities` only for a model
+        that identifies.
+      additionalProperties: false
+      properties:
+        t: {type: number, description: "The restart time, not before the session's last_t (default: last_t; before any sample, the model's t0)."}
+        x0: {$ref: "#/components/schemas/Vector"}
+        p0: {$ref: "#/components/schemas/Matrix"}
+        p0_inv: {$ref: "#/components/schemas/Matrix"}
+        probabilities:
+          description: The MMAE's probabilities, one per grid point, each >= 0, summing to 1 (within 1e-6).
+          type: array
+          items: {type: number, minimum: 0}
+    ExactNumber:
+      description: A number in its shortest exact form; one that is not finite as the string "NaN", "inf" or "-inf".
+      oneOf:
+        - type: number
+        - type: string
+          enum: [NaN, inf, "-inf"]
+    ExactVector:
+      type: array
+      items: {$ref: "#/components/schemas/ExactNumber"}
+    EstimatorState:
+      type: object
+      description: >-
+        What an estimator has learnt from its samples, every number exact:
+        the set (`sve`: P column-major, its centre, rho, d, whether P is
+        still verifiable), the time of the last sample, the held control and,
+        where the model identifies, the MMAE's bank and the identified
+        interval. Opaque to most clients: read it with `GET .../state` and
+        hand it back whole.
+      required: [sve, t, u]
+      additionalProperties: false
+      properties:
+        sve:
+          type: object
+          required: [p, xhat, rho, d, verifiable]
+          additionalProperties: false
+          properties:
+            p: {$ref: "#/components/schemas/ExactVector"}
+            xhat: {$ref: "#/components/schemas/ExactVector"}
+            rho: {$ref: "#/components/schemas/ExactNumber"}
+            d: {$ref: "#/components/schemas/ExactNumber"}
+            verifiable: {type: boolean}
+        t: {$ref: "#/components/schemas/ExactNumber"}
+        u: {$ref: "#/components/schemas/ExactVector"}
+        identification:
+          oneOf:
+            - type: "null"
+            - type: object
+              required: [mmae, mean, std, interval, bounds]
+              additionalProperties: false
+              properties:
+                mmae:
+                  type: object
+                  required: [filters, log_p, probabilities, mean, cov, cached_intervals]
+                  additionalProperties: false
+                  properties:
+                    filters:
+                      description: Each filter's centre and covariance (column-major).
+                      type: array
+                      items:
+                        type: array
+                        minItems: 2
+                        maxItems: 2
+                        items: {$ref: "#/components/schemas/ExactVector"}
+                    log_p: {$ref: "#/components/schemas/ExactVector"}
+                    probabilities: {$ref: "#/components/schemas/ExactVector"}
+                    mean: {$ref: "#/components/schemas/ExactVector"}
+                    cov: {$ref: "#/components/schemas/ExactVector"}
+                    cached_intervals: {$ref: "#/components/schemas/ExactVector"}
+                mean: {$ref: "#/components/schemas/ExactNumber"}
+                std: {$ref: "#/components/schemas/ExactNumber"}
+                interval:
+                  type: array
+                  minItems: 2
+                  maxItems: 2
+                  items: {$ref: "#/components/schemas/ExactNumber"}
+                bounds: {$ref: "#/components/schemas/ExactVector"}
+    StateExport:
+      type: object
+      description: A session's model and its estimator's state (`GET .../state`), the body of a session that continues from them.
+      required: [model, state, diagnostics]
+      additionalProperties: false
+      properties:
+        model: {$ref: "#/components/schemas/Model"}
+        state: {$ref: "#/components/schemas/EstimatorState"}
+        diagnostics: {type: boolean}
+    ControlEvent:
+      type: object
+      description: >-
+        Sent to subscribers when the session is reset (`event: reset`) or
+        its model changes (`event: model`, with whether the estimator was
+        reset): the estimator's time and its estimate as it now stands.
+      required: [event, t, estimate]
+      additionalProperties: false
+      properties:
+        event: {type: string, enum: [reset, model]}
+        t: {type: number}
+        reset: {type: boolean}
+        estimate: {$ref: "#/components/schemas/Estimate"}
     SimulationRequest:
       type: object
       description: >-
@@ -1260,6 +1537,7 @@ components:
             amplitude: {type: number, minimum: 0, description: rad.}
             frequency: {type: number, minimum: 0, description: Hz.}
         identification: {type: boolean, default: true, description: Online identification (HTS only, and only without `model`; a model sets its own).}
+        diagnostics: {type: boolean, default: false, description: The estimator's per-sample diagnostics.}
         initial_state:
           description: >-
             True x(0), one entry per state. The HTS: [theta, theta_dot]
@@ -1358,7 +1636,7 @@ components:
         samples: {type: integer, description: "Samples in the whole run, floor(duration / period)."}
     Session:
       type: object
-      required: [id, kind, label, created_at, status, model, samples, rejected, last_t, producers, subscribers, links]
+      required: [id, kind, label, created_at, status, model, diagnostics, samples, rejected, last_t, producers, subscribers, links]
       properties:
         id: {type: string, pattern: "^[0-9a-f]{16}$"}
         kind: {type: string, enum: [estimator, simulation]}
@@ -1369,21 +1647,26 @@ components:
           enum: [running, finished, fallen, interrupted]
           description: Simulations are `finished` or `fallen` after their run, or `interrupted` when the server restarted (with `--data-dir`) during their run (a simulation is not resumed; its samples and history so far are kept); estimator sessions are always `running`.
         model: {$ref: "#/components/schemas/Model"}
+        diagnostics: {type: boolean, description: Whether its estimates carry the per-sample diagnostics.}
         samples: {type: integer, minimum: 0, description: Samples processed.}
         rejected: {type: integer, minimum: 0, description: Batches rejected.}
-        last_t: {type: [number, "null"], description: "Time of the last applied sample; null before any. After a restart (`--data-dir`) a producer resumes with samples strictly after it."}
+        last_t: {type: [number, "null"], description: "Time of the last applied sample (or of a reset, or the state a session was created from); null before any. After a restart (`--data-dir`) a producer resumes with samples strictly after it."}
         producers: {type: integer, minimum: 0, description: Open producer WebSockets.}
         subscribers: {type: integer, minimum: 0, description: Open subscriber WebSockets.}
         simulation: {$ref: "#/components/schemas/SimulationInfo"}
         links:
           type: object
-          required: [self, samples, estimates, stream, subscribe]
+          required: [self, samples, estimates, stream, subscribe, reset, model, state, predict]
           properties:
             self: {type: string}
             samples: {type: string}
             estimates: {type: string}
             stream: {type: string}
             subscribe: {type: string}
+            reset: {type: string}
+            model: {type: string}
+            state: {type: string}
+            predict: {type: string}
     SessionSummary:
       type: object
       description: What `GET /v1/sessions` shows of a session with `--read-access token`.

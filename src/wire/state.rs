@@ -220,6 +220,7 @@ pub fn parse_state(text: &str) -> Result<EstimatorState, StateInputError> {
 /// An export as read back: the model (as given and validated), the state,
 /// and the diagnostics flag. Whether the state fits the model is
 /// [`Estimator::restore`]'s to say.
+#[derive(Debug)]
 pub struct Imported {
     /// The model as given.
     pub spec: ModelSpec,

@@ -116,3 +116,66 @@ fn a_bad_model_file_is_refused_with_the_field() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("d: must be > 0"));
 }
+
+/// `sved replay` of `args` fed `input` on stdin: (success, stdout, stderr).
+fn run(args: &[&str], input: &str) -> (bool, String, String) {
+    let mut child = sved()
+        .arg("replay")
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let text = |b: Vec<u8>| String::from_utf8(b).unwrap();
+    (out.status.success(), text(out.stdout), text(out.stderr))
+}
+
+#[test]
+fn replay_state_continues_an_exported_state_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = write_model(dir.path());
+    let model_path = model.to_str().unwrap();
+    let first =
+        "{\"t\": 0.01, \"y\": [0.29, -0.1], \"u\": 12.5}\n{\"t\": 0.02, \"y\": [0.28, 0.0]}\n";
+    let rest = "{\"t\": 0.03, \"y\": [0.27, null]}\n{\"t\": 0.05}\n";
+    let (ok, whole, err) = run(&["--model", model_path], &format!("{first}{rest}"));
+    assert!(ok, "{err}");
+    // The state after the first two samples, as `GET .../state` exports it.
+    let text = std::fs::read_to_string(&model).unwrap();
+    let (spec, m) = sved::wire::model::parse_model(&text).unwrap();
+    let mut est = sved::core::Estimator::new(&m);
+    for line in first.lines() {
+        let s: sved::wire::Sample = serde_json::from_str(line).unwrap();
+        est.step(&s.measurement()).unwrap();
+    }
+    let export = sved::wire::state::StateExport::of(&spec, &est);
+    let state = dir.path().join("state.json");
+    std::fs::write(&state, serde_json::to_string(&export).unwrap()).unwrap();
+    let (ok, continued, err) = run(&["--state", state.to_str().unwrap()], rest);
+    assert!(ok, "{err}");
+    let tail: Vec<&str> = whole.lines().skip(2).collect();
+    assert_eq!(continued.lines().collect::<Vec<_>>(), tail);
+    // Not both; a state file that is not one is refused, naming what is wrong.
+    let (ok, _, err) = run(
+        &["--state", state.to_str().unwrap(), "--model", model_path],
+        rest,
+    );
+    assert!(!ok && err.contains("--model"), "{err}");
+    let (ok, _, err) = run(&[], rest);
+    assert!(!ok && err.contains("--state"), "{err}");
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"model": {"kind": "hts"}, "state": {"t": 0}}"#).unwrap();
+    let (ok, _, err) = run(&["--state", bad.to_str().unwrap()], rest);
+    assert!(!ok && err.contains("state: missing field `sve`"), "{err}");
+    std::fs::write(&bad, text.replace("identification", "identity")).unwrap();
+    let (ok, _, err) = run(&["--state", bad.to_str().unwrap()], rest);
+    assert!(!ok && err.contains("state file"), "{err}");
+}

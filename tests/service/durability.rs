@@ -18,7 +18,7 @@ use crate::support::{Api, store, sved, wait_healthy};
 
 /// The binary, serving on a fixed port (the same across restarts) with its
 /// store in a directory; its HTTP client is the [`Api`].
-struct Sved {
+pub(crate) struct Sved {
     child: Option<Child>,
     port: u16,
     dir: PathBuf,
@@ -42,7 +42,7 @@ fn free_port() -> u16 {
 }
 
 impl Sved {
-    async fn start(dir: &Path, extra: &[&str]) -> Sved {
+    pub(crate) async fn start(dir: &Path, extra: &[&str]) -> Sved {
         let port = free_port();
         let mut s = Sved {
             child: None,
@@ -66,7 +66,7 @@ impl Sved {
         c
     }
 
-    async fn spawn(&mut self) {
+    pub(crate) async fn spawn(&mut self) {
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -87,7 +87,7 @@ impl Sved {
     }
 
     /// SIGKILL.
-    fn kill9(&mut self) {
+    pub(crate) fn kill9(&mut self) {
         if let Some(mut c) = self.child.take() {
             c.kill().expect("kill");
             c.wait().expect("wait");
@@ -95,7 +95,7 @@ impl Sved {
     }
 
     /// SIGTERM, and wait for a clean exit.
-    fn terminate(&mut self) {
+    pub(crate) fn terminate(&mut self) {
         if let Some(mut c) = self.child.take() {
             let pid = c.id().to_string();
             let ok = Command::new("kill")
@@ -108,19 +108,19 @@ impl Sved {
         }
     }
 
-    async fn restart_after_kill(&mut self) {
+    pub(crate) async fn restart_after_kill(&mut self) {
         self.kill9();
         self.spawn().await;
     }
 
     /// Creates a session of `model` labelled "durable": (id, token).
-    async fn create(&self, model: &Value) -> (String, String) {
+    pub(crate) async fn create(&self, model: &Value) -> (String, String) {
         self.create_with(&json!({"model": model, "label": "durable"}))
             .await
     }
 
     /// GET: the status and the body (`Null` if it is not JSON).
-    async fn get(&self, path: &str) -> (u16, Value) {
+    pub(crate) async fn get(&self, path: &str) -> (u16, Value) {
         let r = self.http.get(self.url(path)).send().await.expect("get");
         let status = r.status().as_u16();
         (status, r.json().await.unwrap_or(Value::Null))

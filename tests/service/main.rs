@@ -1,12 +1,14 @@
 //! The service's tests, one binary: the HTTP API and its error codes, the
-//! OpenAPI document, WebSockets, security, abuse and hardening, durability
-//! and storage failures, simulations, the load generator, Unix sockets, and
-//! a soak. Servers run in this process or as the real binary (a child).
+//! control of a session (reset, model, state, prediction), the OpenAPI
+//! document, WebSockets, security, abuse and hardening, durability and
+//! storage failures, simulations, the load generator, Unix sockets, and a
+//! soak. Servers run in this process or as the real binary (a child).
 
 mod support;
 
 mod abuse;
 mod api;
+mod control;
 mod durability;
 mod hardening;
 mod load;

@@ -199,6 +199,8 @@ function subscribe(series) {
     try { msg = JSON.parse(ev.data); } catch { return; }
     if (msg.lagged !== undefined) { state.lagged += msg.lagged; $("lagged").textContent = state.lagged; return; }
     if (msg.error) { say(`${msg.error.code}: ${msg.error.message}`); return; }
+    // A reset or a model change: the estimate as the estimator now stands.
+    if (msg.event !== undefined) { if (msg.estimate) { push(series, msg.estimate); state.dirty = true; } return; }
     for (const e of Array.isArray(msg) ? msg : [msg]) {
       if (series.last && e.t < series.last.t) continue; // already have it from the history
       push(series, e);

@@ -8,6 +8,7 @@ use crate::support::{hts_model, next_json, samples, send_text, start};
 use serde_json::{Value, json};
 use sved::wire::{Control, Sample};
 
+mod control;
 mod examples;
 mod responses;
 mod routes;
