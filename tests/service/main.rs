@@ -12,6 +12,7 @@ mod control;
 mod durability;
 mod hardening;
 mod load;
+mod observation;
 mod openapi;
 mod request_limits;
 mod security;

@@ -147,6 +147,7 @@ pub struct Metrics {
     lagged: AtomicU64,
     resets: AtomicU64,
     model_changes: AtomicU64,
+    gated: AtomicU64,
     errors: [AtomicU64; ErrorCode::ALL.len()],
     requests: AtomicU64,
 }
@@ -186,6 +187,11 @@ impl Metrics {
     /// Counts a session's model changed (`PUT .../model`).
     pub fn model_changed(&self) {
         self.model_changes.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts samples whose measurement the outlier gate refused.
+    pub fn gated(&self, n: u64) {
+        self.gated.fetch_add(n, Ordering::Relaxed);
     }
 
     /// Counts a WebSocket connection open until the guard drops.
@@ -263,7 +269,7 @@ impl Metrics {
         let _ = writeln!(o, "{name} {}", self.lagged.load(Ordering::Relaxed));
     }
 
-    /// Resets and model changes of sessions.
+    /// Resets, model changes and gated samples of sessions.
     fn render_control(&self, o: &mut String) {
         for (name, help, n) in [
             (
@@ -275,6 +281,11 @@ impl Metrics {
                 "sved_model_changes_total",
                 "Session models changed.",
                 &self.model_changes,
+            ),
+            (
+                "sved_samples_gated_total",
+                "Samples whose measurement the outlier gate refused (applied without y).",
+                &self.gated,
             ),
         ] {
             family(o, name, "counter", help);

@@ -85,6 +85,7 @@ pub fn run(
     let max_steps = budget.max_steps();
     // A named sensor's y among the model's outputs (allocated only if used).
     let mut placed = Vec::new();
+    let mut gated = 0;
     for (i, s) in samples.iter().enumerate() {
         let start = Instant::now();
         let at = match batch.shape {
@@ -113,7 +114,11 @@ pub fn run(
             EstimateJson::from(buf.as_str())
         });
         out.push(json);
+        gated += u64::from(est.gated());
         metrics.processing.observe(start.elapsed());
+    }
+    if gated > 0 {
+        metrics.gated(gated);
     }
     Ok(out)
 }

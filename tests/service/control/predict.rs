@@ -42,6 +42,7 @@ async fn a_prediction_changes_nothing_and_is_a_copy_stepped_without_y() {
         t,
         y: None,
         u: None,
+        sensor: None,
     }];
     let stepped: Value = serde_json::from_str(&post_text(&s, &c, &tc, &bare).await).unwrap();
     assert_eq!(stepped[0], p);

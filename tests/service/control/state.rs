@@ -69,6 +69,7 @@ async fn a_state_after_an_escape_round_trips() {
             t: 0.01 * j as f64,
             y: (j > 20).then(|| vec![Some(0.1)]),
             u: None,
+            sensor: None,
         })
         .collect();
     let export = round_trip(&scalar(10.0, 1.0), &data, 10).await;
@@ -84,6 +85,7 @@ async fn a_state_after_invalidation_round_trips() {
             t: 0.01 * j as f64,
             y: Some(vec![Some(if (j / 5) % 2 == 0 { 0.0 } else { 1.0 })]),
             u: None,
+            sensor: None,
         })
         .collect();
     let s = start(config()).await;
