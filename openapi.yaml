@@ -1085,6 +1085,7 @@ components:
             - $ref: "#/components/schemas/Identification"
             - type: "null"
         integrator: {$ref: "#/components/schemas/Integrator"}
+        gate: {$ref: "#/components/schemas/Gate"}
     Plant:
       type: object
       additionalProperties: false
@@ -1141,6 +1142,8 @@ components:
         t0: {type: number}
         forgetting: {$ref: "#/components/schemas/Forgetting"}
         integrator: {$ref: "#/components/schemas/Integrator"}
+        sensors: {$ref: "#/components/schemas/Sensors"}
+        gate: {$ref: "#/components/schemas/Gate"}
     ParametricModel:
       type: object
       description: >-
@@ -1188,6 +1191,8 @@ components:
         t0: {type: number}
         forgetting: {$ref: "#/components/schemas/Forgetting"}
         integrator: {$ref: "#/components/schemas/Integrator"}
+        sensors: {$ref: "#/components/schemas/Sensors"}
+        gate: {$ref: "#/components/schemas/Gate"}
         identification:
           description: MMAE online identification of theta; null or absent = the bounds of the whole grid.
           oneOf:
@@ -1245,6 +1250,61 @@ components:
         min_half_width: {type: number, minimum: 0, description: "Smallest half-width of the interval of theta (default: half the largest spacing of the grid)."}
         probability_floor: {type: number, minimum: 0, exclusiveMaximum: 0.5, default: 1.0e-9, description: "Smallest probability a grid point keeps, in [0, 1/N) for N points."}
         prior: {$ref: "#/components/schemas/Prior"}
+    Sensors:
+      type: array
+      description: >-
+        Named sensors beside the default one (`c`, `r`): each has its own
+        output matrix, IQC weight and, with identification, MMAE
+        measurement-noise covariance. The model's outputs are the default
+        sensor's followed by each named sensor's (at most 32 in all); a
+        Sample names its sensor and carries that sensor's y.
+      maxItems: 16
+      items: {$ref: "#/components/schemas/Sensor"}
+    Sensor:
+      type: object
+      required: [name, c, r]
+      additionalProperties: false
+      properties:
+        name: {type: string, minLength: 1, maxLength: 64, description: "What samples call it (a Sample's `sensor`); unique within the model."}
+        c:
+          description: Its output matrix (p_s x n, p_s >= 1).
+          $ref: "#/components/schemas/Matrix"
+        r:
+          description: Its IQC weight (p_s x p_s, positive semi-definite).
+          $ref: "#/components/schemas/Matrix"
+        measurement_noise:
+          description: Its MMAE measurement-noise covariance (p_s x p_s, positive definite); required with identification.
+          $ref: "#/components/schemas/Matrix"
+    Gate:
+      type: object
+      description: >-
+        Outlier gating: a sample whose measurement would spend more than
+        `budget_share` of the budget left, d + rho(t_j-), is applied as a
+        sample without y (the set then holds under the weaker assumption
+        that that sample's noise is unbounded) and reported `"gated": true`.
+      required: [budget_share]
+      additionalProperties: false
+      properties:
+        budget_share: {type: number, exclusiveMinimum: 0}
+    Diagnostics:
+      type: object
+      description: 'What the sample told the estimator (sessions created with `"diagnostics": true`).'
+      required: [innovation, energy, budget, budget_share, log_likelihoods]
+      additionalProperties: false
+      properties:
+        innovation:
+          description: "e = y - C xhat(t_j-), one entry per output of the model (named sensors' after the default's); null where y is missing."
+          type: array
+          items: {type: [number, "null"]}
+        energy:
+          description: "e'(R_o^-1 + C_o P(t_j-) C_o')^-1 e: the drop of rho the measurement causes alone; null without a measurement or once the set is unbounded."
+          type: [number, "null"]
+        budget: {type: [number, "null"], description: "d + rho(t_j-), the budget left before the sample."}
+        budget_share: {type: [number, "null"], minimum: 0, description: "energy / budget; null without either (or with no budget left)."}
+        log_likelihoods:
+          description: "Each MMAE filter's log-likelihood of the measurement, -0.5 r'S^-1 r - 0.5 log det(2 pi S); null without identification or without a measurement (a filter that cannot score it: null)."
+          type: [array, "null"]
+          items: {type: [number, "null"]}
     Prior:
       type: array
       description: The MMAE's probabilities before the first sample, one per grid point (mass), each >= 0, summing to 1 (within 1e-6; normalised). Default uniform.
@@ -1269,6 +1329,9 @@ components:
             - type: number
             - type: array
               items: {type: number}
+        sensor:
+          description: The named sensor y comes from (its outputs only); absent or null = the default sensor.
+          type: [string, "null"]
     Estimate:
       type: object
       description: >-
@@ -1313,6 +1376,8 @@ components:
         realizable: {type: boolean, description: "d + rho >= 0: the data do not invalidate the model."}
         verifiable: {type: boolean, description: P finite and positive definite.}
         identification: {$ref: "#/components/schemas/IdentificationOutput"}
+        gated: {type: boolean, description: "The outlier gate refused this sample's measurement (models with a gate only)."}
+        diagnostics: {$ref: "#/components/schemas/Diagnostics"}
         truth:
           description: The plant's true state at t, one entry per state, like centre (simulation sessions only).
           type: array
