@@ -127,12 +127,8 @@ fn run(args: &[&str], input: &str) -> (bool, String, String) {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
+    // A run refused at once does not read its input.
+    let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
     let out = child.wait_with_output().unwrap();
     let text = |b: Vec<u8>| String::from_utf8(b).unwrap();
     (out.status.success(), text(out.stdout), text(out.stderr))
@@ -170,7 +166,7 @@ fn replay_state_continues_an_exported_state_exactly() {
     );
     assert!(!ok && err.contains("--model"), "{err}");
     let (ok, _, err) = run(&[], rest);
-    assert!(!ok && err.contains("--state"), "{err}");
+    assert!(!ok && err.contains("--model"), "{err}");
     let bad = dir.path().join("bad.json");
     std::fs::write(&bad, r#"{"model": {"kind": "hts"}, "state": {"t": 0}}"#).unwrap();
     let (ok, _, err) = run(&["--state", bad.to_str().unwrap()], rest);

@@ -213,7 +213,7 @@ impl Session {
         let fit = Fit::new(spec, model, &self.limits);
         registry.resize(self, fit.bytes())?;
         let logged = Control::Model {
-            model: fit.spec.clone(),
+            model: Box::new(fit.spec.clone()),
             reset,
         };
         let event = install(st, est, fit, reset);
@@ -242,7 +242,7 @@ impl Session {
             Control::Model { model: spec, reset } => {
                 let model = spec.validate().map_err(ControlError::Model)?;
                 let est = changed(&st.est, &model, reset).map_err(ControlError::Incompatible)?;
-                install(st, est, Fit::new(spec, model, &limits), reset)
+                install(st, est, Fit::new(*spec, model, &limits), reset)
             }
         };
         st.shown.show(st.fit.history_cap, &Visible::Control(event));

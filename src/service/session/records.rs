@@ -50,7 +50,7 @@ struct BatchRef<'a> {
 #[serde(untagged, deny_unknown_fields)]
 pub(super) enum Control {
     /// A model change (`PUT .../model`) and whether it reset the estimator.
-    Model { model: ModelSpec, reset: bool },
+    Model { model: Box<ModelSpec>, reset: bool },
     /// A reset, its `t` filled in.
     Reset { reset: ResetSpec },
 }

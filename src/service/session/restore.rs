@@ -53,10 +53,16 @@ pub enum DamageCause {
     Replay(#[from] SessionError),
     /// A logged reset or model change is refused.
     #[error(transparent)]
-    Control(#[from] ControlError),
+    Control(Box<ControlError>),
     /// It parses but contradicts itself.
     #[error("{0}")]
     Inconsistent(String),
+}
+
+impl From<ControlError> for DamageCause {
+    fn from(e: ControlError) -> Self {
+        DamageCause::Control(Box::new(e))
+    }
 }
 
 fn damage(id: &str, part: &str, cause: impl Into<DamageCause>) -> SessionDamage {

@@ -128,7 +128,9 @@ async fn bad_model_changes_state_reads_and_predictions_are_clear_4xx() {
     let path = format!("/v1/sessions/{id}/model");
     let json = "application/json";
     let put = reqwest::Method::PUT;
-    let cases: [(&str, &str, Option<&str>, u16, &str, &str); 7] = [
+    // (body, query, token, status, code, words of the message)
+    type Case<'a> = (&'a str, &'a str, Option<&'a str>, u16, &'a str, &'a str);
+    let cases: [Case; 7] = [
         (
             "{\"kind\": \"linear\"",
             "",
