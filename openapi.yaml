@@ -1383,23 +1383,39 @@ components:
       properties:
         model: {$ref: "#/components/schemas/Model"}
         label: {type: [string, "null"], maxLength: 200}
-        state: {$ref: "#/components/schemas/EstimatorState"}
+        state:
+          description: The estimator state to continue from (`GET .../state`'s); null or absent = the model's initial set.
+          oneOf:
+            - $ref: "#/components/schemas/EstimatorState"
+            - type: "null"
         diagnostics: {type: boolean, default: false, description: "Per-sample diagnostics in each Estimate (kept through resets, model changes and restarts)."}
     ResetRequest:
       type: object
       description: >-
-        Where the estimator restarts; what is not given comes from the model.
-        Give at most one of p0 and p0_inv; `probabilities` only for a model
-        that identifies.
+        Where the estimator restarts; what is not given (absent or null)
+        comes from the model. Give at most one of p0 and p0_inv;
+        `probabilities` only for a model that identifies.
       additionalProperties: false
       properties:
-        t: {type: number, description: "The restart time, not before the session's last_t (default: last_t; before any sample, the model's t0)."}
-        x0: {$ref: "#/components/schemas/Vector"}
-        p0: {$ref: "#/components/schemas/Matrix"}
-        p0_inv: {$ref: "#/components/schemas/Matrix"}
+        t: {type: [number, "null"], description: "The restart time, not before the session's last_t (default: last_t; before any sample, the model's t0)."}
+        x0:
+          description: The centre, one entry per state.
+          oneOf:
+            - $ref: "#/components/schemas/Vector"
+            - type: "null"
+        p0:
+          description: P0, positive definite.
+          oneOf:
+            - $ref: "#/components/schemas/Matrix"
+            - type: "null"
+        p0_inv:
+          description: P0's inverse, positive definite.
+          oneOf:
+            - $ref: "#/components/schemas/Matrix"
+            - type: "null"
         probabilities:
           description: The MMAE's probabilities, one per grid point, each >= 0, summing to 1 (within 1e-6).
-          type: array
+          type: [array, "null"]
           items: {type: number, minimum: 0}
     ExactNumber:
       description: A number in its shortest exact form; one that is not finite as the string "NaN", "inf" or "-inf".

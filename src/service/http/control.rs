@@ -22,7 +22,8 @@ fn json_response(body: impl Into<String>) -> Response {
     ([(header::CONTENT_TYPE, "application/json")], body.into()).into_response()
 }
 
-/// A JSON body: 415 unless its Content-Type says JSON.
+/// A JSON object body: 415 unless its Content-Type says JSON, 400 unless
+/// it is JSON and an object (serde would take a struct from an array too).
 fn json_body<'a, T: serde::Deserialize<'a>>(
     headers: &HeaderMap,
     bytes: &'a [u8],
@@ -33,7 +34,14 @@ fn json_body<'a, T: serde::Deserialize<'a>>(
             "Content-Type must be application/json".into(),
         ));
     }
-    serde_json::from_slice(bytes).map_err(|e| BatchError::shape(e, what).into())
+    let shape = |e| ApiError::from(BatchError::shape(e, what));
+    let raw: &RawValue = serde_json::from_slice(bytes).map_err(shape)?;
+    if !raw.get().starts_with('{') {
+        return Err(ApiError::InvalidRequest(format!(
+            "{what}the body must be a JSON object"
+        )));
+    }
+    serde_json::from_str(raw.get()).map_err(shape)
 }
 
 /// `POST /v1/sessions/{id}/reset`: an empty body (or `{}`) restarts at the
@@ -67,7 +75,7 @@ pub async fn put_model(
     let session = app.registry.get(&id)?;
     authorize(session.token(), &headers, &uri)?;
     let reset = parsed::<bool>(&uri, "reset")?.unwrap_or(false);
-    let raw: &RawValue = json_body(&headers, &bytes, "")?;
+    let raw: &RawValue = json_body(&headers, &bytes, "model: ")?;
     let (spec, model) = parse_model(raw.get())?;
     session
         .change_model(spec, model, reset, &app.registry, &app.metrics)
