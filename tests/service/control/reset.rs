@@ -121,7 +121,7 @@ async fn a_reset_before_any_sample_restarts_at_t0_and_a_simulation_is_reset_at_i
     let r = s
         .http
         .post(s.url("/v1/simulations"))
-        .json(&json!({"mass": 70, "duration": 30, "speed": 1}))
+        .json(&json!({"mass": 70, "duration": 30, "speed": 1, "diagnostics": true}))
         .send()
         .await
         .unwrap();
@@ -144,5 +144,6 @@ async fn a_reset_before_any_sample_restarts_at_t0_and_a_simulation_is_reset_at_i
     tokio::time::sleep(std::time::Duration::from_millis(100)).await;
     let (_, view) = s.get_json(&format!("/v1/sessions/{sid}")).await;
     assert_eq!(view["status"], "running", "the simulator goes on: {view}");
+    assert_eq!(view["diagnostics"], true, "diagnostics kept over the reset");
     s.stop().await;
 }
