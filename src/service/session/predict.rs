@@ -42,8 +42,7 @@ impl Session {
             let mut est = est;
             let sample = [Sample {
                 t,
-                y: None,
-                u: None,
+                ..Sample::default()
             }];
             step::run(&mut est, Batch::of(&sample, Shape::One), &metrics, &budget)
         };
