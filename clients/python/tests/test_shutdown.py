@@ -57,6 +57,7 @@ def test_sigterm_answers_every_frame_and_closes_cleanly(tmp_path: Path, durable:
         try:
             with sved.Client(server.url) as c:
                 session = c.create_session(sved.hts_model())
+            assert session.token is not None
             answered = asyncio.run(
                 _stream_then_terminate(server.url, session.id, session.token, server.proc.pid)
             )

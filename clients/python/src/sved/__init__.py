@@ -15,8 +15,13 @@ Errors: :class:`ServerError` (every error body and error frame),
 :class:`ConnectionLost` (a socket dropped mid-stream), :class:`ProtocolError`.
 Resumption after a lost connection: ``session.stream(..., resume=True)`` or a
 :class:`ResumePolicy`.
-Models: :func:`hts_model`, :func:`linear_model`, :func:`parametric_model`,
-or a ready one from the server (``client.examples()``, ``client.example(name)``).
+Control: ``session.reset(...)``, ``session.set_model(model)``,
+``session.state()`` and ``client.import_state(exported)``,
+``session.predict(t)``; subscribers see :class:`ControlEvent` items.
+Models: :func:`hts_model`, :func:`linear_model`, :func:`parametric_model`
+(named sensors: :func:`sensor`; the outlier gate: ``gate=``), or a ready
+one from the server (``client.examples()``, ``client.example(name)``).
+Diagnostics (``create_session(model, diagnostics=True)``): :func:`diagnostics_of`.
 numpy: :func:`as_arrays` (optional extra ``numpy``).
 """
 
@@ -26,16 +31,28 @@ __version__ = "0.1.0"
 
 from ._async import AsyncClient, AsyncSession, AsyncSubscription
 from ._errors import ConnectionLost, ProtocolError, ServerError, SvedError
-from ._models import PAPER_P0_INV, PAPER_X0, hts_model, linear_model, parametric_model
+from ._models import (
+    PAPER_P0_INV,
+    PAPER_X0,
+    Gate,
+    hts_model,
+    linear_model,
+    parametric_model,
+    sensor,
+)
 from ._resume import Resumed, ResumePolicy
 from ._sync import Client, Session, Subscription
 from ._wire import (
+    ControlEvent,
+    Diagnostics,
     Estimate,
     HtsIdentification,
     Identification,
     Lagged,
     ParametricIdentification,
     Sample,
+    StateExport,
+    diagnostics_of,
     identification_of,
     read_samples,
 )
@@ -56,15 +73,21 @@ __all__ = [
     "ResumePolicy",
     "Resumed",
     "Lagged",
+    "ControlEvent",
     "Estimate",
     "Sample",
     "Identification",
     "HtsIdentification",
     "ParametricIdentification",
     "identification_of",
+    "Diagnostics",
+    "diagnostics_of",
+    "StateExport",
     "hts_model",
     "linear_model",
     "parametric_model",
+    "sensor",
+    "Gate",
     "PAPER_P0_INV",
     "PAPER_X0",
     "read_samples",

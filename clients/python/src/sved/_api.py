@@ -16,10 +16,13 @@ from typing import Any, Generic, TypeVar, cast
 from urllib.parse import quote
 
 from ._errors import ConnectionLost, ProtocolError, ServerError
+from ._models import Matrix, Vector, _rows, _vector
 from ._wire import (
+    ControlEvent,
     Estimate,
     Lagged,
     SimulationSpec,
+    StateExport,
     auth_headers,
     batch_body,
     close_info,
@@ -95,12 +98,41 @@ def health() -> Call[dict[str, Any]]:
     return Call("GET", "/healthz", _object("healthz"))
 
 
-def create_session(model: Mapping[str, Any], label: str | None) -> Call[dict[str, Any]]:
-    """``POST /v1/sessions``: the session's view, with its token."""
+def create_session(
+    model: Mapping[str, Any],
+    label: str | None,
+    *,
+    diagnostics: bool | None = None,
+    state: Mapping[str, Any] | None = None,
+) -> Call[dict[str, Any]]:
+    """``POST /v1/sessions``: the session's view, with its token. ``state``:
+    an estimator state (the ``state`` of ``GET .../state``) to continue from."""
     body: dict[str, Any] = {"model": dict(model)}
     if label is not None:
         body["label"] = label
+    if diagnostics is not None:
+        body["diagnostics"] = bool(diagnostics)
+    if state is not None:
+        body["state"] = dict(state)
     return Call("POST", "/v1/sessions", _object("session"), content=dumps(body))
+
+
+def import_state(exported: Mapping[str, Any], label: str | None) -> Call[dict[str, Any]]:
+    """``POST /v1/sessions`` with an export of ``GET .../state`` (``model``,
+    ``state``, ``diagnostics``) as the body: a session that continues it."""
+    missing = [key for key in ("model", "state") if key not in exported]
+    if missing:
+        raise ValueError(
+            f"an exported state has model, state and diagnostics (GET .../state); "
+            f"missing: {', '.join(missing)}"
+        )
+    diagnostics = exported.get("diagnostics")
+    return create_session(
+        exported["model"],
+        label,
+        diagnostics=None if diagnostics is None else bool(diagnostics),
+        state=exported["state"],
+    )
 
 
 def start_simulation(spec: SimulationSpec) -> Call[dict[str, Any]]:
@@ -173,6 +205,82 @@ def post_samples(
     )
 
 
+def _estimate(what: str) -> Callable[[bytes], Estimate]:
+    return _object(what)  # an Estimate is a dict
+
+
+def reset_body(
+    t: float | None,
+    x0: Vector | None,
+    p0: Matrix | None,
+    p0_inv: Matrix | None,
+    probabilities: Vector | None,
+) -> dict[str, Any]:
+    """The body of ``POST .../reset``: only the fields given (the server
+    takes the others from the model, ``t`` from the session's ``last_t``)."""
+    body: dict[str, Any] = {}
+    if t is not None:
+        body["t"] = float(t)
+    if x0 is not None:
+        body["x0"] = _vector(x0, "x0")
+    if p0 is not None:
+        body["p0"] = _rows(p0, "p0")
+    if p0_inv is not None:
+        body["p0_inv"] = _rows(p0_inv, "p0_inv")
+    if probabilities is not None:
+        body["probabilities"] = _vector(probabilities, "probabilities")
+    return body
+
+
+def reset(session_id: str, token: str | None, body: Mapping[str, Any]) -> Call[Estimate]:
+    """``POST /v1/sessions/{id}/reset``: the Estimate of the restarted set."""
+    return Call(
+        "POST",
+        session_path(session_id, "/reset"),
+        _estimate("reset answer"),
+        token=token,
+        content=dumps(dict(body)),
+    )
+
+
+def set_model(
+    session_id: str, token: str | None, model: Mapping[str, Any], reset: bool
+) -> Call[dict[str, Any]]:
+    """``PUT /v1/sessions/{id}/model?reset=``: the session's view (its
+    ``latest`` the estimate as the estimator now stands)."""
+    return Call(
+        "PUT",
+        session_path(session_id, "/model"),
+        _object("session"),
+        token=token,
+        content=dumps(dict(model)),
+        params={"reset": "true"} if reset else None,
+    )
+
+
+def get_state(session_id: str, token: str | None) -> Call[StateExport]:
+    """``GET /v1/sessions/{id}/state``: ``{"model", "state", "diagnostics"}``."""
+
+    def parse(body: bytes) -> StateExport:
+        value = _object("state export")(body)
+        if not {"model", "state", "diagnostics"} <= value.keys():
+            raise ProtocolError(f"state export: no model, state, diagnostics: {sorted(value)}")
+        return cast(StateExport, value)
+
+    return Call("GET", session_path(session_id, "/state"), parse, token=token)
+
+
+def predict(session_id: str, t: float, token: str | None) -> Call[Estimate]:
+    """``GET /v1/sessions/{id}/predict?t=``: the Estimate at ``t``, nothing changed."""
+    return Call(
+        "GET",
+        session_path(session_id, "/predict"),
+        _estimate("prediction"),
+        token=token,
+        params={"t": repr(float(t))},
+    )
+
+
 @dataclass(frozen=True)
 class Upgrade:
     """A WebSocket upgrade: URL and headers (``websockets.connect`` options)."""
@@ -219,21 +327,34 @@ class SessionView:
 class SubscriptionState:
     """Counting and interpretation of a subscriber socket's frames and end."""
 
-    def __init__(self, session_id: str, on_lagged: Callable[[int], object] | None) -> None:
+    def __init__(
+        self,
+        session_id: str,
+        on_lagged: Callable[[int], object] | None,
+        on_event: Callable[[ControlEvent], object] | None = None,
+    ) -> None:
         self._session_id = session_id
         self._on_lagged = on_lagged
+        self._on_event = on_event
         self._closed = False
         self.received = 0
         self.missed = 0
+        self.events = 0
 
-    def frame(self, text: str | bytes) -> tuple[bool, Estimate | Lagged]:
+    def frame(self, text: str | bytes) -> tuple[bool, Estimate | Lagged | ControlEvent]:
         """(deliver it?, item) of one frame: a lagged notice goes to the
-        ``on_lagged`` callback when there is one, and is not delivered."""
+        ``on_lagged`` callback when there is one, a control event to the
+        ``on_event`` callback, and is then not delivered."""
         item = subscription_item(text)
         if isinstance(item, Lagged):
             self.missed += item.missed
             if self._on_lagged is not None:
                 self._on_lagged(item.missed)
+                return False, item
+        elif isinstance(item, ControlEvent):
+            self.events += 1
+            if self._on_event is not None:
+                self._on_event(item)
                 return False, item
         else:
             self.received += 1

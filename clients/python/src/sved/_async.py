@@ -25,16 +25,18 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from . import _api
 from ._api import DEFAULT_URL, MAX_MESSAGE, Call, SessionView, SubscriptionState, Upgrade
-from ._models import hts_model, linear_model, parametric_model
+from ._models import Matrix, Vector, hts_model, linear_model, parametric_model, sensor
 from ._resume import Ledger, ResumePolicy, policy_of
 from ._stream import Connect, Emit, GetHistory, GetInfo, Pull, Recv, Send, Sleep, produce
 from ._wire import (
+    ControlEvent,
     Estimate,
     Lagged,
     PathLike,
     Sample,
     SimulationInput,
     SimulationSpec,
+    StateExport,
     auth_headers,
     check_stream_args,
     read_samples,
@@ -61,10 +63,11 @@ class AsyncClient:
     """
 
     #: The model helpers, also available as :func:`sved.hts_model`,
-    #: :func:`sved.linear_model` and :func:`sved.parametric_model`.
+    #: :func:`sved.linear_model`, :func:`sved.parametric_model` and :func:`sved.sensor`.
     hts_model = staticmethod(hts_model)
     linear_model = staticmethod(linear_model)
     parametric_model = staticmethod(parametric_model)
+    sensor = staticmethod(sensor)
 
     def __init__(
         self,
@@ -126,11 +129,68 @@ class AsyncClient:
         return await self._call(_api.health())
 
     async def create_session(
-        self, model: Mapping[str, Any], label: str | None = None
+        self,
+        model: Mapping[str, Any],
+        label: str | None = None,
+        *,
+        diagnostics: bool | None = None,
+        state: Mapping[str, Any] | None = None,
     ) -> AsyncSession:
-        """Creates an estimator session; see :meth:`Client.create_session`."""
-        view = await self._call(_api.create_session(model, label))
+        """Creates an estimator session (``diagnostics``, ``state``); see
+        :meth:`Client.create_session`."""
+        view = await self._call(
+            _api.create_session(model, label, diagnostics=diagnostics, state=state)
+        )
         return AsyncSession(self, view, view.get("token"))
+
+    async def import_state(
+        self, exported: Mapping[str, Any], label: str | None = None
+    ) -> AsyncSession:
+        """A session that continues an exported one exactly; see :meth:`Client.import_state`."""
+        view = await self._call(_api.import_state(exported, label))
+        return AsyncSession(self, view, view.get("token"))
+
+    async def reset(
+        self,
+        session: AsyncSession | str,
+        token: str | None = None,
+        *,
+        t: float | None = None,
+        x0: Vector | None = None,
+        p0: Matrix | None = None,
+        p0_inv: Matrix | None = None,
+        probabilities: Vector | None = None,
+    ) -> Estimate:
+        """Restarts a session's estimator; see :meth:`Session.reset`."""
+        sid, tok = _api.target_of(session, token)
+        body = _api.reset_body(t, x0, p0, p0_inv, probabilities)
+        return await self._call(_api.reset(sid, tok, body))
+
+    async def set_model(
+        self,
+        session: AsyncSession | str,
+        model: Mapping[str, Any],
+        reset: bool = False,
+        *,
+        token: str | None = None,
+    ) -> dict[str, Any]:
+        """Gives a session another model; see :meth:`Session.set_model`."""
+        sid, tok = _api.target_of(session, token)
+        view = await self._call(_api.set_model(sid, tok, model, reset))
+        if isinstance(session, AsyncSession):
+            session.data = {k: v for k, v in view.items() if k != "token"}
+        return view
+
+    async def state(self, session: AsyncSession | str, token: str | None = None) -> StateExport:
+        """Exports a session's model and estimator state; see :meth:`Session.state`."""
+        return await self._call(_api.get_state(*_api.target_of(session, token)))
+
+    async def predict(
+        self, session: AsyncSession | str, t: float, token: str | None = None
+    ) -> Estimate:
+        """The estimate a session would give at ``t``; see :meth:`Session.predict`."""
+        sid, tok = _api.target_of(session, token)
+        return await self._call(_api.predict(sid, t, tok))
 
     async def start_simulation(
         self,
@@ -328,27 +388,83 @@ class AsyncSession(SessionView):
             async for e in self.stream(read_samples(path), batch=batch, max_in_flight=max_in_flight)
         ]
 
+    async def reset(
+        self,
+        *,
+        t: float | None = None,
+        x0: Vector | None = None,
+        p0: Matrix | None = None,
+        p0_inv: Matrix | None = None,
+        probabilities: Vector | None = None,
+    ) -> Estimate:
+        """Restarts the estimator from a stated set; see :meth:`Session.reset`."""
+        return await self._client.reset(
+            self, t=t, x0=x0, p0=p0, p0_inv=p0_inv, probabilities=probabilities
+        )
+
+    async def set_model(self, model: Mapping[str, Any], reset: bool = False) -> dict[str, Any]:
+        """Gives the session another model; see :meth:`Session.set_model`."""
+        return await self._client.set_model(self, model, reset)
+
+    async def state(self) -> StateExport:
+        """Exports the session's model and estimator state; see :meth:`Session.state`."""
+        return await self._client.state(self)
+
+    async def predict(self, t: float) -> Estimate:
+        """The Estimate at ``t``, nothing changed; see :meth:`Session.predict`."""
+        return await self._client.predict(self, t)
+
     @overload
     def subscribe(
-        self, on_lagged: None = None, *, timeout: float | None = None
+        self,
+        on_lagged: None = None,
+        *,
+        timeout: float | None = None,
+        on_event: None = None,
+    ) -> AsyncSubscription[Estimate | Lagged | ControlEvent]: ...
+
+    @overload
+    def subscribe(
+        self,
+        on_lagged: Callable[[int], object],
+        *,
+        timeout: float | None = None,
+        on_event: None = None,
+    ) -> AsyncSubscription[Estimate | ControlEvent]: ...
+
+    @overload
+    def subscribe(
+        self,
+        on_lagged: None = None,
+        *,
+        timeout: float | None = None,
+        on_event: Callable[[ControlEvent], object],
     ) -> AsyncSubscription[Estimate | Lagged]: ...
 
     @overload
     def subscribe(
-        self, on_lagged: Callable[[int], object], *, timeout: float | None = None
+        self,
+        on_lagged: Callable[[int], object],
+        *,
+        timeout: float | None = None,
+        on_event: Callable[[ControlEvent], object],
     ) -> AsyncSubscription[Estimate]: ...
 
     def subscribe(
-        self, on_lagged: Callable[[int], object] | None = None, *, timeout: float | None = None
+        self,
+        on_lagged: Callable[[int], object] | None = None,
+        *,
+        timeout: float | None = None,
+        on_event: Callable[[ControlEvent], object] | None = None,
     ) -> AsyncSubscription[Any]:
-        """Subscribes to every estimate of the session; see
-        :meth:`Session.subscribe`.
+        """Subscribes to every estimate of the session (and its control
+        events); see :meth:`Session.subscribe`.
 
         Returns an :class:`AsyncSubscription`, live once it is open:
         ``async with session.subscribe() as sub:`` or
         ``sub = await session.subscribe()``; then ``async for item in sub``.
         """
-        return AsyncSubscription(self._client, self.id, on_lagged, timeout, self.token)
+        return AsyncSubscription(self._client, self.id, on_lagged, timeout, self.token, on_event)
 
     async def delete(self) -> None:
         """Ends the session (needs the token)."""
@@ -357,7 +473,8 @@ class AsyncSession(SessionView):
 
 class AsyncSubscription(SubscriptionState, Generic[T]):
     """A subscriber WebSocket as an async iterator of estimates (and
-    :class:`Lagged` notices when no ``on_lagged`` callback was given).
+    :class:`Lagged` notices when no ``on_lagged`` callback was given, and
+    :class:`ControlEvent` items when no ``on_event`` callback was given).
 
     Open it with ``await`` or ``async with`` (iterating opens it too, but
     then estimates produced before the first ``__anext__`` are not seen).
@@ -366,8 +483,9 @@ class AsyncSubscription(SubscriptionState, Generic[T]):
     :class:`ConnectionLost`.
 
     Attributes:
-        received: Estimates received so far.
+        received: Estimates received so far (not counting control events).
         missed: Estimates the server reported as missed (lagged) so far.
+        events: Control events (resets, model changes) received so far.
     """
 
     def __init__(
@@ -377,8 +495,9 @@ class AsyncSubscription(SubscriptionState, Generic[T]):
         on_lagged: Callable[[int], object] | None,
         timeout: float | None,
         token: str | None = None,
+        on_event: Callable[[ControlEvent], object] | None = None,
     ) -> None:
-        super().__init__(session_id, on_lagged)
+        super().__init__(session_id, on_lagged, on_event)
         self._client = client
         self._token = token
         self._timeout = timeout

@@ -1,7 +1,8 @@
 """Model helpers: the Model objects of the wire format (docs/estimator.md
 sections 6 and 8, forgetting section 7) as JSON-ready dicts: the HTS (:func:`hts_model`), a general
 linear system (:func:`linear_model`) and a linear system whose A and B2
-depend on one unknown parameter (:func:`parametric_model`)."""
+depend on one unknown parameter (:func:`parametric_model`); named sensors
+(:func:`sensor`) and the outlier gate (``gate=``)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ __all__ = [
     "hts_model",
     "linear_model",
     "parametric_model",
+    "sensor",
+    "Gate",
     "PAPER_P0_INV",
     "PAPER_X0",
     "Matrix",
@@ -40,6 +43,11 @@ TermValues: TypeAlias = Union[Sequence[float], "npt.NDArray[Any]", Callable[[flo
 #: ``{"matrix": ..., "values": ...}`` (whose values may be a function too).
 Term: TypeAlias = tuple[Matrix, TermValues] | Mapping[str, Any]
 
+#: The outlier gate of a model: S > 0, the share of the budget left
+#: (d + rho before the sample) above which a measurement is not applied,
+#: or the wire form ``{"budget_share": S}``.
+Gate: TypeAlias = float | Mapping[str, Any]
+
 # Matrices of an identification mapping, converted like the model's own.
 _ID_MATRICES = ("process_noise", "measurement_noise")
 
@@ -63,17 +71,71 @@ def _identity(n: int) -> list[list[float]]:
 
 
 def _settings(settings: Mapping[str, Any]) -> dict[str, Any]:
-    """A copy of an identification mapping, its matrices as lists of floats."""
+    """A copy of an identification mapping, its matrices as lists of floats
+    (and its ``prior``, the probabilities before the first sample, as a list)."""
     out = dict(settings)
     for key in _ID_MATRICES:
         if out.get(key) is not None:
             out[key] = _rows(out[key], f"identification.{key}")
+    if out.get("prior") is not None:
+        out["prior"] = _vector(out["prior"], "identification.prior")
     return out
 
 
 def _forgetting(model: dict[str, Any], forgetting: float | None) -> None:
     if forgetting is not None:
         model["forgetting"] = float(forgetting)
+
+
+def _gate(model: dict[str, Any], gate: Gate | None) -> None:
+    if gate is None:
+        return
+    if isinstance(gate, Mapping):
+        model["gate"] = dict(gate)
+    elif isinstance(gate, bool):
+        raise TypeError("gate must be a number (the budget share) or {'budget_share': S}")
+    else:
+        model["gate"] = {"budget_share": float(gate)}
+
+
+def sensor(
+    name: str, c: Matrix, r: Matrix, *, measurement_noise: Matrix | None = None
+) -> dict[str, Any]:
+    """A named sensor of a linear or parametric model (``sensors=[...]``).
+
+    The model's outputs are its default sensor's (``c``, ``r``) followed by
+    each named sensor's; a sample of this sensor says so,
+    ``{"t": ..., "y": [...], "sensor": name}``, its ``y`` having this
+    sensor's outputs only (the others are missing at that sample).
+
+    Args:
+        name: What samples call it.
+        c: Its output matrix (p_s x n).
+        r: Its IQC weight (p_s x p_s), positive semi-definite.
+        measurement_noise: Its MMAE measurement-noise covariance (p_s x
+            p_s); required when the model identifies.
+    """
+    out: dict[str, Any] = {"name": str(name), "c": _rows(c, "sensor.c"), "r": _rows(r, "sensor.r")}
+    if measurement_noise is not None:
+        out["measurement_noise"] = _rows(measurement_noise, "sensor.measurement_noise")
+    return out
+
+
+def _sensors(model: dict[str, Any], sensors: Sequence[Mapping[str, Any]] | None) -> None:
+    if sensors is None:
+        return
+    out = []
+    for i, spec in enumerate(sensors):
+        if not isinstance(spec, Mapping) or not {"name", "c", "r"} <= spec.keys():
+            raise TypeError(
+                f"sensors[{i}]: a sensor is sved.sensor(name, c, r) or a mapping with name, c, r"
+            )
+        extra = {k: v for k, v in spec.items() if k not in ("name", "c", "r", "measurement_noise")}
+        one = sensor(
+            spec["name"], spec["c"], spec["r"], measurement_noise=spec.get("measurement_noise")
+        )
+        out.append({**one, **extra})  # unknown fields: the server names them
+    model["sensors"] = out
 
 
 def hts_model(
@@ -90,6 +152,7 @@ def hts_model(
     forgetting: float | None = None,
     identification: bool | Mapping[str, Any] | None = True,
     integrator: Mapping[str, float] | None = None,
+    gate: Gate | None = None,
 ) -> dict[str, Any]:
     """The JSON model of the Human Transport System, for
     :meth:`Client.create_session`.
@@ -115,9 +178,13 @@ def hts_model(
         identification: ``True`` (default): online identification with the
             server's defaults; a mapping: identification with these settings
             (``masses``, ``confidence``, ``min_half_width``, ``process_noise``,
-            ``measurement_noise``, ``probability_floor``); ``False`` or
-            ``None``: constant bounds over the whole mass range.
+            ``measurement_noise``, ``probability_floor``, ``prior``: the
+            probabilities before the first sample, one per mass, summing to
+            1); ``False`` or ``None``: constant bounds over the whole mass range.
         integrator: Integrator settings ``{"max_step", "step_factor"}``.
+        gate: The outlier gate, S > 0: a measurement that would spend more
+            than S of the budget left (d + rho before it) is not applied;
+            estimates then carry ``gated``.
 
     Returns:
         A new dict, ready to be sent (and to be saved as a model file for
@@ -150,6 +217,7 @@ def hts_model(
         raise TypeError("identification must be a bool, None or a mapping of settings")
     if integrator is not None:
         model["integrator"] = dict(integrator)
+    _gate(model, gate)
     return model
 
 
@@ -172,6 +240,8 @@ def _system(
     t0: float | None,
     forgetting: float | None,
     integrator: Mapping[str, float] | None,
+    sensors: Sequence[Mapping[str, Any]] | None,
+    gate: Gate | None,
 ) -> dict[str, Any]:
     """The fields the linear and parametric kinds share (only those given)."""
     if p0 is not None and p0_inv is not None:
@@ -201,6 +271,8 @@ def _system(
     _forgetting(out, forgetting)
     if integrator is not None:
         out["integrator"] = dict(integrator)
+    _sensors(out, sensors)
+    _gate(out, gate)
     return out
 
 
@@ -223,6 +295,8 @@ def linear_model(
     t0: float | None = None,
     forgetting: float | None = None,
     integrator: Mapping[str, float] | None = None,
+    sensors: Sequence[Mapping[str, Any]] | None = None,
+    gate: Gate | None = None,
 ) -> dict[str, Any]:
     """The JSON model of a general linear uncertain system (kind ``"linear"``,
     docs/estimator.md sections 1 and 6), for :meth:`Client.create_session` and
@@ -248,6 +322,10 @@ def linear_model(
         forgetting: lambda >= 0, 1/s: the discounted IQC (docs/estimator.md
             section 7, see :func:`hts_model`); server default 0.
         integrator: Integrator settings ``{"max_step", "step_factor"}``.
+        sensors: Named sensors besides the default one (``c``, ``r``), each
+            :func:`sensor` (name, C, R, measurement noise); a sample of one
+            carries ``"sensor": name``.
+        gate: The outlier gate, S > 0 (see :func:`hts_model`).
 
     Returns:
         A new dict, ready to be sent (and to be saved as a model file for
@@ -271,6 +349,8 @@ def linear_model(
         t0=t0,
         forgetting=forgetting,
         integrator=integrator,
+        sensors=sensors,
+        gate=gate,
     )
     return {"kind": "linear", **system}
 
@@ -328,6 +408,8 @@ def parametric_model(
     forgetting: float | None = None,
     identification: Mapping[str, Any] | None = None,
     integrator: Mapping[str, float] | None = None,
+    sensors: Sequence[Mapping[str, Any]] | None = None,
+    gate: Gate | None = None,
 ) -> dict[str, Any]:
     """The JSON model of a linear system whose A and B2 depend on one
     unknown constant parameter theta (kind ``"parametric"``, docs/estimator.md
@@ -369,17 +451,19 @@ def parametric_model(
         b2_terms: Terms of B2: ``(B2_k (n x m), values or function)``.
             At least one term in all.
         name: The parameter's name (e.g. ``"mass"``), used in messages.
-        k, g, kd, gd, p0, p0_inv, x0, d, t0, integrator: as for
-            :func:`linear_model` (``x0`` default zeros; ``p0`` or
-            ``p0_inv`` required).
+        k, g, kd, gd, p0, p0_inv, x0, d, t0, integrator, sensors, gate: as
+            for :func:`linear_model` (``x0`` default zeros; ``p0`` or
+            ``p0_inv`` required; with identification, each sensor needs its
+            ``measurement_noise``).
         forgetting: lambda >= 0, 1/s: the discounted IQC (see
             :func:`hts_model`); server default 0.
         identification: Online identification of theta by a bank of Kalman
             filters on the grid, which narrows the estimator's bounds:
             ``{"process_noise": W (r x r), "measurement_noise": V (p x p),
-            "confidence"?, "min_half_width"?, "probability_floor"?}`` (W and
-            V required). ``None`` (default): constant bounds over the whole
-            grid.
+            "confidence"?, "min_half_width"?, "probability_floor"?,
+            "prior"?}`` (W and V required; ``prior``: the probabilities
+            before the first sample, one per grid point, summing to 1).
+            ``None`` (default): constant bounds over the whole grid.
 
     Returns:
         A new dict, ready to be sent (and to be saved as a model file for
@@ -412,6 +496,8 @@ def parametric_model(
         t0=t0,
         forgetting=forgetting,
         integrator=integrator,
+        sensors=sensors,
+        gate=gate,
     )
     model: dict[str, Any] = {"kind": "parametric", "parameter": parameter, "a": system.pop("a")}
     if a_terms:

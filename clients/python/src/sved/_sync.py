@@ -14,16 +14,18 @@ from websockets.sync.client import ClientConnection, connect
 
 from . import _api
 from ._api import DEFAULT_URL, MAX_MESSAGE, Call, SessionView, SubscriptionState, Upgrade
-from ._models import hts_model, linear_model, parametric_model
+from ._models import Matrix, Vector, hts_model, linear_model, parametric_model, sensor
 from ._resume import Ledger, ResumePolicy, policy_of
 from ._stream import Connect, Emit, GetHistory, GetInfo, Pull, Recv, Send, Sleep, produce
 from ._wire import (
+    ControlEvent,
     Estimate,
     Lagged,
     PathLike,
     Sample,
     SimulationInput,
     SimulationSpec,
+    StateExport,
     auth_headers,
     check_stream_args,
     read_samples,
@@ -51,10 +53,11 @@ class Client:
     """
 
     #: The model helpers, also available as :func:`sved.hts_model`,
-    #: :func:`sved.linear_model` and :func:`sved.parametric_model`.
+    #: :func:`sved.linear_model`, :func:`sved.parametric_model` and :func:`sved.sensor`.
     hts_model = staticmethod(hts_model)
     linear_model = staticmethod(linear_model)
     parametric_model = staticmethod(parametric_model)
+    sensor = staticmethod(sensor)
 
     def __init__(
         self,
@@ -123,22 +126,104 @@ class Client:
         """``GET /healthz``: ``{"status", "version", "sessions", "uptime_seconds"}``."""
         return self._call(_api.health())
 
-    def create_session(self, model: Mapping[str, Any], label: str | None = None) -> Session:
+    def create_session(
+        self,
+        model: Mapping[str, Any],
+        label: str | None = None,
+        *,
+        diagnostics: bool | None = None,
+        state: Mapping[str, Any] | None = None,
+    ) -> Session:
         """Creates an estimator session (``POST /v1/sessions``).
 
         Args:
             model: A Model object: :func:`hts_model`, :func:`linear_model`,
                 :func:`parametric_model`, an :meth:`example`, or a dict.
             label: Free text shown in listings.
+            diagnostics: ``True``: every estimate carries ``diagnostics``
+                (innovation, energy, budget, budget share, the filters'
+                log-likelihoods; see :func:`sved.diagnostics_of`). Server
+                default off.
+            state: An estimator state to continue from: the ``state`` of
+                :meth:`Session.state` (with that export's ``model``; see
+                :meth:`import_state`). The session's ``last_t`` is then the
+                state's time.
 
         Returns:
             The new :class:`Session`, holding its write token.
 
         Raises:
-            ServerError: ``invalid_model`` (422) if the model is refused.
+            ServerError: ``invalid_model`` (422) if the model is refused,
+                ``invalid_state`` (422) if the state does not fit it.
         """
-        view = self._call(_api.create_session(model, label))
+        view = self._call(_api.create_session(model, label, diagnostics=diagnostics, state=state))
         return Session(self, view, view.get("token"))
+
+    def import_state(self, exported: Mapping[str, Any], label: str | None = None) -> Session:
+        """Creates a session that continues an exported one exactly
+        (``POST /v1/sessions`` with the answer of :meth:`Session.state`):
+        given the same samples, its estimates are the original's, to the bit.
+
+        Args:
+            exported: ``{"model", "state", "diagnostics"}``, as :meth:`state`
+                returns it (or as read from a file).
+            label: Free text shown in listings.
+
+        Raises:
+            ServerError: ``invalid_state`` (422) if the state does not parse
+                or fit the model.
+        """
+        view = self._call(_api.import_state(exported, label))
+        return Session(self, view, view.get("token"))
+
+    def reset(
+        self,
+        session: Session | str,
+        token: str | None = None,
+        *,
+        t: float | None = None,
+        x0: Vector | None = None,
+        p0: Matrix | None = None,
+        p0_inv: Matrix | None = None,
+        probabilities: Vector | None = None,
+    ) -> Estimate:
+        """Restarts a session's estimator (``POST /v1/sessions/{id}/reset``);
+        see :meth:`Session.reset`.
+
+        Args:
+            session: A :class:`Session` (its token is used) or a session id.
+            token: The write token, when ``session`` is an id.
+        """
+        sid, tok = _api.target_of(session, token)
+        body = _api.reset_body(t, x0, p0, p0_inv, probabilities)
+        return self._call(_api.reset(sid, tok, body))
+
+    def set_model(
+        self,
+        session: Session | str,
+        model: Mapping[str, Any],
+        reset: bool = False,
+        *,
+        token: str | None = None,
+    ) -> dict[str, Any]:
+        """Gives a session another model (``PUT /v1/sessions/{id}/model``);
+        see :meth:`Session.set_model`. ``token``: when ``session`` is an id."""
+        sid, tok = _api.target_of(session, token)
+        view = self._call(_api.set_model(sid, tok, model, reset))
+        if isinstance(session, Session):
+            session.data = {k: v for k, v in view.items() if k != "token"}
+        return view
+
+    def state(self, session: Session | str, token: str | None = None) -> StateExport:
+        """Exports a session's model and estimator state
+        (``GET /v1/sessions/{id}/state``, needs the token); see :meth:`Session.state`."""
+        return self._call(_api.get_state(*_api.target_of(session, token)))
+
+    def predict(self, session: Session | str, t: float, token: str | None = None) -> Estimate:
+        """The estimate a session would give at ``t``, nothing changed
+        (``GET /v1/sessions/{id}/predict?t=``); see :meth:`Session.predict`."""
+        sid, tok = _api.target_of(session, token)
+        return self._call(_api.predict(sid, t, tok))
 
     def start_simulation(
         self,
@@ -438,16 +523,46 @@ class Session(SessionView):
 
     @overload
     def subscribe(
-        self, on_lagged: None = None, *, timeout: float | None = None
+        self,
+        on_lagged: None = None,
+        *,
+        timeout: float | None = None,
+        on_event: None = None,
+    ) -> Subscription[Estimate | Lagged | ControlEvent]: ...
+
+    @overload
+    def subscribe(
+        self,
+        on_lagged: Callable[[int], object],
+        *,
+        timeout: float | None = None,
+        on_event: None = None,
+    ) -> Subscription[Estimate | ControlEvent]: ...
+
+    @overload
+    def subscribe(
+        self,
+        on_lagged: None = None,
+        *,
+        timeout: float | None = None,
+        on_event: Callable[[ControlEvent], object],
     ) -> Subscription[Estimate | Lagged]: ...
 
     @overload
     def subscribe(
-        self, on_lagged: Callable[[int], object], *, timeout: float | None = None
+        self,
+        on_lagged: Callable[[int], object],
+        *,
+        timeout: float | None = None,
+        on_event: Callable[[ControlEvent], object],
     ) -> Subscription[Estimate]: ...
 
     def subscribe(
-        self, on_lagged: Callable[[int], object] | None = None, *, timeout: float | None = None
+        self,
+        on_lagged: Callable[[int], object] | None = None,
+        *,
+        timeout: float | None = None,
+        on_event: Callable[[ControlEvent], object] | None = None,
     ) -> Subscription[Any]:
         """Subscribes to every estimate the session produces, from any
         producer (``WS .../subscribe``). Sends the session's token, if the
@@ -462,13 +577,96 @@ class Session(SessionView):
                 the subscription yields a :class:`Lagged` item instead.
             timeout: Seconds to wait for the next item before ``TimeoutError``
                 (default: for ever).
+            on_event: Called with each :class:`ControlEvent` (the session
+                was reset or its model changed). Without it, the
+                subscription yields the :class:`ControlEvent` as an item.
 
         Returns:
             A :class:`Subscription`: iterate it for estimates (and ``Lagged``
-            notices); use it as a context manager or ``close()`` it.
+            notices and ``ControlEvent`` items); use it as a context manager
+            or ``close()`` it.
         """
         ws = self._client._ws_connect(session_path(self.id, "/subscribe"), self.token)
-        return Subscription(ws, self.id, on_lagged, timeout)
+        return Subscription(ws, self.id, on_lagged, timeout, on_event)
+
+    def reset(
+        self,
+        *,
+        t: float | None = None,
+        x0: Vector | None = None,
+        p0: Matrix | None = None,
+        p0_inv: Matrix | None = None,
+        probabilities: Vector | None = None,
+    ) -> Estimate:
+        """Restarts the estimator from a stated set (``POST .../reset``,
+        needs the token); what is not given comes from the model.
+
+        The control last given stays held (it is the plant's input), and so
+        do the history, the subscribers and the diagnostics setting; the
+        session's ``last_t`` becomes ``t``. Subscribers get a
+        :class:`ControlEvent` ``"reset"``. A simulation can be reset too,
+        but only at its last sample time (no ``t``).
+
+        Args:
+            t: The restart time, not before ``last_t`` (default ``last_t``;
+                before any sample, the model's ``t0``).
+            x0: The centre (default the model's).
+            p0: P0, or ``p0_inv`` = P0^-1 (default the model's).
+            probabilities: The MMAE's probabilities, one per grid point,
+                summing to 1 (models that identify; default the model's prior).
+
+        Returns:
+            The Estimate of the restarted set at ``t``.
+
+        Raises:
+            ServerError: ``invalid_reset`` (422) naming the field (``t``
+                before ``last_t``, ``x0``'s length, a ``p0`` not positive
+                definite, both ``p0`` and ``p0_inv``, ``probabilities``),
+                ``invalid_request`` (400), ``unauthorized``/``forbidden``.
+        """
+        return self._client.reset(
+            self, t=t, x0=x0, p0=p0, p0_inv=p0_inv, probabilities=probabilities
+        )
+
+    def set_model(self, model: Mapping[str, Any], reset: bool = False) -> dict[str, Any]:
+        """Gives the session another model (``PUT .../model``, needs the token).
+
+        Without ``reset``, the estimator's state (the set, the held control
+        and, over the same grid, the MMAE's filters) carries over to the new
+        model, which brings its own ``d``, noise weights and the rest. A
+        model of another kind, dimensions or grid cannot take the state
+        over: ``ServerError`` ``incompatible_model`` (409), and nothing
+        changes; ``reset=True`` restarts the estimator with the new model at
+        ``last_t`` instead. Subscribers get a :class:`ControlEvent` ``"model"``.
+
+        Returns:
+            The session's view with its new model (also in :attr:`data`);
+            its ``latest`` is the estimate as the estimator now stands.
+
+        Raises:
+            ServerError: ``incompatible_model`` (409), ``invalid_model``
+                (422), ``unauthorized``/``forbidden``.
+        """
+        return self._client.set_model(self, model, reset)
+
+    def state(self) -> StateExport:
+        """Exports the session's model and estimator state (``GET
+        .../state``; needs the token whatever ``--read-access`` says):
+        ``{"model", "state", "diagnostics"}``, JSON-ready. :meth:`Client.import_state`
+        of it (on this server or another, or ``sved replay --state``)
+        continues exactly where this session is."""
+        return self._client.state(self)
+
+    def predict(self, t: float) -> Estimate:
+        """The Estimate the session would give at ``t`` if a sample without
+        a measurement came then (``GET .../predict?t=``); the session does
+        not change.
+
+        Raises:
+            ServerError: ``invalid_sample`` (422) if ``t`` is before
+                ``last_t`` (or the interval is past the server's CPU budget).
+        """
+        return self._client.predict(self, t)
 
     def delete(self) -> None:
         """Ends the session (``DELETE /v1/sessions/{id}``, needs the token)."""
@@ -477,15 +675,17 @@ class Session(SessionView):
 
 class Subscription(SubscriptionState, Generic[T]):
     """An open subscriber WebSocket: an iterator of estimates (and
-    :class:`Lagged` notices when no ``on_lagged`` callback was given).
+    :class:`Lagged` notices when no ``on_lagged`` callback was given, and
+    :class:`ControlEvent` items when no ``on_event`` callback was given).
 
     Iteration ends when the server closes the socket normally (the session
     was deleted) or after :meth:`close`; any other drop raises
     :class:`ConnectionLost`.
 
     Attributes:
-        received: Estimates received so far.
+        received: Estimates received so far (not counting control events).
         missed: Estimates the server reported as missed (lagged) so far.
+        events: Control events (resets, model changes) received so far.
     """
 
     def __init__(
@@ -494,8 +694,9 @@ class Subscription(SubscriptionState, Generic[T]):
         session_id: str,
         on_lagged: Callable[[int], object] | None,
         timeout: float | None,
+        on_event: Callable[[ControlEvent], object] | None = None,
     ) -> None:
-        super().__init__(session_id, on_lagged)
+        super().__init__(session_id, on_lagged, on_event)
         self._ws = ws
         self._timeout = timeout
 

@@ -18,6 +18,10 @@ __all__ = [
     "Estimate",
     "Sample",
     "Lagged",
+    "ControlEvent",
+    "Diagnostics",
+    "diagnostics_of",
+    "StateExport",
     "HtsIdentification",
     "ParametricIdentification",
     "Identification",
@@ -32,8 +36,61 @@ __all__ = [
 #: ``axes``, ``volume``, ``realizable``, ``verifiable``, and where they apply
 #: ``identification`` (an HTS's or a parametric model's: see
 #: :func:`identification_of`) and ``truth`` (simulations: the true state, one
-#: entry per state).
+#: entry per state); with a model's ``gate``, ``gated`` (whether the gate
+#: refused the sample's measurement), and in a session created with
+#: ``diagnostics=True``, ``diagnostics`` (see :func:`diagnostics_of`).
 Estimate = dict[str, Any]
+
+
+@final
+class Diagnostics(TypedDict):
+    """What one sample told the estimator: an estimate's ``diagnostics``,
+    in sessions created with ``diagnostics=True``."""
+
+    #: y - C xhat(t_j-), one per output of the model (the default sensor's,
+    #: then each named sensor's); ``None`` where the output was missing.
+    innovation: list[float | None]
+    #: The drop of rho the measurement causes alone; ``None`` without a
+    #: measurement (or for a set that escaped).
+    energy: float | None
+    #: d + rho(t_j-), the budget left before the sample.
+    budget: float | None
+    #: ``energy / budget``, >= 0; ``None`` without either. The outlier gate
+    #: (a model's ``gate``) refuses a measurement whose share passes its
+    #: ``budget_share``.
+    budget_share: float | None
+    #: Each MMAE filter's log-likelihood of the measurement; ``None``
+    #: without identification or without a measurement.
+    log_likelihoods: list[float] | None
+
+
+def diagnostics_of(estimate: Mapping[str, Any]) -> Diagnostics | None:
+    """An estimate's ``diagnostics``, typed, or ``None`` when it has none
+    (a session created without ``diagnostics=True``).
+
+    Raises:
+        ProtocolError: ``diagnostics`` is not an object with the fields of
+            :class:`Diagnostics`.
+    """
+    diag = estimate.get("diagnostics")
+    if diag is None:
+        return None
+    if not isinstance(diag, dict) or not Diagnostics.__required_keys__ <= diag.keys():
+        raise ProtocolError(f"diagnostics: not the expected object: {str(diag)[:200]}")
+    return cast(Diagnostics, diag)
+
+
+class StateExport(TypedDict):
+    """``GET /v1/sessions/{id}/state``: the session's model, its
+    estimator's state (opaque: hand it back whole; numbers that are not
+    finite travel as ``"NaN"``, ``"inf"``, ``"-inf"``) and whether its
+    estimates carry diagnostics. What :meth:`Client.import_state` (or
+    ``create_session(model, state=...)``) and ``sved replay --state``
+    continue from."""
+
+    model: dict[str, Any]
+    state: dict[str, Any]
+    diagnostics: bool
 
 
 @final
@@ -130,6 +187,30 @@ class Lagged:
     missed: int
 
 
+@dataclass(frozen=True)
+class ControlEvent:
+    """The session was reset or its model changed: the subscriber frame
+    ``{"event": "reset" | "model", "t", "reset"?, "estimate"}``, in order
+    with the estimates.
+
+    Yielded by a subscription as an item of its own (not an estimate),
+    unless an ``on_event`` callback was given.
+
+    Attributes:
+        event: ``"reset"`` (``POST .../reset``) or ``"model"`` (``PUT .../model``).
+        t: The estimator's time (a reset's ``t``; the session's ``last_t``).
+        estimate: The estimate of the estimator as it now stands (for a
+            reset: the restarted set, the answer of ``reset``).
+        reset: Whether the estimator restarted: always ``True`` for a
+            reset; for a model change, whether it was sent with ``reset=True``.
+    """
+
+    event: str
+    t: float
+    estimate: Estimate
+    reset: bool
+
+
 def _default(obj: Any) -> Any:
     # numpy arrays and scalars (and anything else with tolist) become lists/numbers.
     tolist = getattr(obj, "tolist", None)
@@ -174,14 +255,30 @@ def estimates_of(value: Any, expected: int, what: str) -> list[Estimate]:
     return value
 
 
-def subscription_item(text: str | bytes) -> Estimate | Lagged:
-    """One subscriber frame: an Estimate, or a :class:`Lagged` notice."""
+def control_event(value: Mapping[str, Any]) -> ControlEvent:
+    """The :class:`ControlEvent` of a parsed ``{"event": ...}`` frame."""
+    event, t, estimate = value.get("event"), value.get("t"), value.get("estimate")
+    if (
+        not isinstance(event, str)
+        or isinstance(t, bool)
+        or not isinstance(t, (int, float))
+        or not isinstance(estimate, dict)
+    ):
+        raise ProtocolError(f"subscription frame: not a control event: {str(value)[:200]}")
+    return ControlEvent(event, float(t), estimate, bool(value.get("reset", event == "reset")))
+
+
+def subscription_item(text: str | bytes) -> Estimate | Lagged | ControlEvent:
+    """One subscriber frame: an Estimate, a :class:`Lagged` notice or a
+    :class:`ControlEvent`."""
     value = loads(text, "subscription frame")
     if is_error(value):
         raise error_of(None, value)
     if isinstance(value, dict):
         if set(value) == {"lagged"} and isinstance(value["lagged"], int):
             return Lagged(value["lagged"])
+        if "event" in value:
+            return control_event(value)
         return value
     raise ProtocolError(f"subscription frame: expected an object, got {str(value)[:200]}")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
-from ._wire import Estimate, Lagged
+from ._wire import ControlEvent, Estimate, Lagged
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -44,7 +44,9 @@ def _float(v: Any) -> float:
     return float("nan") if v is None else float(v)
 
 
-def as_arrays(estimates: Iterable[Estimate | Lagged]) -> dict[str, npt.NDArray[Any]]:
+def as_arrays(
+    estimates: Iterable[Estimate | Lagged | ControlEvent],
+) -> dict[str, npt.NDArray[Any]]:
     """Stacks estimates into numpy arrays, one row per estimate.
 
     Keys (N estimates, n states, k grid points, K terms): ``t`` (N,),
@@ -57,16 +59,19 @@ def as_arrays(estimates: Iterable[Estimate | Lagged]) -> dict[str, npt.NDArray[A
     ``mass_mean``, ``mass_std``, ``alpha``, ``beta``, ``k_alpha``,
     ``k_beta`` (N,) and ``mass_interval`` (N, 2), or a parametric model's
     ``parameter_mean``, ``parameter_std`` (N,), ``parameter_interval``
-    (N, 2), ``coefficients`` and ``half_widths`` (N, K).
+    (N, 2), ``coefficients`` and ``half_widths`` (N, K); with a gate,
+    ``gated`` (N,) booleans; with diagnostics, ``innovation`` (N, p),
+    ``energy``, ``budget`` and ``budget_share`` (N,).
 
-    Numbers the server gave as null (an unbounded set: ``verifiable`` false)
-    are NaN. :class:`Lagged` items are skipped.
+    Numbers the server gave as null (an unbounded set: ``verifiable`` false;
+    a diagnostic of a sample without a measurement) are NaN.
+    :class:`Lagged` and :class:`ControlEvent` items are skipped.
 
     Raises:
         ImportError: numpy is not installed.
     """
     np_: Any = _numpy()
-    items = [e for e in estimates if not isinstance(e, Lagged)]
+    items = [e for e in estimates if not isinstance(e, (Lagged, ControlEvent))]
     n_rows = len(items)
 
     def dim() -> int:
@@ -113,6 +118,17 @@ def as_arrays(estimates: Iterable[Estimate | Lagged]) -> dict[str, npt.NDArray[A
         ],
         dtype=float,
     ).reshape(n_rows, n, 2)
+    if any("gated" in e for e in items):
+        out["gated"] = np_.array([bool(e.get("gated")) for e in items], dtype=bool)
+    diags = [e.get("diagnostics") for e in items]
+    if any(d is not None for d in diags):
+        rows_d = [d if d is not None else {} for d in diags]
+        p = max((len(d.get("innovation") or ()) for d in rows_d), default=0)
+        out["innovation"] = np_.array(
+            [vec(d.get("innovation"), p) for d in rows_d], dtype=float
+        ).reshape(n_rows, p)
+        for key in ("energy", "budget", "budget_share"):
+            out[key] = np_.array([_float(d.get(key)) for d in rows_d], dtype=float)
     idents = [e.get("identification") for e in items]
     if any(i is not None for i in idents):
         present = [i for i in idents if i is not None]

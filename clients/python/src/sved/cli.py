@@ -12,7 +12,8 @@
     subscribes to a session and prints, per estimate, t, centre, bounds,
     realizable and verifiable (and the identified interval of the mass, or
     of a parametric model's theta, when there is one); ``--json`` prints the
-    estimates themselves.
+    estimates themselves. Resets and model changes of the session are
+    reported on stderr.
 
 The URL defaults to ``$SVED_URL`` or http://127.0.0.1:8080; the API key to
 ``$SVED_API_KEY``.
@@ -35,7 +36,7 @@ from ._api import DEFAULT_URL
 from ._errors import SvedError
 from ._resume import Resumed, ResumePolicy
 from ._sync import Client
-from ._wire import Estimate, read_samples
+from ._wire import ControlEvent, Estimate, read_samples
 
 __all__ = ["main", "format_estimate"]
 
@@ -134,7 +135,11 @@ def _watch(args: argparse.Namespace, client: Client, out: TextIO) -> int:
     def lagged(n: int) -> None:
         print(f"lagged: {n} estimates missed", file=sys.stderr, flush=True)
 
-    with session.subscribe(lagged) as sub:
+    def event(e: ControlEvent) -> None:
+        what = "reset" if e.event == "reset" else f"model changed (reset: {str(e.reset).lower()})"
+        print(f"{what} at t={_num(e.t)}", file=sys.stderr, flush=True)
+
+    with session.subscribe(lagged, on_event=event) as sub:
         if args.count is not None and args.count <= 0:
             return 0
         for est in sub:
