@@ -89,13 +89,16 @@ def test_watch_command(client: sved.Client, url: str) -> None:
     )
     try:
         wait_until(lambda: s.info()["subscribers"] == 1, "watch to subscribe")
-        s.post_samples(synthetic_samples(3))
+        s.post_samples(synthetic_samples(2))
+        s.reset()  # reported on stderr, not an estimate line
+        s.post_samples(synthetic_samples(1, start=3))
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, stderr
+    assert "reset at t=0.02" in stderr
     lines = stdout.splitlines()
     assert len(lines) == 3
     assert lines[0].startswith("t=0.01 centre=[")
