@@ -7,6 +7,9 @@ Estimates are compared as parsed JSON, float for float (exact equality)."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -416,6 +419,25 @@ def test_control_errors_carry_the_servers_code(client: sved.Client) -> None:
     with pytest.raises(ValueError):
         client.import_state({"model": sved.hts_model()})  # not an export
     s.delete()
+
+
+def test_readme_control_snippet_runs(url: str, tmp_path: Path) -> None:
+    """The README's snippet of section "Session control" runs as it is
+    written (against the test server, in a scratch directory)."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## Session control", 1)[1]
+    snippet = section.split("```python\n", 1)[1].split("```", 1)[0]
+    assert "session.reset(" in snippet and "import_state(" in snippet
+    result = subprocess.run(
+        [sys.executable, "-c", snippet.replace("http://127.0.0.1:8080", url)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == "True\n"
 
 
 # -- no server ---------------------------------------------------------------------
