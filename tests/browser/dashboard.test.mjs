@@ -335,3 +335,104 @@ test("the set is projected on any chosen pair of states", async () => {
     await page.close();
   }
 });
+
+/// Samples of x'' = u - 2 x - 0.4 x' from x = (0.5, -0.25), u = 1 after
+/// 1 s, position measured (Euler at 1 ms), one far outlier at index `outlier`.
+function oscillatorSamples(n, outlier) {
+  let x = 0.5, v = -0.25;
+  const out = [];
+  for (let k = 1; k <= n; k++) {
+    const u = k > 100 ? 1 : 0;
+    for (let j = 0; j < 10; j++) { const a = u - 2 * x - 0.4 * v; x += 0.001 * v; v += 0.001 * a; }
+    out.push({ t: k / 100, y: [k === outlier ? x + 50 : x + 0.001 * Math.sin(7 * k)], u: [u] });
+  }
+  return out;
+}
+
+test("a session with diagnostics and a gate: the budget share drawn; Reset with the token field", async () => {
+  const model = { kind: "linear", a: [[0, 1], [-2, -0.4]], b1: [[0], [1]], b2: [[0], [1]], c: [[1, 0]],
+                  q: [[100]], r: [[10]], p0: [[0.25, 0], [0, 0.25]], x0: [0.5, -0.25], d: 1, gate: { budget_share: 0.3 } };
+  const s = await post("/v1/sessions", { model, diagnostics: true, label: "diagnostics and a gate" });
+  const auth = { "Content-Type": "application/json", Authorization: `Bearer ${s.token}` };
+  const samples = oscillatorSamples(300, 150);
+  const out = await api(`/v1/sessions/${s.id}/samples`, { method: "POST", headers: auth, body: JSON.stringify(samples) });
+  assert.equal(out[149].gated, true, "the outlier is gated");
+  assert.ok(out.every((e) => e.diagnostics && (e.diagnostics.budget_share ?? 0) >= 0));
+  const page = await openPage(`/?session=${s.id}`);
+  try {
+    await page.waitForFunction(() => document.getElementById("t").textContent === "3.00", null, WAIT);
+    assert.deepEqual(await visiblePlots(page), ["state-0", "state-1", "ellipse", "budget"]);
+    await page.waitForFunction(() => document.getElementById("budget").axes, null, WAIT);
+    assert.equal(await page.$eval("#budget", (c) => c.axes.y.name), "budget share");
+    assert.ok(await colourCount(page, "budget", "#00838f") > 100, "the budget share is drawn");
+    assert.ok(await colourCount(page, "budget", "#c62828") > 20, "the gate and the gated sample are drawn");
+    await assertReadableAxes(page);
+    assert.notEqual(await text(page, "centre"), "(0.5000, -0.2500)", "the set has moved from x0");
+
+    // The page did not start the session: the token field is shown, and used only for the reset.
+    assert.ok(await page.isVisible("#token"), "a token field");
+    await page.click("#reset");
+    await page.waitForFunction(() => /token/.test(document.getElementById("message").textContent), null, WAIT);
+    await page.fill("#token", "0".repeat(64));
+    await page.click("#reset");
+    await page.waitForFunction(() => /forbidden/.test(document.getElementById("message").textContent), null, WAIT);
+    assert.notDeepEqual((await api(`/v1/sessions/${s.id}`)).latest.centre, model.x0, "a refused reset changed nothing");
+
+    await page.fill("#token", s.token);
+    await page.click("#reset");
+    // The answer, the subscription's reset event and the estimate it carries: the model's x0, at last_t.
+    await page.waitForFunction(() => /reset: .*t = 3\.00 s.*\(0\.5000, -0\.2500\)/.test(document.getElementById("message").textContent), null, WAIT);
+    await page.waitForFunction(() => document.getElementById("centre").textContent === "(0.5000, -0.2500)", null, WAIT);
+    await page.waitForFunction(() => (document.getElementById("state-0").marks || []).length === 1, null, WAIT);
+    for (const p of ["state-0", "state-1", "budget"]) {
+      assert.deepEqual(await page.$eval(`#${p}`, (c) => c.marks), [{ t: 3, kind: "reset" }], `the reset marked on ${p}`);
+    }
+    assert.ok(await page.isVisible("#resetkey"), "the legend names the reset's line");
+    const info = await api(`/v1/sessions/${s.id}`);
+    assert.deepEqual(info.latest.centre, model.x0);
+    assert.equal(info.last_t, 3);
+
+    // The session goes on from the restarted set.
+    const later = oscillatorSamples(350).slice(300);
+    await api(`/v1/sessions/${s.id}/samples`, { method: "POST", headers: auth, body: JSON.stringify(later) });
+    await page.waitForFunction(() => document.getElementById("t").textContent === "3.50", null, WAIT);
+    assert.ok(await colourCount(page, "state-0", "#ff7f0e") > 20, "the reset's line is drawn");
+    assert.deepEqual(await page.$eval("#budget", (c) => c.marks), [{ t: 3, kind: "reset" }]);
+    assert.deepEqual(page.errors, [], "no errors on the page");
+  } finally {
+    await page.close();
+  }
+});
+
+test("a simulation started from the page with diagnostics: the budget share drawn; Reset with the page's token", async () => {
+  const page = await openPage();
+  try {
+    await page.fill("#speed", "0");
+    await page.fill("#duration", "5");
+    await page.check("#ident");
+    await page.check("#diag");
+    const id = await startFromPage(page, "#start");
+    const session = await waitFinished(page, id);
+    assert.equal(session.diagnostics, true, "the simulation has diagnostics");
+    await page.waitForFunction(() => document.getElementById("t").textContent === "5.00", null, WAIT);
+    assert.deepEqual(await visiblePlots(page), ["state-0", "state-1", "ellipse", "probs", "param", "term-0", "term-1", "budget"]);
+    await page.waitForFunction(() => document.getElementById("budget").axes, null, WAIT);
+    assert.ok(await colourCount(page, "budget", "#00838f") > 100, "the budget share is drawn");
+    await assertReadableAxes(page);
+
+    // The page holds the token of the simulation it started: no token field.
+    assert.equal(await page.isVisible("#token"), false, "no token field");
+    await page.click("#reset");
+    await page.waitForFunction(() => (document.getElementById("state-0").marks || []).length === 1, null, WAIT);
+    assert.deepEqual(await page.$eval("#state-0", (c) => c.marks), [{ t: 5, kind: "reset" }]);
+    const latest = (await api(`/v1/sessions/${id}`)).latest;
+    const x0 = session.model.x0 || [0.3, 0]; // the HTS's default centre
+    assert.deepEqual(latest.centre, x0, "restarted at the model's x0");
+    assert.equal(latest.t, 5);
+    await page.waitForFunction((c) => document.getElementById("centre").textContent === c,
+      `(${x0.map((v) => v.toFixed(4)).join(", ")})`, WAIT);
+    assert.deepEqual(page.errors, [], "no errors on the page");
+  } finally {
+    await page.close();
+  }
+});

@@ -3,7 +3,9 @@
 // show: its states, the identified parameter's name and grid, the uncertain
 // terms. It builds one panel per thing, then reads estimates over the
 // session's /subscribe WebSocket. Drawing is throttled to one frame per
-// animation frame, so 100+ estimates/s never freeze the page.
+// animation frame, so 100+ estimates/s never freeze the page. A reset of the
+// session (its Reset button, or anyone's POST .../reset) is marked on the
+// time plots; a session with diagnostics gets a plot of the budget share.
 "use strict";
 
 const MAX_POINTS = 6000;     // estimates kept per session (60 s at 100 Hz)
@@ -22,6 +24,7 @@ const COLORS = {
   truth: "#1f77b4", centre: "#d62728", bound: "#222", mmae: "#2ca02c",
   withId: "#d62728", withoutId: "#9467bd", param: "#6a3d9a",
   band: "rgba(106, 61, 154, 0.18)", term: "#b15928", missing: "#f2b8b5",
+  share: "#00838f", gate: "#c62828", gated: "#c62828", reset: "#ff7f0e", model: "#8c564b",
 };
 
 const $ = (id) => document.getElementById(id);
@@ -45,6 +48,9 @@ const tokens = new Map();
 // session does not tell its theta).
 const truths = new Map();
 const examples = new Map(); // example name -> its model JSON, fetched on first use
+// Resets and model changes seen on each session's subscription, for this
+// page's life: {t, kind: "reset" | "model"}, marked on the time plots.
+const marks = new Map();
 const withToken = (id, path) =>
   tokens.has(id) ? `${path}${path.includes("?") ? "&" : "?"}token=${tokens.get(id)}` : path;
 
@@ -132,10 +138,14 @@ function linearView(m, info, n) {
 // bounds identification narrows; `truth` is the true parameter if known.
 function describeModel(info) {
   const m = info.model || {};
-  if (m.kind === "hts") return htsView(m, info);
   const latest = info.latest && info.latest.centre;
   const n = Array.isArray(m.a) ? m.a.length : (latest ? latest.length : 1);
-  return linearView(m, info, n);
+  const view = m.kind === "hts" ? htsView(m, info) : linearView(m, info, n);
+  // Diagnostics (a session created with them): the budget share's plot; the
+  // model's outlier gate, if any, is its threshold.
+  view.diagnostics = info.diagnostics === true;
+  view.gate = m.gate && Number.isFinite(m.gate.budget_share) ? m.gate.budget_share : null;
+  return view;
 }
 
 // The identification outputs of an estimate, the same for both kinds.
@@ -157,7 +167,9 @@ function newSeries(id) { return { id, est: [], trail: [], last: null, received: 
 function push(s, e) {
   s.received += 1;
   e.ident = identified(e);
-  delete e.p; delete e.axes; delete e.identification; // not drawn; the rows stay small
+  const d = e.diagnostics;
+  e.share = d && Number.isFinite(d.budget_share) ? d.budget_share : null;
+  delete e.p; delete e.axes; delete e.identification; delete e.diagnostics; // not drawn; the rows stay small
   s.est.push(e);
   s.last = e;
   if (s.est.length > MAX_POINTS + TRIM_SLACK) s.est.splice(0, s.est.length - MAX_POINTS);
@@ -199,8 +211,8 @@ function subscribe(series) {
     try { msg = JSON.parse(ev.data); } catch { return; }
     if (msg.lagged !== undefined) { state.lagged += msg.lagged; $("lagged").textContent = state.lagged; return; }
     if (msg.error) { say(`${msg.error.code}: ${msg.error.message}`); return; }
-    // A reset or a model change: the estimate as the estimator now stands.
-    if (msg.event !== undefined) { if (msg.estimate) { push(series, msg.estimate); state.dirty = true; } return; }
+    // A reset or a model change: marked, with the estimate as the estimator now stands.
+    if (msg.event !== undefined) { controlEvent(series, msg); return; }
     for (const e of Array.isArray(msg) ? msg : [msg]) {
       if (series.last && e.t < series.last.t) continue; // already have it from the history
       push(series, e);
@@ -209,6 +221,23 @@ function subscribe(series) {
   };
   ws.onclose = () => { if (state.main === series || state.compare === series) say(`stream of ${series.id} closed`); };
   series.ws = ws;
+}
+
+// A {"event": "reset" | "model", "t", "estimate"} frame: a mark at t on the
+// time plots; the set's trail starts again (the earlier sets are not this
+// estimator's). A model change may change what there is to show (states,
+// the parameter's grid): the open session is read and drawn again.
+function controlEvent(series, msg) {
+  const kind = msg.event === "model" ? "model" : "reset";
+  if (!marks.has(series.id)) marks.set(series.id, []);
+  marks.get(series.id).push({ t: msg.t, kind });
+  if (kind === "reset" || msg.reset) series.trail = [];
+  if (kind === "model" && series === state.main) {
+    open(series.id, state.compare ? state.compare.id : undefined);
+    return;
+  }
+  if (msg.estimate && !(series.last && msg.estimate.t < series.last.t)) push(series, msg.estimate);
+  state.dirty = true;
 }
 
 async function backfill(series, generation) {
@@ -242,6 +271,9 @@ async function open(id, compareId) {
   state.info = null;
   state.lagged = 0;
   $("lagged").textContent = "0";
+  // The token field is for a session this page did not start, and for that one only.
+  $("token").value = "";
+  $("token").hidden = tokens.has(id);
   history.replaceState(null, "", `?session=${encodeURIComponent(id)}`);
   try {
     const info = await api(withToken(id, `/v1/sessions/${id}`));
@@ -345,6 +377,7 @@ function simulationBody(identification, seed) {
   }
   if (kind === "parametric") body.theta = Number($("theta").value);
   body.model = modelFor(identification, noise, body.disturbance);
+  if ($("diag").checked) body.diagnostics = true;
   body.label = simulationLabel(body, identification);
   return body;
 }
@@ -512,34 +545,64 @@ function clip(ctx, P) { ctx.save(); ctx.beginPath(); ctx.rect(P.l, P.t, P.r - P.
 // ---------------------------------------------------------------- time plots
 
 // A time plot of `lines` ({s: series, y: estimate -> number, color, width?,
-// dash?} or a band {s, lo, hi, fill}) on axes named names.y against t.
+// dash?} or a band {s, lo, hi, fill}) on axes named names.y against t;
+// names.range(lines, from) may choose the value range, names.extra(ctx, X,
+// Y) draw more in the box. The resets and model changes of the series drawn
+// are vertical lines (kept on canvas.marks for the test and for inspection).
 function lineChart(canvas, lines, names) {
   const { ctx, w, h } = surface(canvas);
   const drawn = lines.filter((l) => l.s && l.s.est.length >= 2);
-  if (!drawn.length) { canvas.axes = null; note(ctx, w, h, names.empty || "waiting for estimates"); return; }
+  if (!drawn.length) { canvas.axes = null; canvas.marks = []; note(ctx, w, h, names.empty || "waiting for estimates"); return; }
   const t0 = Math.min(...drawn.map((l) => l.s.est[0].t));
   const t1 = Math.max(...drawn.map((l) => l.s.last.t));
-  // Past two seconds, the value range skips the first one: the initial
-  // transient (the prior's wide bounds) would flatten the rest.
-  const from = t1 - t0 > 2 ? t0 + 1 : t0;
-  const { X, Y, P } = frame(canvas, ctx, w, h, padTime(t0, t1), valueRange(drawn, from), { x: "t (s)", y: names.y });
+  // Past two seconds, the value range skips the first one, and the second
+  // after each reset: the transient (the prior's wide bounds) would flatten
+  // the rest.
+  const long = t1 - t0 > 2;
+  const from = long ? t0 + 1 : t0;
+  const settling = long ? resetsOf(drawn) : [];
+  const yr = names.range ? names.range(drawn, from) : valueRange(drawn, from, settling);
+  const { X, Y, P } = frame(canvas, ctx, w, h, padTime(t0, t1), yr, { x: "t (s)", y: names.y });
   clip(ctx, P);
   for (const l of drawn) (l.fill ? band : polyline)(ctx, l, X, Y, Math.max(1, Math.floor(l.s.est.length / (P.r - P.l))));
+  if (names.extra) names.extra(ctx, X, Y);
+  canvas.marks = drawMarks(ctx, P, X, drawn, t0, t1);
   ctx.restore();
   ctx.setLineDash([]);
 }
 
-function valueRange(lines, from) {
+// The resets (and model changes) of the series drawn, within [t0, t1]: a
+// dashed vertical line each.
+function drawMarks(ctx, P, X, drawn, t0, t1) {
+  const ids = [...new Set(drawn.map((l) => l.s.id))];
+  const shown = ids.flatMap((id) => marks.get(id) || []).filter((m) => m.t >= t0 && m.t <= t1);
+  ctx.lineWidth = 1.5; ctx.setLineDash([4, 3]);
+  for (const m of shown) {
+    ctx.strokeStyle = m.kind === "model" ? COLORS.model : COLORS.reset;
+    ctx.beginPath(); ctx.moveTo(X(m.t), P.t); ctx.lineTo(X(m.t), P.b); ctx.stroke();
+  }
+  ctx.setLineDash([]);
+  return shown.map((m) => ({ t: m.t, kind: m.kind }));
+}
+
+// The times of the resets of the series drawn.
+const resetsOf = (drawn) => [...new Set(drawn.map((l) => l.s.id))]
+  .flatMap((id) => marks.get(id) || []).filter((m) => m.kind === "reset").map((m) => m.t);
+
+// The padded range of the lines' values from `from` on, leaving out the
+// second after each time of `settling` (unless nothing would be left).
+function valueRange(lines, from, settling = []) {
   let lo = Infinity, hi = -Infinity;
   for (const l of lines) {
     for (const e of l.s.est) {
-      if (e.t < from) continue;
+      if (e.t < from || settling.some((r) => e.t >= r && e.t < r + 1)) continue;
       for (const f of l.fill ? [l.lo, l.hi] : [l.y]) {
         const v = f(e);
         if (Number.isFinite(v)) { if (v < lo) lo = v; if (v > hi) hi = v; }
       }
     }
   }
+  if (lo > hi && settling.length) return valueRange(lines, from);
   return padRange(lo, hi);
 }
 
@@ -614,6 +677,32 @@ function drawTerm(canvas, k) {
   const term = state.view.terms[k];
   lineChart(canvas, [{ s: state.main, y: (e) => e.ident && e.ident.halfWidths[k], color: COLORS.term, width: 1.6 }],
             { y: axisName(term), empty: "waiting for identification" });
+}
+
+// The budget share of each measurement (diagnostics): the drop of ρ it
+// causes alone over the budget left before it, d + ρ. Where the model has a
+// gate, its threshold (dashed) and the measurements it refused (dots). The
+// range is 0 to a little above the 98th percentile (and the threshold): an
+// outlier's share can be thousands, and would flatten the rest; what is
+// above is drawn at the top edge.
+function drawBudget(canvas) {
+  const gate = state.view.gate, m = state.main;
+  const range = (drawn, from) => {
+    const v = m.est.filter((e) => e.t >= from && Number.isFinite(e.share)).map((e) => e.share).sort((a, b) => a - b);
+    let hi = v.length ? v[Math.min(v.length - 1, Math.floor(0.98 * v.length))] * 1.2 : 0;
+    if (gate !== null) hi = Math.max(hi, gate * 1.25);
+    return hi > 0 ? [0, hi] : [0, 1];
+  };
+  const extra = (ctx, X, Y) => {
+    if (gate === null) return;
+    ctx.fillStyle = COLORS.gated;
+    for (const e of m.est) {
+      if (e.gated) { ctx.beginPath(); ctx.arc(X(e.t), Math.max(Y(e.share ?? gate), 12), 3, 0, 7); ctx.fill(); }
+    }
+  };
+  const lines = [{ s: m, y: (e) => e.share, color: COLORS.share, width: 1.8 }];
+  if (gate !== null) lines.push({ s: m, y: () => gate, color: COLORS.gate, dash: [6, 3] });
+  lineChart(canvas, lines, { y: "budget share", range, extra, empty: "waiting for estimates with diagnostics" });
 }
 
 // ---------------------------------------------------------------- the set
@@ -823,6 +912,19 @@ function buildLegend(view) {
   if (view.param) el.append(key(COLORS.mmae, "MMAE mean"));
   if (state.compare) el.append(key(COLORS.withoutId, "set bounds without identification", "dot"));
   if (view.param) el.append(key(COLORS.param, `${view.param.name}: MMAE mean`), key(COLORS.band, "identified interval", "block"));
+  const reset = key(COLORS.reset, "reset", "dash");
+  reset.id = "resetkey";
+  const model = key(COLORS.model, "model changed", "dash");
+  model.id = "modelkey";
+  el.append(reset, model);
+  showMarkKeys();
+}
+
+// The legend's keys of the marks, shown once the open session has some.
+function showMarkKeys() {
+  const kinds = new Set((marks.get(state.current) || []).map((m) => m.kind));
+  if ($("resetkey")) $("resetkey").hidden = !kinds.has("reset");
+  if ($("modelkey")) $("modelkey").hidden = !kinds.has("model");
 }
 
 // The states' panels beyond MAX_STATE_PANELS states: checkboxes choose which show.
@@ -858,6 +960,12 @@ function buildPanels(view) {
     addPanel("probs", `MMAE posterior over ${view.param.name} (row = grid value; black 0, white 1, square-root scale)`, drawPosterior, mark);
     addPanel("param", `${axisName(view.param)}: MMAE mean and identified interval${Number.isFinite(view.truth) ? ", truth" : ""}`, drawParameter);
     view.terms.forEach((term, k) => addPanel(`term-${k}`, `${axisName(term)}: ${term.what}, over time`, (c) => drawTerm(c, k)));
+  }
+  if (view.diagnostics) {
+    const gateKeys = view.gate !== null
+      ? [key(COLORS.gate, `gate at ${fmtNum(view.gate)}`, "dash"), key(COLORS.gated, "refused by the gate", "square")] : [];
+    addPanel("budget", "Budget share of each measurement: the drop of ρ it causes, over d + ρ before it",
+             drawBudget, [keys(key(COLORS.share, "budget share"), ...gateKeys)]);
   }
   buildLegend(view);
   $("volumename").textContent = volumeName();
@@ -904,10 +1012,11 @@ function status() {
   badge("verifiable", e.verifiable);
   notice(e);
   $("t").textContent = fmtTime(e.t);
-  $("centre").textContent = e.centre ? `(${e.centre.map((v) => v.toFixed(4)).join(", ")})` : "unbounded";
+  $("centre").textContent = centreText(e);
   $("rho").textContent = e.rho == null ? "–" : e.rho.toFixed(4);
   $("area").textContent = !e.realizable ? "– (empty set)" : e.volume == null ? "–" : e.volume.toPrecision(4);
   $("paramest").textContent = parameterText(e, state.view.param);
+  showMarkKeys();
 }
 
 function draw() {
@@ -919,10 +1028,39 @@ function draw() {
   requestAnimationFrame(draw);
 }
 
+// ---------------------------------------------------------------- reset
+
+const centreText = (e) => (e.centre ? `(${e.centre.map((v) => v.toFixed(4)).join(", ")})` : "unbounded");
+
+// Resets the open session's estimator to its model's initial set (POST
+// .../reset, an empty body). The token is the one this page got when it
+// started the session, else the token field's (not kept anywhere else).
+async function resetSession() {
+  const id = state.current;
+  if (!id) return;
+  const token = tokens.get(id) || $("token").value.trim();
+  if (!token) {
+    $("token").hidden = false;
+    $("token").focus();
+    say("Reset needs the session's token (this page did not start the session): paste it in the token field");
+    return;
+  }
+  say("");
+  try {
+    const e = await api(`/v1/sessions/${encodeURIComponent(id)}/reset`, {
+      method: "POST",
+      headers: { Authorization: `Bearer ${token}`, "Content-Type": "application/json" },
+      body: "{}",
+    });
+    if (id === state.current) say(`reset: the estimator restarted at t = ${fmtTime(e.t)} s, centre ${centreText(e)}`);
+  } catch (err) { say(`reset: ${err.message}`); }
+}
+
 // ---------------------------------------------------------------- wiring
 
 $("session").addEventListener("change", (ev) => open(ev.target.value));
 $("refresh").addEventListener("click", () => loadSessions().catch((e) => say(e.message)));
+$("resetform").addEventListener("submit", (ev) => { ev.preventDefault(); resetSession(); });
 $("model").addEventListener("change", chooseModel);
 form.addEventListener("submit", async (ev) => {
   ev.preventDefault();
