@@ -143,15 +143,23 @@ pub struct ReplayArgs {
     /// Estimates, JSON lines (`-` = stdout).
     #[arg(long, default_value = "-")]
     pub output: String,
+    /// Adds each sample's diagnostics (innovation, energy, budget share,
+    /// log-likelihoods) to its estimate, as a session created with
+    /// `"diagnostics": true` does (a `--state` export may turn them on too).
+    #[arg(long)]
+    pub diagnostics: bool,
 }
 
 /// Runs `sved replay`.
 pub fn command(a: ReplayArgs) -> Result<()> {
-    let est = match (&a.state, &a.model) {
+    let mut est = match (&a.state, &a.model) {
         (Some(state), _) => read_state(state)?,
         (None, Some(model)) => Estimator::new(&read_model(model)?),
         (None, None) => bail!("give --model or --state"),
     };
+    if a.diagnostics {
+        est.set_diagnostics(true);
+    }
     let input: Box<dyn Read> = if a.samples == "-" {
         Box::new(std::io::stdin().lock())
     } else {

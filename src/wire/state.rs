@@ -201,13 +201,13 @@ impl<'a> StateExport<'a> {
 pub enum StateInputError {
     /// Not JSON, or not an export's shape.
     #[error("{}", crate::wire::batch::message(.0))]
-    Json(#[source] serde_json::Error),
+    Json(serde_json::Error),
     /// Its model does not parse or validate.
     #[error(transparent)]
     Model(#[from] ModelInputError),
     /// Its `state` is not an estimator state's shape.
     #[error("state: {}", crate::wire::batch::message(.0))]
-    Shape(#[source] serde_json::Error),
+    Shape(serde_json::Error),
 }
 
 /// The text of an estimator state (the `state` of an export) as the core's

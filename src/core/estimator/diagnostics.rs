@@ -107,8 +107,16 @@ impl Estimator {
             self.outputs(),
             self.identification().map_or(0, |i| i.probabilities.len()),
         );
+        let sve = self.sve_view();
+        // Before any sample, the budget left is the set's own.
+        let budget = sve.d + sve.rho;
         let slot = self.diagnostics_slot();
-        *slot = on.then(|| Box::new(Diagnostics::new(outputs, filters)));
+        *slot = on.then(|| {
+            Box::new(Diagnostics {
+                budget,
+                ..Diagnostics::new(outputs, filters)
+            })
+        });
     }
 
     /// Whether the diagnostics are on.
