@@ -720,8 +720,9 @@ paths:
         held control), computed on a copy: the session does not change. `t`
         must not be before `last_t` (422 `invalid_sample`), and the interval
         must fit the server's per-request CPU budget as a sample's does.
-        With `--read-access token`, needs the session's token.
-      security: [{}, {bearer: []}, {tokenQuery: []}]
+        Needs the session's token (a prediction spends CPU as a sample
+        does), in the header or as `?token=`.
+      security: [{bearer: []}, {tokenQuery: []}]
       parameters:
         - $ref: "#/components/parameters/TokenQuery"
         - name: t

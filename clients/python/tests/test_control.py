@@ -225,7 +225,7 @@ def test_predict_changes_nothing_and_is_a_sample_without_y(client: sved.Client) 
     at = last_t + 0.015
     predicted = s.predict(at)
     assert predicted["t"] == at
-    assert s.predict(at) == predicted and client.predict(s.id, at) == predicted
+    assert s.predict(at) == predicted and client.predict(s.id, at, s.token) == predicted
     assert s.predict(last_t)["t"] == last_t
     assert s.state() == before  # nothing changed
     info = s.info()

@@ -1,6 +1,7 @@
 //! A session under its user's control over HTTP: `POST .../reset` and `PUT
 //! .../model` (writes: the token), `GET .../state` (an export of
-//! everything: the token too), and `GET .../predict?t=` (a read).
+//! everything: the token too), and `GET .../predict?t=` (the token too: it
+//! changes nothing, but spends CPU up to a request's budget).
 
 use axum::Json;
 use axum::extract::State;
@@ -11,7 +12,7 @@ use serde_json::value::RawValue;
 
 use crate::service::app::App;
 use crate::service::error::ApiError;
-use crate::service::http::auth::{authorize, authorize_read_of};
+use crate::service::http::auth::authorize;
 use crate::service::http::extract::{Body, BodyKind, SessionId, body_kind};
 use crate::service::http::query::parsed;
 use crate::service::session::View;
@@ -103,7 +104,7 @@ pub async fn get_predict(
     uri: Uri,
 ) -> Result<Response, ApiError> {
     let session = app.registry.get(&id)?;
-    authorize_read_of(&app, &session, &headers, &uri)?;
+    authorize(session.token(), &headers, &uri)?;
     let t = match parsed::<f64>(&uri, "t")? {
         Some(t) if t.is_finite() => t,
         Some(t) => {

@@ -67,9 +67,9 @@ async fn state(api: &Api, id: &str, token: &str) -> Value {
     serde_json::from_str(&state_text(api, id, token).await).expect("state json")
 }
 
-/// `GET .../predict?t={t}` (no token): status and JSON.
-async fn predict(api: &Api, id: &str, t: &str) -> (u16, Value) {
-    api.get_json(&format!("/v1/sessions/{id}/predict?t={t}"))
+/// `GET .../predict?t={t}` with the token: status and JSON.
+async fn predict(api: &Api, id: &str, token: &str, t: &str) -> (u16, Value) {
+    api.get_json(&format!("/v1/sessions/{id}/predict?t={t}&token={token}"))
         .await
 }
 

@@ -18,12 +18,12 @@ async fn a_prediction_changes_nothing_and_is_a_copy_stepped_without_y() {
     post_text(&s, &b, &tb, &data[..30]).await;
     let export = state_text(&s, &a, &ta).await;
     let t = data[30].t + 0.0125;
-    let (status, p) = predict(&s, &a, &t.to_string()).await;
+    let (status, p) = predict(&s, &a, &ta, &t.to_string()).await;
     assert_eq!(status, 200, "{p}");
     assert_eq!(p["t"], json!(t));
     // As often as asked, the same; at last_t too.
-    assert_eq!(predict(&s, &a, &t.to_string()).await.1, p);
-    let (status, _) = predict(&s, &a, &data[29].t.to_string()).await;
+    assert_eq!(predict(&s, &a, &ta, &t.to_string()).await.1, p);
+    let (status, _) = predict(&s, &a, &ta, &data[29].t.to_string()).await;
     assert_eq!(status, 200);
     assert_eq!(
         state_text(&s, &a, &ta).await,

@@ -220,7 +220,7 @@ async fn bad_model_changes_state_reads_and_predictions_are_clear_4xx() {
         ("0.05", 422, "invalid_sample"),
         ("1e12", 422, "invalid_sample"),
     ] {
-        let (got, e) = predict(&s, &id, t).await;
+        let (got, e) = predict(&s, &id, &token, t).await;
         assert_eq!((got, code(&e)), (status, want), "t={t}: {e}");
         assert!(e["error"]["message"].as_str().unwrap().contains('t'), "{e}");
     }
@@ -228,6 +228,9 @@ async fn bad_model_changes_state_reads_and_predictions_are_clear_4xx() {
         .get_json("/v1/sessions/0123456789abcdef/predict?t=1")
         .await;
     assert_eq!((got, code(&e)), (404, "not_found"));
+    // A prediction spends CPU: the token, as for samples.
+    let (got, e) = s.get_json(&format!("/v1/sessions/{id}/predict?t=1")).await;
+    assert_eq!((got, code(&e)), (401, "unauthorized"), "{e}");
     assert_eq!(state_text(&s, &id, &token).await, before);
     s.stop().await;
 }

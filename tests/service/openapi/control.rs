@@ -46,7 +46,9 @@ async fn control_responses_validate_against_the_schemas() {
     assert_eq!(st, 200, "{export}");
     assert_valid(&spec, "StateExport", &export);
     assert_valid(&spec, "SessionRequest", &export);
-    let (st, p) = s.get_json(&format!("/v1/sessions/{id}/predict?t=1")).await;
+    let (st, p) = s
+        .get_json(&format!("/v1/sessions/{id}/predict?t=1&token={token}"))
+        .await;
     assert_eq!(st, 200, "{p}");
     assert_valid(&spec, "Estimate", &p);
     for _ in 0..data.len() {
@@ -78,7 +80,8 @@ async fn control_responses_validate_against_the_schemas() {
         (
             "get",
             "/v1/sessions/{id}/predict",
-            s.get_json(&format!("/v1/sessions/{id}/predict?t=0")).await,
+            s.get_json(&format!("/v1/sessions/{id}/predict?t=0&token={token}"))
+                .await,
         ),
     ];
     for (method, path, (status, e)) in errors {
