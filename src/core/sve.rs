@@ -302,21 +302,11 @@ where
         if !self.verifiable {
             return;
         }
-        // M(t_j-) = P^-1 into w.m_minus, M(t_j) = M(t_j-) + H, P(t_j) = M(t_j)^-1 into w.stage_p.
-        if !spd_inverse_into(&self.p, &mut w.m_minus, &mut w.chol) {
+        if !self.solve_jump(terms, w) {
             self.escape();
             return;
         }
-        w.tmp.copy_from(&w.m_minus);
-        w.tmp += &terms.h_mat;
-        if !spd_inverse_into(&w.tmp, &mut w.stage_p, &mut w.chol) {
-            self.escape();
-            return;
-        }
-        // delta = P(t_j) (h - H xhat), x_plus = xhat + delta.
-        w.tx.copy_from(&terms.h_vec);
-        w.tx.gemv(-1.0, &terms.h_mat, &self.xhat, 1.0);
-        w.stage_x.gemv(1.0, &w.stage_p, &w.tx, 0.0);
+        // x_plus = xhat + delta.
         w.tx.gemv(1.0, &w.m_minus, &w.stage_x, 0.0);
         let overshoot = w.stage_x.dot(&w.tx);
         self.xhat += &w.stage_x;
@@ -336,22 +326,34 @@ where
     /// jump of docs/estimator.md section 2 with Kd = 0). `None` once P has
     /// escaped or the inverses fail.
     pub fn jump_drop(&self, terms: &JumpTerms<N>, w: &mut SveWork<N>) -> Option<f64> {
-        if !self.verifiable || !spd_inverse_into(&self.p, &mut w.m_minus, &mut w.chol) {
+        if !self.verifiable || !self.solve_jump(terms, w) {
             return None;
         }
-        w.tmp.copy_from(&w.m_minus);
-        w.tmp += &terms.h_mat;
-        if !spd_inverse_into(&w.tmp, &mut w.stage_p, &mut w.chol) {
-            return None;
-        }
-        w.tx.copy_from(&terms.h_vec);
-        w.tx.gemv(-1.0, &terms.h_mat, &self.xhat, 1.0);
-        w.stage_x.gemv(1.0, &w.stage_p, &w.tx, 0.0);
         let g_term = w.tx.dot(&w.stage_x);
         w.tx.gemv(1.0, &terms.h_mat, &self.xhat, 0.0);
         let q = self.xhat.dot(&w.tx) - 2.0 * self.xhat.dot(&terms.h_vec) + terms.c;
         let drop = q - g_term;
         drop.is_finite().then_some(drop)
+    }
+
+    /// The linear algebra a jump of `terms` starts with, shared by
+    /// [`Sve::jump`] and [`Sve::jump_drop`]: M(t_j-) = P^-1 into
+    /// `w.m_minus`, P(t_j) = (M(t_j-) + H)^-1 into `w.stage_p`, g = h - H xhat
+    /// into `w.tx` and delta = P(t_j) g into `w.stage_x`. False when an
+    /// inverse fails.
+    fn solve_jump(&self, terms: &JumpTerms<N>, w: &mut SveWork<N>) -> bool {
+        if !spd_inverse_into(&self.p, &mut w.m_minus, &mut w.chol) {
+            return false;
+        }
+        w.tmp.copy_from(&w.m_minus);
+        w.tmp += &terms.h_mat;
+        if !spd_inverse_into(&w.tmp, &mut w.stage_p, &mut w.chol) {
+            return false;
+        }
+        w.tx.copy_from(&terms.h_vec);
+        w.tx.gemv(-1.0, &terms.h_mat, &self.xhat, 1.0);
+        w.stage_x.gemv(1.0, &w.stage_p, &w.tx, 0.0);
+        true
     }
 
     fn p_is_sound(&self) -> bool {

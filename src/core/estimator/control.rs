@@ -53,7 +53,22 @@ pub enum ModelChangeError {
     IdentificationAdded,
 }
 
+/// The first of (states, controls, outputs) that differs between `old`
+/// and `new`: its name and both counts.
+pub fn first_change(old: [usize; 3], new: [usize; 3]) -> Option<(&'static str, usize, usize)> {
+    ["states", "controls", "outputs"]
+        .into_iter()
+        .zip(old.into_iter().zip(new))
+        .find(|(_, (a, b))| a != b)
+        .map(|(what, (a, b))| (what, a, b))
+}
+
 impl Model {
+    /// (states, controls, outputs).
+    pub fn dimensions(&self) -> [usize; 3] {
+        [self.states(), self.controls(), self.outputs()]
+    }
+
     /// The model's kind, as the wire names it.
     pub fn kind(&self) -> &'static str {
         match self {
@@ -145,12 +160,8 @@ impl Estimator {
             });
         }
         let mut state: EstimatorState = self.state();
-        let dims = [
-            ("states", state.sve.xhat.len(), model.states()),
-            ("controls", state.u.len(), model.controls()),
-            ("outputs", self.outputs(), model.outputs()),
-        ];
-        if let Some(&(what, old, new)) = dims.iter().find(|(_, a, b)| a != b) {
+        let dims = [state.sve.xhat.len(), state.u.len(), self.outputs()];
+        if let Some((what, old, new)) = first_change(dims, model.dimensions()) {
             return Err(ModelChangeError::Dimension { what, old, new });
         }
         let grid = self.identification().map(|i| i.grid);

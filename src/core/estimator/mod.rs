@@ -28,7 +28,7 @@ mod parametric;
 mod state;
 
 pub use bank::Bank;
-pub use control::{ModelChangeError, ResetTo};
+pub use control::{ModelChangeError, ResetTo, first_change};
 pub use diagnostics::Diagnostics;
 pub use hts::{HtsEstimator, HtsIdentification};
 pub use linear::{LinearEstimator, LinearFlow};

@@ -6,7 +6,7 @@
 
 use std::sync::Arc;
 
-use crate::core::estimator::{ModelChangeError, ResetTo};
+use crate::core::estimator::{ModelChangeError, ResetTo, first_change};
 use crate::core::{Estimator, Model};
 use crate::service::limits::cpu::{Budget, TooCostly};
 use crate::service::ops::metrics::Metrics;
@@ -141,12 +141,7 @@ fn install(st: &mut State, est: Estimator, fit: Fit, reset: bool) -> Event {
 
 /// A simulation's new model must have its plant's dimensions.
 fn plant_fits(old: &Model, new: &Model) -> Result<(), ControlError> {
-    let dims = [
-        ("states", old.states(), new.states()),
-        ("controls", old.controls(), new.controls()),
-        ("outputs", old.outputs(), new.outputs()),
-    ];
-    match dims.into_iter().find(|(_, a, b)| a != b) {
+    match first_change(old.dimensions(), new.dimensions()) {
         Some((what, old, new)) => Err(ControlError::Plant { what, old, new }),
         None => Ok(()),
     }
