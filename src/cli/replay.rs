@@ -9,7 +9,7 @@ use clap::Args;
 
 use crate::core::Estimator;
 use crate::wire::state::parse_export;
-use crate::wire::{ModelSpec, Sample, write_estimate};
+use crate::wire::{ModelSpec, Sample, Stamp, write_stamped};
 
 /// Reads a model file (`-` is not allowed for the model).
 pub fn read_model(path: &str) -> Result<crate::core::Model> {
@@ -80,7 +80,8 @@ fn estimate_batches(
                 break 'batches;
             }
             json.clear();
-            write_estimate(&est, None, &mut json);
+            // Numbered as a session numbers the estimates of these samples.
+            write_stamped(&est, Stamp::seq(count + 1), None, &mut json);
             json.push('\n');
             out.write_all(json.as_bytes())
                 .context("writing estimates")?;

@@ -8,6 +8,7 @@ use axum::response::{IntoResponse, Response};
 use crate::core::StepError;
 use crate::service::app::CreateError;
 use crate::service::report::chain;
+use crate::service::session::view::Gap;
 use crate::service::session::{ControlError, RegistryError, SessionError};
 use crate::service::store::StoreError;
 use crate::service::tasks::simulation::SimulationError;
@@ -41,6 +42,7 @@ pub fn status(code: ErrorCode) -> StatusCode {
         | ErrorCode::StorageUnavailable
         | ErrorCode::Timeout => StatusCode::SERVICE_UNAVAILABLE,
         ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
+        ErrorCode::HistoryGap => StatusCode::GONE,
         ErrorCode::MisdirectedRequest => StatusCode::MISDIRECTED_REQUEST,
         ErrorCode::RequestTimeout => StatusCode::REQUEST_TIMEOUT,
         ErrorCode::UriTooLong => StatusCode::URI_TOO_LONG,
@@ -97,7 +99,9 @@ pub enum ApiError {
     #[error("{0}")]
     UnsupportedMediaType(String),
     /// See [`ErrorCode::UnsupportedFrame`].
-    #[error("binary frames are not accepted; send JSON in text frames")]
+    #[error(
+        "binary frames are CBOR, on a socket opened with ?encoding=cbor; send JSON in text frames"
+    )]
     UnsupportedFrame,
     /// See [`ErrorCode::Unauthorized`].
     #[error("{0}")]
@@ -140,6 +144,9 @@ pub enum ApiError {
          whether it took effect is unknown: read the session before sending it again"
     )]
     Timeout(std::time::Duration),
+    /// See [`ErrorCode::HistoryGap`].
+    #[error(transparent)]
+    HistoryGap(#[from] Gap),
     /// See [`ErrorCode::Internal`].
     #[error("internal error: {0}")]
     Internal(String),
@@ -177,6 +184,7 @@ impl ApiError {
             ApiError::MisdirectedRequest(_) => ErrorCode::MisdirectedRequest,
             ApiError::RequestTimeout(_) => ErrorCode::RequestTimeout,
             ApiError::Timeout(_) => ErrorCode::Timeout,
+            ApiError::HistoryGap(_) => ErrorCode::HistoryGap,
             ApiError::Internal(_) => ErrorCode::Internal,
         }
     }
@@ -197,7 +205,8 @@ fn session_code(e: &SessionError) -> ErrorCode {
         SessionError::Step {
             source: StepError::TimeWentBack { .. },
             ..
-        } => ErrorCode::StaleSample,
+        }
+        | SessionError::Late { .. } => ErrorCode::StaleSample,
         SessionError::Step { .. }
         | SessionError::Sensor { .. }
         | SessionError::StepsOverBudget { .. }

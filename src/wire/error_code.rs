@@ -28,7 +28,8 @@ pub enum ErrorCode {
     PayloadTooLarge,
     /// Content-Type not accepted by the endpoint.
     UnsupportedMediaType,
-    /// A binary WebSocket frame (only text frames carry JSON).
+    /// A binary WebSocket frame on a socket that did not ask for
+    /// `?encoding=cbor`.
     UnsupportedFrame,
     /// No credentials (session token or API key) were given.
     Unauthorized,
@@ -44,6 +45,9 @@ pub enum ErrorCode {
     /// (another kind, other dimensions, another identification grid):
     /// `?reset=true` restarts the estimator with it.
     IncompatibleModel,
+    /// The estimates after a `since_seq` are no longer held (the history
+    /// moved on, or the session's epoch changed).
+    HistoryGap,
     /// The server holds as many sessions as it allows.
     TooManySessions,
     /// The session has as many subscribers as the server allows.
@@ -73,7 +77,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 28] = [
+    pub const ALL: [ErrorCode; 29] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
@@ -91,6 +95,7 @@ impl ErrorCode {
         ErrorCode::MethodNotAllowed,
         ErrorCode::ReadOnlySession,
         ErrorCode::IncompatibleModel,
+        ErrorCode::HistoryGap,
         ErrorCode::TooManySessions,
         ErrorCode::TooManySubscribers,
         ErrorCode::TooManySockets,
@@ -124,6 +129,7 @@ impl ErrorCode {
             ErrorCode::MethodNotAllowed => "method_not_allowed",
             ErrorCode::ReadOnlySession => "read_only_session",
             ErrorCode::IncompatibleModel => "incompatible_model",
+            ErrorCode::HistoryGap => "history_gap",
             ErrorCode::TooManySessions => "too_many_sessions",
             ErrorCode::TooManySubscribers => "too_many_subscribers",
             ErrorCode::TooManySockets => "too_many_sockets",

@@ -28,6 +28,11 @@ impl Json<'_> {
         }
     }
 
+    fn int(&mut self, v: u64) {
+        use std::fmt::Write;
+        let _ = write!(self.out, "{v}");
+    }
+
     /// `[v0,v1,...]`, each element given by `at(i)`.
     fn list(&mut self, len: usize, mut at: impl FnMut(usize) -> f64) {
         self.out.push('[');
@@ -70,13 +75,50 @@ fn finite(v: &[f64]) -> bool {
 /// `out`, with `truth` as its `truth` field if given: the same bytes as
 /// `serde_json::to_writer(&Estimate::of(est))` with that truth.
 pub fn write_estimate(est: &Estimator, truth: Option<&[f64]>, out: &mut String) {
+    write_stamped(est, Stamp::default(), truth, out);
+}
+
+/// Where an estimate stands in its session's stream: its `seq`, and the seq
+/// of the estimate it revises (a late sample re-applied the later ones).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stamp {
+    /// 1, 2, ... gapless per session; none outside a session.
+    pub seq: Option<u64>,
+    /// The seq of the estimate this one replaces.
+    pub revises: Option<u64>,
+}
+
+impl Stamp {
+    /// The stamp of estimate `seq` of a session.
+    pub fn seq(seq: u64) -> Self {
+        Self {
+            seq: Some(seq),
+            revises: None,
+        }
+    }
+}
+
+/// [`write_estimate`] with the estimate's `seq` and `revises` first, as
+/// serde writes an [`Estimate`](super::Estimate) that has them.
+pub fn write_stamped(est: &Estimator, stamp: Stamp, truth: Option<&[f64]>, out: &mut String) {
     let sve = est.sve_view();
     let n = sve.centre.len();
     let mut w = Json {
         out,
         digits: zmij::Buffer::new(),
     };
-    w.raw("{\"t\":");
+    w.raw("{");
+    if let Some(seq) = stamp.seq {
+        w.raw("\"seq\":");
+        w.int(seq);
+        w.raw(",");
+    }
+    if let Some(revises) = stamp.revises {
+        w.raw("\"revises\":");
+        w.int(revises);
+        w.raw(",");
+    }
+    w.raw("\"t\":");
     w.num(est.t());
     let bounded = sve.verifiable && finite(sve.centre) && finite(sve.p);
     if bounded {

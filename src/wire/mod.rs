@@ -20,7 +20,7 @@ pub use error_code::ErrorCode;
 pub use estimate::{
     DiagnosticsOut, Estimate, HtsIdentificationOut, IdentificationOut, ParametricIdentificationOut,
 };
-pub use estimate_json::write_estimate;
+pub use estimate_json::{Stamp, write_estimate, write_stamped};
 pub use model::{ModelError, ModelSpec};
 pub use sample::{Control, Sample};
 

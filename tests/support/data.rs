@@ -80,3 +80,32 @@ pub fn replay(model: &Value, samples: &[Sample]) -> Vec<Value> {
         .map(|l| serde_json::from_str(l).expect("estimate json"))
         .collect()
 }
+
+/// `text` without the `"seq":N,` that starts each estimate in it: for
+/// comparing a session's estimates with a reference that numbers them
+/// otherwise (a replay from a restart or an exported state).
+pub fn unseq(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(i) = rest.find("{\"seq\":") {
+        out.push_str(&rest[..=i]);
+        let after = &rest[i + 7..];
+        let digits = after.bytes().take_while(u8::is_ascii_digit).count();
+        rest = after[digits..]
+            .strip_prefix(',')
+            .unwrap_or(&after[digits..]);
+    }
+    out.push_str(rest);
+    out
+}
+
+/// An estimate (or an event frame with one) without its `seq`.
+pub fn without_seq(mut v: Value) -> Value {
+    if let Some(o) = v.as_object_mut() {
+        o.remove("seq");
+        if let Some(e) = o.get_mut("estimate") {
+            *e = without_seq(e.take());
+        }
+    }
+    v
+}

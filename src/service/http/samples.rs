@@ -13,6 +13,7 @@ use crate::service::http::auth::{authorize, authorize_read_of};
 use crate::service::http::extract::{Body, BodyKind, SessionId, body_kind};
 use crate::service::http::query::{parsed, query_param};
 use crate::service::session::estimate::json_array;
+use crate::service::session::view::Since;
 use crate::service::session::{Batch, EstimateJson};
 use crate::wire::batch::{Shape, parse_array, parse_ndjson};
 use crate::wire::session::Kind;
@@ -80,7 +81,7 @@ pub async fn post_samples(
     Ok(response)
 }
 
-/// `GET /v1/sessions/{id}/estimates?since=t&limit=n`.
+/// `GET /v1/sessions/{id}/estimates?since=t&limit=n` (or `?since_seq=N`).
 pub async fn get_estimates(
     State(app): State<App>,
     SessionId(id): SessionId,
@@ -89,17 +90,28 @@ pub async fn get_estimates(
 ) -> Result<Response, ApiError> {
     let session = app.registry.get(&id)?;
     authorize_read_of(&app, &session, &headers, &uri)?;
-    let since: Option<f64> = parsed(&uri, "since")?;
-    if let Some(s) = since
-        && !s.is_finite()
-    {
-        return Err(ApiError::InvalidRequest(
-            "since: must be a finite number".into(),
-        ));
-    }
+    let since = since_param(&uri)?;
     let limit = limit_param(&uri)?.unwrap_or(app.config.history);
-    let out = session.estimates(since, limit).await;
+    let out = session.estimates(since, limit).await?;
+    let out: Vec<EstimateJson> = out.into_iter().map(|h| h.json).collect();
     Ok(json_response(json_array(&out)))
+}
+
+/// `?since=t` (finite) or `?since_seq=N`, not both; neither: the latest.
+fn since_param(uri: &Uri) -> Result<Since, ApiError> {
+    let since: Option<f64> = parsed(uri, "since")?;
+    let since_seq: Option<u64> = parsed(uri, "since_seq")?;
+    match (since, since_seq) {
+        (Some(_), Some(_)) => Err(ApiError::InvalidRequest(
+            "since and since_seq: give one of them (a time, or the seq read last)".into(),
+        )),
+        (Some(s), None) if !s.is_finite() => Err(ApiError::InvalidRequest(
+            "since: must be a finite number".into(),
+        )),
+        (Some(s), None) => Ok(Since::Time(s)),
+        (None, Some(n)) => Ok(Since::Seq(n)),
+        (None, None) => Ok(Since::Latest),
+    }
 }
 
 /// `?limit=n`: a non-negative integer; one too large for the machine means

@@ -14,6 +14,7 @@ use crate::service::error::ApiError;
 use crate::service::http::auth::{authorize, authorize_read_of};
 use crate::service::http::extract::{JsonBody, SessionId};
 use crate::service::http::query::{parsed, query_param};
+use crate::service::session::reorder::MAX_WINDOW;
 use crate::service::session::{Session, SessionInit, SessionLimits, View};
 use crate::service::tasks::simulation::{self, SimulationRequest};
 use crate::wire::model::parse_model;
@@ -36,6 +37,21 @@ pub struct CreateSession {
     /// The per-sample diagnostics on (default off).
     #[serde(default)]
     pub diagnostics: bool,
+    /// How late a sample may come, seconds before the last, and still be
+    /// put in its place (default 0: a sample before the last is stale).
+    #[serde(default)]
+    pub reorder_window: Option<f64>,
+}
+
+/// The reorder window asked for: finite, in [0, MAX_WINDOW].
+fn reorder_window(w: Option<f64>) -> Result<f64, ApiError> {
+    let w = w.unwrap_or(0.0);
+    if !(0.0..=MAX_WINDOW).contains(&w) {
+        return Err(ApiError::InvalidRequest(format!(
+            "reorder_window: {w} is not a number of seconds in [0, {MAX_WINDOW}]"
+        )));
+    }
+    Ok(w)
 }
 
 /// The answer to a creation: the session's view with its token (shown
@@ -64,6 +80,8 @@ pub async fn create_session(
         limits: SessionLimits::of(&app.config),
         state,
         diagnostics: req.diagnostics,
+        reorder_window: reorder_window(req.reorder_window)?,
+        epoch: None,
     };
     let (session, token) = app.create(init, Durability::Stored)?;
     created(&app, &session, token).await

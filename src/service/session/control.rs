@@ -102,8 +102,8 @@ fn frame(event: &str, t: f64, reset: Option<bool>, estimate: &EstimateJson) -> E
 
 /// Restarts `st`'s estimator at `to`: the event readers will see.
 fn reset_in(st: &mut State, to: &ResetTo) -> Event {
-    st.est = st.est.reset(&st.fit.model, to);
-    let latest = estimate_of(&st.est);
+    st.track.restart(st.track.est.reset(&st.fit.model, to));
+    let latest = estimate_of(&st.track.est);
     Event {
         last_t: Some(to.t),
         frame: frame("reset", to.t, None, &latest),
@@ -128,10 +128,10 @@ fn changed(est: &Estimator, model: &Model, reset: bool) -> Result<Estimator, Mod
 /// reset moves `last_t` to the estimator's time).
 fn install(st: &mut State, est: Estimator, fit: Fit, reset: bool) -> Event {
     let t = est.t();
-    st.est = est;
+    st.track.restart(est);
     st.shown.trim(fit.history_cap);
     st.fit = fit;
-    let latest = estimate_of(&st.est);
+    let latest = estimate_of(&st.track.est);
     Event {
         last_t: reset.then_some(t),
         frame: frame("model", t, Some(reset), &latest),
@@ -166,7 +166,7 @@ impl Session {
             return Err(SessionError::LogBroken.into());
         }
         let to = spec
-            .validate(&st.fit.model, st.est.t())
+            .validate(&st.fit.model, st.track.est.t())
             .map_err(ControlError::Reset)?;
         let reset = ResetSpec {
             t: Some(to.t),
@@ -204,8 +204,8 @@ impl Session {
         if self.kind == Kind::Simulation {
             plant_fits(&st.fit.model, &model)?;
         }
-        let est = changed(&st.est, &model, reset).map_err(ControlError::Incompatible)?;
-        let fit = Fit::new(spec, model, &self.limits);
+        let est = changed(&st.track.est, &model, reset).map_err(ControlError::Incompatible)?;
+        let fit = Fit::new(spec, model, &self.limits, self.reorder_window > 0.0);
         registry.resize(self, fit.bytes())?;
         let logged = Control::Model {
             model: Box::new(fit.spec.clone()),
@@ -225,23 +225,25 @@ impl Session {
         seq: u64,
         control: Control,
     ) -> Result<(), ControlError> {
-        let limits = self.limits;
+        let (limits, window) = (self.limits, self.reorder_window);
         let st = self.state.get_mut();
         let event = match control {
             Control::Reset { reset } => {
                 let to = reset
-                    .validate(&st.fit.model, st.est.t())
+                    .validate(&st.fit.model, st.track.est.t())
                     .map_err(ControlError::Reset)?;
                 reset_in(st, &to)
             }
             Control::Model { model: spec, reset } => {
                 let model = spec.validate().map_err(ControlError::Model)?;
-                let est = changed(&st.est, &model, reset).map_err(ControlError::Incompatible)?;
-                install(st, est, Fit::new(*spec, model, &limits), reset)
+                let est =
+                    changed(&st.track.est, &model, reset).map_err(ControlError::Incompatible)?;
+                let fit = Fit::new(*spec, model, &limits, window > 0.0);
+                install(st, est, fit, reset)
             }
         };
         st.shown.show(st.fit.history_cap, &Visible::Control(event));
-        st.seq = seq;
+        st.entry = seq;
         let bytes = st.fit.bytes();
         self.set_bytes(bytes);
         Ok(())

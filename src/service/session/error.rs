@@ -52,6 +52,15 @@ pub enum SessionError {
         #[source]
         source: StepError,
     },
+    /// A sample before the last one, too late for the reorder window.
+    #[error("{at}")]
+    Late {
+        /// Which sample.
+        at: At,
+        /// How late it is.
+        #[source]
+        source: crate::service::session::reorder::TooLate,
+    },
     /// A sample names a sensor the model does not have, or gives it the
     /// wrong number of outputs.
     #[error("{at}")]

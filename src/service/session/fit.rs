@@ -7,6 +7,7 @@ use crate::core::Model;
 use crate::service::config::Config;
 use crate::service::limits::cpu::Budget;
 use crate::service::limits::memory::Footprint;
+use crate::service::session::reorder::Reorder;
 use crate::wire::ModelSpec;
 
 /// The limits of the server's configuration a session is made with.
@@ -50,13 +51,27 @@ pub(super) struct Fit {
     pub(super) history_cap: usize,
     /// The most samples one batch may have for its answer to fit in `--max-answer-bytes`.
     pub(super) max_batch: usize,
+    /// What a reorder window may hold, bytes (0: none).
+    pub(super) reorder_bytes: u64,
 }
 
 impl Fit {
     /// What follows from `model` under `limits`.
-    pub(super) fn new(spec: ModelSpec, model: Model, limits: &SessionLimits) -> Self {
+    /// `reorder`: the session has a reorder window.
+    pub(super) fn new(
+        spec: ModelSpec,
+        model: Model,
+        limits: &SessionLimits,
+        reorder: bool,
+    ) -> Self {
         let footprint = Footprint::of(&model);
+        let sample_bytes = 16 * (model.outputs() + model.controls()) as u64;
         Self {
+            reorder_bytes: if reorder {
+                Reorder::bytes(footprint.estimator_bytes, sample_bytes)
+            } else {
+                0
+            },
             budget: Budget::new(&model, limits.max_request),
             history_cap: footprint.history(limits.history, limits.max_history_bytes),
             max_batch: footprint.batch(limits.max_answer_bytes),
@@ -68,6 +83,6 @@ impl Fit {
 
     /// What a session of this model holds at most, bytes.
     pub(super) fn bytes(&self) -> u64 {
-        self.footprint.session_bytes(self.history_cap)
+        self.footprint.session_bytes(self.history_cap) + self.reorder_bytes
     }
 }

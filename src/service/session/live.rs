@@ -13,11 +13,11 @@ use tokio::sync::{Mutex, broadcast};
 
 use crate::core::{Estimator, EstimatorState, Model, RestoreError};
 use crate::service::session::end::{EndSignal, Ended};
-use crate::service::session::estimate::EstimateJson;
 use crate::service::session::fit::{Fit, SessionLimits};
-use crate::service::session::shown::{Shown, Visible};
-use crate::service::session::step::estimate_of;
-use crate::service::session::token::TokenHash;
+use crate::service::session::reorder::Reorder;
+use crate::service::session::shown::{Held, Shown, Visible};
+use crate::service::session::step::{Track, estimate_of};
+use crate::service::session::token::{TokenHash, new_epoch};
 use crate::service::store::Store;
 use crate::wire::ModelSpec;
 use crate::wire::session::{Kind, Status};
@@ -41,12 +41,28 @@ pub struct SessionInit {
     pub state: Option<EstimatorState>,
     /// The per-sample diagnostics on.
     pub diagnostics: bool,
+    /// The reorder window, seconds (0: a sample before the last is stale).
+    pub reorder_window: f64,
+    /// The epoch of its estimates' seqs (a restored session's); none: a new one.
+    pub epoch: Option<String>,
 }
 
 impl SessionInit {
-    /// The estimator the session starts with: the model's, or the model's
-    /// in the given state (which must fit it, its time and control finite).
-    pub fn estimator(&self) -> Result<Estimator, RestoreError> {
+    /// What the session steps: the estimator it starts with (the model's,
+    /// or the model's in the given state, which must fit it, its time and
+    /// control finite), its seqs from 1, its reorder window.
+    pub fn track(&self) -> Result<Track, RestoreError> {
+        let est = self.estimator()?;
+        let reorder =
+            (self.reorder_window > 0.0).then(|| Reorder::new(self.reorder_window, est.t()));
+        Ok(Track {
+            est,
+            seq: Some(0),
+            reorder,
+        })
+    }
+
+    fn estimator(&self) -> Result<Estimator, RestoreError> {
         let mut est = match &self.state {
             None => Estimator::new(&self.model),
             Some(s) if !s.t.is_finite() => {
@@ -64,11 +80,11 @@ impl SessionInit {
 
 /// What the session's lock guards.
 pub(super) struct State {
-    pub(super) est: Estimator,
+    pub(super) track: Track,
     pub(super) fit: Fit,
     pub(super) shown: Shown,
-    /// Seq of the last entry logged (durable sessions).
-    pub(super) seq: u64,
+    /// Seq of the last entry handed to the log (durable sessions).
+    pub(super) entry: u64,
     /// Samples applied since the last snapshot (durable sessions).
     pub(super) since_snapshot: u64,
     /// Entries applied and handed to the log, not yet logged (oldest first).
@@ -99,12 +115,17 @@ pub struct Session {
     pub(super) store: Option<Store>,
     pub(super) snapshot_every: u64,
     pub(super) limits: SessionLimits,
+    /// The reorder window, seconds (0: none).
+    pub(super) reorder_window: f64,
     /// What the session holds at most, bytes (its [`Fit::bytes`]).
     pub(super) bytes: AtomicU64,
     pub(super) state: Mutex<State>,
-    pub(super) tx: broadcast::Sender<EstimateJson>,
+    pub(super) tx: broadcast::Sender<Held>,
     pub(super) ended: Arc<EndSignal>,
-    pub(super) epoch: Instant,
+    /// The epoch of its seqs: a new one whenever its history is lost.
+    pub(super) epoch: String,
+    /// What activity times are counted from.
+    pub(super) clock: Instant,
     pub(super) samples: AtomicU64,
     pub(super) rejected: AtomicU64,
     pub(super) last_activity_ms: AtomicU64,
@@ -120,15 +141,17 @@ impl Session {
     /// error if the state it starts from does not fit its model.
     pub fn new(id: String, token: TokenHash, init: SessionInit) -> Result<Self, RestoreError> {
         let limits = init.limits;
-        let est = init.estimator()?;
+        let track = init.track()?;
         let mut shown = Shown::default();
         if init.state.is_some() {
             // It continues from its state: its time and its estimate there.
-            shown.last_t = Some(est.t());
-            shown.latest = Some(estimate_of(&est));
+            shown.last_t = Some(track.est.t());
+            shown.latest = Some(estimate_of(&track.est));
         }
+        let epoch = init.epoch.clone().unwrap_or_else(new_epoch);
         let (tx, _) = broadcast::channel(limits.subscriber_buffer.max(1));
-        let fit = Fit::new(init.spec, init.model, &limits);
+        let reorder_window = init.reorder_window;
+        let fit = Fit::new(init.spec, init.model, &limits, reorder_window > 0.0);
         shown.history = VecDeque::with_capacity(fit.history_cap.min(1024));
         Ok(Self {
             id,
@@ -140,19 +163,21 @@ impl Session {
             store: None,
             snapshot_every: u64::MAX,
             limits,
+            reorder_window,
             bytes: AtomicU64::new(fit.bytes()),
             state: Mutex::new(State {
-                est,
+                track,
                 fit,
                 shown,
-                seq: 0,
+                entry: 0,
                 since_snapshot: 0,
                 pending: VecDeque::new(),
                 failed: false,
             }),
             tx,
             ended: Arc::default(),
-            epoch: Instant::now(),
+            epoch,
+            clock: Instant::now(),
             samples: AtomicU64::new(0),
             rejected: AtomicU64::new(0),
             last_activity_ms: AtomicU64::new(0),
@@ -188,9 +213,14 @@ impl Session {
         &self.token
     }
 
-    /// A receiver of every estimate produced from now on.
-    pub fn subscribe(&self) -> broadcast::Receiver<EstimateJson> {
+    /// A receiver of every estimate (and event frame) shown from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<Held> {
         self.tx.subscribe()
+    }
+
+    /// The epoch of the session's seqs.
+    pub fn epoch(&self) -> &str {
+        &self.epoch
     }
 
     /// Resolves to why the session's sockets and simulation end: deletion
@@ -213,7 +243,7 @@ impl Session {
 
     /// Records activity now (samples, sockets opening or closing).
     pub fn touch(&self) {
-        let ms = self.epoch.elapsed().as_millis() as u64;
+        let ms = self.clock.elapsed().as_millis() as u64;
         self.last_activity_ms.store(ms, Ordering::Relaxed);
     }
 
@@ -226,7 +256,7 @@ impl Session {
         {
             return false;
         }
-        let idle_ms = (self.epoch.elapsed().as_millis() as u64)
+        let idle_ms = (self.clock.elapsed().as_millis() as u64)
             .saturating_sub(self.last_activity_ms.load(Ordering::Relaxed));
         idle_ms > timeout.as_millis() as u64
     }
@@ -260,6 +290,11 @@ impl Session {
     /// Counts a rejected batch (one that did not parse or did not apply).
     pub fn reject(&self) {
         self.rejected.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// The reorder window, seconds (0: none).
+    pub fn reorder_window(&self) -> f64 {
+        self.reorder_window
     }
 
     /// Samples applied so far.

@@ -5,7 +5,8 @@
 //!   count and memory budget; [`end`]: the signal its sockets and
 //!   simulation end on; [`token`]: ids and tokens.
 //! - [`step`]: a batch stepped within the request's CPU budget, each
-//!   Estimate written once ([`estimate`]); [`pipeline`]: the write-ahead
+//!   Estimate written once with its seq ([`estimate`]), a late sample put
+//!   in its place among those [`reorder`] holds; [`pipeline`]: the write-ahead
 //!   path from a batch, or a control change, to its readers ([`shown`]);
 //!   [`error`]: why a batch is refused.
 //! - [`control`]: a reset and a model change, live and replayed;
@@ -23,6 +24,7 @@ pub mod pipeline;
 pub mod predict;
 pub mod records;
 pub mod registry;
+pub mod reorder;
 pub mod restore;
 pub mod shown;
 pub mod snapshot;

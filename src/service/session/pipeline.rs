@@ -9,15 +9,14 @@ use std::time::Instant;
 
 use tokio::sync::oneshot;
 
-use crate::core::Estimator;
 use crate::service::limits::cpu::heavy;
 use crate::service::ops::metrics::Metrics;
 use crate::service::session::error::SessionError;
 use crate::service::session::estimate::EstimateJson;
 use crate::service::session::live::{Pending, Session, State};
 use crate::service::session::records;
-use crate::service::session::shown::{Event, Visible};
-use crate::service::session::step::{self, Batch};
+use crate::service::session::shown::{Event, Held, Visible};
+use crate::service::session::step::{self, Batch, Stepped, Track};
 use crate::service::store::{Store, StoreError};
 
 /// The estimates of an applied batch, once it is acknowledged (logged, for
@@ -53,9 +52,8 @@ impl Applied {
     }
 }
 
-/// The estimates of a batch, and the estimator after it when it was
-/// stepped on a copy.
-type Stepped = (Vec<EstimateJson>, Option<Estimator>);
+/// A stepped batch, and the track after it when it was stepped on a copy.
+type Outcome = (Stepped, Option<Track>);
 
 impl Session {
     /// Applies a batch in order, all or nothing; resolves once it is
@@ -98,7 +96,7 @@ impl Session {
             // Its estimator is ahead of its log: nothing can be applied to it.
             return Err(SessionError::LogBroken);
         }
-        let (out, work) = match self.step(state, batch, metrics).await {
+        let (stepped, work) = match self.step(state, batch, metrics).await {
             Ok(r) => r,
             Err(e) => {
                 self.reject();
@@ -106,10 +104,12 @@ impl Session {
             }
         };
         if let Some(work) = work {
-            state.est = work;
+            state.track = work;
         }
+        let Stepped { answers: out, held } = stepped;
+        let last_t = state.track.est.t();
         let Some(store) = &self.store else {
-            self.publish(state, samples.iter().map(|s| s.t), &out);
+            self.publish(state, &held, last_t, samples.len());
             drop(guard);
             metrics.samples(self.kind, samples.len() as u64);
             self.touch();
@@ -117,8 +117,9 @@ impl Session {
         };
         let record = records::batch_json(batch.samples, batch.truth);
         let what = Visible::Batch {
-            times: samples.iter().map(|s| s.t).collect(),
-            out: out.clone(),
+            held,
+            last_t,
+            samples: samples.len(),
         };
         let logged = self.log(state, store, record, what, samples.len());
         drop(guard);
@@ -135,29 +136,29 @@ impl Session {
         state: &mut State,
         batch: Batch<'_>,
         metrics: &Arc<Metrics>,
-    ) -> Result<Stepped, SessionError> {
+    ) -> Result<Outcome, SessionError> {
         let (n, budget) = (batch.samples.len(), state.fit.budget);
         if budget.on_pool(n) {
             // Off the runtime's workers, on a copy (it moves to the pool).
-            let est = state.est.clone();
+            let track = state.track.clone();
             let (samples, truth) = (batch.samples.to_vec(), batch.truth.map(<[_]>::to_vec));
             let (metrics, shape) = (metrics.clone(), batch.shape);
             return heavy::run(move || {
-                let mut est = est;
+                let mut track = track;
                 let batch = Batch {
                     samples: &samples,
                     truth: truth.as_deref(),
                     shape,
                 };
-                step::run(&mut est, batch, &metrics, &budget).map(|out| (out, Some(est)))
+                step::run(&mut track, batch, &metrics, &budget).map(|out| (out, Some(track)))
             })
             .await
             .map_err(SessionError::Pool)?;
         }
         if n == 1 {
-            return step::run(&mut state.est, batch, metrics, &budget).map(|o| (o, None));
+            return step::run(&mut state.track, batch, metrics, &budget).map(|o| (o, None));
         }
-        let mut work = state.est.clone();
+        let mut work = state.track.clone();
         let out = step::run(&mut work, batch, metrics, &budget)?;
         Ok((out, Some(work)))
     }
@@ -173,8 +174,8 @@ impl Session {
         what: Visible,
         samples: usize,
     ) -> Logged {
-        let seq = state.seq + 1;
-        state.seq = seq;
+        let seq = state.entry + 1;
+        state.entry = seq;
         let receiver = store.append_later(&self.id, seq, record);
         state.pending.push_back(Pending { seq, what });
         state.since_snapshot += samples as u64;
@@ -269,34 +270,37 @@ impl Session {
     /// Makes an applied (and, if durable, logged) entry visible.
     fn show(&self, state: &mut State, what: &Visible) {
         match what {
-            Visible::Batch { times, out } => self.publish(state, times.iter().copied(), out),
+            Visible::Batch {
+                held,
+                last_t,
+                samples,
+            } => self.publish(state, held, *last_t, *samples),
             Visible::Control(event) => {
                 state.shown.show(state.fit.history_cap, what);
                 if self.tx.receiver_count() > 0 {
-                    let _ = self.tx.send(event.frame.clone());
+                    let _ = self.tx.send(Held {
+                        t: event.last_t.unwrap_or(f64::NAN),
+                        seq: 0,
+                        json: event.frame.clone(),
+                    });
                 }
             }
         }
     }
 
-    /// Makes an applied (and, if durable, logged) batch visible: history,
-    /// subscribers, `last_t`, the latest estimate and the sample counter.
-    /// `times` are the samples' times, one per estimate of `out`.
-    pub(super) fn publish(
-        &self,
-        state: &mut State,
-        times: impl Iterator<Item = f64>,
-        out: &[EstimateJson],
-    ) {
-        state.shown.record(state.fit.history_cap, times, out);
+    /// Makes an applied (and, if durable, logged) batch of `samples`
+    /// visible: history, subscribers, `last_t`, the latest estimate and
+    /// the sample counter. `held`: its estimates in seq order.
+    pub(super) fn publish(&self, state: &mut State, held: &[Held], last_t: f64, samples: usize) {
+        state.shown.record(state.fit.history_cap, held, last_t);
         // Nobody listening is the common case: no copy is made for nobody.
         if self.tx.receiver_count() > 0 {
-            for json in out {
+            for h in held {
                 // A subscriber that left meanwhile is not an error.
-                let _ = self.tx.send(json.clone());
+                let _ = self.tx.send(h.clone());
             }
         }
-        self.add_samples(out.len() as u64);
+        self.add_samples(samples as u64);
     }
 }
 

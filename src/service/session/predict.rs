@@ -12,7 +12,7 @@ use crate::service::session::control::ControlError;
 use crate::service::session::error::SessionError;
 use crate::service::session::estimate::EstimateJson;
 use crate::service::session::live::Session;
-use crate::service::session::step::{self, Batch};
+use crate::service::session::step::{self, Batch, Track};
 use crate::wire::Sample;
 use crate::wire::batch::Shape;
 use crate::wire::state::StateExport;
@@ -31,7 +31,7 @@ impl Session {
             if st.failed {
                 return Err(ControlError::Broken);
             }
-            (st.est.clone(), st.fit.budget)
+            (st.track.est.clone(), st.fit.budget)
         };
         let last = est.t();
         if t.is_nan() || t < last {
@@ -39,12 +39,17 @@ impl Session {
         }
         let metrics = metrics.clone();
         let run = move || {
-            let mut est = est;
+            let mut track = Track::bare(est);
             let sample = [Sample {
                 t,
                 ..Sample::default()
             }];
-            step::run(&mut est, Batch::of(&sample, Shape::One), &metrics, &budget)
+            step::run(
+                &mut track,
+                Batch::of(&sample, Shape::One),
+                &metrics,
+                &budget,
+            )
         };
         let stepped = if budget.on_pool(1) {
             heavy::run(run).await.map_err(SessionError::Pool)?
@@ -52,7 +57,7 @@ impl Session {
             run()
         };
         let mut out = stepped.map_err(|source| ControlError::Predict { t, last, source })?;
-        Ok(out.pop().expect("one sample, one estimate"))
+        Ok(out.answers.pop().expect("one sample, one estimate"))
     }
 
     /// The session's model, its estimator's state and whether its
@@ -63,7 +68,7 @@ impl Session {
         if st.failed {
             return Err(ControlError::Broken);
         }
-        let export = StateExport::of(&st.fit.spec, &st.est);
+        let export = StateExport::of(&st.fit.spec, &st.track.est);
         // Serializing plain data to memory cannot fail.
         Ok(serde_json::to_string(&export).unwrap_or_default())
     }

@@ -12,7 +12,9 @@ use serde_json::Value;
 use crate::core::EstimatorState;
 use crate::service::session::estimate::EstimateJson;
 use crate::service::session::live::Session;
-use crate::service::session::snapshot::Snapshot;
+use crate::service::session::reorder::HeldSample;
+use crate::service::session::shown::Held;
+use crate::service::session::snapshot::{ReorderParts, Snapshot};
 use crate::wire::model::ResetSpec;
 use crate::wire::session::Status;
 use crate::wire::state::{EstimatorStateJson, F};
@@ -36,6 +38,26 @@ pub(super) struct SessionRecord {
     /// The per-sample diagnostics on (records from before them: off).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub(super) diagnostics: bool,
+    /// The reorder window, seconds (records from before them: none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub(super) reorder_window: f64,
+    /// The epoch of its seqs (records from before them: see [`epoch_of`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) epoch: Option<String>,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+impl SessionRecord {
+    /// The epoch of its seqs: the record's, or, for a record from before
+    /// epochs, one made of its creation time (the same at every restart).
+    pub(super) fn epoch_of(&self) -> String {
+        self.epoch
+            .clone()
+            .unwrap_or_else(|| format!("{:08x}", (self.created_at_ns >> 20) as u32))
+    }
 }
 
 #[derive(Serialize)]
@@ -87,6 +109,61 @@ pub(super) struct SnapshotJson {
     /// The model then (snapshots from before model changes: none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub(super) model: Option<ModelSpec>,
+    /// Seq of the latest estimate (snapshots from before seqs: `samples`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) produced: Option<u64>,
+    /// The reorder window's samples (sessions with one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) reorder: Option<ReorderJson>,
+}
+
+/// A reorder window in a snapshot (see [`ReorderParts`]).
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct ReorderJson {
+    floor: F,
+    base: u64,
+    checkpoint: EstimatorStateJson,
+    samples: Vec<Sample>,
+    seqs: Vec<u64>,
+}
+
+impl From<&ReorderParts> for ReorderJson {
+    fn from(p: &ReorderParts) -> Self {
+        Self {
+            floor: F(p.floor),
+            base: p.base,
+            checkpoint: (&p.checkpoint).into(),
+            samples: p.samples.iter().map(|h| h.sample.clone()).collect(),
+            seqs: p.samples.iter().map(|h| h.seq).collect(),
+        }
+    }
+}
+
+impl ReorderJson {
+    fn parts(self) -> Result<ReorderParts, String> {
+        if self.samples.len() != self.seqs.len() {
+            return Err("reorder: samples and seqs differ in length".into());
+        }
+        Ok(ReorderParts {
+            floor: self.floor.0,
+            base: self.base,
+            checkpoint: (&self.checkpoint).into(),
+            samples: self
+                .samples
+                .into_iter()
+                .zip(self.seqs)
+                .map(|(sample, seq)| HeldSample { sample, seq })
+                .collect(),
+        })
+    }
+}
+
+/// The seq an estimate's JSON starts with (`{"seq":N,`), if it has one.
+fn leading_seq(json: &str) -> Option<u64> {
+    let rest = json.strip_prefix("{\"seq\":")?;
+    let end = rest.find(|c: char| !c.is_ascii_digit())?;
+    rest[..end].parse().ok()
 }
 
 fn to_vec(v: &impl Serialize) -> Vec<u8> {
@@ -117,6 +194,8 @@ pub fn record_json(s: &Session, origin: &Origin) -> Vec<u8> {
         simulation: s.simulation.clone(),
         state: origin.state.map(EstimatorStateJson::from),
         diagnostics: origin.diagnostics,
+        reorder_window: s.reorder_window(),
+        epoch: Some(s.epoch().to_string()),
     })
 }
 
@@ -142,28 +221,41 @@ pub fn snapshot_json(d: &Snapshot) -> Vec<u8> {
         history: d
             .history
             .iter()
-            .map(|(t, e)| (F(*t), e.as_str().to_string()))
+            .map(|h| (F(h.t), h.json.as_str().to_string()))
             .collect(),
         estimator: (&d.est).into(),
         model: d.model.clone(),
+        produced: Some(d.produced),
+        reorder: d.reorder.as_ref().map(ReorderJson::from),
     })
 }
 
 impl SnapshotJson {
-    /// The snapshot's state; `Err` with its status if this server does not
-    /// know it.
+    /// The snapshot's state; `Err` with what this server does not know of
+    /// it (its status) or what contradicts itself.
     pub(super) fn into_snapshot(self) -> Result<Snapshot, String> {
         let Some(status) = Status::parse(&self.status) else {
-            return Err(self.status);
+            return Err(format!("status {:?}", self.status));
         };
+        let produced = self.produced.unwrap_or(self.samples);
+        // Estimates from before seqs are numbered back from the latest.
+        let n = self.history.len() as u64;
+        let history = self
+            .history
+            .into_iter()
+            .enumerate()
+            .map(|(i, (t, e))| Held {
+                t: t.0,
+                seq: leading_seq(&e).unwrap_or((produced + 1 + i as u64).saturating_sub(n)),
+                json: EstimateJson::from(e),
+            })
+            .collect();
         Ok(Snapshot {
             est: (&self.estimator).into(),
             model: self.model,
-            history: self
-                .history
-                .into_iter()
-                .map(|(t, e)| (t.0, EstimateJson::from(e)))
-                .collect(),
+            produced,
+            reorder: self.reorder.map(ReorderJson::parts).transpose()?,
+            history,
             last_t: self.last_t.map(|t| t.0),
             latest: self.latest.map(EstimateJson::from),
             seq: self.seq,

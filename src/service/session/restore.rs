@@ -98,13 +98,14 @@ pub fn restore_one(
     let token = TokenHash::from_hex(&rec.token_sha256)
         .ok_or_else(|| inconsistent(id, "token hash", "not 64 hex digits"))?;
     let created_at = UNIX_EPOCH + Duration::from_nanos(rec.created_at_ns);
+    let epoch = rec.epoch_of();
     let mut snapshot = match &s.snapshot {
         None => None,
         Some(bytes) => {
             let snap: SnapshotJson =
                 serde_json::from_slice(bytes).map_err(|e| damage(id, "snapshot", e))?;
             let snap = snap.into_snapshot();
-            Some(snap.map_err(|status| inconsistent(id, "snapshot status", status))?)
+            Some(snap.map_err(|what| inconsistent(id, "snapshot", what))?)
         }
     };
     let covered = snapshot.as_ref().map_or(0, |s| s.seq);
@@ -127,6 +128,8 @@ pub fn restore_one(
             Some(_) => None,
         },
         diagnostics: rec.diagnostics,
+        reorder_window: rec.reorder_window,
+        epoch: Some(epoch),
     };
     let part = if snapshot.is_some() {
         "snapshot"

@@ -1,16 +1,20 @@
-//! Stepping an estimator through a batch within the request's CPU budget,
-//! writing each Estimate once (docs/estimator.md section 6).
+//! Stepping a session's [`Track`] through a batch within the request's CPU
+//! budget, writing each Estimate once with its seq (docs/estimator.md
+//! section 6); a late sample within the reorder window put in its place,
+//! the later samples re-applied and their estimates revised.
 
 use std::time::Instant;
 
 use crate::core::sve::SveError;
 use crate::core::{Estimator, StepError};
-use crate::service::limits::cpu::Budget;
+use crate::service::limits::cpu::{Budget, Tally};
 use crate::service::ops::metrics::Metrics;
 use crate::service::session::error::{At, SessionError};
 use crate::service::session::estimate::EstimateJson;
+use crate::service::session::reorder::{HeldSample, Place, Reorder};
+use crate::service::session::shown::Held;
 use crate::wire::batch::Shape;
-use crate::wire::{Sample, write_estimate};
+use crate::wire::{Sample, Stamp, write_stamped};
 
 thread_local! {
     /// Where each estimate is written before its exact-size copy is made:
@@ -19,6 +23,50 @@ thread_local! {
     /// history long ago (cold); profiles of 1,000 sessions put that at a
     /// quarter of the writer's time.
     static SCRATCH: std::cell::RefCell<String> = std::cell::RefCell::new(String::with_capacity(4096));
+}
+
+/// What a batch steps: the estimator, the seq of its latest estimate
+/// (none: estimates without one, a prediction's), and the samples a late
+/// one can be put among (sessions with a reorder window).
+#[derive(Clone, Debug)]
+pub struct Track {
+    /// The estimator.
+    pub est: Estimator,
+    /// The seq of the latest estimate.
+    pub seq: Option<u64>,
+    /// The reorder window's samples and checkpoints.
+    pub reorder: Option<Reorder>,
+}
+
+impl Track {
+    /// An estimator whose estimates carry no seq (a prediction).
+    pub fn bare(est: Estimator) -> Self {
+        Self {
+            est,
+            seq: None,
+            reorder: None,
+        }
+    }
+
+    /// Gives it a restarted estimator (a reset, a model change): nothing
+    /// before it can be re-applied after it.
+    pub fn restart(&mut self, est: Estimator) {
+        if let Some(r) = &mut self.reorder {
+            r.clear(est.t());
+        }
+        self.est = est;
+    }
+
+    /// The next seq, counted.
+    fn next(&mut self) -> Stamp {
+        match &mut self.seq {
+            Some(s) => {
+                *s += 1;
+                Stamp::seq(*s)
+            }
+            None => Stamp::default(),
+        }
+    }
 }
 
 /// What a batch is stepped with: its samples, the simulator's true states
@@ -44,6 +92,16 @@ impl<'a> Batch<'a> {
     }
 }
 
+/// A stepped batch: the answer (one estimate per sample, in the batch's
+/// order) and every estimate it produced in seq order, revisions included.
+#[derive(Debug, Default)]
+pub struct Stepped {
+    /// One estimate per sample.
+    pub answers: Vec<EstimateJson>,
+    /// What the history and subscribers get.
+    pub held: Vec<Held>,
+}
+
 fn step_error(e: StepError, at: At, budget: &Budget) -> SessionError {
     match e {
         StepError::Integration(SveError::TooManySteps { limit, .. })
@@ -60,65 +118,188 @@ fn step_error(e: StepError, at: At, budget: &Budget) -> SessionError {
     }
 }
 
-/// The Estimate of `est` as it stands, no sample applied (after a reset, a
-/// model change, an import), written as any estimate is (no true state).
-pub fn estimate_of(est: &Estimator) -> EstimateJson {
+/// `est`'s estimate written with `stamp` (and a true state).
+fn written(est: &Estimator, stamp: Stamp, truth: Option<&[f64]>) -> EstimateJson {
     SCRATCH.with_borrow_mut(|buf| {
         buf.clear();
-        write_estimate(est, None, buf);
+        write_stamped(est, stamp, truth, buf);
         EstimateJson::from(buf.as_str())
     })
 }
 
-/// Steps `est` through `batch` within `budget`, serializing each estimate.
-/// On an error `est` may have moved: callers step a copy, or one sample
+/// The Estimate of `est` as it stands, no sample applied (after a reset, a
+/// model change, an import), written as any estimate is (no true state).
+pub fn estimate_of(est: &Estimator) -> EstimateJson {
+    written(est, Stamp::default(), None)
+}
+
+/// A batch's stepping context: its budget and what it has spent.
+struct Run<'a> {
+    metrics: &'a Metrics,
+    budget: &'a Budget,
+    tally: Tally,
+    /// More than one sample: the batch runs on a copy.
+    many: bool,
+    /// A named sensor's y among the model's outputs (allocated only if used).
+    placed: Vec<Option<f64>>,
+    gated: u64,
+}
+
+impl Run<'_> {
+    /// Applies `s` to `est` within the budget.
+    fn apply(&mut self, est: &mut Estimator, s: &Sample, at: At) -> Result<(), SessionError> {
+        let m = s
+            .measurement_of(est.sensors(), est.outputs(), &mut self.placed)
+            .map_err(|source| SessionError::Sensor { at, source })?;
+        let work = est
+            .step_within(&m, self.budget.max_steps())
+            .map_err(|e| step_error(e, at, self.budget))?;
+        self.gated += u64::from(est.gated());
+        // A batch runs on a copy (one sample is bounded by the step limit,
+        // a late one is re-applied on a copy): refusing it changes nothing.
+        if !self.tally.add(&work) && self.many {
+            let index = match at {
+                At::Index(i) => i,
+                At::Only => 0,
+            };
+            return Err(SessionError::OverBudget {
+                index,
+                max_ms: self.budget.max_ms(),
+                spent_ms: self.tally.spent_ms(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Steps `track` through `batch` within `budget`, serializing each estimate.
+/// On an error `track` may have moved: callers step a copy, or one sample
 /// (whose failed step changes nothing).
 pub fn run(
-    est: &mut Estimator,
+    track: &mut Track,
     batch: Batch<'_>,
     metrics: &Metrics,
     budget: &Budget,
-) -> Result<Vec<EstimateJson>, SessionError> {
+) -> Result<Stepped, SessionError> {
     let samples = batch.samples;
-    let mut out = Vec::with_capacity(samples.len());
-    let mut tally = budget.tally();
-    let max_steps = budget.max_steps();
-    // A named sensor's y among the model's outputs (allocated only if used).
-    let mut placed = Vec::new();
-    let mut gated = 0;
+    let mut out = Stepped {
+        answers: Vec::with_capacity(samples.len()),
+        held: Vec::with_capacity(samples.len()),
+    };
+    let mut run = Run {
+        metrics,
+        budget,
+        tally: budget.tally(),
+        many: samples.len() > 1,
+        placed: Vec::new(),
+        gated: 0,
+    };
     for (i, s) in samples.iter().enumerate() {
         let start = Instant::now();
         let at = match batch.shape {
             Shape::Many => At::Index(i),
             Shape::One => At::Only,
         };
-        let m = s
-            .measurement_of(est.sensors(), est.outputs(), &mut placed)
-            .map_err(|source| SessionError::Sensor { at, source })?;
-        let work = est
-            .step_within(&m, max_steps)
-            .map_err(|e| step_error(e, at, budget))?;
-        // A batch runs on a copy (one sample is bounded by the step limit):
-        // refusing it here changes nothing.
-        if !tally.add(&work) && samples.len() > 1 {
-            return Err(SessionError::OverBudget {
-                index: i,
-                max_ms: budget.max_ms(),
-                spent_ms: tally.spent_ms(),
+        let truth = batch.truth.and_then(|t| t.get(i)).map(|x| &x[..]);
+        if track.reorder.is_some() && s.t < track.est.t() {
+            late(track, s, at, &mut run, &mut out)?;
+        } else {
+            if let Some(r) = &mut track.reorder {
+                r.before(&track.est);
+            }
+            run.apply(&mut track.est, s, at)?;
+            let stamp = track.next();
+            let json = written(&track.est, stamp, truth);
+            if let Some(r) = &mut track.reorder {
+                r.after(s, stamp.seq.unwrap_or(0), track.est.t());
+            }
+            out.held.push(Held {
+                t: s.t,
+                seq: stamp.seq.unwrap_or(0),
+                json: json.clone(),
             });
+            out.answers.push(json);
         }
-        let json = SCRATCH.with_borrow_mut(|buf| {
-            buf.clear();
-            let truth = batch.truth.and_then(|t| t.get(i)).map(|x| &x[..]);
-            write_estimate(est, truth, buf);
-            EstimateJson::from(buf.as_str())
-        });
-        out.push(json);
-        gated += u64::from(est.gated());
-        metrics.processing.observe(start.elapsed());
+        run.metrics.processing.observe(start.elapsed());
     }
-    if gated > 0 {
-        metrics.gated(gated);
+    if run.gated > 0 {
+        metrics.gated(run.gated);
     }
     Ok(out)
+}
+
+/// Puts the late sample `s` in its place: from the checkpoint before it,
+/// the held samples up to its place re-applied (their estimates stand),
+/// then `s` (its estimate is its answer), then the later ones, each with a
+/// new estimate that revises its last. Nothing changes on an error.
+fn late(
+    track: &mut Track,
+    s: &Sample,
+    at: At,
+    run: &mut Run,
+    out: &mut Stepped,
+) -> Result<(), SessionError> {
+    let Some(r) = &track.reorder else {
+        return Ok(());
+    };
+    let place: Place = r
+        .place(s.t, track.est.t())
+        .map_err(|source| SessionError::Late { at, source })?;
+    let (from, checkpoint) = r.checkpoint(place.checkpoint);
+    let mut est = checkpoint.clone();
+    let held = r.samples();
+    // A held sample re-applied is a sample once accepted: its error is the
+    // late sample's.
+    for h in held.range(from..place.at) {
+        run.apply(&mut est, &h.sample, at)?;
+    }
+    let mut taken = Vec::new();
+    if r.due(place.at) {
+        taken.push((place.at, est.clone()));
+    }
+    run.apply(&mut est, s, at)?;
+    // Only the late sample's own gate counts: the others counted once.
+    let gated = run.gated;
+    let mut seq = track.seq.unwrap_or(0);
+    seq += 1;
+    let json = written(&est, Stamp::seq(seq), None);
+    let own = seq;
+    let mut held_out = vec![Held {
+        t: s.t,
+        seq,
+        json: json.clone(),
+    }];
+    let mut seqs = Vec::with_capacity(held.len() - place.at);
+    for (k, h) in held.range(place.at..).enumerate() {
+        let at_new = place.at + 1 + k;
+        if r.due(at_new) {
+            taken.push((at_new, est.clone()));
+        }
+        run.apply(&mut est, &h.sample, at)?;
+        seq += 1;
+        let stamp = Stamp {
+            seq: Some(seq),
+            revises: Some(h.seq),
+        };
+        held_out.push(Held {
+            t: h.sample.t,
+            seq,
+            json: written(&est, stamp, None),
+        });
+        seqs.push(seq);
+    }
+    run.gated = gated;
+    let last = est.t();
+    let sample = HeldSample {
+        sample: s.clone(),
+        seq: own,
+    };
+    if let Some(r) = &mut track.reorder {
+        r.insert(place, sample, &seqs, taken, last);
+    }
+    track.est = est;
+    track.seq = Some(seq);
+    out.answers.push(json);
+    out.held.extend(held_out);
+    Ok(())
 }

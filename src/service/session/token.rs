@@ -1,4 +1,4 @@
-//! Session ids and write tokens.
+//! Session ids, write tokens and the epochs of sessions' seqs.
 //!
 //! A token is 256 random bits in hex, shown once at creation. The server keeps
 //! only its SHA-256 and compares digests in constant time.
@@ -19,6 +19,13 @@ fn hex(bytes: &[u8]) -> String {
 /// A new random session id: 16 hex characters.
 pub fn new_id() -> String {
     let mut b = [0u8; 8];
+    rand::rng().fill_bytes(&mut b);
+    hex(&b)
+}
+
+/// A new epoch for a session's seqs: 8 random hex characters.
+pub fn new_epoch() -> String {
+    let mut b = [0u8; 4];
     rand::rng().fill_bytes(&mut b);
     hex(&b)
 }

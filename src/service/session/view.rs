@@ -1,12 +1,13 @@
-//! What reads of a session show: its JSON view and its history.
+//! What reads of a session show: its JSON view and its history, by time
+//! or after a seq (with the gap when the history no longer holds it).
 
 use std::sync::atomic::Ordering;
 
 use serde_json::{Value, json};
 
 use crate::service::ops::time::rfc3339;
-use crate::service::session::estimate::EstimateJson;
 use crate::service::session::live::Session;
+use crate::service::session::shown::{Held, Shown};
 
 /// How much a view of a session shows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -17,34 +18,99 @@ pub enum View {
     Detail,
 }
 
+/// Where a read of the history starts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Since {
+    /// The latest estimates.
+    Latest,
+    /// Estimates of samples after this time.
+    Time(f64),
+    /// Estimates after this seq, in seq order.
+    Seq(u64),
+}
+
+/// Estimates after a `since_seq` that the history no longer holds.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "since_seq={after}: the estimates after it are no longer held: the history of this session      (epoch {epoch}) starts at seq {next}; ask for since_seq={} to read on from there",
+    next - 1
+)]
+pub struct Gap {
+    /// The seq asked after.
+    pub after: u64,
+    /// The first seq held (the latest plus one when none is).
+    pub next: u64,
+    /// The session's epoch.
+    pub epoch: String,
+}
+
+impl Gap {
+    /// The frame that tells a subscriber: `{"gap":{"after","next","missed","epoch"}}`.
+    pub fn frame(&self) -> String {
+        format!(
+            "{{\"gap\":{{\"after\":{},\"next\":{},\"missed\":{},\"epoch\":\"{}\"}}}}",
+            self.after,
+            self.next,
+            self.next - self.after - 1,
+            self.epoch
+        )
+    }
+}
+
 impl Session {
-    /// Estimates with `t > since` (the first `limit`), or the latest `limit`.
-    pub async fn estimates(&self, since: Option<f64>, limit: usize) -> Vec<EstimateJson> {
+    /// The estimates `since` asks for (the first `limit`), or, after a seq,
+    /// the gap if the history no longer holds the next one.
+    pub async fn estimates(&self, since: Since, limit: usize) -> Result<Vec<Held>, Gap> {
         let state = self.state.lock().await;
-        let all = state.shown.history.iter();
-        match since {
-            Some(since) => all
-                .filter(|(t, _)| *t > since)
-                .take(limit)
-                .map(|(_, e)| e.clone())
-                .collect(),
-            None => {
-                let skip = state.shown.history.len().saturating_sub(limit);
-                all.skip(skip).map(|(_, e)| e.clone()).collect()
+        self.held_after(&state.shown, since, limit)
+    }
+
+    /// [`Session::estimates`] of `shown`.
+    pub(super) fn held_after(
+        &self,
+        shown: &Shown,
+        since: Since,
+        limit: usize,
+    ) -> Result<Vec<Held>, Gap> {
+        let all = &shown.history;
+        let from = match since {
+            Since::Latest => all.len().saturating_sub(limit),
+            Since::Time(t) => {
+                let out = all.iter().filter(|h| h.t > t).take(limit).cloned();
+                return Ok(out.collect());
             }
-        }
+            Since::Seq(after) if after >= shown.seq => all.len(),
+            Since::Seq(after) => {
+                let next = shown.oldest().unwrap_or(shown.seq + 1);
+                if next > after + 1 {
+                    return Err(Gap {
+                        after,
+                        next,
+                        epoch: self.epoch.clone(),
+                    });
+                }
+                all.partition_point(|h| h.seq <= after)
+            }
+        };
+        Ok(all.range(from..).take(limit).cloned().collect())
+    }
+
+    /// The seq of the latest estimate shown.
+    pub async fn seq(&self) -> u64 {
+        self.state.lock().await.shown.seq
     }
 
     /// The session as JSON: everything but the token; the latest estimate
     /// with [`View::Detail`].
     pub async fn view(&self, view: View) -> Value {
-        let (last_t, latest, model, diagnostics) = {
+        let (last_t, latest, model, diagnostics, seq) = {
             let state = self.state.lock().await;
             (
                 state.shown.last_t,
                 state.shown.latest.clone(),
                 serde_json::to_value(&state.fit.spec).unwrap_or(Value::Null),
-                state.est.diagnostics_enabled(),
+                state.track.est.diagnostics_enabled(),
+                state.shown.seq,
             )
         };
         let id = &self.id;
@@ -56,6 +122,9 @@ impl Session {
             "status": self.status().as_str(),
             "model": model,
             "diagnostics": diagnostics,
+            "reorder_window": self.reorder_window,
+            "epoch": self.epoch,
+            "seq": seq,
             "samples": self.samples(),
             "rejected": self.rejected(),
             "last_t": last_t,

@@ -260,6 +260,8 @@ impl SimulationRequest {
                 limits: SessionLimits::of(config),
                 state: None,
                 diagnostics: self.diagnostics,
+                reorder_window: 0.0,
+                epoch: None,
             },
             plant,
             speed,

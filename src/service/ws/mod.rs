@@ -1,9 +1,11 @@
 //! What both WebSocket roles share: the origin check, error frames, the
 //! ping/pong keep-alive and the end of a session's sockets; the sockets'
-//! [`limits`] and their places on a session ([`slots`]). [`socket`]: the
+//! [`limits`] and their places on a session ([`slots`]); what they send, in
+//! which fields and encoding ([`render`]). [`socket`]: the
 //! server's own WebSocket framing on a connection; [`stream`]: the producer
 //! role; [`subscribe`]: the subscriber role.
 
+pub mod render;
 pub mod slots;
 pub mod socket;
 pub mod stream;

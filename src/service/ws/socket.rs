@@ -27,8 +27,8 @@ use crate::service::error::ApiError;
 use crate::service::limits::frames::{FrameBudget, Held, OverBudget};
 use crate::wire::handshake::accept_key;
 use crate::wire::websocket::{
-    self, CLOSE, CLOSE_POLICY, CLOSE_TOO_BIG, CLOSE_TRY_AGAIN, FrameError, Message, PING, Reader,
-    Role, TEXT, close_payload,
+    self, BINARY, CLOSE, CLOSE_POLICY, CLOSE_TOO_BIG, CLOSE_TRY_AGAIN, FrameError, Message, PING,
+    Reader, Role, TEXT, close_payload,
 };
 
 /// Longest a close handshake may block on a peer that does not read.
@@ -346,6 +346,11 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
     /// messages then go out in one write.
     pub fn queue_text(&mut self, text: &str) {
         self.queue(TEXT, text.as_bytes());
+    }
+
+    /// Queues a binary message for the next [`Socket::flush`].
+    pub fn queue_binary(&mut self, data: &[u8]) {
+        self.queue(BINARY, data);
     }
 
     /// Writes what is queued; false if the peer is gone or not reading.

@@ -4,7 +4,7 @@
 use serde_json::{Value, json};
 
 use super::*;
-use crate::support::{config, linear_model, linear_samples, next_json, start};
+use crate::support::{config, linear_model, linear_samples, next_json, start, without_seq};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn subscribers_get_reset_and_model_events_in_order() {
@@ -46,7 +46,12 @@ async fn subscribers_get_reset_and_model_events_in_order() {
         third[2].clone(),
     ];
     for (i, (got, want)) in frames.iter().zip(&expected).enumerate() {
-        assert_eq!(got, want, "frame {i}");
+        // The estimates are numbered; the references, posted, are not.
+        assert_eq!(
+            without_seq(got.clone()),
+            without_seq(want.clone()),
+            "frame {i}"
+        );
     }
     s.stop().await;
 }

@@ -9,7 +9,7 @@ use std::process::Stdio;
 use serde_json::Value;
 use sved::wire::{ModelSpec, Sample};
 
-use crate::support::{Api, sved};
+use crate::support::{Api, sved, unseq};
 
 mod durable;
 mod events;
@@ -86,12 +86,17 @@ async fn post_text(api: &Api, id: &str, token: &str, samples: &[Sample]) -> Stri
     let status = r.status().as_u16();
     let text = r.text().await.expect("text");
     assert_eq!(status, 200, "{text}");
-    text
+    // Compared with replays that number their estimates from 1.
+    unseq(&text)
 }
 
-/// The JSON lines of estimates as one array text, as the server answers.
+/// The JSON lines of estimates as one array text, as the server answers,
+/// without their seqs (see [`post_text`]).
 fn array_text(lines: &str) -> String {
-    format!("[{}]", lines.lines().collect::<Vec<_>>().join(","))
+    unseq(&format!(
+        "[{}]",
+        lines.lines().collect::<Vec<_>>().join(",")
+    ))
 }
 
 fn samples_text(samples: &[Sample]) -> Vec<u8> {

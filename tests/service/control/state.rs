@@ -8,7 +8,7 @@ use sved::wire::Sample;
 
 use super::*;
 use crate::support::{
-    config, hts_model, linear_model, linear_samples, parametric_model, samples, start,
+    config, hts_model, linear_model, linear_samples, parametric_model, samples, start, without_seq,
 };
 
 /// Feeds `data[..split]` to a session of `model`, exports it, creates a
@@ -31,7 +31,8 @@ async fn round_trip(model: &Value, data: &[Sample], split: usize) -> String {
     let (_, original) = s.get_json(&format!("/v1/sessions/{a}")).await;
     assert_eq!(view["last_t"], json!(data[split - 1].t));
     assert_eq!(view["model"], original["model"]);
-    assert_eq!(view["latest"], original["latest"]);
+    // The import's latest is its state's estimate: no estimate of its own yet.
+    assert_eq!(view["latest"], without_seq(original["latest"].clone()));
     let from_a = post_text(&s, &a, &ta, &data[split..]).await;
     let from_b = post_text(&s, &b, &tb, &data[split..]).await;
     assert_eq!(from_a, from_b);
