@@ -13,6 +13,12 @@ pub type Rows = Vec<Vec<f64>>;
 /// The estimate after one sample.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 pub struct Estimate {
+    /// The estimate's sequence number, where its sender numbers them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seq: Option<u64>,
+    /// The `seq` of an earlier estimate this one revises, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub revises: Option<u64>,
     /// Sample time.
     pub t: f64,
     /// xhat, the centre of the set (13).
@@ -276,6 +282,8 @@ impl Estimate {
     /// overflowed): every number of the set is null, never NaN.
     pub fn unbounded(t: f64, identification: Option<IdentificationOut>) -> Self {
         Self {
+            seq: None,
+            revises: None,
             t,
             centre: None,
             p: None,
@@ -327,6 +335,8 @@ impl Estimate {
             (vec![f64::NAN], vec![], f64::NAN)
         };
         Self {
+            seq: None,
+            revises: None,
             t: est.t(),
             centre: Some(sve.centre.to_vec()),
             p: Some(rows(n, sve.p)),
