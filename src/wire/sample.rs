@@ -11,9 +11,14 @@ use crate::core::model::Sensor;
 #[serde(deny_unknown_fields)]
 pub struct Sample {
     /// Sample time t_j, s; must not decrease.
+    #[serde(deserialize_with = "number")]
     pub t: f64,
     /// y_j; absent or null = no measurement, a null entry = that output missing.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "numbers"
+    )]
     pub y: Option<Vec<Option<f64>>>,
     /// Control applied from t_j on; absent = unchanged. A bare number means `[u]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -44,6 +49,51 @@ pub enum SensorError {
         /// y's entries.
         got: usize,
     },
+}
+
+/// A number of a sample, read from a float or an integer alike: JSON's
+/// reader turns either into an f64, but a binary format keeps them apart
+/// (ciborium's f64 takes CBOR floats only), so it is read as any value.
+struct Num(f64);
+
+impl<'de> Deserialize<'de> for Num {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct NumVisitor;
+        impl Visitor<'_> for NumVisitor {
+            type Value = Num;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                // As serde's own f64, whose messages the JSON errors keep.
+                f.write_str("f64")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Num, E> {
+                Ok(Num(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Num, E> {
+                Ok(Num(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Num, E> {
+                Ok(Num(v as f64))
+            }
+            fn visit_i128<E: de::Error>(self, v: i128) -> Result<Num, E> {
+                Ok(Num(v as f64))
+            }
+            fn visit_u128<E: de::Error>(self, v: u128) -> Result<Num, E> {
+                Ok(Num(v as f64))
+            }
+        }
+        d.deserialize_any(NumVisitor)
+    }
+}
+
+/// A sample's `t`: any number.
+fn number<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Num::deserialize(d).map(|n| n.0)
+}
+
+/// A sample's `y`: null, or an array of numbers and nulls.
+fn numbers<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<Option<f64>>>, D::Error> {
+    let y: Option<Vec<Option<Num>>> = Deserialize::deserialize(d)?;
+    Ok(y.map(|y| y.into_iter().map(|v| v.map(|n| n.0)).collect()))
 }
 
 /// A control vector; on the wire a number or an array of numbers.
@@ -135,13 +185,19 @@ impl<'de> Deserialize<'de> for Control {
             fn visit_u64<E: de::Error>(self, v: u64) -> Result<Control, E> {
                 Ok(Control(vec![v as f64]))
             }
+            fn visit_i128<E: de::Error>(self, v: i128) -> Result<Control, E> {
+                Ok(Control(vec![v as f64]))
+            }
+            fn visit_u128<E: de::Error>(self, v: u128) -> Result<Control, E> {
+                Ok(Control(vec![v as f64]))
+            }
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Control, A::Error> {
                 let mut v = Vec::with_capacity(seq.size_hint().unwrap_or(1).min(64));
-                while let Some(x) = seq.next_element::<f64>()? {
+                while let Some(x) = seq.next_element::<Num>()? {
                     if v.len() >= crate::wire::model::MAX_DIMENSION {
                         return Err(de::Error::custom("u has too many entries"));
                     }
-                    v.push(x);
+                    v.push(x.0);
                 }
                 Ok(Control(v))
             }
