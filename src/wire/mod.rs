@@ -1,13 +1,16 @@
 //! Wire formats shared by the command line and the server (docs/estimator.md
 //! section 6): [`model::ModelSpec`], [`sample::Sample`], [`estimate::Estimate`],
 //! the simulator's [`Truth`], a simulated plant's input ([`simulation::InputSpec`])
-//! and an estimator's exported state ([`state::StateExport`]).
+//! and an estimator's exported state ([`state::StateExport`]); the selection
+//! of an Estimate's fields from its JSON text ([`fields`]).
 
 pub mod batch;
 pub mod error_code;
 pub mod estimate;
 pub mod estimate_json;
 pub mod examples;
+/// `?fields=`: an Estimate's chosen top-level members, copied from its JSON text.
+pub mod fields;
 pub mod handshake;
 pub mod model;
 pub mod sample;
