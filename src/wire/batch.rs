@@ -88,7 +88,24 @@ pub enum BatchError {
         /// serde_json's account.
         json: serde_json::Error,
     },
-    /// JSON, but not a batch (or frame) of samples.
+    /// A binary frame that is not CBOR, or cut short, or with bytes after
+    /// its item.
+    #[error("{}invalid CBOR: {what}", prefix(at))]
+    CborSyntax {
+        /// Which sample ("sample 3"), or empty.
+        at: String,
+        /// What is wrong, and where.
+        what: String,
+    },
+    /// A CBOR sample of the wrong shape (unknown field, `t` not a number, ...).
+    #[error("{at}: {what}")]
+    CborSample {
+        /// Which sample.
+        at: String,
+        /// ciborium's (serde's) account.
+        what: String,
+    },
+    /// JSON (or CBOR), but not a batch (or frame) of samples.
     #[error("{what}")]
     Shape {
         /// What was expected, and serde_json's account if any.
@@ -101,8 +118,8 @@ impl BatchError {
     pub fn code(&self) -> ErrorCode {
         match self {
             BatchError::TooLarge { .. } => ErrorCode::BatchTooLarge,
-            BatchError::Syntax { .. } => ErrorCode::InvalidJson,
-            BatchError::Sample { .. } => ErrorCode::InvalidSample,
+            BatchError::Syntax { .. } | BatchError::CborSyntax { .. } => ErrorCode::InvalidJson,
+            BatchError::Sample { .. } | BatchError::CborSample { .. } => ErrorCode::InvalidSample,
             BatchError::Shape { .. } => ErrorCode::InvalidRequest,
         }
     }

@@ -5,7 +5,8 @@
 /// The stable, machine-readable kinds of failure (the `code` of an error body).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ErrorCode {
-    /// The body or frame is not valid JSON (or an NDJSON line is not).
+    /// The body or frame is not valid JSON (or an NDJSON line is not, or a
+    /// binary frame is not valid CBOR).
     InvalidJson,
     /// Valid JSON of the wrong shape: unknown or missing request fields, bad query.
     InvalidRequest,

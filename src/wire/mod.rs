@@ -2,9 +2,12 @@
 //! section 6): [`model::ModelSpec`], [`sample::Sample`], [`estimate::Estimate`],
 //! the simulator's [`Truth`], a simulated plant's input ([`simulation::InputSpec`])
 //! and an estimator's exported state ([`state::StateExport`]); the selection
-//! of an Estimate's fields from its JSON text ([`fields`]).
+//! of an Estimate's fields from its JSON text ([`fields`]) and the binary
+//! encoding, CBOR, of estimates and samples ([`cbor`]).
 
 pub mod batch;
+/// CBOR (RFC 8949): estimates transcoded from their JSON text, binary sample frames.
+pub mod cbor;
 pub mod error_code;
 pub mod estimate;
 pub mod estimate_json;
