@@ -67,6 +67,11 @@ pub fn select_cbor(json: &str, fields: Fields, out: &mut Vec<u8>) -> Result<(), 
     })
 }
 
+/// Appends the head of an array of `n` items (each then appended).
+pub fn push_array_head(out: &mut Vec<u8>, n: usize) {
+    push_head(out, 4, n as u64);
+}
+
 /// Appends the shortest head of major type `major` with argument `n`.
 fn push_head(out: &mut Vec<u8>, major: u8, n: u64) {
     let mut head = [0u8; 9];

@@ -19,5 +19,6 @@ mod security;
 mod sim;
 mod soak;
 mod storage;
+mod streams;
 mod unix;
 mod ws;

@@ -3,6 +3,7 @@
 use axum::http::Uri;
 
 use crate::service::error::ApiError;
+use crate::wire::fields::Fields;
 
 /// The value of the first `name=` parameter of the query, decoded (`%XX`
 /// and `+`; an invalid escape stays as it is).
@@ -24,6 +25,14 @@ where
             .parse()
             .map(Some)
             .map_err(|e| ApiError::InvalidRequest(format!("query parameter {name}={v:?}: {e}"))),
+    }
+}
+
+/// `?fields=` (default: all of them); a clear error naming the bad name.
+pub fn fields_of(uri: &Uri) -> Result<Fields, ApiError> {
+    match query_param(uri, "fields") {
+        None => Ok(Fields::ALL),
+        Some(list) => Fields::parse(&list).map_err(|e| ApiError::InvalidRequest(e.to_string())),
     }
 }
 

@@ -11,7 +11,7 @@ use crate::service::app::App;
 use crate::service::error::ApiError;
 use crate::service::http::auth::{authorize, authorize_read_of};
 use crate::service::http::extract::{Body, BodyKind, SessionId, body_kind};
-use crate::service::http::query::{parsed, query_param};
+use crate::service::http::query::{fields_of, parsed, query_param};
 use crate::service::session::estimate::json_array;
 use crate::service::session::view::Since;
 use crate::service::session::{Batch, EstimateJson};
@@ -60,6 +60,8 @@ pub async fn post_samples(
     if session.kind == Kind::Simulation {
         return Err(ApiError::ReadOnlySession(id));
     }
+    // Checked before anything is applied; all fields: streamed as held.
+    let fields = Some(fields_of(&uri)?).filter(|f| !f.is_all());
     let max = app.config.max_batch;
     let parsed = match body_kind(&headers) {
         Some(BodyKind::Json) => parse_array(&bytes, max),
@@ -76,7 +78,10 @@ pub async fn post_samples(
     let out = session
         .apply(Batch::of(&samples, Shape::Many), &app.metrics)
         .await?;
-    let response = json_array_streamed(out);
+    let response = match fields {
+        Some(fields) => json_response(json_array(&out, fields)),
+        None => json_array_streamed(out),
+    };
     app.metrics.latency_http.observe(start.elapsed());
     Ok(response)
 }
@@ -91,10 +96,11 @@ pub async fn get_estimates(
     let session = app.registry.get(&id)?;
     authorize_read_of(&app, &session, &headers, &uri)?;
     let since = since_param(&uri)?;
+    let fields = fields_of(&uri)?;
     let limit = limit_param(&uri)?.unwrap_or(app.config.history);
     let out = session.estimates(since, limit).await?;
     let out: Vec<EstimateJson> = out.into_iter().map(|h| h.json).collect();
-    Ok(json_response(json_array(&out)))
+    Ok(json_response(json_array(&out, fields)))
 }
 
 /// `?since=t` (finite) or `?since_seq=N`, not both; neither: the latest.

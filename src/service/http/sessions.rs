@@ -34,24 +34,41 @@ pub struct CreateSession {
     /// as its text; none: the model's initial set.
     #[serde(default)]
     pub state: Option<Box<serde_json::value::RawValue>>,
-    /// The per-sample diagnostics on (default off).
+    /// The per-sample diagnostics on (default off); checked by
+    /// [`diagnostics`], so that a wrong value's message names the field.
     #[serde(default)]
-    pub diagnostics: bool,
+    pub diagnostics: Option<Value>,
     /// How late a sample may come, seconds before the last, and still be
-    /// put in its place (default 0: a sample before the last is stale).
+    /// put in its place (default 0: a sample before the last is stale);
+    /// checked by [`reorder_window`].
     #[serde(default)]
-    pub reorder_window: Option<f64>,
+    pub reorder_window: Option<Value>,
 }
 
-/// The reorder window asked for: finite, in [0, MAX_WINDOW].
-fn reorder_window(w: Option<f64>) -> Result<f64, ApiError> {
-    let w = w.unwrap_or(0.0);
-    if !(0.0..=MAX_WINDOW).contains(&w) {
-        return Err(ApiError::InvalidRequest(format!(
-            "reorder_window: {w} is not a number of seconds in [0, {MAX_WINDOW}]"
-        )));
+/// `diagnostics`: true or false (default false).
+fn diagnostics(v: Option<Value>) -> Result<bool, ApiError> {
+    match v {
+        None | Some(Value::Null) => Ok(false),
+        Some(Value::Bool(b)) => Ok(b),
+        Some(other) => Err(ApiError::InvalidRequest(format!(
+            "diagnostics: {other} is not true or false"
+        ))),
     }
-    Ok(w)
+}
+
+/// The reorder window asked for: seconds in [0, MAX_WINDOW] (default 0).
+fn reorder_window(v: Option<Value>) -> Result<f64, ApiError> {
+    let w = match v {
+        None | Some(Value::Null) => return Ok(0.0),
+        Some(Value::Number(n)) => n.as_f64(),
+        Some(_) => None,
+    };
+    match w {
+        Some(w) if (0.0..=MAX_WINDOW).contains(&w) => Ok(w),
+        _ => Err(ApiError::InvalidRequest(format!(
+            "reorder_window: must be a number of seconds in [0, {MAX_WINDOW}]"
+        ))),
+    }
 }
 
 /// The answer to a creation: the session's view with its token (shown
@@ -79,7 +96,7 @@ pub async fn create_session(
         simulation: None,
         limits: SessionLimits::of(&app.config),
         state,
-        diagnostics: req.diagnostics,
+        diagnostics: diagnostics(req.diagnostics)?,
         reorder_window: reorder_window(req.reorder_window)?,
         epoch: None,
     };

@@ -1,8 +1,11 @@
 //! One serialized Estimate (or the text of a frame made of them), shared by
 //! the answer, the history and every subscriber: written once,
-//! reference-counted, never copied again.
+//! reference-counted, never copied again; a client's selection of its
+//! fields is cut from that text.
 
 use std::sync::Arc;
+
+use crate::wire::fields::{Fields, select};
 
 /// A JSON text sent to clients as it is: an Estimate, an array of them, or
 /// an error frame.
@@ -44,8 +47,9 @@ impl AsRef<[u8]> for EstimateJson {
     }
 }
 
-/// A JSON array of pre-serialized estimates.
-pub fn json_array(items: &[EstimateJson]) -> String {
+/// A JSON array of the `fields` of pre-serialized estimates (all of them:
+/// each as it is).
+pub fn json_array(items: &[EstimateJson], fields: Fields) -> String {
     let len = items.iter().map(|e| e.len() + 1).sum::<usize>() + 2;
     let mut s = String::with_capacity(len);
     s.push('[');
@@ -53,8 +57,18 @@ pub fn json_array(items: &[EstimateJson]) -> String {
         if i > 0 {
             s.push(',');
         }
-        s.push_str(e.as_str());
+        select(e.as_str(), fields, &mut s);
     }
     s.push(']');
     s
+}
+
+/// The `fields` of one pre-serialized estimate.
+pub fn selected(e: &EstimateJson, fields: Fields) -> EstimateJson {
+    if fields.is_all() {
+        return e.clone();
+    }
+    let mut s = String::with_capacity(e.len());
+    select(e.as_str(), fields, &mut s);
+    s.into()
 }

@@ -1,13 +1,27 @@
-//! How a socket writes what it sends: the Estimate fields it asked for
-//! (`?fields=`) in the encoding it asked for (`?encoding=json|cbor`).
-//! Estimates are written once, as JSON; a socket's selection is cut from
-//! that text, and its CBOR transcoded from it, as they go out.
+//! How estimates go out: the fields a client asked for (`?fields=`), in the
+//! encoding a socket asked for (`?encoding=json|cbor`). An estimate is
+//! written once, as JSON; a selection is cut from that text and its CBOR
+//! transcoded from it as it goes out, so a full-JSON client costs nothing
+//! more than before.
+
+use std::cell::RefCell;
 
 use axum::http::Uri;
 
 use crate::service::error::ApiError;
-use crate::service::http::query::query_param;
+use crate::service::http::query::{fields_of, query_param};
+use crate::service::session::EstimateJson;
+use crate::service::session::estimate::{json_array, selected};
 use crate::service::ws::socket::ServerSocket;
+use crate::wire::batch::Shape;
+use crate::wire::cbor::{json_to_cbor, push_array_head, select_cbor};
+use crate::wire::fields::{Fields, select};
+
+thread_local! {
+    /// Where a selection or a CBOR item is written before it is queued.
+    static TEXT: RefCell<String> = RefCell::new(String::with_capacity(4096));
+    static BYTES: RefCell<Vec<u8>> = RefCell::new(Vec::with_capacity(4096));
+}
 
 /// The encoding of a socket's frames, both ways.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -19,15 +33,34 @@ pub enum Encoding {
     Cbor,
 }
 
-/// What a socket sends of each frame, and how.
-#[derive(Clone, Copy, Debug, Default)]
+/// A frame ready to send.
+pub enum Wire {
+    /// A text frame (JSON), shared with the history when it is one estimate.
+    Text(EstimateJson),
+    /// A binary frame (CBOR).
+    Binary(Vec<u8>),
+}
+
+/// What a client gets of each estimate, and how.
+#[derive(Clone, Copy, Debug)]
 pub struct Render {
+    /// The fields.
+    pub fields: Fields,
     /// The encoding.
     pub encoding: Encoding,
 }
 
+impl Default for Render {
+    fn default() -> Self {
+        Self {
+            fields: Fields::ALL,
+            encoding: Encoding::Json,
+        }
+    }
+}
+
 impl Render {
-    /// The socket's `?encoding=` (default JSON); a clear error for another.
+    /// A socket's `?fields=` and `?encoding=` (default JSON).
     pub fn of(uri: &Uri) -> Result<Self, ApiError> {
         let encoding = match query_param(uri, "encoding").as_deref() {
             None | Some("json") => Encoding::Json,
@@ -38,12 +71,63 @@ impl Render {
                 )));
             }
         };
-        Ok(Self { encoding })
+        Ok(Self {
+            fields: fields_of(uri)?,
+            encoding,
+        })
     }
 
-    /// Queues the JSON frame `json` (an estimate when `estimate`, else an
-    /// event, an error or a notice) on `socket`.
-    pub fn queue(&self, socket: &mut ServerSocket, json: &str, _estimate: bool) {
-        socket.queue_text(json);
+    /// Queues the JSON frame `json` on `socket`: an estimate when
+    /// `estimate` (its fields selected), else an event, an error or a
+    /// notice (as it is).
+    pub fn queue(&self, socket: &mut ServerSocket, json: &str, estimate: bool) {
+        let fields = if estimate { self.fields } else { Fields::ALL };
+        match self.encoding {
+            Encoding::Json if fields.is_all() => socket.queue_text(json),
+            Encoding::Json => TEXT.with_borrow_mut(|text| {
+                text.clear();
+                select(json, fields, text);
+                socket.queue_text(text);
+            }),
+            Encoding::Cbor => BYTES.with_borrow_mut(|bytes| {
+                bytes.clear();
+                // The server's own JSON: it transcodes.
+                let _ = select_cbor(json, fields, bytes);
+                socket.queue_binary(bytes);
+            }),
+        }
+    }
+
+    /// The answer to a producer's frame: its estimates in the frame's
+    /// shape (one, or an array).
+    pub fn answer(&self, out: &[EstimateJson], shape: Shape) -> Wire {
+        let one = shape == Shape::One && out.len() == 1;
+        match self.encoding {
+            Encoding::Json if one && self.fields.is_all() => Wire::Text(out[0].clone()),
+            Encoding::Json if one => Wire::Text(selected(&out[0], self.fields)),
+            Encoding::Json => Wire::Text(json_array(out, self.fields).into()),
+            Encoding::Cbor => {
+                let mut bytes = Vec::with_capacity(if one { 256 } else { 256 * out.len() });
+                if !one {
+                    push_array_head(&mut bytes, out.len());
+                }
+                for e in out {
+                    let _ = select_cbor(e.as_str(), self.fields, &mut bytes);
+                }
+                Wire::Binary(bytes)
+            }
+        }
+    }
+
+    /// A frame that is not an estimate (an error), in the socket's encoding.
+    pub fn notice(&self, json: &EstimateJson) -> Wire {
+        match self.encoding {
+            Encoding::Json => Wire::Text(json.clone()),
+            Encoding::Cbor => {
+                let mut bytes = Vec::with_capacity(json.len());
+                let _ = json_to_cbor(json.as_str(), &mut bytes);
+                Wire::Binary(bytes)
+            }
+        }
     }
 }

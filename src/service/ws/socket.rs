@@ -348,6 +348,11 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
         self.queue(TEXT, text.as_bytes());
     }
 
+    /// Sends a binary message; false if the peer is gone or not reading.
+    pub async fn send_binary(&mut self, data: &[u8]) -> bool {
+        self.send(BINARY, data).await
+    }
+
     /// Queues a binary message for the next [`Socket::flush`].
     pub fn queue_binary(&mut self, data: &[u8]) {
         self.queue(BINARY, data);

@@ -1,6 +1,8 @@
-//! `GET /v1/sessions/{id}/stream`: the producer WebSocket. Each text frame is
-//! a Sample or an array of Samples, answered in order with an Estimate or an
-//! array of Estimates; a bad frame gets an error frame and changes nothing.
+//! `GET /v1/sessions/{id}/stream`: the producer WebSocket. Each frame is a
+//! Sample or an array of Samples, answered in order with an Estimate or an
+//! array of Estimates (their `?fields=`, in its `?encoding=`: JSON text
+//! frames, or CBOR binary ones both ways); a bad frame gets an error frame
+//! and changes nothing.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -18,12 +20,13 @@ use crate::service::http::auth::authorize;
 use crate::service::http::extract::SessionId;
 use crate::service::ops::metrics::{Metrics, Role};
 use crate::service::session::end::End;
-use crate::service::session::estimate::json_array;
 use crate::service::session::{Applied, Batch, EstimateJson, Session};
+use crate::service::ws::render::{Encoding, Render, Wire};
 use crate::service::ws::slots::Slot;
 use crate::service::ws::socket::{RecvError, ServerSocket, Upgrade};
 use crate::service::ws::{KeepAlive, error_frame, hard_frame_limit, limits, session_end};
 use crate::wire::batch::{Shape, parse_frame};
+use crate::wire::cbor::parse_cbor_frame;
 use crate::wire::session::Kind;
 use crate::wire::websocket::{CLOSE_AWAY, CLOSE_INVALID_DATA, Message};
 
@@ -40,10 +43,13 @@ pub async fn stream(
     if session.kind == Kind::Simulation {
         return Err(ApiError::ReadOnlySession(id));
     }
+    let render = Render::of(&uri)?;
     let ws = ws?;
     let slot = Slot::producer(&session, app.config.max_session_sockets)?;
     let limits = limits(&app, hard_frame_limit(app.config.max_frame_bytes));
-    Ok(ws.on_upgrade(limits, move |socket| run(app, session, socket, slot)))
+    Ok(ws.on_upgrade(limits, move |socket| {
+        run(app, session, socket, slot, render)
+    }))
 }
 
 /// Most frames of one socket estimated ahead of their answers: a durable
@@ -74,36 +80,52 @@ impl Outcome {
 }
 
 /// The answer frame of `outcome`, once its batch is acknowledged: estimates
-/// in the frame's shape (an array for an array, else one), or an error.
+/// in the frame's shape (an array for an array, else one), or an error, as
+/// `render` writes them.
 async fn resolve(
     metrics: Arc<Metrics>,
+    render: Render,
     outcome: Outcome,
     received: Instant,
-) -> (EstimateJson, Instant) {
+) -> (Wire, Instant) {
     let acknowledged = match outcome.applied {
         Ok(applied) => applied.acknowledged().await.map_err(ApiError::from),
         Err(e) => Err(e),
     };
-    let text = match acknowledged {
-        Ok(out) if outcome.shape == Shape::Many => json_array(&out).into(),
-        Ok(out) => out
-            .into_iter()
-            .next()
-            .unwrap_or_else(|| EstimateJson::from("null")),
-        Err(e) => error_frame(&metrics, &e),
+    let wire = match acknowledged {
+        Ok(out) if out.is_empty() && outcome.shape == Shape::One => {
+            render.notice(&EstimateJson::from("null"))
+        }
+        Ok(out) => render.answer(&out, outcome.shape),
+        Err(e) => render.notice(&error_frame(&metrics, &e)),
     };
-    (text, received)
+    (wire, received)
 }
 
-/// Estimates one text frame.
-async fn answer(app: &App, session: &Arc<Session>, text: &str) -> Outcome {
-    if text.len() > app.config.max_frame_bytes {
+/// A frame as it came: JSON text, or CBOR on a socket that asked for it.
+#[derive(Clone, Copy)]
+enum Incoming<'a> {
+    Json(&'a str),
+    Cbor(&'a [u8]),
+}
+
+/// Estimates one frame.
+async fn answer(app: &App, session: &Arc<Session>, frame: Incoming<'_>) -> Outcome {
+    let len = match frame {
+        Incoming::Json(text) => text.len(),
+        Incoming::Cbor(bytes) => bytes.len(),
+    };
+    if len > app.config.max_frame_bytes {
         return Outcome::refused(ApiError::PayloadTooLarge {
             what: "frame",
             max: app.config.max_frame_bytes,
         });
     }
-    let frame = match parse_frame(text, app.config.max_batch) {
+    let parsed = match frame {
+        Incoming::Json(text) => parse_frame(text, app.config.max_batch),
+        Incoming::Cbor(bytes) => parse_cbor_frame(bytes, app.config.max_batch),
+    };
+    let frame = match parsed {
         Ok(f) => f,
         Err(e) => {
             session.reject();
@@ -119,13 +141,40 @@ async fn answer(app: &App, session: &Arc<Session>, text: &str) -> Outcome {
     }
 }
 
+/// Sends a frame; false if the peer is gone or not reading.
+async fn send(socket: &mut ServerSocket, wire: Wire) -> bool {
+    match wire {
+        Wire::Text(text) => socket.send_text(text.as_str()).await,
+        Wire::Binary(bytes) => socket.send_binary(&bytes).await,
+    }
+}
+
+/// What a message is to the producer's socket: a frame to answer, or what
+/// ends the socket (`None`: close as asked; `Some`: with this close frame).
+fn incoming<'a>(
+    msg: &Message<'a>,
+    render: Render,
+) -> Result<Result<Incoming<'a>, ApiError>, Option<(u16, &'static str)>> {
+    match *msg {
+        Message::Text(text) => match std::str::from_utf8(text) {
+            Ok(text) => Ok(Ok(Incoming::Json(text))),
+            Err(_) => Err(Some((CLOSE_INVALID_DATA, "text frame is not UTF-8"))),
+        },
+        Message::Binary(bytes) if render.encoding == Encoding::Cbor => {
+            Ok(Ok(Incoming::Cbor(bytes)))
+        }
+        Message::Binary(_) => Ok(Err(ApiError::UnsupportedFrame)),
+        Message::Close(_) => Err(None),
+    }
+}
+
 /// Sends the answers still in flight, in order.
-async fn drain<F: Future<Output = (EstimateJson, Instant)>>(
+async fn drain<F: Future<Output = (Wire, Instant)>>(
     socket: &mut ServerSocket,
     inflight: &mut FuturesOrdered<F>,
 ) {
-    while let Some((text, _)) = inflight.next().await {
-        if !socket.send_text(text.as_str()).await {
+    while let Some((wire, _)) = inflight.next().await {
+        if !send(socket, wire).await {
             return;
         }
     }
@@ -143,6 +192,7 @@ async fn answer_arrived(
     app: &App,
     session: &Arc<Session>,
     socket: &mut ServerSocket,
+    render: Render,
     mut push: impl FnMut(Outcome, Instant),
 ) {
     for _ in 0..PIPELINE {
@@ -150,20 +200,23 @@ async fn answer_arrived(
         let Ok(Ok(Some(msg))) = tokio::time::timeout(ARRIVED_WAIT, socket.recv()).await else {
             return;
         };
-        let answer = match msg {
-            Message::Text(text) => match std::str::from_utf8(text) {
-                Ok(text) => answer(app, session, text).await,
-                Err(_) => return,
-            },
-            Message::Binary(_) => Outcome::refused(ApiError::UnsupportedFrame),
-            Message::Close(_) => return,
+        let answer = match incoming(&msg, render) {
+            Ok(Ok(frame)) => answer(app, session, frame).await,
+            Ok(Err(e)) => Outcome::refused(e),
+            Err(_) => return,
         };
         push(answer, received);
     }
 }
 
 /// The producer's loop: this task alone reads and writes the socket.
-async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: Slot) {
+async fn run(
+    app: App,
+    session: Arc<Session>,
+    mut socket: ServerSocket,
+    slot: Slot,
+    render: Render,
+) {
     let span = tracing::info_span!("producer", session = %session.id);
     async move {
         let _slot = slot;
@@ -183,15 +236,16 @@ async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: Sl
                 why = &mut end => {
                     if why == End::Stopping {
                         let metrics = &app.metrics;
-                        let push = |o, r| inflight.push_back(resolve(metrics.clone(), o, r));
-                        answer_arrived(&app, &session, &mut socket, push).await;
+                        let push =
+                            |o, r| inflight.push_back(resolve(metrics.clone(), render, o, r));
+                        answer_arrived(&app, &session, &mut socket, render, push).await;
                     }
                     drain(&mut socket, &mut inflight).await;
                     break why.close_frame();
                 }
-                Some((text, received)) = inflight.next(), if !inflight.is_empty() => {
-                    let (text, received): (EstimateJson, Instant) = (text, received);
-                    if !socket.send_text(text.as_str()).await {
+                Some((wire, received)) = inflight.next(), if !inflight.is_empty() => {
+                    let (wire, received): (Wire, Instant) = (wire, received);
+                    if !send(&mut socket, wire).await {
                         tracing::debug!("producer not reading its answers: dropped");
                         return;
                     }
@@ -200,19 +254,15 @@ async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: Sl
                 msg = socket.recv(), if inflight.len() < PIPELINE => {
                     let received = Instant::now();
                     let answer: Outcome = match msg {
-                        Ok(Some(Message::Text(text))) => match std::str::from_utf8(text) {
-                            Ok(text) => answer(&app, &session, text).await,
-                            Err(_) => {
+                        Ok(Some(msg)) => match incoming(&msg, render) {
+                            Ok(Ok(frame)) => answer(&app, &session, frame).await,
+                            Ok(Err(e)) => Outcome::refused(e),
+                            // A close: the reader has queued the echo of the peer's.
+                            Err(close) => {
                                 drain(&mut socket, &mut inflight).await;
-                                break (CLOSE_INVALID_DATA, "text frame is not UTF-8");
+                                break close.unwrap_or((CLOSE_AWAY, ""));
                             }
                         },
-                        Ok(Some(Message::Binary(_))) => Outcome::refused(ApiError::UnsupportedFrame),
-                        // The reader has queued the echo of the peer's close.
-                        Ok(Some(Message::Close(_))) => {
-                            drain(&mut socket, &mut inflight).await;
-                            break (CLOSE_AWAY, "");
-                        }
                         Ok(None) | Err(RecvError::Io(_)) => {
                             tracing::debug!("producer gone");
                             return;
@@ -224,11 +274,11 @@ async fn run(app: App, session: Arc<Session>, mut socket: ServerSocket, slot: Sl
                         }
                     };
                     let answer_ready = answer.is_ready();
-                    let answer = resolve(app.metrics.clone(), answer, received);
+                    let answer = resolve(app.metrics.clone(), render, answer, received);
                     if answer_ready && inflight.is_empty() {
                         // Nothing ahead of it: answered at once.
-                        let (text, _) = answer.await;
-                        if !socket.send_text(text.as_str()).await {
+                        let (wire, _) = answer.await;
+                        if !send(&mut socket, wire).await {
                             tracing::debug!("producer not reading its answers: dropped");
                             return;
                         }
