@@ -40,14 +40,20 @@ pub fn replay(
     input: impl BufRead,
     output: impl Write + Send,
 ) -> Result<u64> {
-    replay_from(Estimator::new(model), input, output)
+    replay_from(Estimator::new(model), 0, input, output)
 }
 
-/// [`replay`] through `est` as it is (a restored state, say).
-pub fn replay_from(est: Estimator, input: impl BufRead, output: impl Write + Send) -> Result<u64> {
+/// [`replay`] through `est` as it is (a restored state, say), its
+/// estimates numbered from `seq_after + 1`.
+pub fn replay_from(
+    est: Estimator,
+    seq_after: u64,
+    input: impl BufRead,
+    output: impl Write + Send,
+) -> Result<u64> {
     let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(usize, Sample)>>(8);
     std::thread::scope(|scope| {
-        let estimator = scope.spawn(move || estimate_batches(est, rx, output));
+        let estimator = scope.spawn(move || estimate_batches(est, seq_after, rx, output));
         let parsed = parse_lines(input, |batch| tx.send(batch).is_ok());
         drop(tx);
         // The estimator stops at its first bad sample, which comes before
@@ -61,6 +67,7 @@ pub fn replay_from(est: Estimator, input: impl BufRead, output: impl Write + Sen
 /// Estimates every sample received and writes its Estimate as a JSON line.
 fn estimate_batches(
     mut est: Estimator,
+    seq_after: u64,
     rx: std::sync::mpsc::Receiver<Vec<(usize, Sample)>>,
     output: impl Write,
 ) -> Result<u64> {
@@ -81,7 +88,7 @@ fn estimate_batches(
             }
             json.clear();
             // Numbered as a session numbers the estimates of these samples.
-            write_stamped(&est, Stamp::seq(count + 1), None, &mut json);
+            write_stamped(&est, Stamp::seq(seq_after + count + 1), None, &mut json);
             json.push('\n');
             out.write_all(json.as_bytes())
                 .context("writing estimates")?;
@@ -149,6 +156,11 @@ pub struct ReplayArgs {
     /// `"diagnostics": true` does (a `--state` export may turn them on too).
     #[arg(long)]
     pub diagnostics: bool,
+    /// Numbers the estimates from N + 1 (their `seq`), as the session whose
+    /// `--state` this is goes on numbering them (its `seq`, `GET
+    /// /v1/sessions/{id}`); default: from 1.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub seq_after: u64,
 }
 
 /// Runs `sved replay`.
@@ -175,6 +187,6 @@ pub fn command(a: ReplayArgs) -> Result<()> {
             std::fs::File::create(&a.output).map_err(|e| anyhow::anyhow!("{}: {e}", a.output))?,
         )
     };
-    replay_from(est, BufReader::with_capacity(1 << 16, input), output)?;
+    replay_from(est, a.seq_after, BufReader::with_capacity(1 << 16, input), output)?;
     Ok(())
 }

@@ -120,13 +120,16 @@ fn write_jsonl<T: serde::Serialize>(path: &Path, items: &[T]) -> Result<()> {
 
 /// Writes estimates as JSON lines without their `truth` (that is in truth.jsonl).
 pub(super) fn write_estimates(path: &Path, estimates: &[Estimate]) -> Result<()> {
-    write_lines(path, estimates, |w, e| {
-        let truth_free = Estimate {
+    // Numbered as a session numbers the estimates of its samples.
+    let numbered: Vec<Estimate> = (1..)
+        .zip(estimates)
+        .map(|(seq, e)| Estimate {
+            seq: Some(seq),
             truth: None,
             ..e.clone()
-        };
-        Ok(serde_json::to_writer(w, &truth_free)?)
-    })
+        })
+        .collect();
+    write_lines(path, &numbered, |w, e| Ok(serde_json::to_writer(w, e)?))
 }
 
 fn write_lines<T>(

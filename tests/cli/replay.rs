@@ -155,7 +155,9 @@ fn replay_state_continues_an_exported_state_exactly() {
     let export = sved::wire::state::StateExport::of(&spec, &est);
     let state = dir.path().join("state.json");
     std::fs::write(&state, serde_json::to_string(&export).unwrap()).unwrap();
-    let (ok, continued, err) = run(&["--state", state.to_str().unwrap()], rest);
+    // Numbered on from the two estimates before, as the session would.
+    let state_arg = state.to_str().unwrap();
+    let (ok, continued, err) = run(&["--state", state_arg, "--seq-after", "2"], rest);
     assert!(ok, "{err}");
     let tail: Vec<&str> = whole.lines().skip(2).collect();
     assert_eq!(continued.lines().collect::<Vec<_>>(), tail);

@@ -180,13 +180,17 @@ async fn drain<F: Future<Output = (Wire, Instant)>>(
     }
 }
 
+/// The most frames answered at shutdown beyond those in flight: a burst
+/// a producer sent before it could know (more than [`PIPELINE`]).
+const MAX_ARRIVED: usize = 1024;
+
 /// How long a producer's socket is still read at shutdown for frames that
 /// have arrived: the reactor may not have seen them yet when the shutdown
 /// wakes the socket's task.
 const ARRIVED_WAIT: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// At shutdown, answers the frames that had already arrived (the producer
-/// sent them before it could know), at most [`PIPELINE`] of them, each
+/// sent them before it could know), at most [`MAX_ARRIVED`] of them, each
 /// read within [`ARRIVED_WAIT`]; hands them to `push` in order.
 async fn answer_arrived(
     app: &App,
@@ -195,7 +199,7 @@ async fn answer_arrived(
     render: Render,
     mut push: impl FnMut(Outcome, Instant),
 ) {
-    for _ in 0..PIPELINE {
+    for _ in 0..MAX_ARRIVED {
         let received = Instant::now();
         let Ok(Ok(Some(msg))) = tokio::time::timeout(ARRIVED_WAIT, socket.recv()).await else {
             return;

@@ -98,6 +98,8 @@ impl Subscriber {
     /// no longer holds the next one), `MAX_COALESCE` per write; false if
     /// the peer is gone.
     async fn backlog(&mut self, session: &Session, socket: &mut ServerSocket, after: u64) -> bool {
+        // A seq beyond the session's latest: from its latest on.
+        let after = after.min(session.seq().await);
         let held = match session.estimates(Since::Seq(after), usize::MAX).await {
             Ok(held) => held,
             Err(gap) => {
