@@ -229,6 +229,15 @@ def example_file(name: str) -> dict[str, Any]:
     return value
 
 
+def bare(x: Any) -> Any:
+    """An estimate (or a list of them) without ``seq`` and ``revises``: what
+    two sessions (or a session and a file of estimates without seqs) given
+    the same samples have in common."""
+    if isinstance(x, list):
+        return [bare(e) for e in x]
+    return {k: v for k, v in x.items() if k not in ("seq", "revises")}
+
+
 def wait_until(predicate: Any, what: str, timeout: float = 30.0) -> None:
     """Polls ``predicate`` until it is true (state on the server, not timing)."""
     deadline = time.monotonic() + timeout

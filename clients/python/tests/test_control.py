@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import example_file, msd_samples, synthetic_samples
+from conftest import bare, example_file, msd_samples, synthetic_samples
 
 import sved
 from sved._api import reset_body
@@ -67,7 +67,7 @@ def test_reset_equals_a_fresh_session_started_there(client: sved.Client, name: s
     fresh_model = {**model, "x0": x0, "p0": p0, "t0": t_reset}
     fresh_model.pop("p0_inv", None)
     fresh = client.create_session(fresh_model)
-    assert fresh.post_samples(after) == got
+    assert bare(fresh.post_samples(after)) == bare(got)  # another session: other seqs
     for x in (s, fresh):
         x.delete()
 
@@ -98,7 +98,7 @@ def test_reset_with_probabilities_equals_a_fresh_session_with_that_prior(
     }
     fresh_model.pop("p0")
     fresh = client.create_session(fresh_model)
-    assert fresh.post_samples(after) == got
+    assert bare(fresh.post_samples(after)) == bare(got)
     for x in (s, fresh):
         x.delete()
 
@@ -127,13 +127,13 @@ def test_set_model_with_the_same_model_changes_nothing(client: sved.Client) -> N
     with s.subscribe(timeout=30) as sub:
         view = s.set_model(model)
         assert view["id"] == s.id and view["model"] == model and "token" not in s.data
-        assert view["latest"] == first[-1] and view["last_t"] == first[-1]["t"]
+        assert bare(view["latest"]) == bare(first[-1]) and view["last_t"] == first[-1]["t"]
         assert s.data["model"] == model
         event = next(sub)
         assert isinstance(event, sved.ControlEvent)
         assert (event.event, event.t, event.reset) == ("model", first[-1]["t"], False)
-        assert event.estimate == first[-1]
-    assert first + s.post_samples(samples[120:]) == expected
+        assert bare(event.estimate) == bare(first[-1])
+    assert bare(first + s.post_samples(samples[120:])) == bare(expected)
     for x in (ref, s):
         x.delete()
 
@@ -185,8 +185,8 @@ def test_state_export_and_import_continue_exactly(client: sved.Client, diagnosti
     c = client.create_session(model, state=exported["state"], diagnostics=diagnostics)
     later = samples[180:]
     expected = a.post_samples(later)
-    assert b.post_samples(later) == expected
-    assert list(c.stream(later, batch=25)) == expected
+    assert bare(b.post_samples(later)) == bare(expected)
+    assert bare(list(c.stream(later, batch=25))) == bare(expected)
     assert ("diagnostics" in expected[0]) is diagnostics
     for x in (a, b, c):
         x.delete()
@@ -203,7 +203,7 @@ async def test_async_state_export_and_import_continue_exactly(
     b = await aclient.import_state(exported)
     assert (await aclient.state(b.id, b.token)) == exported
     expected = await a.post_samples(samples[200:])
-    assert [e async for e in b.stream(samples[200:], batch=30)] == expected
+    assert bare([e async for e in b.stream(samples[200:], batch=30)]) == bare(expected)
     assert all(sved.diagnostics_of(e) is not None for e in expected)
     for x in (a, b):
         await x.delete()
@@ -233,9 +233,9 @@ def test_predict_changes_nothing_and_is_a_sample_without_y(client: sved.Client) 
 
     # The same as a sample {t} without y on a copy.
     copy = client.import_state(before)
-    assert copy.post_samples([{"t": at}]) == [predicted]
+    assert bare(copy.post_samples([{"t": at}])) == [predicted]  # a prediction has no seq
     # And the session goes on as if there had been no prediction.
-    assert s.post_samples(samples[100:]) == expected[100:]
+    assert bare(s.post_samples(samples[100:])) == bare(expected[100:])
     for x in (ref, s, copy):
         x.delete()
 
@@ -245,7 +245,7 @@ async def test_async_predict_and_reset(aclient: sved.AsyncClient) -> None:
     await s.post_samples(_held_zero(synthetic_samples(50)))
     predicted = await s.predict(0.52)
     copy = await aclient.import_state(await s.state())
-    assert await copy.post_samples([{"t": 0.52}]) == [predicted]
+    assert bare(await copy.post_samples([{"t": 0.52}])) == [predicted]
     restarted = await s.reset(x0=[0.2, 0.0])
     assert restarted["centre"] == [0.2, 0.0] and restarted["t"] == 0.5
     again = await aclient.reset(s.id, s.token)  # the model's own initial set

@@ -11,10 +11,16 @@ Five lines::
 
 Sync: :class:`Client` / :class:`Session` / :class:`Subscription`.
 Asyncio: :class:`AsyncClient` / :class:`AsyncSession` / :class:`AsyncSubscription`.
-Errors: :class:`ServerError` (every error body and error frame),
+Errors: :class:`ServerError` (every error body and error frame; a
+``since_seq`` older than the history: :class:`HistoryGap`),
 :class:`ConnectionLost` (a socket dropped mid-stream), :class:`ProtocolError`.
-Resumption after a lost connection: ``session.stream(..., resume=True)`` or a
-:class:`ResumePolicy`.
+Resumption after a lost connection: ``session.stream(..., resume=True)``,
+``session.subscribe(resume=True)`` (after the last seq delivered; what the
+history lost: a :class:`Gap`), or a :class:`ResumePolicy`.
+Streams: every :class:`Estimate` has its ``seq``; ``fields=`` chooses its
+fields (:data:`FIELDS`), ``encoding="cbor"`` binary frames; late samples
+(``create_session(model, reorder_window=s)``) revise later estimates:
+:class:`Timeline` applies the revisions.
 Control: ``session.reset(...)``, ``session.set_model(model)``,
 ``session.state()`` and ``client.import_state(exported)``,
 ``session.predict(t)``; subscribers see :class:`ControlEvent` items.
@@ -30,7 +36,7 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 from ._async import AsyncClient, AsyncSession, AsyncSubscription
-from ._errors import ConnectionLost, ProtocolError, ServerError, SvedError
+from ._errors import ConnectionLost, HistoryGap, ProtocolError, ServerError, SvedError
 from ._models import (
     PAPER_P0_INV,
     PAPER_X0,
@@ -42,10 +48,13 @@ from ._models import (
 )
 from ._resume import Resumed, ResumePolicy
 from ._sync import Client, Session, Subscription
+from ._timeline import Timeline
 from ._wire import (
+    FIELDS,
     ControlEvent,
     Diagnostics,
     Estimate,
+    Gap,
     HtsIdentification,
     Identification,
     Lagged,
@@ -68,13 +77,17 @@ __all__ = [
     "AsyncSubscription",
     "SvedError",
     "ServerError",
+    "HistoryGap",
     "ConnectionLost",
     "ProtocolError",
     "ResumePolicy",
     "Resumed",
     "Lagged",
+    "Gap",
     "ControlEvent",
     "Estimate",
+    "FIELDS",
+    "Timeline",
     "Sample",
     "Identification",
     "HtsIdentification",

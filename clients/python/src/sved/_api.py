@@ -10,6 +10,7 @@ hand the status and body back to :meth:`Call.result`.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar, cast
@@ -17,9 +18,11 @@ from urllib.parse import quote
 
 from ._errors import ConnectionLost, ProtocolError, ServerError
 from ._models import Matrix, Vector, _rows, _vector
+from ._resume import Outage, Resumed, ResumePolicy, is_transient
 from ._wire import (
     ControlEvent,
     Estimate,
+    Gap,
     Lagged,
     SimulationSpec,
     StateExport,
@@ -28,12 +31,20 @@ from ._wire import (
     close_info,
     describe_close,
     dumps,
+    estimate,
+    estimate_list,
     estimates_of,
+    fields_param,
+    is_cbor,
     loads,
     session_path,
     subscription_item,
     ws_url,
 )
+
+#: What a ``fields=`` argument may be: names, as an iterable or a
+#: comma-separated string (see :data:`sved.FIELDS`); ``None``: every field.
+Fields = str | Iterable[str] | None
 
 T = TypeVar("T")
 
@@ -93,6 +104,19 @@ def _nothing(body: bytes) -> None:
     return None
 
 
+def _session(what: str) -> Callable[[bytes], dict[str, Any]]:
+    # A session's view; its latest estimate an Estimate.
+    parse = _object(what)
+
+    def session(body: bytes) -> dict[str, Any]:
+        view = parse(body)
+        if isinstance(view.get("latest"), dict):
+            view["latest"] = estimate(view["latest"], f"{what}: latest")
+        return view
+
+    return session
+
+
 def health() -> Call[dict[str, Any]]:
     """``GET /healthz``."""
     return Call("GET", "/healthz", _object("healthz"))
@@ -104,9 +128,11 @@ def create_session(
     *,
     diagnostics: bool | None = None,
     state: Mapping[str, Any] | None = None,
+    reorder_window: float | None = None,
 ) -> Call[dict[str, Any]]:
     """``POST /v1/sessions``: the session's view, with its token. ``state``:
-    an estimator state (the ``state`` of ``GET .../state``) to continue from."""
+    an estimator state (the ``state`` of ``GET .../state``) to continue
+    from; ``reorder_window``: seconds a late sample may be behind."""
     body: dict[str, Any] = {"model": dict(model)}
     if label is not None:
         body["label"] = label
@@ -114,7 +140,11 @@ def create_session(
         body["diagnostics"] = bool(diagnostics)
     if state is not None:
         body["state"] = dict(state)
-    return Call("POST", "/v1/sessions", _object("session"), content=dumps(body))
+    if reorder_window is not None:
+        if isinstance(reorder_window, bool):
+            raise TypeError("reorder_window must be a number of seconds")
+        body["reorder_window"] = float(reorder_window)
+    return Call("POST", "/v1/sessions", _session("session"), content=dumps(body))
 
 
 def import_state(exported: Mapping[str, Any], label: str | None) -> Call[dict[str, Any]]:
@@ -137,7 +167,7 @@ def import_state(exported: Mapping[str, Any], label: str | None) -> Call[dict[st
 
 def start_simulation(spec: SimulationSpec) -> Call[dict[str, Any]]:
     """``POST /v1/simulations``: the session's view."""
-    return Call("POST", "/v1/simulations", _object("session"), content=dumps(spec.body()))
+    return Call("POST", "/v1/simulations", _session("session"), content=dumps(spec.body()))
 
 
 def examples() -> Call[list[dict[str, Any]]]:
@@ -165,7 +195,7 @@ def list_sessions() -> Call[list[dict[str, Any]]]:
 
 def get_session(session_id: str, token: str | None = None) -> Call[dict[str, Any]]:
     """``GET /v1/sessions/{id}`` (the token is needed under ``--read-access token``)."""
-    return Call("GET", session_path(session_id), _object("session"), token=token)
+    return Call("GET", session_path(session_id), _session("session"), token=token)
 
 
 def delete_session(session_id: str, token: str | None) -> Call[None]:
@@ -174,23 +204,51 @@ def delete_session(session_id: str, token: str | None) -> Call[None]:
 
 
 def history(
-    session_id: str, since: float | None, limit: int | None, token: str | None = None
+    session_id: str,
+    since: float | None,
+    limit: int | None,
+    token: str | None = None,
+    *,
+    since_seq: int | None = None,
+    fields: Fields = None,
 ) -> Call[list[Estimate]]:
-    """``GET /v1/sessions/{id}/estimates?since=&limit=``."""
+    """``GET /v1/sessions/{id}/estimates?since=&since_seq=&limit=&fields=``;
+    a ``since_seq`` the history no longer holds: :class:`HistoryGap` (410)."""
+    if since is not None and since_seq is not None:
+        raise ValueError("give since (a time) or since_seq (a seq), not both")
     params: dict[str, Any] = {}
     if since is not None:
         params["since"] = repr(float(since))
+    if since_seq is not None:
+        params["since_seq"] = _seq(since_seq, "since_seq")
     if limit is not None:
         params["limit"] = int(limit)
-    parse = cast(Callable[[bytes], list[Estimate]], _array("estimates"))
+    chosen = fields_param(fields)
+    if chosen is not None:
+        params["fields"] = chosen
+
+    def parse(body: bytes) -> list[Estimate]:
+        return estimate_list(loads(body, "estimates"), "estimates")
+
     return Call("GET", session_path(session_id, "/estimates"), parse, token=token, params=params)
 
 
+def _seq(value: Any, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{what} must be a seq (an integer >= 0), got {value!r}")
+    return value
+
+
 def post_samples(
-    session_id: str, token: str | None, samples: Iterable[Any], ndjson: bool
+    session_id: str,
+    token: str | None,
+    samples: Iterable[Any],
+    ndjson: bool,
+    fields: Fields = None,
 ) -> Call[list[Estimate]]:
-    """``POST /v1/sessions/{id}/samples``: one estimate per sample."""
+    """``POST /v1/sessions/{id}/samples?fields=``: one estimate per sample."""
     content, count, ctype = batch_body(samples, ndjson)
+    chosen = fields_param(fields)
 
     def parse(body: bytes) -> list[Estimate]:
         return estimates_of(loads(body, "samples answer"), count, "samples answer")
@@ -202,11 +260,42 @@ def post_samples(
         token=token,
         content=content,
         content_type=ctype,
+        params={"fields": chosen} if chosen is not None else None,
     )
 
 
+def stream_query(fields: Fields, encoding: str) -> dict[str, str]:
+    """The query of the producer socket: ``fields``, ``encoding``."""
+    query: dict[str, str] = {}
+    chosen = fields_param(fields)
+    if chosen is not None:
+        query["fields"] = chosen
+    if is_cbor(encoding):
+        query["encoding"] = "cbor"
+    return query
+
+
+def recovery_fields(fields: Fields) -> tuple[str | None, bool]:
+    """The ``fields`` with which a resumed stream reads back the estimates
+    lost in flight (it matches them to its samples by ``t``), and whether
+    ``t`` is then to be taken out of them (not asked for)."""
+    chosen = fields_param(fields)
+    if chosen is None:
+        return None, False
+    names = chosen.split(",")
+    return fields_param(names, need=("t",)), "t" not in names
+
+
+def without_t(e: Estimate) -> Estimate:
+    """``e`` without its ``t`` (see :func:`recovery_fields`)."""
+    if "t" not in e:
+        return e
+    return Estimate((k, v) for k, v in e.items() if k != "t")
+
+
 def _estimate(what: str) -> Callable[[bytes], Estimate]:
-    return _object(what)  # an Estimate is a dict
+    parse = _object(what)
+    return lambda body: estimate(parse(body), what)
 
 
 def reset_body(
@@ -251,7 +340,7 @@ def set_model(
     return Call(
         "PUT",
         session_path(session_id, "/model"),
-        _object("session"),
+        _session("session"),
         token=token,
         content=dumps(dict(model)),
         params={"reset": "true"} if reset else None,
@@ -289,8 +378,14 @@ class Upgrade:
     headers: dict[str, str]
 
     @staticmethod
-    def of(base: str, path: str, token: str | None, api_key: str | None) -> Upgrade:
-        return Upgrade(ws_url(base, path), auth_headers(token, api_key))
+    def of(
+        base: str,
+        path: str,
+        token: str | None,
+        api_key: str | None,
+        query: Mapping[str, str] | None = None,
+    ) -> Upgrade:
+        return Upgrade(ws_url(base, path, query), auth_headers(token, api_key))
 
     @staticmethod
     def refused(status: int, body: bytes | bytearray | None) -> ServerError:
@@ -324,29 +419,150 @@ class SessionView:
         )
 
 
+#: Seconds a re-opened subscriber socket must stay up (unless it delivers a
+#: frame before) for the outage that it ended to be over: a socket that is
+#: accepted and dropped at once counts as a failed attempt of the same outage.
+SETTLED = 1.0
+
+
 class SubscriptionState:
-    """Counting and interpretation of a subscriber socket's frames and end."""
+    """A subscription without I/O: counting and interpretation of its
+    frames, where a new socket resumes (``since_seq``, ``epoch``), and the
+    outages of a resumable one."""
 
     def __init__(
         self,
         session_id: str,
         on_lagged: Callable[[int], object] | None,
         on_event: Callable[[ControlEvent], object] | None = None,
+        on_gap: Callable[[Gap], object] | None = None,
+        *,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        policy: ResumePolicy | None = None,
     ) -> None:
         self._session_id = session_id
         self._on_lagged = on_lagged
         self._on_event = on_event
+        self._on_gap = on_gap
         self._closed = False
+        # A subscription reads the seq of every estimate: it is how it resumes.
+        self._fields = fields_param(fields, need=("seq",))
+        self._cbor = is_cbor(encoding)
+        if epoch is not None and not isinstance(epoch, str):
+            raise TypeError(f"epoch must be a string, got {epoch!r}")
+        self.policy = policy
+        #: The seq of the last estimate delivered (before the first: the
+        #: ``since_seq`` the subscription started after, if any).
+        self.last_seq: int | None = None if since_seq is None else _seq(since_seq, "since_seq")
+        #: The epoch of those seqs (the session's ``epoch``).
+        self.epoch: str | None = epoch
         self.received = 0
         self.missed = 0
         self.events = 0
+        self.gaps = 0
+        self.reconnects = 0
+        self.duplicates = 0
+        self._outage: Outage | None = None
+        self._opened_at = 0.0
+        self._heard = False
 
-    def frame(self, text: str | bytes) -> tuple[bool, Estimate | Lagged | ControlEvent]:
+    @property
+    def resumable(self) -> bool:
+        """Whether a lost socket is reopened (a :class:`ResumePolicy`)."""
+        return self.policy is not None
+
+    def needs_info(self) -> bool:
+        """Whether the first socket needs the session's view first: a
+        resumable subscription starts after the session's seq, and resumes
+        with its epoch."""
+        return self.policy is not None and (self.last_seq is None or self.epoch is None)
+
+    def start(self, info: Mapping[str, Any]) -> None:
+        """The session's view before the first socket: its epoch (unless one
+        was given) and, with no ``since_seq``, its seq, to start after."""
+        epoch = info.get("epoch")
+        if self.epoch is None and isinstance(epoch, str):
+            self.epoch = epoch
+        seq = info.get("seq")
+        if self.last_seq is None and isinstance(seq, int) and not isinstance(seq, bool):
+            self.last_seq = seq
+
+    def reopen(self, info: Mapping[str, Any]) -> None:
+        """The session's view before a new socket. An epoch other than the
+        one of the seqs delivered means that the session's history was lost:
+        its seqs are not those, and the subscription starts over from
+        what the history holds (a :class:`Gap` first, if it no longer
+        holds seq 1)."""
+        epoch = info.get("epoch")
+        if not isinstance(epoch, str):
+            return
+        if self.epoch is not None and epoch != self.epoch and self.last_seq is not None:
+            self.last_seq = 0
+        self.epoch = epoch
+
+    def query(self) -> dict[str, str]:
+        """The query of the next socket: ``since_seq`` and ``epoch`` (after
+        the last estimate delivered), ``fields``, ``encoding``."""
+        q: dict[str, str] = {}
+        if self.last_seq is not None:
+            q["since_seq"] = str(self.last_seq)
+            if self.epoch is not None:
+                q["epoch"] = self.epoch
+        if self._fields is not None:
+            q["fields"] = self._fields
+        if self._cbor:
+            q["encoding"] = "cbor"
+        return q
+
+    def opened(self, *, again: bool) -> None:
+        """A socket is open (``again``: not the first)."""
+        self._opened_at = time.monotonic()
+        self._heard = False
+        if again:
+            self.reconnects += 1
+
+    def resumed(self) -> None:
+        """A lost socket was reopened: the policy's ``on_resume`` is told."""
+        outage = self._outage
+        self.opened(again=True)
+        if outage is not None and self.policy is not None and self.policy.on_resume is not None:
+            self.policy.on_resume(
+                Resumed(
+                    attempts=outage.attempts,
+                    downtime=time.monotonic() - outage.started,
+                    last_t=None,
+                    recovered=0,
+                    resent=0,
+                    index=self.received,
+                    cause=outage.cause,
+                )
+            )
+
+    def frame(self, data: str | bytes) -> tuple[bool, Estimate | Lagged | ControlEvent]:
         """(deliver it?, item) of one frame: a lagged notice goes to the
-        ``on_lagged`` callback when there is one, a control event to the
-        ``on_event`` callback, and is then not delivered."""
-        item = subscription_item(text)
-        if isinstance(item, Lagged):
+        ``on_lagged`` callback when there is one, a gap to ``on_gap`` (else
+        to ``on_lagged``), a control event to ``on_event``, and is then not
+        delivered; an estimate whose seq was delivered already is not
+        delivered again."""
+        item = subscription_item(data, self._cbor)
+        self._heard = True
+        self._outage = None
+        if isinstance(item, Gap):
+            self.missed += item.missed
+            self.gaps += 1
+            self.last_seq = item.next - 1
+            if item.epoch is not None:
+                self.epoch = item.epoch
+            if self._on_gap is not None:
+                self._on_gap(item)
+                return False, item
+            if self._on_lagged is not None:
+                self._on_lagged(item.missed)
+                return False, item
+        elif isinstance(item, Lagged):
             self.missed += item.missed
             if self._on_lagged is not None:
                 self._on_lagged(item.missed)
@@ -357,22 +573,66 @@ class SubscriptionState:
                 self._on_event(item)
                 return False, item
         else:
+            seq = item.get("seq")
+            if isinstance(seq, int) and not isinstance(seq, bool):
+                if self.last_seq is not None and seq <= self.last_seq:
+                    self.duplicates += 1
+                    return False, item
+                self.last_seq = seq
             self.received += 1
         return True, item
 
     def ended(self, exc: BaseException) -> ConnectionLost | None:
         """The socket closed (websockets' ``ConnectionClosed``): ``None`` if
-        normally (the session was deleted: iteration ends), else the error."""
-        self._closed = True
+        normally (the session was deleted: iteration ends), else the error
+        (a resumable subscription then reopens: see :meth:`next_delay`)."""
         code, reason = close_info(exc)
         if code == 1000:
+            self._closed = True
             return None
-        return ConnectionLost(
+        lost = ConnectionLost(
             f"subscription to session {self._session_id} lost "
             f"({describe_close(code, reason)}) after {self.received} estimates",
             close_code=code,
             close_reason=reason,
         )
+        if self.policy is None:
+            self._closed = True
+            return lost
+        now = time.monotonic()
+        if self._outage is not None and (self._heard or now - self._opened_at >= SETTLED):
+            self._outage = None
+        if self._outage is None:
+            self._outage = Outage(self.policy, lost, now)
+        return lost
+
+    def next_delay(self) -> float:
+        """Seconds to wait before the next attempt to reopen, or the final
+        :class:`ConnectionLost` when the policy is exhausted."""
+        outage = self._outage
+        assert outage is not None and self.policy is not None
+        delay = outage.next_delay(time.monotonic())
+        if delay is None:
+            self._closed = True
+            cause = outage.cause
+            raise ConnectionLost(
+                f"subscription to session {self._session_id} lost and not resumed after "
+                f"{outage.attempts} attempt(s) (policy: max_attempts={self.policy.max_attempts}, "
+                f"deadline={self.policy.deadline} s); last error: {outage.last_error}; "
+                f"first: {cause}; {self.received} estimates received, the last seq "
+                f"{self.last_seq}",
+                close_code=cause.close_code if isinstance(cause, ConnectionLost) else None,
+                close_reason=cause.close_reason if isinstance(cause, ConnectionLost) else "",
+            ) from None
+        return delay
+
+    def attempt_failed(self, exc: Exception) -> None:
+        """An attempt to reopen failed: raises ``exc`` unless it may go away
+        by trying again."""
+        if not is_transient(exc) or self._outage is None:
+            self._closed = True
+            raise exc
+        self._outage.failed(exc)
 
     def timed_out(self, timeout: float | None) -> TimeoutError:
         return TimeoutError(f"no estimate from session {self._session_id} within {timeout} s")

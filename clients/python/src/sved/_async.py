@@ -24,13 +24,22 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from . import _api
-from ._api import DEFAULT_URL, MAX_MESSAGE, Call, SessionView, SubscriptionState, Upgrade
+from ._api import (
+    DEFAULT_URL,
+    MAX_MESSAGE,
+    Call,
+    Fields,
+    SessionView,
+    SubscriptionState,
+    Upgrade,
+)
 from ._models import Matrix, Vector, hts_model, linear_model, parametric_model, sensor
 from ._resume import Ledger, ResumePolicy, policy_of
 from ._stream import Connect, Emit, GetHistory, GetInfo, Pull, Recv, Send, Sleep, produce
 from ._wire import (
     ControlEvent,
     Estimate,
+    Gap,
     Lagged,
     PathLike,
     Sample,
@@ -39,6 +48,7 @@ from ._wire import (
     StateExport,
     auth_headers,
     check_stream_args,
+    is_cbor,
     read_samples,
     session_path,
 )
@@ -111,8 +121,10 @@ class AsyncClient:
         )
         return call.result(resp.status_code, resp.content)
 
-    async def _ws_connect(self, path: str, token: str | None) -> ClientConnection:
-        up = Upgrade.of(self.url, path, token, self.api_key)
+    async def _ws_connect(
+        self, path: str, token: str | None, query: Mapping[str, str] | None = None
+    ) -> ClientConnection:
+        up = Upgrade.of(self.url, path, token, self.api_key, query)
         try:
             return await connect(
                 up.url,
@@ -135,11 +147,14 @@ class AsyncClient:
         *,
         diagnostics: bool | None = None,
         state: Mapping[str, Any] | None = None,
+        reorder_window: float | None = None,
     ) -> AsyncSession:
-        """Creates an estimator session (``diagnostics``, ``state``); see
-        :meth:`Client.create_session`."""
+        """Creates an estimator session (``diagnostics``, ``state``,
+        ``reorder_window``); see :meth:`Client.create_session`."""
         view = await self._call(
-            _api.create_session(model, label, diagnostics=diagnostics, state=state)
+            _api.create_session(
+                model, label, diagnostics=diagnostics, state=state, reorder_window=reorder_window
+            )
         )
         return AsyncSession(self, view, view.get("token"))
 
@@ -290,15 +305,31 @@ class AsyncSession(SessionView):
         self.data = dict(view)
         return view
 
-    async def history(self, since: float | None = None, limit: int | None = None) -> list[Estimate]:
-        """Recent estimates; see :meth:`Session.history`."""
-        return await self._client._call(_api.history(self.id, since, limit, self.token))
+    async def history(
+        self,
+        since: float | None = None,
+        limit: int | None = None,
+        *,
+        since_seq: int | None = None,
+        fields: Fields = None,
+    ) -> list[Estimate]:
+        """Recent estimates (``since``, ``since_seq``, ``fields``; a
+        ``since_seq`` older than the history: :class:`HistoryGap`); see
+        :meth:`Session.history`. Also :meth:`estimates`."""
+        return await self._client._call(
+            _api.history(self.id, since, limit, self.token, since_seq=since_seq, fields=fields)
+        )
+
+    #: The same as :meth:`history` (``GET .../estimates``).
+    estimates = history
 
     async def post_samples(
-        self, samples: Iterable[Sample], *, ndjson: bool = False
+        self, samples: Iterable[Sample], *, ndjson: bool = False, fields: Fields = None
     ) -> list[Estimate]:
         """A batch over HTTP; see :meth:`Session.post_samples`."""
-        return await self._client._call(_api.post_samples(self.id, self.token, samples, ndjson))
+        return await self._client._call(
+            _api.post_samples(self.id, self.token, samples, ndjson, fields)
+        )
 
     def stream(
         self,
@@ -307,11 +338,13 @@ class AsyncSession(SessionView):
         batch: int = 100,
         max_in_flight: int = 4,
         resume: bool | ResumePolicy = False,
+        fields: Fields = None,
+        encoding: str = "json",
     ) -> AsyncGenerator[Estimate, None]:
         """Streams samples (a plain or an async iterable) over the producer
         WebSocket; an async iterator of their estimates, in order. Same
-        batching, back-pressure, resumption (``resume``) and errors as
-        :meth:`Session.stream`.
+        batching, back-pressure, resumption (``resume``), ``fields``,
+        ``encoding`` and errors as :meth:`Session.stream`.
 
         A frame is sent once ``batch`` samples are at hand (or the input
         ends): for a live source, use a small ``batch``. To close the socket
@@ -319,13 +352,19 @@ class AsyncSession(SessionView):
         ``contextlib.aclosing``.
         """
         check_stream_args(batch, max_in_flight)
-        ledger = Ledger(batch, max_in_flight, policy_of(resume))
-        return self._stream(samples, ledger)
+        query = _api.stream_query(fields, encoding)
+        ledger = Ledger(batch, max_in_flight, policy_of(resume), cbor=is_cbor(encoding))
+        return self._stream(samples, ledger, query, fields)
 
     async def _stream(
-        self, samples: Iterable[Sample] | AsyncIterable[Sample], ledger: Ledger
+        self,
+        samples: Iterable[Sample] | AsyncIterable[Sample],
+        ledger: Ledger,
+        query: dict[str, str],
+        fields: Fields,
     ) -> AsyncGenerator[Estimate, None]:
         # The driver of the sans-I/O stream (sved._stream): performs its operations.
+        recover_fields, strip_t = _api.recovery_fields(fields)
         it: Iterator[Sample] | AsyncIterator[Sample] = (
             samples.__aiter__() if isinstance(samples, AsyncIterable) else iter(samples)
         )
@@ -342,7 +381,8 @@ class AsyncSession(SessionView):
                 reply, error = None, None
                 if isinstance(op, Emit):
                     for estimate in op.estimates:
-                        yield estimate
+                        # Read back from the history with the t they were matched by.
+                        yield _api.without_t(estimate) if strip_t else estimate
                     continue
                 try:
                     if isinstance(op, Recv):
@@ -358,14 +398,14 @@ class AsyncSession(SessionView):
                             await ws.close()
                             ws = None
                         ws = await self._client._ws_connect(
-                            session_path(self.id, "/stream"), self.token
+                            session_path(self.id, "/stream"), self.token, query
                         )
                     elif isinstance(op, Sleep):
                         await asyncio.sleep(op.seconds)
                     elif isinstance(op, GetInfo):
                         reply = await self.info()
                     elif isinstance(op, GetHistory):
-                        reply = await self.history(op.since, op.limit)
+                        reply = await self.history(op.since, op.limit, fields=recover_fields)
                 except Exception as e:
                     error = e
         finally:
@@ -421,6 +461,12 @@ class AsyncSession(SessionView):
         *,
         timeout: float | None = None,
         on_event: None = None,
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> AsyncSubscription[Estimate | Lagged | ControlEvent]: ...
 
     @overload
@@ -430,6 +476,12 @@ class AsyncSession(SessionView):
         *,
         timeout: float | None = None,
         on_event: None = None,
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> AsyncSubscription[Estimate | ControlEvent]: ...
 
     @overload
@@ -439,6 +491,12 @@ class AsyncSession(SessionView):
         *,
         timeout: float | None = None,
         on_event: Callable[[ControlEvent], object],
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> AsyncSubscription[Estimate | Lagged]: ...
 
     @overload
@@ -448,6 +506,12 @@ class AsyncSession(SessionView):
         *,
         timeout: float | None = None,
         on_event: Callable[[ControlEvent], object],
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> AsyncSubscription[Estimate]: ...
 
     def subscribe(
@@ -456,15 +520,37 @@ class AsyncSession(SessionView):
         *,
         timeout: float | None = None,
         on_event: Callable[[ControlEvent], object] | None = None,
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> AsyncSubscription[Any]:
         """Subscribes to every estimate of the session (and its control
-        events); see :meth:`Session.subscribe`.
+        events), each once and in seq order: ``since_seq``/``epoch`` to
+        start after a seq, ``fields``, ``encoding``, ``resume`` (reopen a
+        lost socket after the last seq delivered), ``on_gap``; see
+        :meth:`Session.subscribe`.
 
         Returns an :class:`AsyncSubscription`, live once it is open:
         ``async with session.subscribe() as sub:`` or
         ``sub = await session.subscribe()``; then ``async for item in sub``.
         """
-        return AsyncSubscription(self._client, self.id, on_lagged, timeout, self.token, on_event)
+        return AsyncSubscription(
+            self._client,
+            self.id,
+            on_lagged,
+            timeout,
+            self.token,
+            on_event,
+            on_gap=on_gap,
+            since_seq=since_seq,
+            epoch=epoch,
+            fields=fields,
+            encoding=encoding,
+            policy=policy_of(resume),
+        )
 
     async def delete(self) -> None:
         """Ends the session (needs the token)."""
@@ -473,19 +559,20 @@ class AsyncSession(SessionView):
 
 class AsyncSubscription(SubscriptionState, Generic[T]):
     """A subscriber WebSocket as an async iterator of estimates (and
-    :class:`Lagged` notices when no ``on_lagged`` callback was given, and
-    :class:`ControlEvent` items when no ``on_event`` callback was given).
+    :class:`Lagged` and :class:`Gap` notices when no ``on_lagged`` /
+    ``on_gap`` callback was given, and :class:`ControlEvent` items when no
+    ``on_event`` callback was given).
 
     Open it with ``await`` or ``async with`` (iterating opens it too, but
-    then estimates produced before the first ``__anext__`` are not seen).
-    Iteration ends when the server closes the socket normally (the session
-    was deleted) or after :meth:`aclose`; any other drop raises
-    :class:`ConnectionLost`.
+    then estimates produced before the first ``__anext__`` are not seen,
+    unless it starts after a seq). Iteration ends when the server closes
+    the socket normally (the session was deleted) or after :meth:`aclose`;
+    any other drop raises :class:`ConnectionLost`, unless the subscription
+    is resumable (``resume=``): it then reopens after the last seq delivered.
 
-    Attributes:
-        received: Estimates received so far (not counting control events).
-        missed: Estimates the server reported as missed (lagged) so far.
-        events: Control events (resets, model changes) received so far.
+    Attributes: those of :class:`Subscription` (``received``, ``missed``,
+    ``events``, ``gaps``, ``last_seq``, ``epoch``, ``reconnects``,
+    ``duplicates``).
     """
 
     def __init__(
@@ -496,20 +583,76 @@ class AsyncSubscription(SubscriptionState, Generic[T]):
         timeout: float | None,
         token: str | None = None,
         on_event: Callable[[ControlEvent], object] | None = None,
+        *,
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        policy: ResumePolicy | None = None,
     ) -> None:
-        super().__init__(session_id, on_lagged, on_event)
+        super().__init__(
+            session_id,
+            on_lagged,
+            on_event,
+            on_gap,
+            since_seq=since_seq,
+            epoch=epoch,
+            fields=fields,
+            encoding=encoding,
+            policy=policy,
+        )
         self._client = client
         self._token = token
         self._timeout = timeout
         self._ws: ClientConnection | None = None
+        self._started = False
+
+    async def _info(self) -> dict[str, Any]:
+        return await self._client._call(_api.get_session(self._session_id, self._token))
+
+    async def _connect(self) -> ClientConnection:
+        return await self._client._ws_connect(
+            session_path(self._session_id, "/subscribe"), self._token, self.query()
+        )
 
     async def open(self) -> AsyncSubscription[T]:
         """Opens the socket (once); the subscription is live when this returns."""
-        if self._ws is None:
-            self._ws = await self._client._ws_connect(
-                session_path(self._session_id, "/subscribe"), self._token
-            )
+        if not self._started:
+            if self.needs_info():
+                self.start(await self._info())
+            self._ws = await self._connect()
+            self._started = True
+            self.opened(again=False)
         return self
+
+    async def _resume(self) -> None:
+        # Reopens a lost socket, with the policy's backoff.
+        while True:
+            await asyncio.sleep(self.next_delay())
+            try:
+                self.reopen(await self._info())
+                self._ws = await self._connect()
+            except Exception as e:
+                self.attempt_failed(e)
+                continue
+            self.resumed()
+            return
+
+    async def reconnect(self) -> None:
+        """Closes the socket and opens another that resumes after the last
+        seq delivered; see :meth:`Subscription.reconnect`."""
+        if self._closed:
+            raise ValueError("the subscription is closed")
+        if not self._started:
+            await self.open()
+            return
+        if self._ws is not None:
+            await self._ws.close()
+            self._ws = None
+        self.reopen(await self._info())
+        self._ws = await self._connect()
+        self.opened(again=True)
 
     def __await__(self) -> Generator[Any, None, AsyncSubscription[T]]:
         return self.open().__await__()
@@ -529,19 +672,26 @@ class AsyncSubscription(SubscriptionState, Generic[T]):
         return self
 
     async def __anext__(self) -> T:
-        ws = self._ws if self._ws is not None else (await self.open())._ws
-        assert ws is not None
+        if not self._started:
+            await self.open()
         while not self._closed:
+            if self._ws is None:
+                await self._resume()
+            ws = self._ws
+            assert ws is not None
             try:
-                text = await asyncio.wait_for(ws.recv(), self._timeout)
+                data = await asyncio.wait_for(ws.recv(), self._timeout)
             except ConnectionClosed as e:
                 lost = self.ended(e)
                 if lost is None:
                     raise StopAsyncIteration from None
-                raise lost from None
+                if self._closed:
+                    raise lost from None
+                self._ws = None
+                continue
             except asyncio.TimeoutError:
                 raise self.timed_out(self._timeout) from None
-            deliver, item = self.frame(text)
+            deliver, item = self.frame(data)
             if deliver:
                 return cast(T, item)
         raise StopAsyncIteration

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
+import re
 from typing import Any
 
-__all__ = ["SvedError", "ServerError", "ConnectionLost", "ProtocolError"]
+__all__ = ["SvedError", "ServerError", "HistoryGap", "ConnectionLost", "ProtocolError"]
 
 
 class SvedError(Exception):
@@ -71,9 +72,36 @@ class ServerError(SvedError):
             parsed = None
         err = parsed.get("error") if isinstance(parsed, dict) else None
         if isinstance(err, dict) and isinstance(err.get("code"), str):
-            return cls(status, err["code"], str(err.get("message", "")))
+            return error(status, err["code"], str(err.get("message", "")))
         snippet = text.strip()[:300] or "(empty body)"
         return cls(status, "http_error", snippet)
+
+
+class HistoryGap(ServerError):
+    """``GET .../estimates?since_seq=N`` (HTTP 410, code ``history_gap``):
+    the session's bounded history no longer holds seq N + 1.
+
+    Attributes:
+        first_held: The first seq the history holds (read from the server's
+            message; ``None`` if it names none): ask again with
+            ``since_seq=first_held - 1`` to read on from there, knowing that
+            ``first_held - N - 1`` estimates are lost.
+        epoch: The session's epoch, if the message names it.
+    """
+
+    def __init__(self, status: int | None, code: str, message: str, **kw: Any) -> None:
+        super().__init__(status, code, message, **kw)
+        first = re.search(r"starts at seq (\d+)", message)
+        self.first_held: int | None = int(first.group(1)) if first else None
+        epoch = re.search(r"\(epoch ([^)\s]+)\)", message)
+        self.epoch: str | None = epoch.group(1) if epoch else None
+
+
+def error(status: int | None, code: str, message: str) -> ServerError:
+    """The :class:`ServerError` (or its subclass for the code) of an error body."""
+    if code == "history_gap":
+        return HistoryGap(status, code, message)
+    return ServerError(status, code, message)
 
 
 class ConnectionLost(SvedError):

@@ -208,7 +208,9 @@ class Ledger:
     """The samples of a stream taken from the input and not yet acknowledged,
     in order, and the count of estimates yielded."""
 
-    def __init__(self, batch: int, max_in_flight: int, policy: ResumePolicy | None) -> None:
+    def __init__(
+        self, batch: int, max_in_flight: int, policy: ResumePolicy | None, *, cbor: bool = False
+    ) -> None:
         if policy is not None and batch > policy.history:
             raise ValueError(
                 f"batch ({batch}) must not exceed the resume policy's history "
@@ -218,6 +220,8 @@ class Ledger:
         self.batch = batch
         self.max_in_flight = max_in_flight
         self.policy = policy
+        #: Frames are CBOR both ways.
+        self.cbor = cbor
         self.unacked: deque[Sample] = deque()
         #: Estimates yielded so far: the input index of ``unacked[0]``.
         self.acked = 0
@@ -235,7 +239,7 @@ class Ledger:
         """The accounting of a new connection: indices continue from the
         first unacknowledged sample; a resumed stream sends one frame alone
         first (a probe, see :meth:`resync_needed`)."""
-        pipe = Pipeline(self.batch, self.max_in_flight, start=self.acked)
+        pipe = Pipeline(self.batch, self.max_in_flight, start=self.acked, cbor=self.cbor)
         if self.policy is not None:
             pipe.max_unacked = self.policy.history
         pipe.probe = resuming

@@ -31,14 +31,14 @@ class Connect:
 
 @dataclass(frozen=True)
 class Send:
-    """Send a text frame. Result: ``None``."""
+    """Send a frame: text (JSON), or binary (CBOR). Result: ``None``."""
 
-    text: str
+    text: str | bytes
 
 
 @dataclass(frozen=True)
 class Recv:
-    """Wait for the next frame, at most the client's timeout. Result: its text."""
+    """Wait for the next frame, at most the client's timeout. Result: its data."""
 
 
 @dataclass(frozen=True)

@@ -13,13 +13,22 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
 from . import _api
-from ._api import DEFAULT_URL, MAX_MESSAGE, Call, SessionView, SubscriptionState, Upgrade
+from ._api import (
+    DEFAULT_URL,
+    MAX_MESSAGE,
+    Call,
+    Fields,
+    SessionView,
+    SubscriptionState,
+    Upgrade,
+)
 from ._models import Matrix, Vector, hts_model, linear_model, parametric_model, sensor
 from ._resume import Ledger, ResumePolicy, policy_of
 from ._stream import Connect, Emit, GetHistory, GetInfo, Pull, Recv, Send, Sleep, produce
 from ._wire import (
     ControlEvent,
     Estimate,
+    Gap,
     Lagged,
     PathLike,
     Sample,
@@ -28,6 +37,7 @@ from ._wire import (
     StateExport,
     auth_headers,
     check_stream_args,
+    is_cbor,
     read_samples,
     session_path,
 )
@@ -104,8 +114,10 @@ class Client:
         )
         return call.result(resp.status_code, resp.content)
 
-    def _ws_connect(self, path: str, token: str | None) -> ClientConnection:
-        up = Upgrade.of(self.url, path, token, self.api_key)
+    def _ws_connect(
+        self, path: str, token: str | None, query: Mapping[str, str] | None = None
+    ) -> ClientConnection:
+        up = Upgrade.of(self.url, path, token, self.api_key, query)
         try:
             # Entering the context is what every websockets version supports
             # (>= 17 warns when connect() is not used as a context manager);
@@ -133,6 +145,7 @@ class Client:
         *,
         diagnostics: bool | None = None,
         state: Mapping[str, Any] | None = None,
+        reorder_window: float | None = None,
     ) -> Session:
         """Creates an estimator session (``POST /v1/sessions``).
 
@@ -148,6 +161,14 @@ class Client:
                 :meth:`Session.state` (with that export's ``model``; see
                 :meth:`import_state`). The session's ``last_t`` is then the
                 state's time.
+            reorder_window: Seconds a sample may come late (server default
+                0: a sample before the session's ``last_t`` is refused as
+                stale). A late sample within the window is put in its place:
+                its producer gets its estimate (a new seq), and the
+                estimates of the samples after it are revised: subscribers
+                and the history get new estimates of them that carry
+                ``revises`` (the seq each replaces). :class:`sved.Timeline`
+                applies them.
 
         Returns:
             The new :class:`Session`, holding its write token.
@@ -156,7 +177,11 @@ class Client:
             ServerError: ``invalid_model`` (422) if the model is refused,
                 ``invalid_state`` (422) if the state does not fit it.
         """
-        view = self._call(_api.create_session(model, label, diagnostics=diagnostics, state=state))
+        view = self._call(
+            _api.create_session(
+                model, label, diagnostics=diagnostics, state=state, reorder_window=reorder_window
+            )
+        )
         return Session(self, view, view.get("token"))
 
     def import_state(self, exported: Mapping[str, Any], label: str | None = None) -> Session:
@@ -390,17 +415,43 @@ class Session(SessionView):
         self.data = dict(view)
         return view
 
-    def history(self, since: float | None = None, limit: int | None = None) -> list[Estimate]:
+    def history(
+        self,
+        since: float | None = None,
+        limit: int | None = None,
+        *,
+        since_seq: int | None = None,
+        fields: Fields = None,
+    ) -> list[Estimate]:
         """Recent estimates from the server's bounded history
-        (``GET /v1/sessions/{id}/estimates``).
+        (``GET /v1/sessions/{id}/estimates``), in seq order. Also
+        :meth:`estimates`.
 
         Args:
             since: Only estimates with ``t > since`` (the first ``limit`` of them).
-            limit: At most this many (without ``since``: the latest ``limit``).
-        """
-        return self._client._call(_api.history(self.id, since, limit, self.token))
+            limit: At most this many (without ``since`` or ``since_seq``:
+                the latest ``limit``).
+            since_seq: Only estimates with ``seq > since_seq`` (the first
+                ``limit`` of them): to read on from the last seq read.
+                Not with ``since``.
+            fields: Only these top-level fields of each estimate (names, or
+                ``"t,centre"``; see :data:`sved.FIELDS`).
 
-    def post_samples(self, samples: Iterable[Sample], *, ndjson: bool = False) -> list[Estimate]:
+        Raises:
+            HistoryGap: ``since_seq`` is older than the history: it no
+                longer holds ``since_seq + 1`` (HTTP 410; ``first_held``
+                says where it starts).
+        """
+        return self._client._call(
+            _api.history(self.id, since, limit, self.token, since_seq=since_seq, fields=fields)
+        )
+
+    #: The same as :meth:`history` (``GET .../estimates``).
+    estimates = history
+
+    def post_samples(
+        self, samples: Iterable[Sample], *, ndjson: bool = False, fields: Fields = None
+    ) -> list[Estimate]:
         """Processes a batch of samples over HTTP (``POST .../samples``), in
         order, all or nothing.
 
@@ -408,15 +459,19 @@ class Session(SessionView):
             samples: Sample objects ``{"t", "y"?, "u"?}``; at most the server's
                 ``--max-batch`` (default 10000).
             ndjson: Send NDJSON (``application/x-ndjson``) instead of a JSON array.
+            fields: Only these top-level fields of each estimate (see
+                :data:`sved.FIELDS`).
 
         Returns:
-            One Estimate per sample.
+            One Estimate per sample (a late sample's: its own; the revised
+            estimates of the samples after it go to subscribers and the
+            history).
 
         Raises:
             ServerError: e.g. ``invalid_sample`` (422), ``stale_sample`` (409),
                 ``unauthorized``/``forbidden`` (401/403); the batch changed nothing.
         """
-        return self._client._call(_api.post_samples(self.id, self.token, samples, ndjson))
+        return self._client._call(_api.post_samples(self.id, self.token, samples, ndjson, fields))
 
     def stream(
         self,
@@ -425,6 +480,8 @@ class Session(SessionView):
         batch: int = 100,
         max_in_flight: int = 4,
         resume: bool | ResumePolicy = False,
+        fields: Fields = None,
+        encoding: str = "json",
     ) -> Generator[Estimate, None, None]:
         """Streams samples over the producer WebSocket and yields their
         estimates, in order, one per sample.
@@ -446,6 +503,11 @@ class Session(SessionView):
         ``ResumePolicy.history`` samples are then in flight. The stream must
         be the session's only producer.
 
+        ``fields``: only these top-level fields of each estimate (names, or
+        ``"t,centre"``; see :data:`sved.FIELDS`). ``encoding="cbor"``: the
+        frames are binary CBOR both ways (the same schema; less to encode
+        and parse than JSON).
+
         Raises (from the iterator):
             ServerError: A frame was refused (its samples changed nothing);
                 ``index`` is the input index of its first sample, and the
@@ -460,12 +522,20 @@ class Session(SessionView):
         """
         check_stream_args(batch, max_in_flight)
         policy = policy_of(resume)
-        ledger = Ledger(batch, max_in_flight, policy)
-        return self._stream(samples, ledger)
+        query = _api.stream_query(fields, encoding)
+        ledger = Ledger(batch, max_in_flight, policy, cbor=is_cbor(encoding))
+        return self._stream(samples, ledger, query, fields)
 
-    def _stream(self, samples: Iterable[Sample], ledger: Ledger) -> Generator[Estimate, None, None]:
+    def _stream(
+        self,
+        samples: Iterable[Sample],
+        ledger: Ledger,
+        query: dict[str, str],
+        fields: Fields,
+    ) -> Generator[Estimate, None, None]:
         # The driver of the sans-I/O stream (sved._stream): performs its operations.
         it = iter(samples)
+        recover_fields, strip_t = _api.recovery_fields(fields)
         machine = produce(ledger, self.id, self._client.timeout)
         ws: ClientConnection | None = None
         reply: Any = None
@@ -478,7 +548,11 @@ class Session(SessionView):
                     return
                 reply, error = None, None
                 if isinstance(op, Emit):
-                    yield from op.estimates
+                    # Estimates read back from the history have the t they
+                    # were matched by: taken out when not asked for.
+                    yield from (
+                        (_api.without_t(e) for e in op.estimates) if strip_t else op.estimates
+                    )
                     continue
                 try:
                     if isinstance(op, Recv):
@@ -493,13 +567,15 @@ class Session(SessionView):
                         if ws is not None:
                             ws.close()
                             ws = None
-                        ws = self._client._ws_connect(session_path(self.id, "/stream"), self.token)
+                        ws = self._client._ws_connect(
+                            session_path(self.id, "/stream"), self.token, query
+                        )
                     elif isinstance(op, Sleep):
                         time.sleep(op.seconds)
                     elif isinstance(op, GetInfo):
                         reply = self.info()
                     elif isinstance(op, GetHistory):
-                        reply = self.history(op.since, op.limit)
+                        reply = self.history(op.since, op.limit, fields=recover_fields)
                 except Exception as e:
                     error = e
         finally:
@@ -528,6 +604,12 @@ class Session(SessionView):
         *,
         timeout: float | None = None,
         on_event: None = None,
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> Subscription[Estimate | Lagged | ControlEvent]: ...
 
     @overload
@@ -537,6 +619,12 @@ class Session(SessionView):
         *,
         timeout: float | None = None,
         on_event: None = None,
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> Subscription[Estimate | ControlEvent]: ...
 
     @overload
@@ -546,6 +634,12 @@ class Session(SessionView):
         *,
         timeout: float | None = None,
         on_event: Callable[[ControlEvent], object],
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> Subscription[Estimate | Lagged]: ...
 
     @overload
@@ -555,6 +649,12 @@ class Session(SessionView):
         *,
         timeout: float | None = None,
         on_event: Callable[[ControlEvent], object],
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> Subscription[Estimate]: ...
 
     def subscribe(
@@ -563,13 +663,21 @@ class Session(SessionView):
         *,
         timeout: float | None = None,
         on_event: Callable[[ControlEvent], object] | None = None,
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        resume: bool | ResumePolicy = False,
     ) -> Subscription[Any]:
         """Subscribes to every estimate the session produces, from any
-        producer (``WS .../subscribe``). Sends the session's token, if the
-        handle has one (needed under ``--read-access token``).
+        producer (``WS .../subscribe``), each once and in seq order. Sends
+        the session's token, if the handle has one (needed under
+        ``--read-access token``).
 
         The subscription is live when this returns: nothing produced after
-        that is missed (unless the subscriber falls behind).
+        that is missed (unless the subscriber falls behind past the
+        session's history).
 
         Args:
             on_lagged: Called with the number of estimates missed when the
@@ -580,14 +688,55 @@ class Session(SessionView):
             on_event: Called with each :class:`ControlEvent` (the session
                 was reset or its model changed). Without it, the
                 subscription yields the :class:`ControlEvent` as an item.
+            on_gap: Called with each :class:`Gap` (the history no longer
+                held the estimates after the seq the subscription started
+                or resumed after). Without it, a gap goes where lagged
+                notices go (``on_lagged`` with its ``missed``, else the
+                :class:`Gap` as an item: it is a kind of :class:`Lagged`).
+            since_seq: Start after this seq: first every estimate the
+                history holds after it, then the live stream.
+            epoch: The session's epoch that ``since_seq`` is of (its
+                ``epoch``): if the session's differs (its history was
+                lost), the subscription starts from what it holds, a
+                :class:`Gap` saying what is lost.
+            fields: Only these top-level fields of each estimate (names,
+                or ``"t,centre"``; see :data:`sved.FIELDS`); ``seq`` is
+                always added (the subscription resumes by it).
+            encoding: ``"cbor"``: binary CBOR frames (the same schema).
+            resume: ``True`` or a :class:`ResumePolicy`: a lost socket
+                (network drop, server restart; not the session's deletion)
+                is reopened with backoff after the last seq delivered, so
+                that every estimate is delivered exactly once, in order
+                (what the history no longer holds by then: a :class:`Gap`).
+                The subscription then starts after the session's ``seq``
+                (read first) unless ``since_seq`` is given.
 
         Returns:
             A :class:`Subscription`: iterate it for estimates (and ``Lagged``
-            notices and ``ControlEvent`` items); use it as a context manager
-            or ``close()`` it.
+            and ``Gap`` notices and ``ControlEvent`` items); use it as a
+            context manager or ``close()`` it. ``reconnect()`` reopens it
+            after its last seq at any time.
+
+        Raises:
+            ServerError: The upgrade was refused (e.g. ``invalid_request``
+                for an unknown field, ``not_found``).
         """
-        ws = self._client._ws_connect(session_path(self.id, "/subscribe"), self.token)
-        return Subscription(ws, self.id, on_lagged, timeout, on_event)
+        sub: Subscription[Any] = Subscription(
+            self._client,
+            self.id,
+            on_lagged,
+            timeout,
+            on_event,
+            token=self.token,
+            on_gap=on_gap,
+            since_seq=since_seq,
+            epoch=epoch,
+            fields=fields,
+            encoding=encoding,
+            policy=policy_of(resume),
+        )
+        sub._open()
+        return sub
 
     def reset(
         self,
@@ -675,46 +824,129 @@ class Session(SessionView):
 
 class Subscription(SubscriptionState, Generic[T]):
     """An open subscriber WebSocket: an iterator of estimates (and
-    :class:`Lagged` notices when no ``on_lagged`` callback was given, and
-    :class:`ControlEvent` items when no ``on_event`` callback was given).
+    :class:`Lagged` and :class:`Gap` notices when no ``on_lagged`` /
+    ``on_gap`` callback was given, and :class:`ControlEvent` items when no
+    ``on_event`` callback was given).
 
     Iteration ends when the server closes the socket normally (the session
     was deleted) or after :meth:`close`; any other drop raises
-    :class:`ConnectionLost`.
+    :class:`ConnectionLost`, unless the subscription is resumable
+    (``resume=``): it then reopens after the last seq delivered.
 
     Attributes:
         received: Estimates received so far (not counting control events).
-        missed: Estimates the server reported as missed (lagged) so far.
+        missed: Estimates the server reported as lost (lagged, gaps) so far.
         events: Control events (resets, model changes) received so far.
+        gaps: Gap notices received so far.
+        last_seq: The seq of the last estimate delivered (``None`` before
+            the first, unless the subscription started after a seq).
+        epoch: The session's epoch those seqs are of, when known.
+        reconnects: Sockets opened after the first (resumptions and
+            :meth:`reconnect`).
+        duplicates: Estimates received again after a reconnection and
+            not delivered (the server sends none; counted to tell).
     """
 
     def __init__(
         self,
-        ws: ClientConnection,
+        client: Client,
         session_id: str,
         on_lagged: Callable[[int], object] | None,
         timeout: float | None,
         on_event: Callable[[ControlEvent], object] | None = None,
+        *,
+        token: str | None = None,
+        on_gap: Callable[[Gap], object] | None = None,
+        since_seq: int | None = None,
+        epoch: str | None = None,
+        fields: Fields = None,
+        encoding: str = "json",
+        policy: ResumePolicy | None = None,
     ) -> None:
-        super().__init__(session_id, on_lagged, on_event)
-        self._ws = ws
+        super().__init__(
+            session_id,
+            on_lagged,
+            on_event,
+            on_gap,
+            since_seq=since_seq,
+            epoch=epoch,
+            fields=fields,
+            encoding=encoding,
+            policy=policy,
+        )
+        self._client = client
+        self._token = token
         self._timeout = timeout
+        self._ws: ClientConnection | None = None
+
+    def _info(self) -> dict[str, Any]:
+        return self._client._call(_api.get_session(self._session_id, self._token))
+
+    def _connect(self) -> ClientConnection:
+        return self._client._ws_connect(
+            session_path(self._session_id, "/subscribe"), self._token, self.query()
+        )
+
+    def _open(self) -> None:
+        # The first socket (a resumable subscription reads the session's seq and epoch first).
+        if self.needs_info():
+            self.start(self._info())
+        self._ws = self._connect()
+        self.opened(again=False)
+
+    def _resume(self) -> None:
+        # Reopens a lost socket, with the policy's backoff.
+        while True:
+            time.sleep(self.next_delay())
+            try:
+                self.reopen(self._info())
+                self._ws = self._connect()
+            except Exception as e:
+                self.attempt_failed(e)
+                continue
+            self.resumed()
+            return
+
+    def reconnect(self) -> None:
+        """Closes the socket and opens another that resumes after the last
+        seq delivered (and its epoch): the estimates produced meanwhile are
+        delivered from the history, none twice.
+
+        Raises:
+            ServerError: The session is gone (``not_found``), or the
+                upgrade was refused.
+        """
+        if self._closed:
+            raise ValueError("the subscription is closed")
+        if self._ws is not None:
+            self._ws.close()
+            self._ws = None
+        self.reopen(self._info())
+        self._ws = self._connect()
+        self.opened(again=True)
 
     def __iter__(self) -> Subscription[T]:
         return self
 
     def __next__(self) -> T:
         while not self._closed:
+            if self._ws is None:
+                self._resume()
+            ws = self._ws
+            assert ws is not None
             try:
-                text = self._ws.recv(timeout=self._timeout)
+                data = ws.recv(timeout=self._timeout)
             except ConnectionClosed as e:
                 lost = self.ended(e)
                 if lost is None:
                     raise StopIteration from None
-                raise lost from None
+                if self._closed:
+                    raise lost from None
+                self._ws = None
+                continue
             except TimeoutError:
                 raise self.timed_out(self._timeout) from None
-            deliver, item = self.frame(text)
+            deliver, item = self.frame(data)
             if deliver:
                 return cast(T, item)
         raise StopIteration
@@ -722,7 +954,8 @@ class Subscription(SubscriptionState, Generic[T]):
     def close(self) -> None:
         """Closes the socket (normal closure); iteration ends."""
         self._closed = True
-        self._ws.close()
+        if self._ws is not None:
+            self._ws.close()
 
     def __enter__(self) -> Subscription[T]:
         return self

@@ -5,20 +5,25 @@ bodies, and the accounting of a pipelined stream."""
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeAlias, TypedDict, Union, cast, final
-from urllib.parse import quote, urlsplit, urlunsplit
+from urllib.parse import quote, urlencode, urlsplit, urlunsplit
 
-from ._errors import ConnectionLost, ProtocolError, ServerError
+import cbor2
+
+from ._errors import ConnectionLost, ProtocolError, ServerError, error
 
 __all__ = [
     "Estimate",
     "Sample",
     "Lagged",
+    "Gap",
     "ControlEvent",
+    "FIELDS",
     "Diagnostics",
     "diagnostics_of",
     "StateExport",
@@ -31,15 +36,139 @@ __all__ = [
     "dumps",
 ]
 
-#: One Estimate object as parsed from the server's JSON (docs/estimator.md section 6):
-#: ``t``, ``centre``, ``p``, ``rho``, ``shape``, ``bounds``, ``semi_axes``,
-#: ``axes``, ``volume``, ``realizable``, ``verifiable``, and where they apply
-#: ``identification`` (an HTS's or a parametric model's: see
-#: :func:`identification_of`) and ``truth`` (simulations: the true state, one
-#: entry per state); with a model's ``gate``, ``gated`` (whether the gate
-#: refused the sample's measurement), and in a session created with
-#: ``diagnostics=True``, ``diagnostics`` (see :func:`diagnostics_of`).
-Estimate = dict[str, Any]
+#: The top-level fields of an Estimate, in the server's order: what
+#: ``fields=`` may choose from (``seq`` and ``revises`` first).
+FIELDS: tuple[str, ...] = (
+    "seq",
+    "revises",
+    "t",
+    "centre",
+    "p",
+    "rho",
+    "shape",
+    "bounds",
+    "semi_axes",
+    "axes",
+    "volume",
+    "realizable",
+    "verifiable",
+    "identification",
+    "gated",
+    "diagnostics",
+    "truth",
+)
+
+
+class Estimate(dict[str, Any]):
+    """One Estimate object (docs/estimator.md section 6): the server's JSON
+    (or CBOR) object as a ``dict``, its fields also readable as attributes.
+
+    ``seq`` (1, 2, ... gapless per session) comes first; a revised estimate
+    (a late sample came within the session's ``reorder_window``) carries
+    ``revises``, the seq of the estimate it replaces (same ``t``). Then
+    ``t``, ``centre``, ``p``, ``rho``, ``shape``, ``bounds``, ``semi_axes``,
+    ``axes``, ``volume``, ``realizable``, ``verifiable``, and where they
+    apply ``identification`` (an HTS's or a parametric model's: see
+    :func:`identification_of`), ``gated`` (a model with a ``gate``),
+    ``diagnostics`` (a session created with ``diagnostics=True``: see
+    :func:`diagnostics_of`) and ``truth`` (simulations: the true state).
+
+    A request with ``fields=`` gets only those fields: every attribute of a
+    field that is absent is ``None`` (``e["rho"]`` still raises ``KeyError``).
+    It is a plain ``dict`` otherwise: it compares equal to the dict of the
+    same items, and ``json.dumps`` takes it as is.
+    """
+
+    __slots__ = ()
+
+    @property
+    def seq(self) -> int | None:
+        """The estimate's number in its session (1, 2, ...)."""
+        return self.get("seq")
+
+    @property
+    def revises(self) -> int | None:
+        """The seq of the estimate this one replaces, or ``None`` (not a revision)."""
+        return self.get("revises")
+
+    @property
+    def t(self) -> float | None:
+        """The sample time, s."""
+        return self.get("t")
+
+    @property
+    def centre(self) -> list[float] | None:
+        """The centre of the set (``None`` when unbounded)."""
+        return self.get("centre")
+
+    @property
+    def p(self) -> list[list[float]] | None:
+        return self.get("p")
+
+    @property
+    def rho(self) -> float | None:
+        return self.get("rho")
+
+    @property
+    def shape(self) -> list[list[float]] | None:
+        return self.get("shape")
+
+    @property
+    def bounds(self) -> list[list[float]] | None:
+        """Per state, ``[lo, hi]``."""
+        return self.get("bounds")
+
+    @property
+    def semi_axes(self) -> list[float] | None:
+        return self.get("semi_axes")
+
+    @property
+    def axes(self) -> list[list[float]] | None:
+        return self.get("axes")
+
+    @property
+    def volume(self) -> float | None:
+        return self.get("volume")
+
+    @property
+    def realizable(self) -> bool | None:
+        return self.get("realizable")
+
+    @property
+    def verifiable(self) -> bool | None:
+        return self.get("verifiable")
+
+    @property
+    def identification(self) -> dict[str, Any] | None:
+        """The raw identification outputs; typed: :func:`identification_of`."""
+        return self.get("identification")
+
+    @property
+    def gated(self) -> bool | None:
+        return self.get("gated")
+
+    @property
+    def diagnostics(self) -> dict[str, Any] | None:
+        """The raw diagnostics; typed: :func:`diagnostics_of`."""
+        return self.get("diagnostics")
+
+    @property
+    def truth(self) -> list[float] | None:
+        return self.get("truth")
+
+    def without(self, *names: str) -> dict[str, Any]:
+        """A plain dict of this estimate's fields but ``names``
+        (``e.without("seq", "revises")`` compares estimates of two sessions)."""
+        return {k: v for k, v in self.items() if k not in names}
+
+
+def estimate(value: Any, what: str = "estimate") -> Estimate:
+    """A parsed Estimate object as an :class:`Estimate` (or :class:`ProtocolError`)."""
+    if isinstance(value, Estimate):
+        return value
+    if not isinstance(value, dict):
+        raise ProtocolError(f"{what}: expected an estimate object, got {str(value)[:200]}")
+    return Estimate(value)
 
 
 @final
@@ -178,13 +307,34 @@ PathLike = Union[str, "os.PathLike[str]"]
 
 @dataclass(frozen=True)
 class Lagged:
-    """A subscriber fell behind: the server dropped ``missed`` estimates for it.
+    """``missed`` estimates are lost to this subscriber for good: it fell
+    behind past the session's history (the server's ``{"lagged": n}``
+    frame).
 
-    Yielded by a subscription in place of the missing estimates (the server's
-    ``{"lagged": n}`` frame), unless an ``on_lagged`` callback was given.
+    Yielded by a subscription in place of the missing estimates, unless an
+    ``on_lagged`` callback was given. A :class:`Gap` is a kind of ``Lagged``.
     """
 
     missed: int
+
+
+@dataclass(frozen=True)
+class Gap(Lagged):
+    """A subscription started (or resumed) after seq ``after``, but the
+    session's history no longer holds ``after + 1``: the estimates ``after +
+    1`` to ``next - 1`` (``missed`` of them) are lost, the next one
+    delivered is ``next`` (the server's ``{"gap": {...}}`` frame).
+
+    Yielded by a subscription in place of the missing estimates, unless an
+    ``on_gap`` callback was given (else an ``on_lagged`` one, with
+    ``missed``). ``epoch``: the session's epoch, which a subscription that
+    asked with another epoch (its seqs are of a history since lost) starts
+    over from (``after`` is then 0).
+    """
+
+    after: int
+    next: int
+    epoch: str | None = None
 
 
 @dataclass(frozen=True)
@@ -243,16 +393,91 @@ def is_error(value: Any) -> bool:
 def error_of(status: int | None, value: Any) -> ServerError:
     """The :class:`ServerError` of a parsed error body or frame."""
     err = value["error"]
-    return ServerError(status, str(err.get("code", "unknown")), str(err.get("message", "")))
+    return error(status, str(err.get("code", "unknown")), str(err.get("message", "")))
+
+
+def decode(data: str | bytes, what: str, cbor: bool = False) -> Any:
+    """A frame or body from the server: a binary frame of a socket opened
+    with ``encoding=cbor`` is one CBOR item, anything else JSON."""
+    if cbor and isinstance(data, (bytes, bytearray, memoryview)):
+        try:
+            return cbor2.loads(bytes(data))
+        except Exception as e:  # cbor2 raises several types for bad input
+            raise ProtocolError(f"{what} is not CBOR ({e}): {bytes(data)[:60]!r}") from None
+    return loads(data if not isinstance(data, memoryview) else bytes(data), what)
+
+
+def estimate_list(value: Any, what: str) -> list[Estimate]:
+    """Checks that ``value`` is a list of estimate objects."""
+    if not isinstance(value, list) or not all(isinstance(e, dict) for e in value):
+        raise ProtocolError(f"{what}: expected an array of estimates, got {str(value)[:200]}")
+    return [Estimate(e) for e in value]
 
 
 def estimates_of(value: Any, expected: int, what: str) -> list[Estimate]:
     """Checks that ``value`` is a list of ``expected`` estimate objects."""
-    if not isinstance(value, list) or not all(isinstance(e, dict) for e in value):
-        raise ProtocolError(f"{what}: expected an array of estimates, got {str(value)[:200]}")
-    if len(value) != expected:
-        raise ProtocolError(f"{what}: {len(value)} estimates for {expected} samples")
-    return value
+    out = estimate_list(value, what)
+    if len(out) != expected:
+        raise ProtocolError(f"{what}: {len(out)} estimates for {expected} samples")
+    return out
+
+
+def fields_param(fields: str | Iterable[str] | None, *, need: Sequence[str] = ()) -> str | None:
+    """The ``fields=`` query value of a ``fields`` argument (a string
+    ``"t,centre"`` or an iterable of names; ``None``: every field), with the
+    names of ``need`` added when missing. The server refuses an unknown name
+    (``ServerError`` ``invalid_request``); see :data:`FIELDS`."""
+    if fields is None:
+        return None
+    if isinstance(fields, str):
+        names = [f.strip() for f in fields.split(",")]
+    else:
+        names = []
+        for f in fields:
+            if not isinstance(f, str):
+                raise TypeError(f"fields: names are strings, got {f!r}")
+            names.append(f.strip())
+    names = [n for n in names if n]
+    if not names and not need:
+        raise ValueError("fields: name at least one field (None: all of them)")
+    for n in need:
+        if n not in names:
+            names.append(n)
+    return ",".join(dict.fromkeys(names))
+
+
+def is_cbor(encoding: str) -> bool:
+    """Whether an ``encoding`` argument asks for CBOR (``"json"`` or ``"cbor"``)."""
+    if encoding not in ("json", "cbor"):
+        raise ValueError(f'encoding must be "json" or "cbor", got {encoding!r}')
+    return encoding == "cbor"
+
+
+def _plain(obj: Any) -> Any:
+    """``obj`` as CBOR-ready plain values, with the JSON encoder's rules:
+    non-finite numbers refused, numpy arrays and scalars as lists and numbers."""
+    if obj is None or isinstance(obj, (bool, str)):
+        return obj
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        if not math.isfinite(obj):
+            raise ValueError(f"Out of range float values are not allowed: {obj!r}")
+        return float(obj)
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    tolist = getattr(obj, "tolist", None)
+    if callable(tolist):
+        return _plain(tolist())
+    raise TypeError(f"{type(obj).__name__} is not CBOR serializable")
+
+
+def cbor_dumps(obj: Any) -> bytes:
+    """One CBOR item for the server (floats as float64, definite lengths)."""
+    out: bytes = cbor2.dumps(_plain(obj))
+    return out
 
 
 def control_event(value: Mapping[str, Any]) -> ControlEvent:
@@ -265,21 +490,47 @@ def control_event(value: Mapping[str, Any]) -> ControlEvent:
         or not isinstance(estimate, dict)
     ):
         raise ProtocolError(f"subscription frame: not a control event: {str(value)[:200]}")
-    return ControlEvent(event, float(t), estimate, bool(value.get("reset", event == "reset")))
+    return ControlEvent(
+        event, float(t), Estimate(estimate), bool(value.get("reset", event == "reset"))
+    )
 
 
-def subscription_item(text: str | bytes) -> Estimate | Lagged | ControlEvent:
-    """One subscriber frame: an Estimate, a :class:`Lagged` notice or a
-    :class:`ControlEvent`."""
-    value = loads(text, "subscription frame")
+def _count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def gap_of(value: Mapping[str, Any]) -> Gap:
+    """The :class:`Gap` of a parsed ``{"gap": {after, next, missed, epoch}}`` frame."""
+    g = value.get("gap")
+    if (
+        not isinstance(g, dict)
+        or not _count(g.get("after"))
+        or not _count(g.get("next"))
+        or not isinstance(g.get("epoch", ""), (str, type(None)))
+    ):
+        raise ProtocolError(f"subscription frame: not a gap notice: {str(value)[:200]}")
+    after: int = g["after"]
+    nxt: int = g["next"]
+    missed: int = g["missed"] if _count(g.get("missed")) else max(0, nxt - after - 1)
+    return Gap(missed=missed, after=after, next=nxt, epoch=g.get("epoch"))
+
+
+def subscription_item(
+    text: str | bytes, cbor: bool = False
+) -> Estimate | Lagged | Gap | ControlEvent:
+    """One subscriber frame: an :class:`Estimate`, a :class:`Lagged` or
+    :class:`Gap` notice, or a :class:`ControlEvent`."""
+    value = decode(text, "subscription frame", cbor)
     if is_error(value):
         raise error_of(None, value)
     if isinstance(value, dict):
-        if set(value) == {"lagged"} and isinstance(value["lagged"], int):
+        if set(value) == {"lagged"} and _count(value["lagged"]):
             return Lagged(value["lagged"])
+        if set(value) == {"gap"}:
+            return gap_of(value)
         if "event" in value:
             return control_event(value)
-        return value
+        return Estimate(value)
     raise ProtocolError(f"subscription frame: expected an object, got {str(value)[:200]}")
 
 
@@ -317,14 +568,15 @@ def batch_body(samples: Iterable[Sample], ndjson: bool) -> tuple[str, int, str]:
     return "[" + ",".join(items) + "]", len(items), "application/json"
 
 
-def ws_url(base: str, path: str) -> str:
-    """The ``ws://``/``wss://`` URL of ``path`` on the server at ``base``."""
+def ws_url(base: str, path: str, query: Mapping[str, str] | None = None) -> str:
+    """The ``ws://``/``wss://`` URL of ``path`` (and its query) on the server at ``base``."""
     parts = urlsplit(base)
     scheme = {"http": "ws", "https": "wss", "ws": "ws", "wss": "wss"}.get(parts.scheme)
     if scheme is None:
         raise ValueError(f"server URL must be http(s):// or ws(s)://, got {base!r}")
     prefix = parts.path.rstrip("/")
-    return urlunsplit((scheme, parts.netloc, prefix + path, "", ""))
+    qs = urlencode(dict(query), safe=",") if query else ""
+    return urlunsplit((scheme, parts.netloc, prefix + path, qs, ""))
 
 
 def session_path(session_id: str, tail: str = "") -> str:
@@ -431,8 +683,12 @@ class Pipeline:
     """Accounting of a pipelined producer stream: which frames are in flight,
     how many samples were sent and acknowledged."""
 
-    def __init__(self, batch: int, max_in_flight: int, *, start: int = 0) -> None:
+    def __init__(
+        self, batch: int, max_in_flight: int, *, start: int = 0, cbor: bool = False
+    ) -> None:
         self.batch = batch
+        #: Frames are CBOR (binary) both ways, else JSON text.
+        self.cbor = cbor
         self.max_in_flight = max_in_flight
         self.pending: deque[tuple[int, int]] = deque()  # (first index, count)
         #: Input index of the next sample to send, and of the first not acknowledged.
@@ -452,15 +708,18 @@ class Pipeline:
             return False
         return self.max_unacked is None or self.sent - self.acked + self.batch <= self.max_unacked
 
-    def frame(self, samples: Sequence[Sample]) -> str:
-        """Encodes ``samples`` as one frame and records it as in flight."""
-        items = []
+    def frame(self, samples: Sequence[Sample]) -> str | bytes:
+        """Encodes ``samples`` as one frame (a JSON array, or with ``cbor``
+        a CBOR array) and records it as in flight."""
+        items: list[Any] = []
         for i, s in enumerate(samples):
             try:
-                items.append(dumps(s if isinstance(s, dict) else dict(s)))
+                items.append(
+                    _plain(s) if self.cbor else dumps(s if isinstance(s, dict) else dict(s))
+                )
             except (TypeError, ValueError) as e:
                 raise type(e)(f"sample {self.sent + i}: {e}") from None
-        text = "[" + ",".join(items) + "]"
+        text: str | bytes = cbor2.dumps(items) if self.cbor else "[" + ",".join(items) + "]"
         self.pending.append((self.sent, len(samples)))
         self.sent += len(samples)
         return text
@@ -478,7 +737,7 @@ class Pipeline:
     def answer(self, text: str | bytes) -> list[Estimate] | ServerError:
         """Takes the answer to the oldest frame in flight."""
         first, count = self.pending.popleft()
-        value = loads(text, "stream answer")
+        value = decode(text, "stream answer", self.cbor)
         if is_error(value):
             e = error_of(None, value)
             e.index = first

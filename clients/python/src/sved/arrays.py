@@ -65,7 +65,12 @@ def as_arrays(
 
     Numbers the server gave as null (an unbounded set: ``verifiable`` false;
     a diagnostic of a sample without a measurement) are NaN.
-    :class:`Lagged` and :class:`ControlEvent` items are skipped.
+    :class:`Lagged`, :class:`Gap` and :class:`ControlEvent` items are skipped.
+
+    ``seq`` (N,) integers, and ``revises`` (N,) integers (0 where an
+    estimate revises none) when any estimate is a revision. Estimates of a
+    ``fields=`` request: only the keys of the fields they hold (NaN, or
+    False, in a row whose estimate lacks a field that others have).
 
     Raises:
         ImportError: numpy is not installed.
@@ -76,7 +81,7 @@ def as_arrays(
 
     def dim() -> int:
         for e in items:
-            for key in ("centre", "truth"):
+            for key in ("centre", "truth", "semi_axes", "bounds", "p", "shape", "axes"):
                 if e.get(key) is not None:
                     return len(e[key])
             ident = e.get("identification")
@@ -92,15 +97,25 @@ def as_arrays(
     def mat(v: Any, size: int) -> list[list[float]]:
         return [[float("nan")] * size] * size if v is None else [vec(r, size) for r in v]
 
-    out: dict[str, Any] = {
-        "t": np_.array([float(e["t"]) for e in items], dtype=float),
-        "realizable": np_.array([bool(e.get("realizable")) for e in items], dtype=bool),
-        "verifiable": np_.array([bool(e.get("verifiable")) for e in items], dtype=bool),
-    }
+    def has(key: str) -> bool:
+        # Every key for no estimates at all (the shapes are still right).
+        return not items or any(key in e for e in items)
+
+    out: dict[str, Any] = {}
+    if any("seq" in e for e in items):
+        out["seq"] = np_.array([int(e.get("seq") or 0) for e in items], dtype=np_.int64)
+    if any("revises" in e for e in items):
+        out["revises"] = np_.array([int(e.get("revises") or 0) for e in items], dtype=np_.int64)
+    if has("t"):
+        out["t"] = np_.array([_float(e.get("t")) for e in items], dtype=float)
+    for key in ("realizable", "verifiable"):
+        if has(key):
+            out[key] = np_.array([bool(e.get(key)) for e in items], dtype=bool)
     for key in _SCALARS:
-        out[key] = np_.array([_float(e.get(key)) for e in items], dtype=float)
+        if has(key):
+            out[key] = np_.array([_float(e.get(key)) for e in items], dtype=float)
     for key in _VECTORS:
-        if key == "truth" and not any("truth" in e for e in items):
+        if not (any(key in e for e in items) if key == "truth" else has(key)):
             continue
         width = n
         if key == "truth":  # one entry per state; its own width, should it differ
@@ -109,15 +124,19 @@ def as_arrays(
             n_rows, width
         )
     for key in _MATRICES:
-        out[key] = np_.array([mat(e.get(key), n) for e in items], dtype=float).reshape(n_rows, n, n)
+        if has(key):
+            out[key] = np_.array([mat(e.get(key), n) for e in items], dtype=float).reshape(
+                n_rows, n, n
+            )
     nan2 = [float("nan")] * 2
-    out["bounds"] = np_.array(
-        [
-            [vec(b, 2) for b in e["bounds"]] if e.get("bounds") is not None else [nan2] * n
-            for e in items
-        ],
-        dtype=float,
-    ).reshape(n_rows, n, 2)
+    if has("bounds"):
+        out["bounds"] = np_.array(
+            [
+                [vec(b, 2) for b in e["bounds"]] if e.get("bounds") is not None else [nan2] * n
+                for e in items
+            ],
+            dtype=float,
+        ).reshape(n_rows, n, 2)
     if any("gated" in e for e in items):
         out["gated"] = np_.array([bool(e.get("gated")) for e in items], dtype=bool)
     diags = [e.get("diagnostics") for e in items]
