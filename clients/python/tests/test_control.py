@@ -444,7 +444,7 @@ def test_readme_control_snippet_runs(url: str, tmp_path: Path) -> None:
 
 
 def test_control_frames_and_bodies() -> None:
-    est = {"t": 1.0, "centre": [0.0]}
+    est = sved.Estimate({"t": 1.0, "centre": [0.0]})
     item = subscription_item(json.dumps({"event": "reset", "t": 1.0, "estimate": est}))
     assert item == sved.ControlEvent("reset", 1.0, est, True)
     item = subscription_item(

@@ -72,7 +72,7 @@ def test_client_equals_sved_replay(
     assert s.history(limit=500) == expected[-256:]
     s.delete()
 
-    async def run_async() -> list[dict[str, Any]]:
+    async def run_async() -> list[sved.Estimate]:
         async with sved.AsyncClient(url) as ac:
             a = await ac.create_session(model)
             got = [e async for e in a.stream(samples, batch=50)]

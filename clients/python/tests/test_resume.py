@@ -172,7 +172,7 @@ def restartable(tmp_path: Path) -> Iterator[RestartableServer]:
 
 
 def _check(
-    got: list[dict[str, Any]],
+    got: list[sved.Estimate],
     expected: list[dict[str, Any]],
     killer: Killer,
     events: list[sved.Resumed],
@@ -217,7 +217,7 @@ def test_async_stream_resumes_across_server_kills(
     events: list[sved.Resumed] = []
     killer = Killer(restartable, random.Random(SEED + 2), len(samples), events)
 
-    async def run() -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    async def run() -> tuple[list[sved.Estimate], dict[str, Any]]:
         async with sved.AsyncClient(restartable.url, timeout=10) as client:
             session = await client.create_session(model)
             killer.start()

@@ -537,3 +537,186 @@ def test_as_arrays_of_parametric_estimates() -> None:
     assert a["parameter_mean"][0] == 1.7 and np.isnan(a["parameter_std"][1])
     assert a["probabilities"].shape == (2, 3) and a["mmae_p"].shape == (2, 3, 3)
     assert "mass_mean" not in a and "mass_interval" not in a
+
+
+# -- streams for the real world: seqs, gaps, revisions, fields, CBOR --------------
+
+
+def test_estimate_objects() -> None:
+    e = sved.Estimate({"seq": 3, "t": 0.5, "centre": [1.0, 2.0], "realizable": True})
+    assert (e.seq, e.revises, e.t, e.centre, e.realizable) == (3, None, 0.5, [1.0, 2.0], True)
+    for name in sved.FIELDS:
+        assert getattr(e, name) == e.get(name)  # every field an attribute, None when absent
+    assert e.rho is None and e.identification is None and e.truth is None
+    assert e == {"seq": 3, "t": 0.5, "centre": [1.0, 2.0], "realizable": True}
+    assert json.loads(json.dumps(e)) == e
+    assert e.without("seq") == {"t": 0.5, "centre": [1.0, 2.0], "realizable": True}
+    assert sved.Estimate({"seq": 9, "revises": 4}).revises == 4
+    assert sved.FIELDS[:3] == ("seq", "revises", "t") and len(sved.FIELDS) == 17
+
+
+def test_gap_and_cbor_frames() -> None:
+    import cbor2
+
+    gap = subscription_item('{"gap":{"after":5,"next":81,"missed":75,"epoch":"e1"}}')
+    assert gap == sved.Gap(missed=75, after=5, next=81, epoch="e1")
+    assert isinstance(gap, sved.Lagged) and gap != sved.Lagged(75)
+    est = subscription_item('{"seq":1,"t":0.01}')
+    assert isinstance(est, sved.Estimate) and est.seq == 1
+    with pytest.raises(sved.ProtocolError):
+        subscription_item('{"gap":{"after":"x"}}')
+    # CBOR: binary frames of a socket opened with encoding=cbor.
+    item = {"seq": 2, "t": 0.02, "centre": [0.5, -1.0], "bounds": [[0.0, 1.0]], "ok": None}
+    got = subscription_item(cbor2.dumps(item), cbor=True)
+    assert got == item and isinstance(got, sved.Estimate) and type(got["seq"]) is int
+    assert subscription_item(cbor2.dumps({"lagged": 4}), cbor=True) == sved.Lagged(4)
+    g = subscription_item(cbor2.dumps({"gap": {"after": 0, "next": 3, "missed": 2}}), cbor=True)
+    assert g == sved.Gap(missed=2, after=0, next=3, epoch=None)
+    with pytest.raises(sved.ServerError) as ei:
+        err = {"error": {"code": "unsupported_frame", "message": "binary"}}
+        subscription_item(cbor2.dumps(err), cbor=True)
+    assert ei.value.code == "unsupported_frame"
+    with pytest.raises(sved.ProtocolError, match="not CBOR"):
+        subscription_item(b"\xff\xff", cbor=True)
+    # A text frame on a CBOR socket is still JSON.
+    assert subscription_item('{"lagged":1}', cbor=True) == sved.Lagged(1)
+
+
+def test_cbor_producer_frames() -> None:
+    import cbor2
+
+    np = pytest.importorskip("numpy")
+    p = Pipeline(batch=3, max_in_flight=2, cbor=True)
+    frame = p.frame([{"t": np.float64(0.01), "y": np.array([1.0, 2.0]), "u": [1]}, {"t": 0.02}])
+    assert isinstance(frame, bytes)
+    assert frame[:1] == b"\x82" and b"\xfb" in frame  # an array of 2; float64 numbers
+    assert cbor2.loads(frame) == [{"t": 0.01, "y": [1.0, 2.0], "u": [1]}, {"t": 0.02}]
+    assert p.answer(cbor2.dumps([{"seq": 1, "t": 0.01}, {"seq": 2, "t": 0.02}])) == [
+        {"seq": 1, "t": 0.01},
+        {"seq": 2, "t": 0.02},
+    ]
+    with pytest.raises(ValueError, match="sample 2"):
+        p.frame([{"t": math.inf}])
+    with pytest.raises(TypeError, match="sample 2"):
+        p.frame([{"t": object()}])
+
+
+def test_fields_and_encoding_arguments() -> None:
+    from sved._api import recovery_fields, stream_query, without_t
+    from sved._wire import fields_param
+
+    assert fields_param(None) is None
+    assert fields_param("t, centre") == "t,centre"
+    assert fields_param(["t", "centre", "t"]) == "t,centre"
+    assert fields_param(("centre",), need=("seq",)) == "centre,seq"
+    assert fields_param(None, need=("seq",)) is None  # every field: seq with them
+    with pytest.raises(ValueError):
+        fields_param([])
+    with pytest.raises(TypeError):
+        fields_param([1])  # type: ignore[list-item]
+    assert stream_query(["t"], "cbor") == {"fields": "t", "encoding": "cbor"}
+    assert stream_query(None, "json") == {}
+    with pytest.raises(ValueError, match="encoding"):
+        stream_query(None, "msgpack")
+    assert recovery_fields(None) == (None, False)
+    assert recovery_fields("centre") == ("centre,t", True)
+    assert recovery_fields(["t", "rho"]) == ("t,rho", False)
+    assert without_t(sved.Estimate({"seq": 1, "t": 2.0, "rho": 0.5})) == {"seq": 1, "rho": 0.5}
+    assert ws_url("http://h:1", "/v1/s", {"fields": "t,seq", "since_seq": "4"}) == (
+        "ws://h:1/v1/s?fields=t,seq&since_seq=4"
+    )
+
+
+def test_history_gap_error_body() -> None:
+    body = (
+        b'{"error":{"code":"history_gap","message":"since_seq=2: the estimates after it are '
+        b"no longer held: the history of this session (epoch 2fdaac09) starts at seq 27; "
+        b'ask for since_seq=26 to read on from there"}}'
+    )
+    e = sved.ServerError.from_body(410, body)
+    assert isinstance(e, sved.HistoryGap) and isinstance(e, sved.ServerError)
+    assert (e.status, e.code, e.first_held, e.epoch) == (410, "history_gap", 27, "2fdaac09")
+    plain = sved.ServerError.from_body(410, b'{"error":{"code":"history_gap","message":"?"}}')
+    assert isinstance(plain, sved.HistoryGap) and plain.first_held is None
+
+
+def test_subscription_state_resumes_after_the_last_seq() -> None:
+    from sved._api import SubscriptionState
+
+    def frame(value: Any) -> str:
+        return json.dumps(value)
+
+    st = SubscriptionState("sid", None, fields=["t"], policy=sved.ResumePolicy())
+    assert st.needs_info() and st.query() == {"fields": "t,seq"}
+    st.start({"epoch": "e1", "seq": 7})
+    assert (st.last_seq, st.epoch) == (7, "e1")
+    assert st.query() == {"since_seq": "7", "epoch": "e1", "fields": "t,seq"}
+    assert st.frame(frame({"seq": 8, "t": 0.08})) == (True, {"seq": 8, "t": 0.08})
+    assert st.frame(frame({"seq": 8, "t": 0.08}))[0] is False  # delivered already
+    assert st.duplicates == 1 and st.last_seq == 8 and st.received == 1
+    event = {"event": "reset", "t": 0.08, "estimate": {"t": 0.08}}
+    deliver, item = st.frame(frame(event))
+    assert deliver and isinstance(item, sved.ControlEvent) and st.last_seq == 8
+    deliver, item = st.frame(frame({"gap": {"after": 8, "next": 20, "missed": 11}}))
+    assert deliver and item == sved.Gap(missed=11, after=8, next=20)
+    assert (st.last_seq, st.missed, st.gaps) == (19, 11, 1)
+    # The same epoch: on from the last seq; another: from what the history holds.
+    st.reopen({"epoch": "e1"})
+    assert st.query()["since_seq"] == "19"
+    st.reopen({"epoch": "e2"})
+    assert st.query() == {"since_seq": "0", "epoch": "e2", "fields": "t,seq"}
+    assert st.frame(frame({"seq": 1}))[0] is True
+
+    # Callbacks: a gap goes to on_gap, else to on_lagged.
+    gaps: list[sved.Gap] = []
+    lagged: list[int] = []
+    st = SubscriptionState("sid", lagged.append, on_gap=gaps.append, since_seq=3)
+    assert not st.needs_info() and st.query() == {"since_seq": "3"}
+    assert st.frame(frame({"gap": {"after": 3, "next": 6, "missed": 2, "epoch": "x"}}))[0] is False
+    assert st.frame(frame({"lagged": 4}))[0] is False
+    assert (gaps, lagged, st.epoch) == ([sved.Gap(2, 3, 6, "x")], [4], "x")
+    st = SubscriptionState("sid", lagged.append, encoding="cbor")
+    assert st.frame(frame({"gap": {"after": 0, "next": 2, "missed": 1}}))[0] is False
+    assert lagged == [4, 1] and st.query() == {"since_seq": "1", "encoding": "cbor"}
+    with pytest.raises(ValueError):
+        SubscriptionState("sid", None, since_seq=-1)
+
+
+def test_timeline_applies_revisions() -> None:
+    def est(seq: int, t: float, v: float, revises: int | None = None) -> dict[str, Any]:
+        e: dict[str, Any] = {"seq": seq, "t": t, "v": v}
+        if revises is not None:
+            e["revises"] = revises
+        return e
+
+    # Samples at 1, 2, 3 came in time; 1.5 late (its own estimate, seq 4),
+    # then 2 and 3 revised (5, 6); then 2.5 late (7): 3 revised again (8).
+    items: list[Any] = [est(1, 1, 10), est(2, 2, 20), sved.Lagged(0), est(3, 3, 30)]
+    items += [est(4, 1.5, 15), est(5, 2, 21, revises=2), est(6, 3, 31, revises=3)]
+    items += [sved.ControlEvent("model", 3, sved.Estimate({"t": 3}), False)]
+    items += [est(7, 2.5, 25), est(8, 3, 32, revises=6)]
+    tl = sved.Timeline(items)
+    assert [(e.t, e["v"]) for e in tl] == [(1, 10), (1.5, 15), (2, 21), (2.5, 25), (3, 32)]
+    assert (len(tl), tl.revised, tl.unmatched) == (5, 3, 0)
+    assert tl.get(6) is None and tl.get(8) == est(8, 3, 32, revises=6) and 8 in tl and 3 not in tl
+    assert tl.latest == tl[-1] and tl[1:3] == [est(4, 1.5, 15), est(5, 2, 21, revises=2)]
+    # A revision of an estimate it never held is a sample's estimate.
+    assert tl.add(est(9, 4, 40, revises=99)) is None and tl.unmatched == 1 and len(tl) == 6
+    assert tl.add(est(10, 4, 41, revises=9)) == est(9, 4, 40, revises=99)
+    # Without t (fields=), in arrival order.
+    bare = sved.Timeline([{"seq": 1}, {"seq": 2}, {"seq": 3, "revises": 1}])
+    assert bare.estimates() == [{"seq": 3, "revises": 1}, {"seq": 2}]
+
+
+def test_as_arrays_of_chosen_fields() -> None:
+    pytest.importorskip("numpy")
+    est = [
+        {"seq": 1, "t": 0.1, "centre": [1.0, 2.0]},
+        {"seq": 2, "revises": 1, "t": 0.1, "centre": [1.5, 2.5]},
+    ]
+    a = sved.as_arrays(est)
+    assert set(a) == {"seq", "revises", "t", "centre"}
+    assert a["seq"].tolist() == [1, 2] and a["revises"].tolist() == [0, 1]
+    assert a["centre"].shape == (2, 2)
+    b = sved.as_arrays([{"bounds": [[0.0, 1.0]]}])
+    assert set(b) == {"bounds"} and b["bounds"].shape == (1, 1, 2)

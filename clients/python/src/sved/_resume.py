@@ -28,7 +28,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from itertools import islice
 from typing import Any
@@ -37,7 +37,7 @@ import httpx
 from websockets.exceptions import WebSocketException
 
 from ._errors import ConnectionLost, ProtocolError, ServerError
-from ._wire import Estimate, Pipeline, Sample
+from ._wire import Estimate, Pipeline, Sample, estimate
 
 __all__ = ["ResumePolicy", "Resumed"]
 
@@ -258,7 +258,7 @@ class Ledger:
         """Keeps new samples from the input until they are acknowledged."""
         self.unacked.extend(samples)
 
-    def ack(self, estimates: Sequence[Estimate]) -> None:
+    def ack(self, estimates: Sequence[Mapping[str, Any]]) -> None:
         """The oldest ``len(estimates)`` samples were answered."""
         n = len(estimates)
         if n:
@@ -296,14 +296,14 @@ class Ledger:
             since = math.nextafter(first, -math.inf)
         return Plan(last_t, k, since)
 
-    def recover(self, plan: Plan, history: Sequence[Estimate]) -> list[Estimate]:
+    def recover(self, plan: Plan, history: Sequence[Mapping[str, Any]]) -> list[Estimate]:
         """Checks the history answer against the applied samples and
         acknowledges them; the rest are queued for re-sending. Returns the
         estimates to yield.
 
         Raises :class:`ConnectionLost` if the history no longer holds them."""
         k = plan.recover
-        got = list(history[:k])
+        got = [estimate(e, "history") for e in history[:k]]
         want = [_t(s) for s in islice(self.unacked, 0, k)]
         have = [_t_of_estimate(e) for e in got]
         if have != want:
@@ -369,7 +369,7 @@ class Ledger:
         )
 
 
-def _t_of_estimate(e: Estimate) -> float | None:
+def _t_of_estimate(e: Mapping[str, Any]) -> float | None:
     t = e.get("t")
     if isinstance(t, (int, float)) and not isinstance(t, bool):
         return float(t)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from ._wire import ControlEvent, Estimate, Lagged
@@ -45,7 +45,7 @@ def _float(v: Any) -> float:
 
 
 def as_arrays(
-    estimates: Iterable[Estimate | Lagged | ControlEvent],
+    estimates: Iterable[Mapping[str, Any] | Lagged | ControlEvent],
 ) -> dict[str, npt.NDArray[Any]]:
     """Stacks estimates into numpy arrays, one row per estimate.
 

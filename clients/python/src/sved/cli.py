@@ -25,7 +25,7 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, TextIO
 
 import httpx
@@ -61,7 +61,7 @@ def _vec(v: Any) -> str:
     return "null" if v is None else "[" + ", ".join(_num(x) for x in v) + "]"
 
 
-def format_estimate(e: Estimate) -> str:
+def format_estimate(e: Mapping[str, Any]) -> str:
     """One human-readable line for an estimate:
     ``t=... centre=[...] bounds=[[lo, hi], ...] realizable=... verifiable=...``
     (plus ``mass=[lo, hi]`` with an HTS's identification, ``theta=[lo, hi]``
