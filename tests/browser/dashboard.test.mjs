@@ -436,3 +436,87 @@ test("a simulation started from the page with diagnostics: the budget share draw
     await page.close();
   }
 });
+
+/// The open session's points as the page holds them: [seq, t] each.
+const points = (page) => page.evaluate(() => state.main.est.map((e) => [e.seq, e.t]));
+
+test("a dropped subscriber socket is reopened after its last seq: every seq once, none missing", async () => {
+  const model = { kind: "linear", a: [[0, 1], [-2, -0.4]], b1: [[0], [1]], b2: [[0], [1]], c: [[1, 0]],
+                  q: [[100]], r: [[10]], p0: [[0.25, 0], [0, 0.25]], x0: [0.5, -0.25], d: 1, forgetting: 0.1 };
+  const s = await post("/v1/sessions", { model, label: "dropped streams" });
+  const auth = { "Content-Type": "application/json", Authorization: `Bearer ${s.token}` };
+  const samples = oscillatorSamples(900);
+  const send = (from, to) => api(`/v1/sessions/${s.id}/samples`, { method: "POST", headers: auth, body: JSON.stringify(samples.slice(from, to)) });
+  await send(0, 100); // some history before the page opens
+  const page = await openPage(`/?session=${s.id}`);
+  try {
+    await page.waitForFunction(() => state.main && state.main.ws && state.main.ws.readyState === 1, null, WAIT);
+    // Batches keep coming while the page's socket is dropped four times; the
+    // estimates produced while it is away come from the history.
+    const drops = 4;
+    for (let k = 0; k < drops; k++) {
+      await send(100 + 200 * k, 150 + 200 * k);
+      await page.evaluate(() => dashboard.dropStreams());
+      await send(150 + 200 * k, 300 + 200 * k);
+      await page.waitForFunction((n) => state.main.reconnects === n && state.main.ws && state.main.ws.readyState === 1, k + 1, WAIT);
+    }
+    await page.waitForFunction(() => state.main.lastSeq === 900, null, WAIT);
+    await page.waitForFunction(() => document.getElementById("t").textContent === "9.00", null, WAIT);
+    const got = await points(page);
+    assert.deepEqual(got.map((p) => p[0]), Array.from({ length: 900 }, (_, i) => i + 1), "every seq once, in order");
+    assert.deepEqual(got.map((p) => p[1]), samples.map((x) => x.t));
+    assert.equal(await text(page, "lagged"), "0", "nothing lost");
+    // The page asks for the fields it draws only.
+    const kept = await page.evaluate(() => Object.keys(state.main.est[500]).sort());
+    for (const f of ["p", "axes", "semi_axes"]) assert.ok(!kept.includes(f), `no ${f} on the page`);
+    assert.deepEqual(page.errors, [], "no errors on the page");
+  } finally {
+    await page.close();
+  }
+});
+
+test("a late sample within the reorder window: each revision replaces its point", async () => {
+  const model = { kind: "linear", a: [[0, 1], [-2, -0.4]], b1: [[0], [1]], b2: [[0], [1]], c: [[1, 0]],
+                  q: [[100]], r: [[10]], p0: [[0.25, 0], [0, 0.25]], x0: [0.5, -0.25], d: 1, forgetting: 0.1 };
+  const samples = oscillatorSamples(200);
+  // The same samples in time order, to another session: what the page must end up showing.
+  const ref = await post("/v1/sessions", { model, label: "in time" });
+  const refAuth = { "Content-Type": "application/json", Authorization: `Bearer ${ref.token}` };
+  const expected = await api(`/v1/sessions/${ref.id}/samples`, { method: "POST", headers: refAuth, body: JSON.stringify(samples) });
+  const s = await post("/v1/sessions", { model, label: "late samples", reorder_window: 1 });
+  assert.equal(s.reorder_window, 1);
+  const auth = { "Content-Type": "application/json", Authorization: `Bearer ${s.token}` };
+  const send = (list) => api(`/v1/sessions/${s.id}/samples`, { method: "POST", headers: auth, body: JSON.stringify(list) });
+  // Sample 150 (t = 1.5) withheld: the page draws 199 points.
+  await send(samples.slice(0, 149));
+  const page = await openPage(`/?session=${s.id}`);
+  try {
+    await page.waitForFunction(() => state.main && state.main.ws && state.main.ws.readyState === 1, null, WAIT);
+    await send(samples.slice(150));
+    await page.waitForFunction(() => state.main.lastSeq === 199, null, WAIT);
+    const before = await points(page);
+    assert.equal(before.length, 199);
+    const shown = await pixels(page, "state-0");
+    // It comes late: its own estimate (seq 200), then the 50 after it revised (seqs 201 ... 250).
+    const [own] = await send([samples[149]]);
+    assert.equal(own.seq, 200);
+    await page.waitForFunction(() => state.main.lastSeq === 250, null, WAIT);
+    const after = await page.evaluate(() => state.main.est.map((e) => ({ seq: e.seq, revises: e.revises, t: e.t, centre: e.centre, bounds: e.bounds })));
+    assert.equal(after.length, 200, "one point per sample: the revisions replaced theirs");
+    assert.deepEqual(after.map((e) => e.t), samples.map((x) => x.t), "in time order, the late one in its place");
+    assert.equal(after[149].seq, 200);
+    for (let k = 150; k < 200; k++) {
+      assert.equal(after[k].seq, 201 + k - 150);
+      assert.equal(after[k].revises, before[k - 1][0], `the revision of t = ${after[k].t} replaced the point of the seq it revises`);
+    }
+    assert.equal(await page.evaluate(() => state.main.revised), 50);
+    // The points are those of the samples in time order.
+    after.forEach((e, k) => {
+      assert.deepEqual([e.centre, e.bounds], [expected[k].centre, expected[k].bounds], `t = ${e.t}`);
+    });
+    await page.waitForFunction((old) => document.getElementById("state-0").toDataURL() !== old, shown, WAIT);
+    assert.deepEqual(page.errors, [], "no errors on the page");
+  } finally {
+    await page.close();
+  }
+});

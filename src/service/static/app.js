@@ -2,9 +2,13 @@
 // The page reads the session's model (GET /v1/sessions/{id}) to learn what to
 // show: its states, the identified parameter's name and grid, the uncertain
 // terms. It builds one panel per thing, then reads estimates over the
-// session's /subscribe WebSocket. Drawing is throttled to one frame per
-// animation frame, so 100+ estimates/s never freeze the page. A reset of the
-// session (its Reset button, or anyone's POST .../reset) is marked on the
+// session's /subscribe WebSocket, only the fields it draws (?fields=). Each
+// estimate has its seq: a dropped socket is reopened after the last seq
+// received (?since_seq=&epoch=), so no point is missed or drawn twice; a
+// revised estimate (a late sample came within the session's reorder window)
+// replaces the point of the seq it revises. Drawing is throttled to one frame
+// per animation frame, so 100+ estimates/s never freeze the page. A reset of
+// the session (its Reset button, or anyone's POST .../reset) is marked on the
 // time plots; a session with diagnostics gets a plot of the budget share.
 "use strict";
 
@@ -18,6 +22,10 @@ const DEFAULT_FORGETTING = 0.1; // what the server gives a simulation whose mode
 const HTS_MASSES = [50, 55, 60, 65, 70, 75, 80, 85, 90, 95, 100]; // the HTS's default grid, kg
 const HTS_NOISE = [0.002, 0.01];  // the HTS simulator's default noise sd (rad, rad/s)
 const MIN_VARIANCE = 1e-10;  // the server's floor on a matched MMAE noise variance
+// The estimates' fields the page uses (not p, axes, semi_axes): ?fields= of its reads.
+const FIELDS = ["seq", "revises", "t", "centre", "rho", "shape", "bounds", "volume", "realizable",
+  "verifiable", "identification", "gated", "diagnostics", "truth"].join(",");
+const RECONNECT_MS = [250, 500, 1000, 2000, 4000]; // waits before reopening a dropped socket
 const FONT_PX = 11;
 const FONT = `${FONT_PX}px system-ui, sans-serif`;
 const COLORS = {
@@ -162,16 +170,51 @@ function identified(e) {
 
 // ---------------------------------------------------------------- estimates
 
-function newSeries(id) { return { id, est: [], trail: [], last: null, received: 0, ws: null }; }
+// A session's estimates as the page holds them, in time order; lastSeq: the
+// seq of the last estimate received (the subscription reopens after it),
+// epoch: the session's epoch those seqs are of.
+function newSeries(id, epoch) {
+  return { id, epoch: epoch || null, est: [], trail: [], last: null, received: 0, ws: null,
+           lastSeq: null, revised: 0, reconnects: 0, retries: 0, timer: null };
+}
 
-function push(s, e) {
-  s.received += 1;
+// One estimate of the session, from the history or the socket: each seq is
+// taken once; a revision replaces the point of the seq it revises (it has
+// its t); any other goes in its place by t (a late sample's, before later ones).
+function accept(s, e) {
+  if (Number.isInteger(e.seq)) {
+    if (s.lastSeq !== null && e.seq <= s.lastSeq) return; // had it already
+    s.lastSeq = e.seq;
+  }
+  if (Number.isInteger(e.revises)) {
+    for (let k = s.est.length - 1; k >= 0 && s.est[k].t >= e.t; k--) {
+      if (s.est[k].seq === e.revises) {
+        s.est[k] = slim(e);
+        s.revised += 1;
+        s.last = s.est[s.est.length - 1];
+        return;
+      }
+    }
+  }
+  push(s, e);
+}
+
+// What the plots read of an estimate, the rest dropped (the rows stay small).
+function slim(e) {
   e.ident = identified(e);
   const d = e.diagnostics;
   e.share = d && Number.isFinite(d.budget_share) ? d.budget_share : null;
-  delete e.p; delete e.axes; delete e.identification; delete e.diagnostics; // not drawn; the rows stay small
-  s.est.push(e);
-  s.last = e;
+  delete e.p; delete e.axes; delete e.identification; delete e.diagnostics;
+  return e;
+}
+
+function push(s, e) {
+  s.received += 1;
+  slim(e);
+  let k = s.est.length;
+  while (k > 0 && s.est[k - 1].t > e.t) k--;
+  if (k === s.est.length) s.est.push(e); else s.est.splice(k, 0, e);
+  s.last = s.est[s.est.length - 1];
   if (s.est.length > MAX_POINTS + TRIM_SLACK) s.est.splice(0, s.est.length - MAX_POINTS);
   if (s.received % TRAIL_EVERY === 0 && e.shape && e.centre) {
     s.trail.push({ c: e.centre, shape: e.shape });
@@ -203,24 +246,77 @@ async function loadSessions(select) {
   return list;
 }
 
+const live = (series) => state.main === series || state.compare === series;
+
+function lost(n) { state.lagged += n; $("lagged").textContent = state.lagged; }
+
+// The subscriber socket, after the last seq received (what the history holds
+// after it first), or live when the page has none.
 function subscribe(series) {
   const proto = location.protocol === "https:" ? "wss" : "ws";
-  const ws = new WebSocket(`${proto}://${location.host}${withToken(series.id, `/v1/sessions/${series.id}/subscribe`)}`);
+  let query = `fields=${FIELDS}`;
+  if (series.lastSeq !== null) {
+    query += `&since_seq=${series.lastSeq}`;
+    if (series.epoch) query += `&epoch=${encodeURIComponent(series.epoch)}`;
+  }
+  const ws = new WebSocket(`${proto}://${location.host}${withToken(series.id, `/v1/sessions/${series.id}/subscribe?${query}`)}`);
+  ws.onopen = () => {
+    series.retries = 0;
+    if ($("message").textContent.startsWith(`stream of ${series.id}`)) say("");
+  };
   ws.onmessage = (ev) => {
     let msg;
     try { msg = JSON.parse(ev.data); } catch { return; }
-    if (msg.lagged !== undefined) { state.lagged += msg.lagged; $("lagged").textContent = state.lagged; return; }
+    if (msg.lagged !== undefined) { lost(msg.lagged); return; }
+    // The history no longer held what came after the last seq: those are lost; on from next.
+    if (msg.gap) {
+      lost(msg.gap.missed);
+      series.lastSeq = msg.gap.next - 1;
+      if (msg.gap.epoch) series.epoch = msg.gap.epoch;
+      return;
+    }
     if (msg.error) { say(`${msg.error.code}: ${msg.error.message}`); return; }
     // A reset or a model change: marked, with the estimate as the estimator now stands.
     if (msg.event !== undefined) { controlEvent(series, msg); return; }
-    for (const e of Array.isArray(msg) ? msg : [msg]) {
-      if (series.last && e.t < series.last.t) continue; // already have it from the history
-      push(series, e);
-    }
+    for (const e of Array.isArray(msg) ? msg : [msg]) accept(series, e);
     state.dirty = true;
   };
-  ws.onclose = () => { if (state.main === series || state.compare === series) say(`stream of ${series.id} closed`); };
+  ws.onclose = (ev) => {
+    if (series.ws !== ws) return;
+    series.ws = null;
+    if (!live(series)) return;
+    // 1000: the session was deleted. Anything else (a dropped connection, a
+    // server restart): reopened after the last seq received.
+    if (ev.code === 1000) say(`stream of ${series.id} closed`);
+    else reconnectLater(series);
+  };
   series.ws = ws;
+}
+
+function reconnectLater(series) {
+  const wait = RECONNECT_MS[Math.min(series.retries, RECONNECT_MS.length - 1)];
+  series.retries += 1;
+  say(`stream of ${series.id} lost: reconnecting`);
+  series.timer = setTimeout(() => reconnect(series), wait);
+}
+
+// Reads the session first: gone, the page stops; another epoch (its history
+// was lost), the seqs held are not its own: on from what it holds.
+async function reconnect(series) {
+  series.timer = null;
+  if (!live(series)) return;
+  try {
+    const info = await api(withToken(series.id, `/v1/sessions/${series.id}`));
+    if (info.epoch && series.epoch && info.epoch !== series.epoch) series.lastSeq = 0;
+    if (info.epoch) series.epoch = info.epoch;
+  } catch (e) {
+    if (/not_found/.test(e.message)) { say(`session ${series.id} is gone`); return; }
+    if (live(series)) reconnectLater(series);
+    return;
+  }
+  if (!live(series)) return;
+  series.reconnects += 1;
+  subscribe(series);
 }
 
 // A {"event": "reset" | "model", "t", "estimate"} frame: a mark at t on the
@@ -236,19 +332,26 @@ function controlEvent(series, msg) {
     open(series.id, state.compare ? state.compare.id : undefined);
     return;
   }
-  if (msg.estimate && !(series.last && msg.estimate.t < series.last.t)) push(series, msg.estimate);
+  if (msg.estimate && !(series.last && msg.estimate.t < series.last.t)) accept(series, msg.estimate);
   state.dirty = true;
 }
 
+// The session's recent estimates from its history; the subscription then
+// starts after the last of them (after 0 when there is none yet).
 async function backfill(series, generation) {
-  const body = await api(withToken(series.id, `/v1/sessions/${series.id}/estimates?limit=${MAX_POINTS}`));
+  const body = await api(withToken(series.id, `/v1/sessions/${series.id}/estimates?limit=${MAX_POINTS}&fields=${FIELDS}`));
   if (generation !== state.generation) return;
   const list = Array.isArray(body) ? body : (body.estimates || []);
-  for (const e of list) push(series, e);
+  for (const e of list) accept(series, e);
+  if (series.lastSeq === null) series.lastSeq = 0;
   state.dirty = true;
 }
 
-function close(series) { if (series && series.ws) { series.ws.onclose = null; series.ws.close(); } }
+function close(series) {
+  if (!series) return;
+  if (series.timer) { clearTimeout(series.timer); series.timer = null; }
+  if (series.ws) { series.ws.onclose = null; series.ws.close(); series.ws = null; }
+}
 
 // Reads the open session's own counters (samples processed, status): the
 // estimates the page received can be fewer (history, lag).
@@ -278,10 +381,12 @@ async function open(id, compareId) {
   try {
     const info = await api(withToken(id, `/v1/sessions/${id}`));
     if (generation !== state.generation) return;
+    const other = compareId ? await api(withToken(compareId, `/v1/sessions/${compareId}`)) : null;
+    if (generation !== state.generation) return;
     state.info = info;
     state.view = describeModel(info);
-    state.main = newSeries(id);
-    state.compare = compareId ? newSeries(compareId) : null;
+    state.main = newSeries(id, info.epoch);
+    state.compare = other ? newSeries(compareId, other.epoch) : null;
     buildPanels(state.view);
     await backfill(state.main, generation);
     if (generation !== state.generation) return;
@@ -1081,6 +1186,11 @@ $("compare").addEventListener("click", async () => {
   } catch (e) { say(e.message); }
 });
 window.addEventListener("resize", () => { state.dirty = true; });
+// For tests and for anyone checking the page: drops the open session's
+// subscriber sockets as a failing network would; the page reopens them.
+window.dashboard = {
+  dropStreams: () => [state.main, state.compare].forEach((s) => s && s.ws && s.ws.close(4000, "dropped")),
+};
 setInterval(poll, POLL_MS);
 
 fitForm(null);
