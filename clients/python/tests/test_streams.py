@@ -8,6 +8,8 @@ from __future__ import annotations
 import asyncio
 import random
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -487,3 +489,21 @@ def test_a_resumed_cbor_stream_with_fields_recovers_what_it_asked_for(deep: Serv
         wait_until(lambda: s.info()["samples"] == n, "every sample applied")
         s.delete()
         ref.delete()
+
+
+def test_readme_streams_snippet_runs(url: str, tmp_path: Path) -> None:
+    """The README's snippet of its section on streams runs as written."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## Streams for the real world", 1)[1]
+    snippet = section.split("```python\n", 1)[1].split("```", 1)[0]
+    assert "reorder_window" in snippet and "Timeline" in snippet
+    result = subprocess.run(
+        [sys.executable, "-c", snippet.replace("http://127.0.0.1:8080", url)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == "[0.01, 0.02, 0.03] 1\n"
