@@ -412,10 +412,11 @@ def test_fields_and_cbor_give_the_values_of_full_json(deep: Server) -> None:
         assert [type(v) for e in got["cbor"] for v in e.values()] == [
             type(v) for e in full for v in e.values()
         ]
-        with_seq = ("seq", *SOME)
+        with_seq = ("seq", "revises", *SOME)  # a subscription adds seq and revises
         assert got["json fields"] == [project(e, with_seq) for e in full]
         assert got["cbor fields"] == got["json fields"]
-        assert [list(e) for e in got["json fields"]] == [list(with_seq)] * n  # the server's order
+        # The server's order (no revises: none is a revision).
+        assert [list(e) for e in got["json fields"]] == [["seq", *SOME]] * n
         assert answers["cbor stream"] == full[:40]
         assert answers["cbor stream fields"] == [project(e, SOME) for e in full[40:80]]
         assert answers["json stream fields"] == [project(e, ("t", "rho")) for e in full[80:100]]
@@ -454,7 +455,7 @@ def test_async_cbor_stream_and_subscription(deep: Server) -> None:
                 out = [e async for e in s.stream(samples, batch=8, encoding="cbor")]
                 got = [await sub.__anext__() for _ in range(60)]
             assert seqs(out) == list(range(1, 61))
-            assert got == [project(e, ("seq", *SOME)) for e in out]
+            assert got == [project(e, ("seq", "revises", *SOME)) for e in out]
             assert await s.history(since_seq=0, limit=60) == out
             await s.delete()
 

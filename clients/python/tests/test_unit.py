@@ -647,10 +647,10 @@ def test_subscription_state_resumes_after_the_last_seq() -> None:
         return json.dumps(value)
 
     st = SubscriptionState("sid", None, fields=["t"], policy=sved.ResumePolicy())
-    assert st.needs_info() and st.query() == {"fields": "t,seq"}
+    assert st.needs_info() and st.query() == {"fields": "t,seq,revises"}
     st.start({"epoch": "e1", "seq": 7})
     assert (st.last_seq, st.epoch) == (7, "e1")
-    assert st.query() == {"since_seq": "7", "epoch": "e1", "fields": "t,seq"}
+    assert st.query() == {"since_seq": "7", "epoch": "e1", "fields": "t,seq,revises"}
     assert st.frame(frame({"seq": 8, "t": 0.08})) == (True, {"seq": 8, "t": 0.08})
     assert st.frame(frame({"seq": 8, "t": 0.08}))[0] is False  # delivered already
     assert st.duplicates == 1 and st.last_seq == 8 and st.received == 1
@@ -664,7 +664,7 @@ def test_subscription_state_resumes_after_the_last_seq() -> None:
     st.reopen({"epoch": "e1"})
     assert st.query()["since_seq"] == "19"
     st.reopen({"epoch": "e2"})
-    assert st.query() == {"since_seq": "0", "epoch": "e2", "fields": "t,seq"}
+    assert st.query() == {"since_seq": "0", "epoch": "e2", "fields": "t,seq,revises"}
     assert st.frame(frame({"seq": 1}))[0] is True
 
     # Callbacks: a gap goes to on_gap, else to on_lagged.

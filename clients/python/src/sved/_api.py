@@ -448,8 +448,9 @@ class SubscriptionState:
         self._on_event = on_event
         self._on_gap = on_gap
         self._closed = False
-        # A subscription reads the seq of every estimate: it is how it resumes.
-        self._fields = fields_param(fields, need=("seq",))
+        # A subscription reads the seq of every estimate (it is how it
+        # resumes), and revises where there is one (to apply revisions).
+        self._fields = fields_param(fields, need=("seq", "revises"))
         self._cbor = is_cbor(encoding)
         if epoch is not None and not isinstance(epoch, str):
             raise TypeError(f"epoch must be a string, got {epoch!r}")

@@ -700,8 +700,9 @@ class Session(SessionView):
                 lost), the subscription starts from what it holds, a
                 :class:`Gap` saying what is lost.
             fields: Only these top-level fields of each estimate (names,
-                or ``"t,centre"``; see :data:`sved.FIELDS`); ``seq`` is
-                always added (the subscription resumes by it).
+                or ``"t,centre"``; see :data:`sved.FIELDS`); ``seq`` and
+                ``revises`` are always added (the subscription resumes by
+                seq; a :class:`sved.Timeline` applies revisions by both).
             encoding: ``"cbor"``: binary CBOR frames (the same schema).
             resume: ``True`` or a :class:`ResumePolicy`: a lost socket
                 (network drop, server restart; not the session's deletion)

@@ -24,7 +24,9 @@ class Timeline:
     holds takes its place; any other is a sample's estimate, placed by its
     ``t`` (after those of the same ``t``; in arrival order when estimates
     carry no ``t``). Items that are not estimates (:class:`Lagged`,
-    :class:`Gap`, :class:`ControlEvent`) are ignored.
+    :class:`Gap`, :class:`ControlEvent`) are ignored. Estimates read with
+    ``fields=`` need ``seq`` and ``revises`` among them (a subscription
+    always adds both).
 
     ``list(timeline)`` then holds one estimate per sample, in time order:
     the estimates the session would have given had every sample come in

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
-from ._wire import ControlEvent, Estimate, Lagged
+from ._wire import ControlEvent, Lagged
 
 if TYPE_CHECKING:
     import numpy.typing as npt

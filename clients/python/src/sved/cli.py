@@ -36,7 +36,7 @@ from ._api import DEFAULT_URL
 from ._errors import SvedError
 from ._resume import Resumed, ResumePolicy
 from ._sync import Client
-from ._wire import ControlEvent, Estimate, read_samples
+from ._wire import ControlEvent, read_samples
 
 __all__ = ["main", "format_estimate"]
 
