@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import replay
+from conftest import bare, replay
 
 import sved
 
@@ -72,7 +72,7 @@ def test_client_equals_sved_replay(
     assert s.history(limit=500) == expected[-256:]
     s.delete()
 
-    async def run_async() -> list[dict[str, Any]]:
+    async def run_async() -> list[sved.Estimate]:
         async with sved.AsyncClient(url) as ac:
             a = await ac.create_session(model)
             got = [e async for e in a.stream(samples, batch=50)]
@@ -87,5 +87,6 @@ def test_replay_of_the_simulators_own_estimates(client: sved.Client, sim_dir: Pa
     paper's model: the server gives the same ones for its samples."""
     expected = list(sved.read_samples(sim_dir / "estimates.jsonl"))
     s = client.create_session({"kind": "hts"})
-    assert s.send_file(sim_dir / "samples.jsonl") == expected
+    # estimates.jsonl has no seqs
+    assert bare(s.send_file(sim_dir / "samples.jsonl")) == expected
     s.delete()

@@ -28,7 +28,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from itertools import islice
 from typing import Any
@@ -37,7 +37,7 @@ import httpx
 from websockets.exceptions import WebSocketException
 
 from ._errors import ConnectionLost, ProtocolError, ServerError
-from ._wire import Estimate, Pipeline, Sample
+from ._wire import Estimate, Pipeline, Sample, estimate
 
 __all__ = ["ResumePolicy", "Resumed"]
 
@@ -208,7 +208,9 @@ class Ledger:
     """The samples of a stream taken from the input and not yet acknowledged,
     in order, and the count of estimates yielded."""
 
-    def __init__(self, batch: int, max_in_flight: int, policy: ResumePolicy | None) -> None:
+    def __init__(
+        self, batch: int, max_in_flight: int, policy: ResumePolicy | None, *, cbor: bool = False
+    ) -> None:
         if policy is not None and batch > policy.history:
             raise ValueError(
                 f"batch ({batch}) must not exceed the resume policy's history "
@@ -218,6 +220,8 @@ class Ledger:
         self.batch = batch
         self.max_in_flight = max_in_flight
         self.policy = policy
+        #: Frames are CBOR both ways.
+        self.cbor = cbor
         self.unacked: deque[Sample] = deque()
         #: Estimates yielded so far: the input index of ``unacked[0]``.
         self.acked = 0
@@ -235,7 +239,7 @@ class Ledger:
         """The accounting of a new connection: indices continue from the
         first unacknowledged sample; a resumed stream sends one frame alone
         first (a probe, see :meth:`resync_needed`)."""
-        pipe = Pipeline(self.batch, self.max_in_flight, start=self.acked)
+        pipe = Pipeline(self.batch, self.max_in_flight, start=self.acked, cbor=self.cbor)
         if self.policy is not None:
             pipe.max_unacked = self.policy.history
         pipe.probe = resuming
@@ -254,7 +258,7 @@ class Ledger:
         """Keeps new samples from the input until they are acknowledged."""
         self.unacked.extend(samples)
 
-    def ack(self, estimates: Sequence[Estimate]) -> None:
+    def ack(self, estimates: Sequence[Mapping[str, Any]]) -> None:
         """The oldest ``len(estimates)`` samples were answered."""
         n = len(estimates)
         if n:
@@ -292,14 +296,14 @@ class Ledger:
             since = math.nextafter(first, -math.inf)
         return Plan(last_t, k, since)
 
-    def recover(self, plan: Plan, history: Sequence[Estimate]) -> list[Estimate]:
+    def recover(self, plan: Plan, history: Sequence[Mapping[str, Any]]) -> list[Estimate]:
         """Checks the history answer against the applied samples and
         acknowledges them; the rest are queued for re-sending. Returns the
         estimates to yield.
 
         Raises :class:`ConnectionLost` if the history no longer holds them."""
         k = plan.recover
-        got = list(history[:k])
+        got = [estimate(e, "history") for e in history[:k]]
         want = [_t(s) for s in islice(self.unacked, 0, k)]
         have = [_t_of_estimate(e) for e in got]
         if have != want:
@@ -365,7 +369,7 @@ class Ledger:
         )
 
 
-def _t_of_estimate(e: Estimate) -> float | None:
+def _t_of_estimate(e: Mapping[str, Any]) -> float | None:
     t = e.get("t")
     if isinstance(t, (int, float)) and not isinstance(t, bool):
         return float(t)
