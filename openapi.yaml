@@ -530,8 +530,14 @@ paths:
         At most `--max-batch` samples; the body at most `--max-body-bytes`.
         With `--data-dir` the answer comes once the batch is in the store's
         log (fsync); a producer resuming after a restart sends samples with
-        `t` strictly after the session's `last_t`.
+        `t` strictly after the session's `last_t`. A session with a
+        `reorder_window` takes a sample up to that many seconds before its
+        `last_t` and puts it in its place: the answer is the late sample's own
+        estimate; the later samples' revised estimates (each with `revises`)
+        go to the history and subscribers.
       security: [{bearer: []}]
+      parameters:
+        - $ref: "#/components/parameters/Fields"
       requestBody:
         required: true
         content:
@@ -545,12 +551,12 @@ paths:
               description: One Sample object per line; blank lines are skipped.
       responses:
         "200":
-          description: One Estimate per sample, in order.
+          description: One Estimate per sample, in order (with `fields`, only those fields of each).
           content:
             application/json:
               schema:
                 type: array
-                items: {$ref: "#/components/schemas/Estimate"}
+                items: {$ref: "#/components/schemas/EstimateFields"}
         "400": {$ref: "#/components/responses/BadRequest"}
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
@@ -574,8 +580,18 @@ paths:
         - name: since
           in: query
           required: false
-          description: Only estimates with t > since; then the first `limit` of them (oldest first). Without it, the latest `limit`.
+          description: Only estimates with t > since; then the first `limit` of them (oldest first). Without it (and without `since_seq`), the latest `limit`.
           schema: {type: number}
+        - name: since_seq
+          in: query
+          required: false
+          description: >-
+            Only estimates with seq > since_seq, in seq order (revisions
+            included); then the first `limit` of them. If the history no longer
+            holds since_seq + 1: 410 `history_gap`, whose message names the first
+            seq held. Not with `since`.
+          schema: {type: integer, minimum: 0}
+        - $ref: "#/components/parameters/Fields"
         - name: limit
           in: query
           required: false
@@ -583,16 +599,21 @@ paths:
           schema: {type: integer, minimum: 0}
       responses:
         "200":
-          description: Estimates, oldest first.
+          description: Estimates in seq order (with `fields`, only those fields of each).
           content:
             application/json:
               schema:
                 type: array
-                items: {$ref: "#/components/schemas/Estimate"}
+                items: {$ref: "#/components/schemas/EstimateFields"}
         "400": {$ref: "#/components/responses/BadRequest"}
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
         "404": {$ref: "#/components/responses/NotFound"}
+        "410":
+          description: "`history_gap`: the history no longer holds the estimate after `since_seq`."
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Error"}
   /v1/sessions/{id}/reset:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -754,8 +775,13 @@ paths:
         with one Estimate) or a JSON array of Samples (answered with an array of
         Estimates of the same length, in order). Frames are answered in the
         order they arrive. A bad frame is answered with an `Error` object and
-        changes nothing; the socket stays open. Binary frames get an
-        `unsupported_frame` error. Frames over `--max-frame-bytes` get
+        changes nothing; the socket stays open. With `encoding=cbor` every
+        frame the server sends is a binary frame holding one CBOR (RFC 8949)
+        item of the same schema (numbers as float64, seqs as integers), and the
+        producer may send binary CBOR frames (a Sample map or an array of them)
+        as well as JSON text; without it, binary frames get an
+        `unsupported_frame` error. With `fields`, each Estimate holds only
+        those fields. Late samples: see `postSamples`. Frames over `--max-frame-bytes` get
         `payload_too_large`. The server pings every `--ping-interval` and answers
         pings. A message must be completed within `--frame-timeout` of its
         first byte (1008 otherwise) and fit the server's room for unfinished
@@ -766,9 +792,12 @@ paths:
       security: [{bearer: []}, {tokenQuery: []}]
       parameters:
         - $ref: "#/components/parameters/TokenQuery"
+        - $ref: "#/components/parameters/Fields"
+        - $ref: "#/components/parameters/Encoding"
       responses:
         "101":
           description: Switching protocols (WebSocket). Frames as described above.
+        "400": {$ref: "#/components/responses/BadRequest"}
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
         "404": {$ref: "#/components/responses/NotFound"}
@@ -785,11 +814,17 @@ paths:
       description: |
         Upgrades to a WebSocket that receives every estimate the session
         produces from the moment of the upgrade, from any producer (or the
-        simulator), one Estimate per text frame, and a `ControlEvent` when
-        the session is reset or its model changes, in order with them. A subscriber that falls more
-        than `--subscriber-buffer` estimates behind receives a `Lagged` object
-        `{"lagged": n}` (n estimates skipped) and continues with the oldest
-        still buffered; it never slows the producer or other subscribers.
+        simulator), one Estimate per text frame, each once and in seq order
+        (revisions included), and a `ControlEvent` when the session is reset
+        or its model changes, in order with them. With `since_seq=N` it first
+        receives every estimate the history holds after N, then the live
+        stream, with no gap and no duplicate; if the history no longer holds
+        N + 1, a `Gap` object comes first. With an `epoch` other than the
+        session's, N is taken as 0. A subscriber that falls more than
+        `--subscriber-buffer` estimates behind catches up from the history;
+        what the history no longer holds is told as a `Lagged` object
+        `{"lagged": n}`; it never slows the producer or other subscribers.
+        `fields` and `encoding` as on the producer's stream.
         Frames sent by the subscriber are ignored (pongs count as liveness).
         With `--read-access token`, needs the session's token (`?token=` from
         a browser). At most `--max-subscribers` subscribers and
@@ -799,9 +834,22 @@ paths:
       security: [{}, {bearer: []}, {tokenQuery: []}]
       parameters:
         - $ref: "#/components/parameters/TokenQuery"
+        - name: since_seq
+          in: query
+          required: false
+          description: Resume after this seq (the last one received).
+          schema: {type: integer, minimum: 0}
+        - name: epoch
+          in: query
+          required: false
+          description: The epoch the since_seq is of (the session's `epoch` then).
+          schema: {type: string}
+        - $ref: "#/components/parameters/Fields"
+        - $ref: "#/components/parameters/Encoding"
       responses:
         "101":
-          description: Switching protocols (WebSocket). Text frames of `Estimate`, `ControlEvent` or `Lagged`.
+          description: Switching protocols (WebSocket). Frames of `Estimate`, `ControlEvent`, `Gap` or `Lagged`.
+        "400": {$ref: "#/components/responses/BadRequest"}
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
         "404": {$ref: "#/components/responses/NotFound"}
@@ -845,6 +893,23 @@ components:
       required: false
       description: The session token, for clients that cannot set headers (browsers' WebSockets).
       schema: {type: string}
+    Fields:
+      name: fields
+      in: query
+      required: false
+      description: >-
+        A comma-separated subset of the Estimate's top-level fields (seq,
+        revises, t, centre, p, rho, shape, bounds, semi_axes, axes, volume,
+        realizable, verifiable, identification, gated, diagnostics, truth):
+        each estimate holds only those of them that it has, in that order,
+        as serde writes them. An unknown name is 400 `invalid_request`.
+      schema: {type: string, example: "t,centre,bounds,realizable,verifiable"}
+    Encoding:
+      name: encoding
+      in: query
+      required: false
+      description: "The socket's frames: `json` (text, the default) or `cbor` (binary, RFC 8949, both ways)."
+      schema: {type: string, enum: [json, cbor], default: json}
   responses:
     BadRequest:
       description: "`invalid_json` (body or NDJSON line not JSON) or `invalid_request` (wrong fields, bad query parameter)."
@@ -867,7 +932,7 @@ components:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
     Conflict:
-      description: "`stale_sample` (a sample's t is before the session's last_t; a sample at t == last_t is accepted as a new sample, so a producer resuming after a restart sends strictly after last_t), `read_only_session` (samples sent to a simulation) or `incompatible_model` (a new model that cannot take the estimator's state over: send it with `?reset=true`)."
+      description: "`stale_sample` (a sample's t is before the session's last_t, or before its reorder_window; a sample at t == last_t is accepted as a new sample, so a producer resuming after a restart sends strictly after last_t), `read_only_session` (samples sent to a simulation) or `incompatible_model` (a new model that cannot take the estimator's state over: send it with `?reset=true`)."
       content:
         application/json:
           schema: {$ref: "#/components/schemas/Error"}
@@ -917,11 +982,13 @@ components:
         session from does not parse or fit its model), `stale_sample` 409,
         `batch_too_large` 413,
         `payload_too_large` 413, `unsupported_media_type` 415,
-        `unsupported_frame` (WebSocket error frames only), `unauthorized` 401,
+        `unsupported_frame` (WebSocket error frames only: a binary frame
+        without `?encoding=cbor`), `unauthorized` 401,
         `forbidden` 403, `not_found` 404, `method_not_allowed` 405,
         `read_only_session` 409, `incompatible_model` 409 (a new model that
         cannot take the estimator's state over: `?reset=true` restarts
-        with it), `too_many_sessions` 503,
+        with it), `history_gap` 410 (a `since_seq` older than the history
+        holds), `too_many_sessions` 503,
         `too_many_subscribers` 503, `too_many_sockets` 503, `upgrade_required` 426,
         `misdirected_request` 421 (the request's Host is not one the server
         answers for: see `--allowed-host`), `request_timeout` 408 (the body
@@ -949,6 +1016,7 @@ components:
         - method_not_allowed
         - read_only_session
         - incompatible_model
+        - history_gap
         - too_many_sessions
         - too_many_subscribers
         - too_many_sockets
@@ -977,11 +1045,29 @@ components:
               description: What was wrong and where (field, sample index).
     Lagged:
       type: object
-      description: Sent to a subscriber that missed `lagged` estimates.
+      description: Sent to a subscriber that missed `lagged` estimates for good (fell behind past the history).
       required: [lagged]
       additionalProperties: false
       properties:
         lagged: {type: integer, minimum: 1}
+    Gap:
+      type: object
+      description: >-
+        Sent first to a subscriber whose `since_seq` the history no longer
+        follows: the estimates after `after` and before `next` are lost;
+        the stream goes on at `next`.
+      required: [gap]
+      additionalProperties: false
+      properties:
+        gap:
+          type: object
+          required: [after, next, missed, epoch]
+          additionalProperties: false
+          properties:
+            after: {type: integer, minimum: 0}
+            next: {type: integer, minimum: 1}
+            missed: {type: integer, minimum: 0}
+            epoch: {type: string}
     Health:
       type: object
       required: [status, version, sessions, uptime_seconds, store]
@@ -1342,10 +1428,22 @@ components:
         volume are null; when it is, centre and p are given and any of shape,
         bounds, semi_axes, axes, volume and rho that overflowed (absurd inputs)
         is null. `identification` is left out of an estimate whose MMAE outputs
-        overflowed.
-      required: [t, centre, p, rho, shape, bounds, realizable, verifiable]
+        overflowed. Every estimate a session produces carries its `seq`
+        (1, 2, ... gapless per session, kept across restarts of a durable
+        session); a revision (a late sample re-applied the later ones) also
+        carries the seq it `revises`.
+      allOf:
+        - $ref: "#/components/schemas/EstimateFields"
+        - required: [t, centre, p, rho, shape, bounds, realizable, verifiable]
+    EstimateFields:
+      type: object
+      description: >-
+        An Estimate, or the fields of one that a `fields` query asked for (in
+        the Estimate's order).
       additionalProperties: false
       properties:
+        seq: {type: integer, minimum: 1, description: "The estimate's place in its session's stream."}
+        revises: {type: integer, minimum: 1, description: The seq of the estimate (of the same sample) this one replaces.}
         t: {type: number}
         centre:
           description: xhat, the centre of the set.
@@ -1455,6 +1553,18 @@ components:
             - $ref: "#/components/schemas/EstimatorState"
             - type: "null"
         diagnostics: {type: boolean, default: false, description: "Per-sample diagnostics in each Estimate (kept through resets, model changes and restarts)."}
+        reorder_window:
+          type: number
+          minimum: 0
+          maximum: 3600
+          default: 0
+          description: >-
+            Seconds: a sample up to this much before the session's last_t is
+            put in its place (the estimator goes back to a checkpoint before it
+            and re-applies the later samples, whose estimates are revised);
+            earlier ones are `stale_sample`. 0: every sample before last_t is
+            stale. At most 2048 samples are held for it (a window at a higher
+            rate is shortened to them).
     ResetRequest:
       type: object
       description: >-
@@ -1718,7 +1828,7 @@ components:
         samples: {type: integer, description: "Samples in the whole run, floor(duration / period)."}
     Session:
       type: object
-      required: [id, kind, label, created_at, status, model, diagnostics, samples, rejected, last_t, producers, subscribers, links]
+      required: [id, kind, label, created_at, status, model, diagnostics, reorder_window, epoch, seq, samples, rejected, last_t, producers, subscribers, links]
       properties:
         id: {type: string, pattern: "^[0-9a-f]{16}$"}
         kind: {type: string, enum: [estimator, simulation]}
@@ -1730,6 +1840,9 @@ components:
           description: Simulations are `finished` or `fallen` after their run, or `interrupted` when the server restarted (with `--data-dir`) during their run (a simulation is not resumed; its samples and history so far are kept); estimator sessions are always `running`.
         model: {$ref: "#/components/schemas/Model"}
         diagnostics: {type: boolean, description: Whether its estimates carry the per-sample diagnostics.}
+        reorder_window: {type: number, minimum: 0, description: How late (seconds before last_t) a sample may come and still be put in its place.}
+        epoch: {type: string, description: "The epoch of its seqs: it changes only when its history is lost; a resuming subscriber gives it with since_seq."}
+        seq: {type: integer, minimum: 0, description: The seq of its latest estimate (0 before any).}
         samples: {type: integer, minimum: 0, description: Samples processed.}
         rejected: {type: integer, minimum: 0, description: Batches rejected.}
         last_t: {type: [number, "null"], description: "Time of the last applied sample (or of a reset, or the state a session was created from); null before any. After a restart (`--data-dir`) a producer resumes with samples strictly after it."}

@@ -187,6 +187,11 @@ pub fn command(a: ReplayArgs) -> Result<()> {
             std::fs::File::create(&a.output).map_err(|e| anyhow::anyhow!("{}: {e}", a.output))?,
         )
     };
-    replay_from(est, a.seq_after, BufReader::with_capacity(1 << 16, input), output)?;
+    replay_from(
+        est,
+        a.seq_after,
+        BufReader::with_capacity(1 << 16, input),
+        output,
+    )?;
     Ok(())
 }

@@ -76,10 +76,14 @@ async fn speed_zero_produces_the_whole_run() {
     id_cfg.measurement_noise = nalgebra::Matrix2::new(nv[0], 0.0, 0.0, nv[1]);
     model.identification = Some(id_cfg);
     let run = sved::cli::simulate::run(&config, &model, |_| {});
-    let expected: Vec<Value> = run
-        .estimates
-        .iter()
-        .map(|e| serde_json::to_value(e).unwrap())
+    // Numbered as the session numbers them.
+    let expected: Vec<Value> = (1..)
+        .zip(&run.estimates)
+        .map(|(seq, e)| {
+            let mut e = e.clone();
+            e.seq = Some(seq);
+            serde_json::to_value(e).unwrap()
+        })
         .collect();
     let (_, got) = s
         .get_json(&format!("/v1/sessions/{id}/estimates?limit=1000"))
@@ -279,8 +283,9 @@ async fn a_parametric_simulation_is_the_true_linear_system_at_theta() {
     )
     .unwrap();
     let mut est = Estimator::new(&model);
-    let expected: Vec<Value> = LinearSimulation::new(config)
-        .map(|step| {
+    let expected: Vec<Value> = (1..)
+        .zip(LinearSimulation::new(config))
+        .map(|(seq, step)| {
             let y: Vec<Option<f64>> = step.y.iter().map(|v| Some(*v)).collect();
             est.step(&Measurement {
                 t: step.t,
@@ -289,6 +294,7 @@ async fn a_parametric_simulation_is_the_true_linear_system_at_theta() {
             })
             .unwrap();
             let mut e = Estimate::of(&est);
+            e.seq = Some(seq);
             e.truth = Some(step.x);
             serde_json::to_value(e).unwrap()
         })
