@@ -216,3 +216,66 @@ async fn seqs_are_gapless_across_kill_9_and_resume_there() {
     let (_, held) = estimates(&server, &id, &token, "since_seq=0").await;
     assert_eq!(held.as_array().unwrap(), &all);
 }
+
+/// One subscriber that drops its socket at random and resumes after the
+/// last seq it got, until it has `n`: every seq it received, in order.
+async fn resuming_subscriber(api: Api, id: String, epoch: String, n: u64, seed: u64) -> Vec<u64> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut got: Vec<u64> = Vec::with_capacity(n as usize);
+    while got.last().copied().unwrap_or(0) < n {
+        let after = got.last().copied().unwrap_or(0);
+        let path =
+            format!("/v1/sessions/{id}/subscribe?since_seq={after}&epoch={epoch}&fields=seq,t");
+        let (mut ws, _) = tokio_tungstenite::connect_async(api.ws_url(&path))
+            .await
+            .expect("subscribe");
+        // Read a random number of frames, then drop the socket unannounced.
+        for _ in 0..rng.random_range(1..400) {
+            let v = next_json(&mut ws).await;
+            assert!(v.get("gap").is_none() && v.get("lagged").is_none(), "{v}");
+            got.push(v["seq"].as_u64().expect("an estimate"));
+            if got.last() == Some(&n) {
+                break;
+            }
+        }
+    }
+    got
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_hundred_subscribers_dropped_at_random_each_get_every_estimate_once_in_order() {
+    let mut c = config();
+    c.history = 20_000;
+    c.max_subscribers = 200;
+    c.max_session_sockets = 300;
+    let s = start(c).await;
+    let (id, token) = s.create(&hts_model()).await;
+    let (_, view) = s.get_json(&format!("/v1/sessions/{id}")).await;
+    let epoch = view["epoch"].as_str().unwrap().to_string();
+    let n = 3000u64;
+    let subscribers: Vec<_> = (0..100)
+        .map(|k| {
+            tokio::spawn(resuming_subscriber(
+                Api::clone(&s),
+                id.clone(),
+                epoch.clone(),
+                n,
+                k,
+            ))
+        })
+        .collect();
+    // 1,000 samples/s: a batch of 10 every 10 ms, for 3 s.
+    let data = samples(n as usize, 8);
+    let mut tick = tokio::time::interval(std::time::Duration::from_millis(10));
+    for chunk in data.chunks(10) {
+        tick.tick().await;
+        let (status, e) = s.post_samples(&id, &token, chunk).await;
+        assert_eq!(status, 200, "{e}");
+    }
+    for (k, sub) in subscribers.into_iter().enumerate() {
+        let got = sub.await.expect("subscriber");
+        assert_eq!(got, (1..=n).collect::<Vec<_>>(), "subscriber {k}");
+    }
+    s.stop().await;
+}
