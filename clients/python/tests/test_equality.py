@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import bare, replay
+from conftest import replay
 
 import sved
 
@@ -87,6 +87,6 @@ def test_replay_of_the_simulators_own_estimates(client: sved.Client, sim_dir: Pa
     paper's model: the server gives the same ones for its samples."""
     expected = list(sved.read_samples(sim_dir / "estimates.jsonl"))
     s = client.create_session({"kind": "hts"})
-    # estimates.jsonl has no seqs
-    assert bare(s.send_file(sim_dir / "samples.jsonl")) == expected
+    # estimates.jsonl numbers its own; the session's are the same here
+    assert s.send_file(sim_dir / "samples.jsonl") == expected
     s.delete()

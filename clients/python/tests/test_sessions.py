@@ -7,7 +7,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from conftest import API_KEY, Server, bare, replay, sved_bin, synthetic_samples, wait_until
+from conftest import API_KEY, Server, replay, sved_bin, synthetic_samples, wait_until
 
 import sved
 
@@ -144,7 +144,8 @@ def test_simulation_session(client: sved.Client, tmp_path: Path) -> None:
     history = s.history(limit=1000)
     assert [e.pop("truth") for e in history] == true_x
     lines = (tmp_path / "estimates.jsonl").read_text().splitlines()
-    assert bare(history) == [json.loads(x) for x in lines]  # estimates.jsonl has no seqs
+    # Both numbered from 1, as a session numbers them.
+    assert history == [json.loads(x) for x in lines]
     s.delete()
 
 

@@ -36,19 +36,25 @@ pub struct CreateSession {
     pub state: Option<Box<serde_json::value::RawValue>>,
     /// The per-sample diagnostics on (default off); checked by
     /// [`diagnostics`], so that a wrong value's message names the field.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "present")]
     pub diagnostics: Option<Value>,
     /// How late a sample may come, seconds before the last, and still be
     /// put in its place (default 0: a sample before the last is stale);
     /// checked by [`reorder_window`].
-    #[serde(default)]
+    #[serde(default, deserialize_with = "present")]
     pub reorder_window: Option<Value>,
+}
+
+/// A field that is there, whatever its value (`null` included): absent
+/// fields are `None` by their default.
+fn present<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Value>, D::Error> {
+    Value::deserialize(d).map(Some)
 }
 
 /// `diagnostics`: true or false (default false).
 fn diagnostics(v: Option<Value>) -> Result<bool, ApiError> {
     match v {
-        None | Some(Value::Null) => Ok(false),
+        None => Ok(false),
         Some(Value::Bool(b)) => Ok(b),
         Some(other) => Err(ApiError::InvalidRequest(format!(
             "diagnostics: {other} is not true or false"
@@ -59,7 +65,7 @@ fn diagnostics(v: Option<Value>) -> Result<bool, ApiError> {
 /// The reorder window asked for: seconds in [0, MAX_WINDOW] (default 0).
 fn reorder_window(v: Option<Value>) -> Result<f64, ApiError> {
     let w = match v {
-        None | Some(Value::Null) => return Ok(0.0),
+        None => return Ok(0.0),
         Some(Value::Number(n)) => n.as_f64(),
         Some(_) => None,
     };
