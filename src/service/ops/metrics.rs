@@ -148,6 +148,8 @@ pub struct Metrics {
     resets: AtomicU64,
     model_changes: AtomicU64,
     gated: AtomicU64,
+    late: AtomicU64,
+    revised: AtomicU64,
     errors: [AtomicU64; ErrorCode::ALL.len()],
     requests: AtomicU64,
 }
@@ -192,6 +194,13 @@ impl Metrics {
     /// Counts samples whose measurement the outlier gate refused.
     pub fn gated(&self, n: u64) {
         self.gated.fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Counts late samples put in their place, and the estimates of later
+    /// samples they revised.
+    pub fn reordered(&self, late: u64, revised: u64) {
+        self.late.fetch_add(late, Ordering::Relaxed);
+        self.revised.fetch_add(revised, Ordering::Relaxed);
     }
 
     /// Counts a WebSocket connection open until the guard drops.
@@ -269,7 +278,7 @@ impl Metrics {
         let _ = writeln!(o, "{name} {}", self.lagged.load(Ordering::Relaxed));
     }
 
-    /// Resets, model changes and gated samples of sessions.
+    /// Resets, model changes, gated and late samples of sessions.
     fn render_control(&self, o: &mut String) {
         for (name, help, n) in [
             (
@@ -286,6 +295,16 @@ impl Metrics {
                 "sved_samples_gated_total",
                 "Samples whose measurement the outlier gate refused (applied without y).",
                 &self.gated,
+            ),
+            (
+                "sved_samples_late_total",
+                "Samples before a session's last one put in their place (reorder_window).",
+                &self.late,
+            ),
+            (
+                "sved_estimates_revised_total",
+                "Estimates of later samples revised by a late sample.",
+                &self.revised,
             ),
         ] {
             family(o, name, "counter", help);

@@ -143,6 +143,9 @@ struct Run<'a> {
     /// A named sensor's y among the model's outputs (allocated only if used).
     placed: Vec<Option<f64>>,
     gated: u64,
+    /// Late samples put in their place, and the estimates they revised.
+    late: u64,
+    revised: u64,
 }
 
 impl Run<'_> {
@@ -193,6 +196,8 @@ pub fn run(
         many: samples.len() > 1,
         placed: Vec::new(),
         gated: 0,
+        late: 0,
+        revised: 0,
     };
     for (i, s) in samples.iter().enumerate() {
         let start = Instant::now();
@@ -224,6 +229,9 @@ pub fn run(
     }
     if run.gated > 0 {
         metrics.gated(run.gated);
+    }
+    if run.late > 0 {
+        metrics.reordered(run.late, run.revised);
     }
     Ok(out)
 }
@@ -289,6 +297,8 @@ fn late(
         seqs.push(seq);
     }
     run.gated = gated;
+    run.late += 1;
+    run.revised += seqs.len() as u64;
     let last = est.t();
     let sample = HeldSample {
         sample: s.clone(),

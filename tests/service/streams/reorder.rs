@@ -86,6 +86,31 @@ async fn samples_out_of_order_within_the_window_end_as_the_sorted_replay() {
     for e in &held {
         assert_eq!(&next_json(&mut ws).await, e);
     }
+    // Counted: each late sample once, each revision once.
+    let mut last = f64::NEG_INFINITY;
+    let late = arrived
+        .iter()
+        .filter(|x| {
+            let is_late = x.t < last;
+            last = last.max(x.t);
+            is_late
+        })
+        .count();
+    let metrics = s
+        .http
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains(&format!("\nsved_samples_late_total {late}\n")),
+        "{late} late"
+    );
+    let revised = held.len() - data.len();
+    assert!(metrics.contains(&format!("\nsved_estimates_revised_total {revised}\n")));
     let (_, view) = s.get_json(&format!("/v1/sessions/{id}")).await;
     assert_eq!(view["samples"], 300);
     assert_eq!(view["last_t"], json!(data[299].t));
