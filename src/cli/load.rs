@@ -7,8 +7,11 @@
 //! generator's own send lag (actual minus intended) is reported beside it, so a
 //! tail caused by the machine's timers is told apart from one caused by the
 //! server. With `--subscribers S`, S consumers on the first session check that
-//! each of them receives every estimate.
+//! each of them receives every estimate. With `--fields` and `--encoding
+//! cbor`, the producers ask for a selection of the Estimate's fields and for
+//! CBOR in binary frames, both ways; the answers are checked for either.
 
+mod answer;
 mod client;
 mod driver;
 mod http;
@@ -25,6 +28,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use futures_util::StreamExt;
 
+pub use answer::Encoding;
 use client::connect;
 use driver::{Conn, Run, Shard, ShardResults, SocketResult, SubscriberResult, drive};
 use http::{Target, request};
@@ -33,6 +37,7 @@ pub use report::{CpuUse, Reference, Report, SubscriberReport};
 use server_metrics::ServerLatency;
 
 use crate::service::ops::process;
+use crate::wire::fields::Fields;
 use crate::wire::websocket::Reader;
 use stats::{Samples, Summary};
 
@@ -88,6 +93,15 @@ pub struct LoadArgs {
     /// overstated by at most one tick); 0 wakes on each answer.
     #[arg(long, default_value_t = 1.0)]
     pub tick: f64,
+    /// The Estimate fields the producers ask for (`?fields=LIST` on their
+    /// sockets), comma-separated, e.g. `t,centre,bounds,realizable,verifiable`;
+    /// every field when not given.
+    #[arg(long, value_name = "LIST")]
+    pub fields: Option<String>,
+    /// The producers' encoding, both ways: `json` (text frames) or `cbor`
+    /// (`?encoding=cbor`: samples and estimates as CBOR in binary frames).
+    #[arg(long, value_enum, default_value_t = Encoding::Json)]
+    pub encoding: Encoding,
 }
 
 struct Session {
@@ -176,6 +190,9 @@ fn check_args(a: &LoadArgs) -> Result<()> {
     if a.threads > 1024 {
         bail!("--threads must be at most 1024");
     }
+    if let Some(list) = &a.fields {
+        Fields::parse(list).map_err(|e| anyhow::anyhow!("--{e}"))?;
+    }
     Ok(())
 }
 
@@ -250,11 +267,24 @@ impl<'a> Load<'a> {
         all_ok(futures_util::stream::iter(opens).buffer_unordered(32)).await
     }
 
+    /// The producers' `&fields=` and `&encoding=` (none for the defaults).
+    fn render_query(&self) -> String {
+        let mut q = String::new();
+        if !self.plan.fields.is_all() {
+            q.push_str(&format!("&fields={}", self.plan.fields));
+        }
+        if self.plan.encoding != Encoding::Json {
+            q.push_str(&format!("&encoding={}", self.plan.encoding.name()));
+        }
+        q
+    }
+
     /// Opens a producer socket on each session, in session order.
     async fn connect_producers(&self, sessions: &[Session]) -> Result<Vec<Socket>> {
+        let render = self.render_query();
         let opens = sessions.iter().map(|s| {
             let path = format!(
-                "/v1/sessions/{}/stream?token={}{}",
+                "/v1/sessions/{}/stream?token={}{}{render}",
                 s.id,
                 s.token,
                 key_query(self.args)
@@ -361,12 +391,17 @@ impl<'a> Load<'a> {
             rate: a.rate,
             batch: a.batch,
             identification: self.identification,
+            encoding: self.plan.encoding,
+            fields: answer::list(self.plan.fields),
             samples_sent: 0,
             frames_sent: 0,
             samples_answered: 0,
             elapsed: 0.0,
             throughput: 0.0,
             error_frames: 0,
+            unexpected_answers: 0,
+            unexpected: Vec::new(),
+            answer_bytes: 0.0,
             missing_frames: 0,
             failures: Vec::new(),
             latency: Summary::default(),
@@ -442,6 +477,8 @@ fn add_producers(report: &mut Report, results: Vec<SocketResult>, start: Instant
     let mut lag = Samples::default();
     let mut by_second: Vec<Samples> = Vec::new();
     let mut last = start;
+    let mut bytes = 0;
+    let mut answers = 0;
     for r in results {
         latency.extend(r.latency);
         lag.extend(r.lag);
@@ -455,6 +492,10 @@ fn add_producers(report: &mut Report, results: Vec<SocketResult>, start: Instant
         report.frames_sent += r.frames_sent;
         report.samples_answered += r.samples_answered;
         report.error_frames += r.errors;
+        report.unexpected_answers += r.unexpected;
+        report.unexpected.extend(r.unexpected_why);
+        bytes += r.answer_bytes;
+        answers += r.frames_answered;
         report.missing_frames += r.frames_sent.saturating_sub(r.frames_answered);
         if let Some(f) = r.failure {
             report.failures.push(f);
@@ -463,6 +504,7 @@ fn add_producers(report: &mut Report, results: Vec<SocketResult>, start: Instant
             last = last.max(l);
         }
     }
+    report.answer_bytes = bytes as f64 / answers.max(1) as f64;
     report.elapsed = last.saturating_duration_since(start).as_secs_f64();
     report.throughput = report.samples_answered as f64 / report.elapsed.max(1e-9);
     report.latency = latency.summary();

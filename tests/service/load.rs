@@ -1,6 +1,6 @@
 //! The load generator against an in-process server (small, no timing claims).
 
-use sved::cli::load::{LoadArgs, run};
+use sved::cli::load::{Encoding, LoadArgs, run};
 
 fn args(url: String) -> LoadArgs {
     LoadArgs {
@@ -19,6 +19,8 @@ fn args(url: String) -> LoadArgs {
         timeline: false,
         threads: 1,
         tick: 1.0,
+        fields: None,
+        encoding: Encoding::Json,
     }
 }
 

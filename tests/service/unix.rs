@@ -14,7 +14,7 @@ use tokio::sync::oneshot;
 use tokio_tungstenite::tungstenite::Message;
 
 use crate::support::{Config, next_json};
-use sved::cli::load::{LoadArgs, run};
+use sved::cli::load::{Encoding, LoadArgs, run};
 
 /// A socket path of this test's own.
 fn socket_path(name: &str) -> PathBuf {
@@ -79,6 +79,8 @@ async fn http_websocket_and_load_over_a_unix_socket() {
         timeline: false,
         threads: 2,
         tick: 1.0,
+        fields: None,
+        encoding: Encoding::Json,
     };
     let r = run(&a).await.expect("load run");
     assert!(r.clean(), "{r:?}");

@@ -23,6 +23,14 @@ pub fn text_frame(payload: &[u8], key: [u8; 4]) -> Vec<u8> {
     out
 }
 
+/// A masked binary frame: what the plan pre-encodes for every sample frame
+/// with `--encoding cbor`.
+pub fn binary_frame(payload: &[u8], key: [u8; 4]) -> Vec<u8> {
+    let mut out = Vec::new();
+    websocket::encode(websocket::BINARY, payload, Role::Client { key }, &mut out);
+    out
+}
+
 /// A close frame (1000, normal closure) masked with `key`.
 pub fn close_frame(key: [u8; 4]) -> Vec<u8> {
     let mut out = Vec::new();

@@ -20,6 +20,7 @@ use mio::event::{Event, Source};
 use mio::net::{TcpStream, UnixStream};
 use mio::{Events, Interest, Poll, Registry, Token};
 
+use super::answer::{Verdict, check_fields, verdict};
 use super::client::close_frame;
 use super::http;
 use super::plan::Plan;
@@ -48,6 +49,13 @@ pub struct SocketResult {
     pub frames_answered: u64,
     pub samples_answered: u64,
     pub errors: u64,
+    /// Answers neither an estimate of the frame's shape nor an error frame,
+    /// or whose fields are not those asked for.
+    pub unexpected: u64,
+    /// Why the first unexpected answer was.
+    pub unexpected_why: Option<String>,
+    /// Payload bytes of the answers.
+    pub answer_bytes: u64,
     pub last_answer: Option<Instant>,
     pub failure: Option<String>,
 }
@@ -230,6 +238,8 @@ struct Producer {
     dues: VecDeque<Instant>,
     last_progress: Instant,
     phase: Phase,
+    /// The fields of an estimate answer have been checked (the first one's).
+    fields_checked: bool,
     r: SocketResult,
 }
 
@@ -244,6 +254,7 @@ impl Producer {
             dues: VecDeque::new(),
             last_progress: now,
             phase: Phase::Running,
+            fields_checked: false,
             r: SocketResult::default(),
         }
     }
@@ -320,8 +331,7 @@ impl Producer {
         };
         let now = Instant::now();
         loop {
-            let text = match self.conn.reader.next_message() {
-                Ok(Some(Message::Text(t) | Message::Binary(t))) => t,
+            let msg = match self.conn.reader.next_message() {
                 Ok(Some(Message::Close(_))) => {
                     if self.phase == Phase::Running {
                         self.fail("closed by the server".into());
@@ -330,13 +340,26 @@ impl Producer {
                     let _ = self.conn.flush();
                     return;
                 }
+                Ok(Some(msg)) => msg,
                 Ok(None) => break,
                 Err(e) => return self.fail(format!("receive: {e:#}")),
             };
             let Some(due) = self.dues.pop_front() else {
                 return self.fail("an answer to no frame".into());
             };
-            let error = text.starts_with(b"{\"error\"");
+            let size = plan.sizes[self.answered];
+            let mut v = verdict(&msg, plan.encoding, size);
+            if v == Verdict::Estimates && !self.fields_checked {
+                // Once per socket: the one answer decoded in full.
+                self.fields_checked = true;
+                if let Err(why) = check_fields(&msg, plan.fields) {
+                    v = Verdict::Unexpected(why);
+                }
+            }
+            self.r.answer_bytes += match msg {
+                Message::Text(b) | Message::Binary(b) => b.len() as u64,
+                Message::Close(_) => 0,
+            };
             let latency = now.saturating_duration_since(due);
             self.r.latency.push(latency);
             let second = due.saturating_duration_since(run_start).as_secs() as usize;
@@ -345,10 +368,13 @@ impl Producer {
             }
             self.r.by_second[second].push(latency);
             self.r.frames_answered += 1;
-            if error {
-                self.r.errors += 1;
-            } else {
-                self.r.samples_answered += plan.sizes[self.answered];
+            match v {
+                Verdict::Estimates => self.r.samples_answered += size,
+                Verdict::Error => self.r.errors += 1,
+                Verdict::Unexpected(why) => {
+                    self.r.unexpected += 1;
+                    self.r.unexpected_why.get_or_insert(why);
+                }
             }
             self.answered += 1;
             self.r.last_answer = Some(now);
@@ -802,8 +828,9 @@ impl<'a> ShardDriver<'a> {
     }
 }
 
-/// The `t` of an estimate (`{"t": ...` first, as the server writes it), or the
-/// `n` of `{"lagged": n}`, without parsing the whole object.
+/// The `t` of an estimate (`{"seq":N,"t": ...` or `{"t": ...` first, as the
+/// server writes it), or the `n` of `{"lagged": n}`, without parsing the
+/// whole object.
 fn leading_number(text: &str) -> (f64, Option<u64>) {
     let number = |rest: &str| {
         let end = rest.find([',', '}']).unwrap_or(rest.len());
@@ -812,7 +839,16 @@ fn leading_number(text: &str) -> (f64, Option<u64>) {
     if let Some(rest) = text.strip_prefix("{\"lagged\":") {
         return (f64::NAN, number(rest).parse().ok());
     }
-    if let Some(rest) = text.strip_prefix("{\"t\":") {
+    // Past a leading seq (its digits and a comma) to the t after it.
+    let members = text.strip_prefix('{').unwrap_or_default();
+    let members = members
+        .strip_prefix("\"seq\":")
+        .and_then(|rest| {
+            let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
+            rest[digits..].strip_prefix(',')
+        })
+        .unwrap_or(members);
+    if let Some(rest) = members.strip_prefix("\"t\":") {
         return (number(rest).parse().unwrap_or(f64::NAN), None);
     }
     let v: serde_json::Value = serde_json::from_str(text).unwrap_or_default();
@@ -832,6 +868,10 @@ mod tests {
     #[test]
     fn reads_t_and_lagged() {
         assert_eq!(leading_number(r#"{"t":0.25,"centre":[1]}"#), (0.25, None));
+        assert_eq!(
+            leading_number(r#"{"seq":41,"t":0.5,"centre":[1]}"#),
+            (0.5, None)
+        );
         assert_eq!(leading_number(r#"{"lagged":7}"#).1, Some(7));
         assert_eq!(leading_number(r#"{"centre":[1],"t":2}"#), (2.0, None));
         assert!(leading_number("nonsense").0.is_nan());

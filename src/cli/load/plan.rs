@@ -6,14 +6,21 @@ use std::time::Duration;
 use anyhow::{Result, bail};
 
 use super::LoadArgs;
-use super::client::text_frame;
+use super::answer::Encoding;
+use super::client::{binary_frame, text_frame};
 use crate::core::simulation::{Simulation, SimulationConfig};
+use crate::wire::fields::Fields;
 use crate::wire::{Control, Sample};
 
 /// The frames of a run, shared by every session.
 pub struct Plan {
-    /// The frames in order, encoded once as masked WebSocket text frames.
+    /// The frames in order, encoded once as masked WebSocket frames: text
+    /// frames of JSON, or binary frames of CBOR (`--encoding cbor`).
     pub frames: Vec<Vec<u8>>,
+    /// The encoding of the frames, and of the answers expected.
+    pub encoding: Encoding,
+    /// The Estimate fields the answers are to hold (`--fields`).
+    pub fields: Fields,
     /// The masking key of every client frame. One key for the run: masking
     /// guards browsers' proxies, not a load generator, and the server accepts
     /// any key (RFC 6455 section 5.3).
@@ -35,6 +42,24 @@ pub fn model_json(identification: bool) -> serde_json::Value {
     } else {
         serde_json::json!({"kind": "hts"})
     }
+}
+
+/// The payload of a frame of `samples` (a bare Sample when `bare`, else an
+/// array) in `encoding`.
+fn payload(samples: &[Sample], bare: bool, encoding: Encoding) -> Result<Vec<u8>> {
+    Ok(match (encoding, bare) {
+        (Encoding::Json, true) => serde_json::to_vec(&samples[0])?,
+        (Encoding::Json, false) => serde_json::to_vec(samples)?,
+        (Encoding::Cbor, bare) => {
+            let mut out = Vec::new();
+            if bare {
+                ciborium::into_writer(&samples[0], &mut out)?;
+            } else {
+                ciborium::into_writer(samples, &mut out)?;
+            }
+            out
+        }
+    })
 }
 
 /// Simulates and serializes the frames of a run.
@@ -67,17 +92,22 @@ pub fn plan(a: &LoadArgs) -> Result<Plan> {
     let mut frames = Vec::new();
     let mut sizes = Vec::new();
     for chunk in samples.chunks(a.batch) {
-        let text = if a.batch == 1 {
-            serde_json::to_string(&chunk[0])?
-        } else {
-            serde_json::to_string(chunk)?
-        };
-        frames.push(text_frame(text.as_bytes(), key));
+        let bytes = payload(chunk, a.batch == 1, a.encoding)?;
+        frames.push(match a.encoding {
+            Encoding::Json => text_frame(&bytes, key),
+            Encoding::Cbor => binary_frame(&bytes, key),
+        });
         sizes.push(chunk.len() as u64);
     }
+    let fields = match &a.fields {
+        Some(list) => Fields::parse(list)?,
+        None => Fields::ALL,
+    };
     let interval = (a.rate > 0.0).then(|| Duration::from_secs_f64(a.batch as f64 / a.rate));
     Ok(Plan {
         frames,
+        encoding: a.encoding,
+        fields,
         key,
         sizes,
         interval,
@@ -145,4 +175,64 @@ pub fn reference_cost(p: &Plan, identification: bool) -> Result<f64> {
         best = best.min(start.elapsed().as_secs_f64());
     }
     Ok(best / (samples.len() * REFERENCE_ESTIMATORS) as f64 * 1e6)
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+    use crate::wire::batch::{Frame, parse_frame};
+    use crate::wire::cbor::parse_cbor_frame;
+    use crate::wire::websocket::{Message, Reader, Role};
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        load: LoadArgs,
+    }
+
+    /// The plan of `sved load ARGS`.
+    fn plan_of(args: &str) -> Plan {
+        let cli = Cli::parse_from(std::iter::once("load").chain(args.split_whitespace()));
+        plan(&cli.load).unwrap()
+    }
+
+    /// The samples of every frame of `p`, read as the server reads them.
+    fn read_back(p: &Plan) -> Vec<Sample> {
+        let mut r = Reader::new(Role::Server, 1 << 20, &[]);
+        let mut out = Vec::new();
+        for bytes in &p.frames {
+            r.push(bytes);
+            let frame = match r.next_message().unwrap().unwrap() {
+                Message::Text(t) => parse_frame(std::str::from_utf8(t).unwrap(), 100).unwrap(),
+                Message::Binary(b) if p.encoding == Encoding::Cbor => {
+                    parse_cbor_frame(b, 100).unwrap()
+                }
+                m => panic!("unexpected {m:?}"),
+            };
+            match frame {
+                Frame::One(s) => out.push(s),
+                Frame::Many(v) => out.extend(v),
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn frames_hold_the_samples_in_either_encoding() {
+        for args in [
+            "--rate 100 --duration 0.1",
+            "--rate 100 --duration 0.1 --batch 3",
+            "--rate 100 --duration 0.1 --encoding cbor",
+            "--rate 100 --duration 0.1 --batch 3 --encoding cbor --fields t,centre",
+        ] {
+            let p = plan_of(args);
+            assert_eq!(read_back(&p), p.samples, "{args}");
+            assert_eq!(p.frames.len(), p.sizes.len());
+        }
+        let p = plan_of("--rate 100 --duration 0.1 --fields t,bounds");
+        assert_eq!(p.fields, Fields::parse("t,bounds").unwrap());
+        assert_eq!(plan_of("--rate 100 --duration 0.1").fields, Fields::ALL);
+    }
 }

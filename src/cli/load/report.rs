@@ -3,6 +3,7 @@
 use serde::Serialize;
 
 use super::LoadArgs;
+use super::answer::Encoding;
 use super::server_metrics::ServerLatency;
 use super::stats::Summary;
 
@@ -34,6 +35,10 @@ pub struct Report {
     pub batch: usize,
     /// Identification on.
     pub identification: bool,
+    /// The producers' encoding (`--encoding`).
+    pub encoding: Encoding,
+    /// The Estimate fields asked for (`--fields`): a list, or "all".
+    pub fields: String,
     /// Samples sent.
     pub samples_sent: u64,
     /// Frames sent.
@@ -46,6 +51,13 @@ pub struct Report {
     pub throughput: f64,
     /// Error frames received.
     pub error_frames: u64,
+    /// Answers neither an error frame nor estimates of the frame's shape
+    /// and encoding, or with other fields than asked for.
+    pub unexpected_answers: u64,
+    /// Why: the first unexpected answer of each socket that had one.
+    pub unexpected: Vec<String>,
+    /// Mean payload of an answer, bytes.
+    pub answer_bytes: f64,
     /// Frames sent but never answered.
     pub missing_frames: u64,
     /// Connection problems.
@@ -84,6 +96,7 @@ impl Report {
     /// Whether the run had no error of any kind.
     pub fn clean(&self) -> bool {
         self.error_frames == 0
+            && self.unexpected_answers == 0
             && self.missing_frames == 0
             && self.failures.is_empty()
             && self
@@ -126,12 +139,14 @@ pub fn print(a: &LoadArgs, r: &Report) {
         format!("unpaced ({} frames in flight)", a.window)
     };
     println!(
-        "sved load -> {}: {} session(s), {pace}, batch {}, {} s, identification {}",
+        "sved load -> {}: {} session(s), {pace}, batch {}, {} s, identification {}, encoding {}, fields {}",
         a.url,
         r.sessions,
         r.batch,
         a.duration,
-        if r.identification { "on" } else { "off" }
+        if r.identification { "on" } else { "off" },
+        r.encoding.name(),
+        r.fields
     );
     println!(
         "  sent       {} samples in {} frames",
@@ -149,6 +164,13 @@ pub fn print(a: &LoadArgs, r: &Report) {
     for f in r.failures.iter().take(5) {
         println!("    failure: {f}");
     }
+    if r.unexpected_answers > 0 {
+        println!("  unexpected {} answers", r.unexpected_answers);
+        for why in r.unexpected.iter().take(5) {
+            println!("    unexpected: {why}");
+        }
+    }
+    println!("  answers    {:.0} bytes each on average", r.answer_bytes);
     println!("  latency    (intended send -> answer)  {}", r.latency);
     println!("  send lag   (actual - intended send)   {}", r.send_lag);
     if let Some(s) = &r.server {
