@@ -26,6 +26,16 @@ pub mod store;
 pub mod tasks;
 pub(crate) mod ws;
 
+/// What the benchmarks (`benches/reorder.rs`) step a session's estimator
+/// with, outside the crate; no API.
+#[doc(hidden)]
+pub mod bench_support {
+    pub use super::limits::cpu::{Budget, DEFAULT_MAX_REQUEST};
+    pub use super::ops::metrics::Metrics;
+    pub use super::session::reorder::Reorder;
+    pub use super::session::step::{Batch, Stepped, Track, run};
+}
+
 use std::future::Future;
 
 use axum::serve::ListenerExt;
