@@ -118,3 +118,44 @@ async fn unpaced_subscribers_expect_what_was_sent() {
     );
     s.stop().await;
 }
+
+/// `--fields` and `--encoding cbor`: the producers ask for five fields, in
+/// CBOR binary frames both ways (one Sample a frame and arrays of five);
+/// every answer is counted, none an error frame nor of another shape or
+/// fields, and the answers are smaller than the full JSON ones.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cbor_with_selected_fields_is_clean() {
+    let s = crate::support::start(crate::support::config()).await;
+    let full = run(&LoadArgs {
+        batch: 1,
+        ..args(s.base.clone())
+    })
+    .await
+    .expect("load run");
+    assert!(full.clean(), "{full:?}");
+    assert_eq!(full.fields, "all");
+    let fields = "t,centre,bounds,realizable,verifiable";
+    for (batch, frames) in [(1, 300), (5, 60)] {
+        let a = LoadArgs {
+            batch,
+            fields: Some(fields.into()),
+            encoding: Encoding::Cbor,
+            ..args(s.base.clone())
+        };
+        let r = run(&a).await.expect("load run");
+        assert!(r.clean(), "{r:?}");
+        assert_eq!((r.error_frames, r.unexpected_answers), (0, 0), "{r:?}");
+        assert_eq!((r.samples_sent, r.samples_answered), (300, 300));
+        assert_eq!(r.frames_sent, frames);
+        assert_eq!((r.encoding, r.fields.as_str()), (Encoding::Cbor, fields));
+        if batch == 1 {
+            assert!(
+                r.answer_bytes < full.answer_bytes / 2.0,
+                "compact CBOR {} bytes an answer, full JSON {}",
+                r.answer_bytes,
+                full.answer_bytes
+            );
+        }
+    }
+    s.stop().await;
+}
