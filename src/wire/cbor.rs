@@ -1,7 +1,7 @@
 //! CBOR (RFC 8949), the binary encoding of the wire formats. Estimates are
 //! transcoded from the JSON text they are written as (one pass, no value
 //! built; definite lengths, every non-integer a float64); binary sample
-//! frames are decoded into [`Sample`](super::Sample)s ([`parse_cbor_frame`]).
+//! frames are decoded into [`Sample`](crate::wire::Sample)s ([`parse_cbor_frame`](crate::wire::cbor::parse_cbor_frame)).
 
 use std::cell::RefCell;
 

@@ -35,12 +35,12 @@ pub struct CreateSession {
     #[serde(default)]
     pub state: Option<Box<serde_json::value::RawValue>>,
     /// The per-sample diagnostics on (default off); checked by
-    /// [`diagnostics`], so that a wrong value's message names the field.
+    /// `diagnostics()`, so that a wrong value's message names the field.
     #[serde(default, deserialize_with = "present")]
     pub diagnostics: Option<Value>,
     /// How late a sample may come, seconds before the last, and still be
     /// put in its place (default 0: a sample before the last is stale);
-    /// checked by [`reorder_window`].
+    /// checked by `reorder_window()`.
     #[serde(default, deserialize_with = "present")]
     pub reorder_window: Option<Value>,
 }
