@@ -7,8 +7,10 @@
 //! 1 s window has had 300 samples at 100 Hz, one frame each, through the
 //! server's own stepping (`step::run`); then one sample arrives 0.995 s
 //! before the last (about 100 later samples re-applied), or 0.095 s before
-//! it (about 10), or in order, for comparison. The session is cloned for
-//! each iteration outside the timed part.
+//! it (about 10), or in order, for comparison (and in order in the same
+//! session without a window: the machine's speed at the time, by which runs
+//! of different hours compare). The session is cloned for
+//! each iteration outside the timed part. The allocator is the server's.
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use sved::core::Estimator;
@@ -18,6 +20,9 @@ use sved::service::bench_support::{
 };
 use sved::wire::batch::Shape;
 use sved::wire::{Control, ModelSpec, Sample};
+
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Samples before the timed one.
 const SAMPLES: usize = 300;
@@ -53,18 +58,25 @@ fn bench(c: &mut Criterion) {
     let est = Estimator::new(&model);
     let t0 = est.t();
     let mut track = Track {
-        est,
+        est: est.clone(),
         seq: Some(0),
         reorder: Some(Reorder::new(1.0, t0)),
     };
+    let mut plain = Track {
+        est,
+        seq: Some(0),
+        reorder: None,
+    };
     for s in fed {
-        run(
-            &mut track,
-            Batch::of(std::slice::from_ref(s), Shape::One),
-            &metrics,
-            &budget,
-        )
-        .unwrap();
+        for t in [&mut track, &mut plain] {
+            run(
+                t,
+                Batch::of(std::slice::from_ref(s), Shape::One),
+                &metrics,
+                &budget,
+            )
+            .unwrap();
+        }
     }
     let last = fed[SAMPLES - 1].t;
     // A late sample `back` s before the last: the measurement of the sample
@@ -83,7 +95,7 @@ fn bench(c: &mut Criterion) {
     };
 
     let mut g = c.benchmark_group("reorder");
-    let mut case = |name: &str, sample: Sample| {
+    let mut case = |name: &str, track: &Track, sample: Sample| {
         g.bench_function(name, |b| {
             b.iter_batched(
                 || track.clone(),
@@ -97,7 +109,7 @@ fn bench(c: &mut Criterion) {
                     .unwrap();
                     (tr, out)
                 },
-                BatchSize::SmallInput,
+                BatchSize::PerIteration,
             )
         });
     };
@@ -106,9 +118,10 @@ fn bench(c: &mut Criterion) {
     eprintln!(
         "late samples: 0.995 s back re-applies {far_later} later samples, 0.095 s back {near_later}"
     );
-    case("late_0.995s", far);
-    case("late_0.095s", near);
-    case("in_order", next[0].clone());
+    case("late_0.995s", &track, far);
+    case("late_0.095s", &track, near);
+    case("in_order", &track, next[0].clone());
+    case("in_order_no_window", &plain, next[0].clone());
     g.finish();
 }
 
