@@ -459,6 +459,9 @@ test("a dropped subscriber socket is reopened after its last seq: every seq once
       await page.evaluate(() => dashboard.dropStreams());
       await send(150 + 200 * k, 300 + 200 * k);
       await page.waitForFunction((n) => state.main.reconnects === n && state.main.ws && state.main.ws.readyState === 1, k + 1, WAIT);
+      // Caught up from the history before the next drop: the server's history
+      // (256) holds what came while away, not two rounds of it on a slow machine.
+      await page.waitForFunction((n) => state.main.lastSeq === n, 300 + 200 * k, WAIT);
     }
     await page.waitForFunction(() => state.main.lastSeq === 900, null, WAIT);
     await page.waitForFunction(() => document.getElementById("t").textContent === "9.00", null, WAIT);
