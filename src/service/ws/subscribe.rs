@@ -113,10 +113,14 @@ impl Subscriber {
             }
         };
         self.last = self.last.max(after);
+        self.send_all(socket, &held).await
+    }
+
+    /// Sends `held` (what was sent already skipped), [`MAX_COALESCE`] per
+    /// write; false if the peer is gone.
+    async fn send_all(&mut self, socket: &mut ServerSocket, held: &[Held]) -> bool {
         for chunk in held.chunks(MAX_COALESCE) {
-            for h in chunk {
-                self.queue(socket, h);
-            }
+            chunk.iter().for_each(|h| self.queue(socket, h));
             if !socket.flush().await {
                 return false;
             }
@@ -129,15 +133,7 @@ impl Subscriber {
     async fn recover(&mut self, session: &Session, socket: &mut ServerSocket) -> bool {
         let after = self.last;
         match session.estimates(Since::Seq(after), usize::MAX).await {
-            Ok(held) => {
-                for chunk in held.chunks(MAX_COALESCE) {
-                    chunk.iter().for_each(|h| self.queue(socket, h));
-                    if !socket.flush().await {
-                        return false;
-                    }
-                }
-                true
-            }
+            Ok(held) => self.send_all(socket, &held).await,
             Err(gap) => {
                 let n = gap.next - gap.after - 1;
                 self.app.metrics.lagged(n);
