@@ -78,12 +78,22 @@ pub struct ServeArgs {
     /// sessions live in memory only.
     #[arg(long, env = "SVED_DATA_DIR", value_name = "DIR")]
     pub data_dir: Option<std::path::PathBuf>,
-    /// With --data-dir: how long the store gathers batches into one commit
+    /// Keep sessions durable in a PostgreSQL database instead
+    /// (postgres://user:password@host:port/database); its schema is created
+    /// or migrated at start.
+    #[arg(
+        long,
+        env = "SVED_STORE",
+        value_name = "URL",
+        conflicts_with = "data_dir"
+    )]
+    pub store: Option<String>,
+    /// With --data-dir or --store: how long the store gathers batches into one commit
     /// (one fsync), ms; 0 = commit what has queued up, at once.
     #[arg(long, env = "SVED_COMMIT_INTERVAL_MS",
           default_value_t = crate::service::config::DEFAULT_COMMIT_INTERVAL_MS)]
     pub commit_interval_ms: u64,
-    /// With --data-dir: snapshot a session (and compact its log) every this many samples.
+    /// With --data-dir or --store: snapshot a session (and compact its log) every this many samples.
     #[arg(long, env = "SVED_SNAPSHOT_EVERY", default_value_t = Config::default().snapshot_every)]
     pub snapshot_every: u64,
     /// Close a connection whose request head (request line and headers) has
@@ -176,7 +186,7 @@ pub struct ServeArgs {
     #[arg(long, env = "SVED_MAX_SESSIONS_MEMORY_MB",
           default_value_t = Config::default().max_sessions_memory_mb)]
     pub max_sessions_memory_mb: u64,
-    /// With --data-dir: at start, move a session whose records do not parse
+    /// With --data-dir or --store: at start, move a session whose records do not parse
     /// or do not restore to the store's quarantine (kept, listed by GET
     /// /v1/quarantine, tried again at each start) and serve the others;
     /// false: such a session stops the server from starting.
@@ -264,6 +274,7 @@ impl ServeArgs {
             read_access: self.read_access,
             cors_origins,
             data_dir: self.data_dir.clone(),
+            store_url: self.store.clone().filter(|s| !s.is_empty()),
             commit_interval: Duration::from_millis(self.commit_interval_ms.min(1_000)),
             snapshot_every: self.snapshot_every.max(1),
             header_read_timeout: Self::seconds("header-read-timeout", self.header_read_timeout)?,

@@ -76,8 +76,12 @@ pub struct Config {
     /// default): none, only the dashboard the server serves itself (same
     /// origin, which needs no CORS). `*`: any origin.
     pub cors_origins: Vec<String>,
-    /// Where durable sessions are stored (`DIR/sved.redb`); none: in memory only.
+    /// Where durable sessions are stored (`DIR/sved.redb`); none: in memory
+    /// only, unless [`Config::store_url`].
     pub data_dir: Option<PathBuf>,
+    /// A PostgreSQL database durable sessions are stored in
+    /// (`postgres://...`), instead of `data_dir`.
+    pub store_url: Option<String>,
     /// How long the store's writer gathers batches into one commit.
     pub commit_interval: Duration,
     /// A durable session is snapshotted (and its log compacted) every this many samples.
@@ -158,6 +162,7 @@ impl Default for Config {
             read_access: ReadAccess::Public,
             cors_origins: Vec::new(),
             data_dir: None,
+            store_url: None,
             commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),
             snapshot_every: 10_000,
             header_read_timeout: Duration::from_secs(10),

@@ -94,7 +94,7 @@ pub async fn serve_announced(
     signal: impl Future<Output = ()> + Send + 'static,
     listening: impl FnOnce() + Send,
 ) -> std::io::Result<()> {
-    let app = if config.data_dir.is_some() {
+    let app = if config.data_dir.is_some() || config.store_url.is_some() {
         app::open(config).await.map_err(std::io::Error::other)?
     } else {
         App::new(config)
@@ -118,8 +118,9 @@ fn allowed_hosts(app: &App) -> std::io::Result<hosts::AllowedHosts> {
 /// Logs that the server listens (and calls `then`), once it accepts.
 fn announce(app: &App, addr: String, then: impl FnOnce()) -> impl FnOnce(usize) {
     let (demo, data_dir) = (app.config.demo, app.config.data_dir.clone());
+    let postgres = app.config.store_url.is_some();
     move |max_connections| {
-        tracing::info!(%addr, max_connections, demo, ?data_dir, "listening");
+        tracing::info!(%addr, max_connections, demo, ?data_dir, postgres, "listening");
         then();
     }
 }

@@ -1,6 +1,7 @@
-//! Durable sessions (`--data-dir`) with the real binary as a child process:
-//! kill -9 mid-stream and resume, graceful restart, snapshots and log
-//! compaction, deletion, a corrupt store.
+//! Durable sessions with the real binary as a child process: kill -9
+//! mid-stream and resume, graceful restart, snapshots and log compaction,
+//! deletion (each on both stores: `--data-dir` and `--store` PostgreSQL);
+//! a corrupt redb file.
 
 use std::net::TcpListener;
 use std::ops::Deref;
@@ -14,6 +15,7 @@ use rand::{Rng, SeedableRng};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
+use crate::stores::{Backing, on_both};
 use crate::support::{Api, store, sved, wait_healthy};
 
 /// The binary, serving on a fixed port (the same across restarts) with its
@@ -22,6 +24,7 @@ pub(crate) struct Sved {
     child: Option<Child>,
     port: u16,
     dir: PathBuf,
+    store: Vec<String>,
     extra: Vec<String>,
     api: Api,
 }
@@ -43,11 +46,22 @@ fn free_port() -> u16 {
 
 impl Sved {
     pub(crate) async fn start(dir: &Path, extra: &[&str]) -> Sved {
+        let store = vec!["--data-dir".to_string(), dir.display().to_string()];
+        Self::start_with(dir, store, extra).await
+    }
+
+    /// The binary on store `b` (its log in `b.dir()`).
+    pub(crate) async fn start_on(b: &Backing, extra: &[&str]) -> Sved {
+        Self::start_with(&b.dir(), b.args(), extra).await
+    }
+
+    async fn start_with(dir: &Path, store: Vec<String>, extra: &[&str]) -> Sved {
         let port = free_port();
         let mut s = Sved {
             child: None,
             port,
             dir: dir.to_path_buf(),
+            store,
             extra: extra.iter().map(|s| s.to_string()).collect(),
             api: Api::new(format!("http://127.0.0.1:{port}")),
         };
@@ -59,8 +73,7 @@ impl Sved {
         let mut c = sved();
         c.args(["serve", "--no-demo", "--listen"])
             .arg(format!("127.0.0.1:{}", self.port))
-            .arg("--data-dir")
-            .arg(&self.dir)
+            .args(&self.store)
             .args(&self.extra)
             .env("RUST_LOG", "warn");
         c
@@ -133,6 +146,13 @@ impl Drop for Sved {
     }
 }
 
+on_both!(
+    kill_9_mid_stream_then_resume_loses_no_acknowledged_sample,
+    graceful_restart_keeps_sessions_counters_and_history,
+    snapshots_compact_the_log_and_restore_exactly,
+    a_deleted_session_does_not_come_back,
+);
+
 fn last_t(v: &Value) -> Option<f64> {
     v["last_t"].as_f64()
 }
@@ -140,15 +160,13 @@ fn last_t(v: &Value) -> Option<f64> {
 /// (a) kill -9 at random points of a WebSocket stream, restart, resume from
 /// `last_t`: the acknowledged estimates are those of an uninterrupted replay,
 /// and every acknowledged sample survives each crash.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn kill_9_mid_stream_then_resume_loses_no_acknowledged_sample() {
-    let dir = tempfile::tempdir().expect("tempdir");
+async fn kill_9_mid_stream_then_resume_loses_no_acknowledged_sample(backing: Backing) {
     let mut rng = StdRng::seed_from_u64(20_261_212);
     let model = crate::support::hts_model();
     let samples = crate::support::samples(3_000, 11);
     let expected = crate::support::replay(&model, &samples);
     // Snapshots during the run too, so that restore is snapshot + log.
-    let mut server = Sved::start(dir.path(), &["--snapshot-every", "700"]).await;
+    let mut server = Sved::start_on(&backing, &["--snapshot-every", "700"]).await;
     let (id, token) = server.create(&model).await;
     let mut acked: Vec<Value> = Vec::new();
     let kills = 4;
@@ -235,10 +253,8 @@ async fn kill_9_mid_stream_then_resume_loses_no_acknowledged_sample() {
 }
 
 /// (b) SIGTERM and restart keep every session, its counters and history.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn graceful_restart_keeps_sessions_counters_and_history() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let mut server = Sved::start(dir.path(), &[]).await;
+async fn graceful_restart_keeps_sessions_counters_and_history(backing: Backing) {
+    let mut server = Sved::start_on(&backing, &[]).await;
     let (a, ta) = server.create(&crate::support::hts_model()).await;
     let (b, tb) = server.create(&crate::support::linear_model()).await;
     let (c, tc) = server.create(&crate::support::parametric_model()).await;
@@ -342,13 +358,11 @@ async fn graceful_restart_keeps_sessions_counters_and_history() {
 }
 
 /// (c) Snapshots compact the log; restore from snapshot + log is exact.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn snapshots_compact_the_log_and_restore_exactly() {
-    let dir = tempfile::tempdir().expect("tempdir");
+async fn snapshots_compact_the_log_and_restore_exactly(backing: Backing) {
     let model = crate::support::hts_model();
     let samples = crate::support::samples(2_300, 5);
     let expected = crate::support::replay(&model, &samples);
-    let mut server = Sved::start(dir.path(), &["--snapshot-every", "500"]).await;
+    let mut server = Sved::start_on(&backing, &["--snapshot-every", "500"]).await;
     let (id, token) = server.create(&model).await;
     let mut got: Vec<Value> = Vec::new();
     // 2100 samples in 42 batches: snapshots at 500, 1000, 1500, 2000.
@@ -358,7 +372,7 @@ async fn snapshots_compact_the_log_and_restore_exactly() {
         got.extend(v.as_array().unwrap().iter().cloned());
     }
     server.kill9();
-    let stats = store::stats(&dir.path().join(store::FILE_NAME)).expect("stats");
+    let stats = backing.stats().await;
     assert_eq!(stats.sessions, 1);
     assert_eq!(stats.snapshots, 1);
     assert_eq!(stats.log, 2, "log compacted up to the snapshot: {stats:?}");
@@ -379,16 +393,14 @@ async fn snapshots_compact_the_log_and_restore_exactly() {
     assert_eq!(got, expected);
     // Graceful shutdown snapshots: no log left.
     server.terminate();
-    let stats = store::stats(&dir.path().join(store::FILE_NAME)).expect("stats");
+    let stats = backing.stats().await;
     assert_eq!(stats.log, 0, "{stats:?}");
     assert_eq!(stats.snapshots, 1);
 }
 
 /// (d) A deleted session does not come back.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_deleted_session_does_not_come_back() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let mut server = Sved::start(dir.path(), &["--snapshot-every", "10"]).await;
+async fn a_deleted_session_does_not_come_back(backing: Backing) {
+    let mut server = Sved::start_on(&backing, &["--snapshot-every", "10"]).await;
     let (a, ta) = server.create(&crate::support::hts_model()).await;
     let (b, tb) = server.create(&crate::support::hts_model()).await;
     let s = crate::support::samples(50, 1);
@@ -406,7 +418,7 @@ async fn a_deleted_session_does_not_come_back() {
     assert_eq!(server.get(&format!("/v1/sessions/{a}")).await.0, 404);
     assert_eq!(server.get(&format!("/v1/sessions/{b}")).await.0, 200);
     server.terminate();
-    let stats = store::stats(&dir.path().join(store::FILE_NAME)).expect("stats");
+    let stats = backing.stats().await;
     assert_eq!(
         stats,
         store::StoreStats {

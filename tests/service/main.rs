@@ -1,7 +1,7 @@
 //! The service's tests, one binary: the HTTP API and its error codes, the
 //! control of a session (reset, model, state, prediction), the OpenAPI
 //! document, WebSockets, security, abuse and hardening, durability and
-//! storage failures, simulations, the load generator, Unix sockets, and a
+//! storage failures, the store's contract on both backends, simulations, the load generator, Unix sockets, and a
 //! soak. Servers run in this process or as the real binary (a child).
 
 mod support;
@@ -19,6 +19,7 @@ mod security;
 mod sim;
 mod soak;
 mod storage;
+mod stores;
 mod streams;
 mod unix;
 mod ws;

@@ -5,7 +5,7 @@
 //! A quarantined session's records are kept in the store's quarantine
 //! tables; each start tries them again and serves any that restores now.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use crate::service::app::App;
@@ -23,13 +23,12 @@ pub enum DurableError {
     Store(#[from] OpenError),
     /// A session does not restore and `--quarantine-damaged` is off.
     #[error(
-        "the store at {} holds a damaged session and --quarantine-damaged is off (with it on, \
-         the session is set aside in the store and the others are served)",
-        path.display()
+        "the store at {place} holds a damaged session and --quarantine-damaged is off (with it \
+         on, the session is set aside in the store and the others are served)"
     )]
     Damaged {
-        /// The database file.
-        path: PathBuf,
+        /// The store (its file, or its database).
+        place: String,
         /// The session and what is wrong with it.
         #[source]
         damage: Box<SessionDamage>,
@@ -39,22 +38,32 @@ pub enum DurableError {
     Task(#[source] tokio::task::JoinError),
 }
 
-/// Opens the store of `config.data_dir`, restores every session in it, and
-/// returns the server state holding them. A store that cannot be read is an
-/// error (the server does not start); so is a damaged session unless
-/// `config.quarantine_damaged`.
+/// Opens the store of `config.store_url` or `config.data_dir`, restores
+/// every session in it, and returns the server state holding them. A store
+/// that cannot be read is an error (the server does not start); so is a
+/// damaged session unless `config.quarantine_damaged`.
 pub async fn open(config: Config) -> Result<App, DurableError> {
-    let Some(dir) = config.data_dir.clone() else {
-        return Ok(App::new(config));
+    let at = match (&config.store_url, &config.data_dir) {
+        (Some(url), _) => At::Postgres(url.clone()),
+        (None, Some(dir)) => At::Dir(dir.clone()),
+        (None, None) => return Ok(App::new(config)),
     };
-    tokio::task::spawn_blocking(move || open_blocking(config, &dir))
+    tokio::task::spawn_blocking(move || open_blocking(config, at))
         .await
         .map_err(DurableError::Task)?
 }
 
-fn open_blocking(config: Config, dir: &Path) -> Result<App, DurableError> {
-    let path = db_path(dir)?;
-    let mut opened = Opened::new(&path)?;
+/// Where the store is.
+enum At {
+    Dir(PathBuf),
+    Postgres(String),
+}
+
+fn open_blocking(config: Config, at: At) -> Result<App, DurableError> {
+    let mut opened = match at {
+        At::Dir(dir) => Opened::new(&db_path(&dir)?)?,
+        At::Postgres(url) => Opened::postgres(&url)?,
+    };
     let app = App::with_store(config, Some(opened.store().clone()));
     let live = std::mem::take(&mut opened.sessions);
     let (n, logged) = (live.len(), live.iter().map(|s| s.log.len()).sum::<usize>());
@@ -70,7 +79,8 @@ fn open_blocking(config: Config, dir: &Path) -> Result<App, DurableError> {
             }
             Err(damage) => {
                 let damage = Box::new(damage);
-                return Err(DurableError::Damaged { path, damage });
+                let place = opened.place();
+                return Err(DurableError::Damaged { place, damage });
             }
         }
     }

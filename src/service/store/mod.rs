@@ -1,24 +1,27 @@
-//! The durable store (`--data-dir`): one redb database, `DIR/sved.redb`,
-//! owned by one writer thread that commits with group commit.
+//! The durable store: a write-ahead log of every session's batches and
+//! snapshots that compact it, owned by one writer thread that commits with
+//! group commit, in one of two backends: an embedded redb file
+//! (`--data-dir`, the default) or a PostgreSQL database (`--store`).
 //!
-//! - [`tables`]: what the database holds; [`open`]: opening and reading it,
-//!   and what goes wrong; [`quarantine`]: sessions whose records do not
-//!   restore, set aside; [`health`]: whether the store can commit;
-//!   [`unwind`]: a panic inside redb, caught.
+//! - [`backend`]: what a backend does ([`Backend`]); [`redb`] and
+//!   [`postgres`]: the two; [`open`]: opening a store and reading it;
+//!   [`error`]: what goes wrong; [`quarantine`]: sessions whose records do
+//!   not restore, set aside; [`health`]: whether the store can commit.
 //!
-//! Every command sent to the writer is acknowledged only once the write
-//! transaction holding it has been committed with `Durability::Immediate`
-//! (fsync). The writer gathers the commands that arrive within the commit
+//! Every command sent to the writer is acknowledged only once the
+//! transaction holding it has been committed durably (an fsync). The writer gathers the commands that arrive within the commit
 //! interval (or until a size threshold) into one transaction: one fsync for
 //! all of them. A snapshot and the deletion of the log entries it covers are
 //! in the same transaction, so the log is compacted only once the snapshot
 //! is durable.
 
+pub mod backend;
+pub mod error;
 pub mod health;
 pub mod open;
+pub mod postgres;
 pub mod quarantine;
-pub mod tables;
-pub mod unwind;
+pub mod redb;
 
 use std::collections::HashSet;
 use std::sync::mpsc::{self, RecvTimeoutError, TryRecvError};
@@ -26,62 +29,21 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use redb::{Database, Durability};
 use tokio::sync::oneshot;
 
+pub use backend::{Backend, Op, StoreStats, StoredSession};
+pub use error::{CommitError, Damage, OpenError, StoreError};
 pub use health::StoreState;
-pub use open::{Damage, OpenError, Opened, db_path, stats};
+pub use open::Opened;
 pub use quarantine::Quarantined;
+pub use redb::{FILE_NAME, db_path, stats};
 
 use health::Health;
-use tables::LIVE;
-
-/// The file name of the database inside the data directory.
-pub const FILE_NAME: &str = "sved.redb";
 
 /// Most commands in one transaction.
 const MAX_GROUP: usize = 8_192;
 /// Most payload bytes in one transaction.
 const MAX_GROUP_BYTES: usize = 16 << 20;
-
-/// Why a write to the running store failed. Cloned to every command of a
-/// failed transaction, so redb's error (not `Clone`) is shared.
-#[derive(Clone, Debug, thiserror::Error)]
-pub enum StoreError {
-    /// The store was closed (the server is stopping).
-    #[error("the store is closed")]
-    Closed,
-    /// The writer thread ended before it answered.
-    #[error("the store writer stopped")]
-    WriterStopped,
-    /// An earlier batch of the session failed: the log would have a gap.
-    #[error("an earlier batch of this session could not be logged")]
-    EarlierBatchFailed,
-    /// The transaction holding the command did not commit.
-    #[error("store commit")]
-    Commit(#[source] Arc<redb::Error>),
-    /// redb panicked inside the transaction (caught; see [`unwind`]).
-    #[error("store commit: redb panicked: {0}")]
-    Panicked(String),
-    /// Opening or reading the store outside the server ([`stats`]).
-    #[error("{what}")]
-    Read {
-        /// "opening the store" or "reading the store".
-        what: &'static str,
-        /// redb's account.
-        #[source]
-        source: Arc<redb::Error>,
-    },
-}
-
-impl StoreError {
-    fn read(what: &'static str, e: impl Into<redb::Error>) -> Self {
-        StoreError::Read {
-            what,
-            source: Arc::new(e.into()),
-        }
-    }
-}
 
 type Ack = oneshot::Sender<Result<(), StoreError>>;
 
@@ -128,29 +90,6 @@ impl Cmd {
 enum Msg {
     Cmd(Cmd, Option<Ack>),
     Stop,
-}
-
-/// One session as stored.
-pub struct StoredSession {
-    /// Its id.
-    pub id: String,
-    /// Its creation record.
-    pub record: Vec<u8>,
-    /// Its latest snapshot, if any.
-    pub snapshot: Option<Vec<u8>>,
-    /// Its log entries, in seq order: (seq, batch).
-    pub log: Vec<(u64, Vec<u8>)>,
-}
-
-/// Entries per table (tests, diagnostics).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct StoreStats {
-    /// Sessions.
-    pub sessions: u64,
-    /// Log entries (batches) of all sessions.
-    pub log: u64,
-    /// Snapshots.
-    pub snapshots: u64,
 }
 
 struct Inner {
@@ -345,7 +284,7 @@ impl Store {
 /// `live`: the sessions with a record (kept in memory, so that an append
 /// needs no look-up in the database). `health`: each commit's outcome.
 fn writer(
-    db: Database,
+    mut backend: Box<dyn Backend>,
     rx: mpsc::Receiver<Msg>,
     interval: Duration,
     mut live: HashSet<String>,
@@ -367,7 +306,7 @@ fn writer(
             .iter()
             .map(|(c, _)| c.session().is_some_and(|id| failed.contains(id)))
             .collect();
-        let result = commit_checked(&db, &group, &refused, &mut live, &health);
+        let result = commit_checked(&mut *backend, &group, &refused, &mut live, &health);
         for (c, _) in &group {
             match c {
                 Cmd::Delete { id } => {
@@ -427,77 +366,70 @@ fn gather(
     (group, false)
 }
 
-/// [`commit`], a panic inside redb included, its outcome recorded in `health`.
-#[allow(clippy::result_large_err)]
+/// The writes of `group` (those not `refused`, and no log write for a
+/// session without a record), `live` updated as they go.
+fn ops<'a>(
+    group: &'a [(Cmd, Option<Ack>)],
+    refused: &[bool],
+    live: &mut HashSet<String>,
+) -> Vec<Op<'a>> {
+    let mut ops = Vec::with_capacity(group.len());
+    for ((cmd, _), &refused) in group.iter().zip(refused) {
+        if refused {
+            continue;
+        }
+        match cmd {
+            Cmd::Create { id, record } => {
+                live.insert(id.clone());
+                ops.push(Op::Create { id, record });
+            }
+            Cmd::Append { id, seq, batch } if live.contains(id) => {
+                ops.push(Op::Append {
+                    id,
+                    seq: *seq,
+                    batch,
+                });
+            }
+            Cmd::Snapshot { id, seq, snapshot } if live.contains(id) => {
+                ops.push(Op::Snapshot {
+                    id,
+                    seq: *seq,
+                    snapshot,
+                });
+            }
+            Cmd::Delete { id } => {
+                live.remove(id);
+                ops.push(Op::Delete { id });
+            }
+            Cmd::Append { .. } | Cmd::Snapshot { .. } | Cmd::Barrier => {}
+        }
+    }
+    ops
+}
+
+/// Commits the writes of `group` in one transaction, its outcome recorded
+/// in `health`.
 fn commit_checked(
-    db: &Database,
+    backend: &mut dyn Backend,
     group: &[(Cmd, Option<Ack>)],
     refused: &[bool],
     live: &mut HashSet<String>,
     health: &Health,
 ) -> Result<(), StoreError> {
-    let error = match unwind::catch(|| commit(db, group, refused, live)) {
-        Ok(Ok(())) => {
+    let ops = ops(group, refused, live);
+    let error = match backend.commit(&ops) {
+        Ok(()) => {
             health.committed();
             return Ok(());
         }
-        Ok(Err(e)) => StoreError::Commit(Arc::new(e)),
-        Err(p) => StoreError::Panicked(p.to_string()),
+        Err(e) => StoreError::Commit(Arc::new(e)),
     };
     // What the failed transaction did to `live` is undone from the database.
-    if let Ok(ids) = open::live_ids(db) {
+    if let Ok(ids) = backend.live_ids() {
         *live = ids;
     }
     let reason = crate::service::report::chain(&error);
     tracing::error!(error = %reason, commands = group.len(), "store commit failed");
     health.failed(reason.strip_prefix("store commit: ").unwrap_or(&reason));
     Err(error)
-}
-
-// redb::Error is large, and rare: not worth boxing on this path.
-#[allow(clippy::result_large_err)]
-fn commit(
-    db: &Database,
-    group: &[(Cmd, Option<Ack>)],
-    refused: &[bool],
-    live: &mut HashSet<String>,
-) -> Result<(), redb::Error> {
-    let mut txn = db.begin_write()?;
-    txn.set_durability(Durability::Immediate);
-    {
-        let mut sessions = txn.open_table(LIVE.sessions)?;
-        let mut log = txn.open_table(LIVE.log)?;
-        let mut snapshots = txn.open_table(LIVE.snapshots)?;
-        for ((cmd, _), &refused) in group.iter().zip(refused) {
-            if refused {
-                continue;
-            }
-            match cmd {
-                Cmd::Create { id, record } => {
-                    sessions.insert(id.as_str(), record.as_slice())?;
-                    live.insert(id.clone());
-                }
-                Cmd::Append { id, seq, batch } => {
-                    if live.contains(id) {
-                        log.insert((id.as_str(), *seq), batch.as_slice())?;
-                    }
-                }
-                Cmd::Snapshot { id, seq, snapshot } => {
-                    if live.contains(id) {
-                        snapshots.insert(id.as_str(), snapshot.as_slice())?;
-                        log.retain_in((id.as_str(), 0u64)..=(id.as_str(), *seq), |_, _| false)?;
-                    }
-                }
-                Cmd::Barrier => {}
-                Cmd::Delete { id } => {
-                    sessions.remove(id.as_str())?;
-                    live.remove(id);
-                    snapshots.remove(id.as_str())?;
-                    log.retain_in((id.as_str(), 0u64)..=(id.as_str(), u64::MAX), |_, _| false)?;
-                }
-            }
-        }
-    }
-    txn.commit()?;
-    Ok(())
 }

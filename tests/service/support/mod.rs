@@ -7,6 +7,8 @@
 pub mod api;
 #[path = "../../support/data.rs"]
 pub mod data;
+#[path = "../../support/postgres.rs"]
+pub mod postgres;
 #[path = "../../support/server.rs"]
 pub mod server;
 pub mod ws;
@@ -26,8 +28,13 @@ pub mod routes {
     pub use sved::service::routes::{cors, served};
 }
 
-/// The service's store: its file, statistics, quarantine and health.
+/// The service's store: its file, statistics, quarantine and health; its
+/// backends, opened by the tests of its contract.
 pub mod store {
     pub use sved::service::store::health::{Failure, StoreState};
-    pub use sved::service::store::{FILE_NAME, Quarantined, StoreStats, stats};
+    pub use sved::service::store::postgres::Postgres;
+    pub use sved::service::store::{
+        Backend, FILE_NAME, OpenError, Opened, Quarantined, Store, StoreError, StoreStats,
+        StoredSession, stats,
+    };
 }
