@@ -995,7 +995,9 @@ components:
         did not arrive within `--body-read-timeout`), `uri_too_long` 414 and
         `headers_too_large` 431 (a request the server does not read whole),
         `storage_unavailable` 503 (with `--data-dir`: the store could not
-        record the samples; nothing was applied), `timeout` 503 (not answered
+        record the samples; nothing was applied), `session_moved` 503 (a
+        cluster's node that does not hold the session's lease now: nothing
+        was applied; retry), `timeout` 503 (not answered
         within `--request-timeout`: whether a write took effect is unknown),
         `internal` 500.
       enum:
@@ -1026,6 +1028,7 @@ components:
         - uri_too_long
         - headers_too_large
         - storage_unavailable
+        - session_moved
         - timeout
         - internal
     Error:

@@ -88,6 +88,19 @@ pub struct ServeArgs {
         conflicts_with = "data_dir"
     )]
     pub store: Option<String>,
+    /// With --store: serve as the node NAME of a cluster on that database
+    /// (sessions held by leases: taken over when free or expired, renewed,
+    /// released when idle); NAME must be unique in the cluster.
+    #[arg(long, env = "SVED_NODE", value_name = "NAME", requires = "store")]
+    pub node: Option<String>,
+    /// With --node: how long a lease on a session lasts unless renewed, ms
+    /// (renewed every third of it; a dead node's sessions move after it).
+    #[arg(long, env = "SVED_LEASE_MS", default_value_t = crate::service::config::DEFAULT_LEASE_MS)]
+    pub lease_ms: u64,
+    /// With --node: let a session go after this long without a request or
+    /// a socket on it, s (so that a change of the proxy's routing moves it).
+    #[arg(long, env = "SVED_RELEASE_IDLE", default_value_t = 30.0)]
+    pub release_idle: f64,
     /// With --data-dir or --store: how long the store gathers batches into one commit
     /// (one fsync), ms; 0 = commit what has queued up, at once.
     #[arg(long, env = "SVED_COMMIT_INTERVAL_MS",
@@ -275,6 +288,9 @@ impl ServeArgs {
             cors_origins,
             data_dir: self.data_dir.clone(),
             store_url: self.store.clone().filter(|s| !s.is_empty()),
+            node: self.node.clone().filter(|s| !s.is_empty()),
+            lease: Duration::from_millis(self.lease_ms.clamp(100, 600_000)),
+            release_idle: Self::seconds("release-idle", self.release_idle)?,
             commit_interval: Duration::from_millis(self.commit_interval_ms.min(1_000)),
             snapshot_every: self.snapshot_every.max(1),
             header_read_timeout: Self::seconds("header-read-timeout", self.header_read_timeout)?,

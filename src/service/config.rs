@@ -3,6 +3,9 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// Default of [`Config::lease`], ms.
+pub const DEFAULT_LEASE_MS: u64 = 2_000;
+
 /// Default of [`Config::commit_interval`], ms. Zero: the writer commits at
 /// once what has queued up (what arrives during one fsync goes into the next
 /// commit); on the measured disk (fsync about 5 ms) waiting longer only
@@ -82,6 +85,15 @@ pub struct Config {
     /// A PostgreSQL database durable sessions are stored in
     /// (`postgres://...`), instead of `data_dir`.
     pub store_url: Option<String>,
+    /// This server's name as a node of a cluster on `store_url`: its
+    /// sessions are held by leases, taken over when free, renewed, released.
+    pub node: Option<String>,
+    /// How long a node's lease on a session lasts unless renewed.
+    pub lease: Duration,
+    /// A node lets a session go (its lease released) after this long
+    /// without a request or a socket on it, so that a change of the proxy's
+    /// routing moves it.
+    pub release_idle: Duration,
     /// How long the store's writer gathers batches into one commit.
     pub commit_interval: Duration,
     /// A durable session is snapshotted (and its log compacted) every this many samples.
@@ -163,6 +175,9 @@ impl Default for Config {
             cors_origins: Vec::new(),
             data_dir: None,
             store_url: None,
+            node: None,
+            lease: Duration::from_millis(DEFAULT_LEASE_MS),
+            release_idle: Duration::from_secs(30),
             commit_interval: Duration::from_millis(DEFAULT_COMMIT_INTERVAL_MS),
             snapshot_every: 10_000,
             header_read_timeout: Duration::from_secs(10),

@@ -7,6 +7,7 @@ use axum::response::{IntoResponse, Response};
 
 use crate::core::StepError;
 use crate::service::app::CreateError;
+use crate::service::app::cluster::LookupError;
 use crate::service::report::chain;
 use crate::service::session::view::Gap;
 use crate::service::session::{ControlError, RegistryError, SessionError};
@@ -40,6 +41,7 @@ pub fn status(code: ErrorCode) -> StatusCode {
         | ErrorCode::TooManySubscribers
         | ErrorCode::TooManySockets
         | ErrorCode::StorageUnavailable
+        | ErrorCode::SessionMoved
         | ErrorCode::Timeout => StatusCode::SERVICE_UNAVAILABLE,
         ErrorCode::UpgradeRequired => StatusCode::UPGRADE_REQUIRED,
         ErrorCode::HistoryGap => StatusCode::GONE,
@@ -72,6 +74,9 @@ pub enum ApiError {
     /// No such session, or no room for a new one.
     #[error(transparent)]
     Registry(#[from] RegistryError),
+    /// A session this cluster node does not serve now, or could not take over.
+    #[error(transparent)]
+    Lookup(#[from] LookupError),
     /// A session that could not be created.
     #[error(transparent)]
     Create(#[from] CreateError),
@@ -163,6 +168,7 @@ impl ApiError {
             ApiError::State(StateInputError::Model(_)) => ErrorCode::InvalidModel,
             ApiError::State(_) => ErrorCode::InvalidState,
             ApiError::Registry(e) => registry_code(e),
+            ApiError::Lookup(e) => lookup_code(e),
             ApiError::Create(e) => create_code(e),
             ApiError::Simulation(SimulationError::Request(_)) => ErrorCode::InvalidRequest,
             ApiError::Simulation(SimulationError::Model(_)) => ErrorCode::InvalidModel,
@@ -211,6 +217,9 @@ fn session_code(e: &SessionError) -> ErrorCode {
         | SessionError::Sensor { .. }
         | SessionError::StepsOverBudget { .. }
         | SessionError::OverBudget { .. } => ErrorCode::InvalidSample,
+        SessionError::NotLogged(StoreError::Fenced) | SessionError::Moved => {
+            ErrorCode::SessionMoved
+        }
         SessionError::NotLogged(_) | SessionError::LogBroken | SessionError::Stopping => {
             ErrorCode::StorageUnavailable
         }
@@ -227,6 +236,15 @@ fn control_code(e: &ControlError) -> ErrorCode {
         ControlError::Session(e) | ControlError::Predict { source: e, .. } => session_code(e),
         ControlError::Broken => ErrorCode::StorageUnavailable,
         ControlError::PredictBefore { .. } => ErrorCode::InvalidSample,
+    }
+}
+
+fn lookup_code(e: &LookupError) -> ErrorCode {
+    match e {
+        LookupError::NotFound(e) => registry_code(e),
+        LookupError::Held { .. } | LookupError::Lapsed(_) => ErrorCode::SessionMoved,
+        LookupError::Store { .. } => ErrorCode::StorageUnavailable,
+        LookupError::Damaged { .. } => ErrorCode::Internal,
     }
 }
 

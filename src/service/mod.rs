@@ -138,6 +138,7 @@ async fn run_announced(
         }
     }
     tokio::spawn(expiry::run(app.clone()));
+    tokio::spawn(tasks::leases::run(app.clone()));
     let on_signal = app.clone();
     let stop = tokio::spawn(async move {
         signal.await;
@@ -177,6 +178,8 @@ async fn run_announced(
         tracing::warn!("some sockets were still open at the end of the grace period");
     }
     if let Some(store) = &app.store {
+        // A node's sessions go to the others at once, not after their lease.
+        tasks::leases::release_all(&app).await;
         app::snapshot_all(&app).await;
         store.close().await;
     }

@@ -69,6 +69,10 @@ pub enum ErrorCode {
     /// The durable store could not record the samples (`--data-dir`):
     /// nothing was applied; retry later.
     StorageUnavailable,
+    /// A cluster's node does not serve this session now: another node holds
+    /// its lease, or this node has just lost it. Nothing was applied; retry
+    /// (the proxy's routing, or the other node's release, moves it).
+    SessionMoved,
     /// The request was not answered within `--request-timeout`; whether a
     /// write took effect is unknown: read before sending it again.
     Timeout,
@@ -78,7 +82,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in a fixed order (metrics, documentation, tests).
-    pub const ALL: [ErrorCode; 29] = [
+    pub const ALL: [ErrorCode; 30] = [
         ErrorCode::InvalidJson,
         ErrorCode::InvalidRequest,
         ErrorCode::InvalidModel,
@@ -106,6 +110,7 @@ impl ErrorCode {
         ErrorCode::UriTooLong,
         ErrorCode::HeadersTooLarge,
         ErrorCode::StorageUnavailable,
+        ErrorCode::SessionMoved,
         ErrorCode::Timeout,
         ErrorCode::Internal,
     ];
@@ -140,6 +145,7 @@ impl ErrorCode {
             ErrorCode::UriTooLong => "uri_too_long",
             ErrorCode::HeadersTooLarge => "headers_too_large",
             ErrorCode::StorageUnavailable => "storage_unavailable",
+            ErrorCode::SessionMoved => "session_moved",
             ErrorCode::Timeout => "timeout",
             ErrorCode::Internal => "internal",
         }

@@ -22,7 +22,7 @@ use crate::support::{Api, store, sved, wait_healthy};
 /// store in a directory; its HTTP client is the [`Api`].
 pub(crate) struct Sved {
     child: Option<Child>,
-    port: u16,
+    pub(crate) port: u16,
     dir: PathBuf,
     store: Vec<String>,
     extra: Vec<String>,
@@ -55,7 +55,8 @@ impl Sved {
         Self::start_with(&b.dir(), b.args(), extra).await
     }
 
-    async fn start_with(dir: &Path, store: Vec<String>, extra: &[&str]) -> Sved {
+    /// The binary with `store`'s arguments and `extra`, its log in `dir`.
+    pub(crate) async fn start_with(dir: &Path, store: Vec<String>, extra: &[&str]) -> Sved {
         let port = free_port();
         let mut s = Sved {
             child: None,
@@ -97,6 +98,11 @@ impl Sved {
             "sved did not come up; see {}",
             self.dir.display()
         );
+    }
+
+    /// Its process id, while it runs.
+    pub(crate) fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(Child::id)
     }
 
     /// SIGKILL.

@@ -3,6 +3,7 @@
 //! the session registered; confirmed once the store has it.
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use crate::core::RestoreError;
 use crate::service::app::App;
@@ -78,11 +79,15 @@ impl App {
             };
             store.create_later(&session.id, records::record_json(&session, &origin));
             session = session.with_store(store.clone(), self.config.snapshot_every);
+            if let Some(leases) = store.leases() {
+                // A cluster's node holds what it creates, at the first fence.
+                session = session.with_lease(1, Instant::now(), leases.period());
+            }
         }
         let session = Arc::new(session);
         if let Err(e) = self.registry.insert(session.clone()) {
             if let Some(store) = store {
-                store.delete_later(&session.id);
+                store.fenced(session.fence()).delete_later(&session.id);
             }
             return Err(e.into());
         }
@@ -99,7 +104,7 @@ impl App {
         };
         if let Err(e) = store.barrier().await {
             self.registry.remove(&session.id);
-            store.delete_later(&session.id);
+            store.fenced(session.fence()).delete_later(&session.id);
             return Err(CreateError::NotStored(e));
         }
         Ok(())
@@ -109,7 +114,8 @@ impl App {
     /// registry, which closes its sockets and stops its simulation.
     pub async fn delete(&self, id: &str) -> Result<(), StoreError> {
         if let Some(store) = &self.store {
-            store.delete(id).await?;
+            let fence = self.registry.get(id).map_or(0, |s| s.fence());
+            store.fenced(fence).delete(id).await?;
         }
         self.registry.remove(id);
         tracing::info!(session = %id, "session deleted");

@@ -1,8 +1,10 @@
 //! The server's state, shared by every handler and task: configuration,
 //! registry, metrics, store, the shutdown signal and the count of open
 //! sockets and tasks. [`create`]: making and deleting sessions; [`open`]:
-//! the state restored from the store, and its snapshots at shutdown.
+//! the state restored from the store, and its snapshots at shutdown;
+//! [`cluster`]: sessions taken over and let go by a cluster's node.
 
+pub mod cluster;
 pub mod create;
 pub mod open;
 
@@ -40,6 +42,8 @@ pub struct Inner {
     /// What all WebSockets may hold for messages still arriving.
     pub frame_budget: Arc<FrameBudget>,
     shutdown: watch::Sender<bool>,
+    /// A cluster's node takes one session over at a time.
+    takeovers: tokio::sync::Mutex<()>,
     tasks: AtomicUsize,
     idle: Notify,
 }
@@ -67,6 +71,7 @@ impl App {
             metrics: Arc::new(Metrics::default()),
             started: Instant::now(),
             shutdown: watch::channel(false).0,
+            takeovers: tokio::sync::Mutex::new(()),
             tasks: AtomicUsize::new(0),
             idle: Notify::new(),
         }))

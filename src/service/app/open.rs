@@ -13,6 +13,7 @@ use crate::service::config::Config;
 use crate::service::report::chain;
 use crate::service::session::Session;
 use crate::service::session::restore::{SessionDamage, restore_one};
+use crate::service::store::postgres::Node;
 use crate::service::store::{OpenError, Opened, Quarantined, db_path};
 
 /// Why the durable sessions could not be opened.
@@ -62,7 +63,13 @@ enum At {
 fn open_blocking(config: Config, at: At) -> Result<App, DurableError> {
     let mut opened = match at {
         At::Dir(dir) => Opened::new(&db_path(&dir)?)?,
-        At::Postgres(url) => Opened::postgres(&url)?,
+        At::Postgres(url) => {
+            let node = config.node.clone().map(|name| Node {
+                name,
+                lease: config.lease,
+            });
+            Opened::postgres(&url, node)?
+        }
     };
     let app = App::with_store(config, Some(opened.store().clone()));
     let live = std::mem::take(&mut opened.sessions);

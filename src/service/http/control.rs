@@ -54,7 +54,7 @@ pub async fn post_reset(
     uri: Uri,
     Body(bytes): Body,
 ) -> Result<Response, ApiError> {
-    let session = app.registry.get(&id)?;
+    let session = app.session(&id).await?;
     authorize(session.token(), &headers, &uri)?;
     let spec: ResetSpec = if bytes.iter().all(u8::is_ascii_whitespace) {
         ResetSpec::default()
@@ -73,7 +73,7 @@ pub async fn put_model(
     uri: Uri,
     Body(bytes): Body,
 ) -> Result<Json<Value>, ApiError> {
-    let session = app.registry.get(&id)?;
+    let session = app.session(&id).await?;
     authorize(session.token(), &headers, &uri)?;
     let reset = parsed::<bool>(&uri, "reset")?.unwrap_or(false);
     let raw: &RawValue = json_body(&headers, &bytes, "model: ")?;
@@ -91,7 +91,7 @@ pub async fn get_state(
     headers: HeaderMap,
     uri: Uri,
 ) -> Result<Response, ApiError> {
-    let session = app.registry.get(&id)?;
+    let session = app.session(&id).await?;
     authorize(session.token(), &headers, &uri)?;
     Ok(json_response(session.export().await?))
 }
@@ -103,7 +103,7 @@ pub async fn get_predict(
     headers: HeaderMap,
     uri: Uri,
 ) -> Result<Response, ApiError> {
-    let session = app.registry.get(&id)?;
+    let session = app.session(&id).await?;
     authorize(session.token(), &headers, &uri)?;
     let t = match parsed::<f64>(&uri, "t")? {
         Some(t) if t.is_finite() => t,

@@ -55,7 +55,7 @@ pub async fn post_samples(
     Body(bytes): Body,
 ) -> Result<Response, ApiError> {
     let start = Instant::now();
-    let session = app.registry.get(&id)?;
+    let session = app.session(&id).await?;
     authorize(session.token(), &headers, &uri)?;
     if session.kind == Kind::Simulation {
         return Err(ApiError::ReadOnlySession(id));
@@ -93,7 +93,7 @@ pub async fn get_estimates(
     headers: HeaderMap,
     uri: Uri,
 ) -> Result<Response, ApiError> {
-    let session = app.registry.get(&id)?;
+    let session = app.session(&id).await?;
     authorize_read_of(&app, &session, &headers, &uri)?;
     let since = since_param(&uri)?;
     let fields = fields_of(&uri)?;

@@ -213,7 +213,7 @@ pub async fn get_session(
     headers: HeaderMap,
     uri: Uri,
 ) -> Result<Json<Value>, ApiError> {
-    let s = app.registry.get(&id)?;
+    let s = app.session(&id).await?;
     authorize_read_of(&app, &s, &headers, &uri)?;
     Ok(Json(s.view(View::Detail).await))
 }
@@ -225,7 +225,7 @@ pub async fn delete_session(
     headers: HeaderMap,
     uri: Uri,
 ) -> Result<StatusCode, ApiError> {
-    let s = app.registry.get(&id)?;
+    let s = app.session(&id).await?;
     authorize(s.token(), &headers, &uri)?;
     app.delete(&id).await?;
     Ok(StatusCode::NO_CONTENT)

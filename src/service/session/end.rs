@@ -22,11 +22,14 @@ pub enum End {
     Deleted,
     /// The server is shutting down.
     Stopping,
+    /// Another node of the cluster serves the session now (or will).
+    Moved,
 }
 
 const NONE: u8 = 0;
 const DELETED: u8 = 1;
 const STOPPING: u8 = 2;
+const MOVED: u8 = 3;
 
 /// A session's end: unset until the session is deleted or the server stops.
 #[derive(Default)]
@@ -43,6 +46,7 @@ impl EndSignal {
         match self.why.load(Ordering::SeqCst) {
             DELETED => Some(End::Deleted),
             STOPPING => Some(End::Stopping),
+            MOVED => Some(End::Moved),
             _ => None,
         }
     }
@@ -53,11 +57,20 @@ impl EndSignal {
         self.wake_all();
     }
 
-    /// The server is stopping; nothing changes for a deleted session.
+    /// The server is stopping; nothing changes for a session that ended.
     pub fn stop(&self) {
+        self.end_unless_ended(STOPPING);
+    }
+
+    /// The session moved to another node; nothing changes for one that ended.
+    pub fn moved(&self) {
+        self.end_unless_ended(MOVED);
+    }
+
+    fn end_unless_ended(&self, why: u8) {
         if self
             .why
-            .compare_exchange(NONE, STOPPING, Ordering::SeqCst, Ordering::SeqCst)
+            .compare_exchange(NONE, why, Ordering::SeqCst, Ordering::SeqCst)
             .is_ok()
         {
             self.wake_all();

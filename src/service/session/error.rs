@@ -112,6 +112,12 @@ pub enum SessionError {
          from the store"
     )]
     LogBroken,
+    /// Another node of the cluster serves this session now.
+    #[error(
+        "nothing was applied: another node of the cluster serves this session now (it took \
+         the session's lease over); retry"
+    )]
+    Moved,
     /// The server stopped before the batch was logged.
     #[error(
         "the store could not record this; nothing was applied: the batch was not logged (the \

@@ -6,7 +6,7 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU8, AtomicU64, AtomicUsize, Ordering};
-use std::time::{Instant, SystemTime};
+use std::time::{Duration, Instant, SystemTime};
 
 use serde_json::Value;
 use tokio::sync::{Mutex, broadcast};
@@ -14,11 +14,12 @@ use tokio::sync::{Mutex, broadcast};
 use crate::core::{Estimator, EstimatorState, Model, RestoreError};
 use crate::service::session::end::{EndSignal, Ended};
 use crate::service::session::fit::{Fit, SessionLimits};
+use crate::service::session::lease::Lease;
 use crate::service::session::reorder::Reorder;
 use crate::service::session::shown::{Held, Shown, Visible};
 use crate::service::session::step::{Track, estimate_of};
 use crate::service::session::token::{TokenHash, new_epoch};
-use crate::service::store::Store;
+use crate::service::store::{Fenced, Store};
 use crate::wire::ModelSpec;
 use crate::wire::session::{Kind, Status};
 
@@ -113,6 +114,8 @@ pub struct Session {
     pub created_at: SystemTime,
     pub(super) token: TokenHash,
     pub(super) store: Option<Store>,
+    /// Its lease, on a cluster's node.
+    pub(super) lease: Lease,
     pub(super) snapshot_every: u64,
     pub(super) limits: SessionLimits,
     /// The reorder window, seconds (0: none).
@@ -161,6 +164,7 @@ impl Session {
             created_at: SystemTime::now(),
             token,
             store: None,
+            lease: Default::default(),
             snapshot_every: u64::MAX,
             limits,
             reorder_window,
@@ -239,6 +243,43 @@ impl Session {
     /// stopping (a deleted session stays deleted).
     pub fn stop(&self) {
         self.ended.stop();
+    }
+
+    /// The session held at `fence`, by a lease of `period` whose renewal
+    /// (or takeover) started at `from`.
+    pub fn with_lease(mut self, fence: u64, from: Instant, period: Duration) -> Self {
+        self.lease = Lease::new(fence, self.clock, from, period);
+        self
+    }
+
+    /// The fence of its lease (0: none).
+    pub fn fence(&self) -> u64 {
+        self.lease.fence()
+    }
+
+    /// Its lease was renewed by a request that started at `from`.
+    pub fn renewed(&self, from: Instant, period: Duration) {
+        self.lease.renewed(self.clock, from, period);
+    }
+
+    /// Another node has it: this one serves it no more.
+    pub fn lease_lost(&self) {
+        self.lease.lost();
+    }
+
+    /// Whether this node may serve it now (see [`Lease`]).
+    pub fn lease_valid(&self) -> bool {
+        self.lease.valid(self.clock)
+    }
+
+    /// Its writes to the store, under its fence (durable sessions).
+    pub(super) fn log_store(&self) -> Option<Fenced<'_>> {
+        self.store.as_ref().map(|s| s.fenced(self.lease.fence()))
+    }
+
+    /// Tells the session's sockets that another node serves it now.
+    pub fn moved(&self) {
+        self.ended.moved();
     }
 
     /// Records activity now (samples, sockets opening or closing).

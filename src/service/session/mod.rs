@@ -12,13 +12,14 @@
 //! - [`control`]: a reset and a model change, live and replayed;
 //!   [`predict`]: a prediction and the export of the estimator's state.
 //! - [`view`]: what reads show; [`snapshot`], [`records`], [`restore`]: the
-//!   session in the store and back.
+//!   session in the store and back; [`lease`]: its lease on a cluster's node.
 
 pub mod control;
 pub mod end;
 pub mod error;
 pub mod estimate;
 pub mod fit;
+pub mod lease;
 pub mod live;
 pub mod pipeline;
 pub mod predict;

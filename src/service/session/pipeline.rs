@@ -17,7 +17,7 @@ use crate::service::session::live::{Pending, Session, State};
 use crate::service::session::records;
 use crate::service::session::shown::{Event, Held, Visible};
 use crate::service::session::step::{self, Batch, Stepped, Track};
-use crate::service::store::{Store, StoreError};
+use crate::service::store::{Fenced, StoreError};
 
 /// The estimates of an applied batch, once it is acknowledged (logged, for
 /// a durable session; at once otherwise).
@@ -93,8 +93,12 @@ impl Session {
             });
         }
         if state.failed {
-            // Its estimator is ahead of its log: nothing can be applied to it.
-            return Err(SessionError::LogBroken);
+            // Its estimator is ahead of its log (or another node has it):
+            // nothing can be applied to it.
+            return Err(match self.lease_valid() {
+                true => SessionError::LogBroken,
+                false => SessionError::Moved,
+            });
         }
         let (stepped, work) = match self.step(state, batch, metrics).await {
             Ok(r) => r,
@@ -108,7 +112,7 @@ impl Session {
         }
         let Stepped { answers: out, held } = stepped;
         let last_t = state.track.est.t();
-        let Some(store) = &self.store else {
+        let Some(store) = self.log_store() else {
             self.publish(state, &held, last_t, samples.len());
             drop(guard);
             metrics.samples(self.kind, samples.len() as u64);
@@ -169,7 +173,7 @@ impl Session {
     fn log(
         &self,
         state: &mut State,
-        store: &Store,
+        store: Fenced<'_>,
         record: Vec<u8>,
         what: Visible,
         samples: usize,
@@ -200,7 +204,7 @@ impl Session {
         metrics: &Arc<Metrics>,
     ) -> Applied {
         let out = vec![event.latest.clone()];
-        let Some(store) = &self.store else {
+        let Some(store) = self.log_store() else {
             self.show(state, &Visible::Control(event));
             self.touch();
             return Applied::ready(out);
@@ -242,6 +246,10 @@ impl Session {
                     metrics.samples(session.kind, n as u64);
                 }
             } else {
+                if matches!(result, Err(SessionError::NotLogged(StoreError::Fenced))) {
+                    // Another node has it: this one serves it no more.
+                    session.lease_lost();
+                }
                 // Later batches of this session are refused by the log too.
                 state.failed = true;
                 state.pending.retain(|b| b.seq < seq);
@@ -256,12 +264,27 @@ impl Session {
     /// Writes a snapshot now (shutdown, end of a simulation) and waits until
     /// it is durable. Nothing to do for a session that is not durable.
     pub async fn persist(&self) -> Result<(), StoreError> {
-        let Some(store) = &self.store else {
+        let Some(store) = self.log_store() else {
             return Ok(());
         };
         let mut st = self.state.lock().await;
         let data = self.snapshot_of(&st);
         st.since_snapshot = 0;
+        store
+            .snapshot(&self.id, data.seq, records::snapshot_json(&data))
+            .await
+    }
+
+    /// Takes no more writes, and writes its last snapshot (a cluster's node
+    /// letting it go to another): the log the next owner restores is whole.
+    pub async fn retire(&self) -> Result<(), StoreError> {
+        let Some(store) = self.log_store() else {
+            return Ok(());
+        };
+        let mut st = self.state.lock().await;
+        st.failed = true;
+        let data = self.snapshot_of(&st);
+        drop(st);
         store
             .snapshot(&self.id, data.seq, records::snapshot_json(&data))
             .await

@@ -137,6 +137,17 @@ impl Registry {
         s
     }
 
+    /// Removes session `id` without deleting it (it moves to another node):
+    /// its sockets are told so.
+    pub fn let_go(&self, id: &str) -> Option<Arc<Session>> {
+        let s = self.write().remove(id);
+        if let Some(s) = &s {
+            self.memory.release(s.bytes());
+            s.moved();
+        }
+        s
+    }
+
     /// Every session, oldest first.
     pub fn list(&self) -> Vec<Arc<Session>> {
         let mut v: Vec<_> = self.read().values().cloned().collect();

@@ -23,6 +23,8 @@ pub enum Op<'a> {
     Append {
         /// The session.
         id: &'a str,
+        /// The fence of the writer's lease (0: none).
+        fence: u64,
         /// The entry's seq.
         seq: u64,
         /// The entry (a batch or a control change).
@@ -32,6 +34,8 @@ pub enum Op<'a> {
     Snapshot {
         /// The session.
         id: &'a str,
+        /// The fence of the writer's lease (0: none).
+        fence: u64,
         /// The last seq it covers.
         seq: u64,
         /// The snapshot.
@@ -41,6 +45,8 @@ pub enum Op<'a> {
     Delete {
         /// The session.
         id: &'a str,
+        /// The fence of the writer's lease (0: none).
+        fence: u64,
     },
 }
 
@@ -67,14 +73,20 @@ pub struct StoreStats {
     pub snapshots: u64,
 }
 
+/// The sessions whose writes a commit left out: their lease has a newer
+/// fence, another node's.
+pub type Fenced = HashSet<String>;
+
 /// Where the store's records are kept. Used by one thread at a time: the
 /// opener, then the writer.
 pub trait Backend: Send + 'static {
     /// Where the records are, for messages (a path; host, port and database).
     fn place(&self) -> String;
 
-    /// Commits `ops` in order in one durable transaction: all or nothing.
-    fn commit(&mut self, ops: &[Op<'_>]) -> Result<(), CommitError>;
+    /// Commits `ops` in order in one durable transaction: all or nothing,
+    /// except the writes of sessions whose lease is no longer the writer's
+    /// (another node took them over): those are left out, and named.
+    fn commit(&mut self, ops: &[Op<'_>]) -> Result<Fenced, CommitError>;
 
     /// The live sessions (those served) with their snapshots and logs, or
     /// the quarantined ones.

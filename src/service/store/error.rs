@@ -74,6 +74,10 @@ pub enum StoreError {
     /// An earlier batch of the session failed: the log would have a gap.
     #[error("an earlier batch of this session could not be logged")]
     EarlierBatchFailed,
+    /// Another node has taken the session over (its lease has a newer
+    /// fence): this node may not write it again.
+    #[error("another node has taken this session over")]
+    Fenced,
     /// The transaction holding the command did not commit.
     #[error("store commit")]
     Commit(#[source] Arc<CommitError>),

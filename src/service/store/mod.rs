@@ -22,12 +22,11 @@ pub mod open;
 pub mod postgres;
 pub mod quarantine;
 pub mod redb;
+mod writer;
 
-use std::collections::HashSet;
-use std::sync::mpsc::{self, RecvTimeoutError, TryRecvError};
+use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
 
 use tokio::sync::oneshot;
 
@@ -39,6 +38,7 @@ pub use quarantine::Quarantined;
 pub use redb::{FILE_NAME, db_path, stats};
 
 use health::Health;
+use postgres::leases::Leases;
 
 /// Most commands in one transaction.
 const MAX_GROUP: usize = 8_192;
@@ -54,15 +54,23 @@ enum Cmd {
     },
     Append {
         id: String,
+        fence: u64,
         seq: u64,
         batch: Vec<u8>,
     },
     Snapshot {
         id: String,
+        fence: u64,
         seq: u64,
         snapshot: Vec<u8>,
     },
     Delete {
+        id: String,
+        fence: u64,
+    },
+    /// A session this server took over from another (its record is in the
+    /// store): its writes are to be made.
+    Adopt {
         id: String,
     },
     Barrier,
@@ -70,9 +78,12 @@ enum Cmd {
 
 impl Cmd {
     /// The session a log write is for (appends and snapshots).
-    fn session(&self) -> Option<&str> {
+    /// The session a write is for, and the fence it is made under.
+    fn session(&self) -> Option<(&str, u64)> {
         match self {
-            Cmd::Append { id, .. } | Cmd::Snapshot { id, .. } => Some(id),
+            Cmd::Append { id, fence, .. }
+            | Cmd::Snapshot { id, fence, .. }
+            | Cmd::Delete { id, fence } => Some((id, *fence)),
             _ => None,
         }
     }
@@ -82,7 +93,7 @@ impl Cmd {
             Cmd::Create { record, .. } => record.len(),
             Cmd::Append { batch, .. } => batch.len(),
             Cmd::Snapshot { snapshot, .. } => snapshot.len(),
-            Cmd::Delete { .. } | Cmd::Barrier => 0,
+            Cmd::Delete { .. } | Cmd::Adopt { .. } | Cmd::Barrier => 0,
         }
     }
 }
@@ -94,6 +105,7 @@ enum Msg {
 
 struct Inner {
     tx: Mutex<Option<mpsc::Sender<Msg>>>,
+    leases: Option<Leases>,
     join: Mutex<Option<JoinHandle<()>>>,
     health: Arc<Health>,
     quarantined: Mutex<Vec<Quarantined>>,
@@ -111,9 +123,10 @@ impl std::fmt::Debug for Store {
 
 impl Store {
     /// A handle whose commands wait in `tx` until [`Store::started`].
-    fn unstarted(tx: mpsc::Sender<Msg>) -> Self {
+    fn unstarted(tx: mpsc::Sender<Msg>, leases: Option<Leases>) -> Self {
         Store(Arc::new(Inner {
             tx: Mutex::new(Some(tx)),
+            leases,
             join: Mutex::new(None),
             health: Arc::new(Health::default()),
             quarantined: Mutex::new(Vec::new()),
@@ -124,6 +137,12 @@ impl Store {
     fn started(&self, join: JoinHandle<()>, quarantined: Vec<Quarantined>) {
         *self.0.join.lock().unwrap_or_else(|e| e.into_inner()) = Some(join);
         *self.0.quarantined.lock().unwrap_or_else(|e| e.into_inner()) = quarantined;
+    }
+
+    /// The node's leases, when the store is a cluster's (PostgreSQL with
+    /// `--node`): its sessions are taken over, renewed and released.
+    pub fn leases(&self) -> Option<&Leases> {
+        self.0.leases.as_ref()
     }
 
     /// Whether the store can commit now (as its last commit found).
@@ -197,68 +216,51 @@ impl Store {
         );
     }
 
-    /// Appends batch `seq` of session `id` to the log; resolves once durable.
-    /// Batches of a session whose record is gone (deleted) are dropped.
-    pub async fn append(&self, id: &str, seq: u64, batch: Vec<u8>) -> Result<(), StoreError> {
-        self.append_later(id, seq, batch)
-            .await
-            .unwrap_or_else(|_| Err(StoreError::WriterStopped))
+    /// Session `id`, whose record another server made, is written by this
+    /// one from now on (a cluster's node took it over); before its writes.
+    pub fn adopt(&self, id: &str) {
+        self.send(Cmd::Adopt { id: id.to_string() }, None);
     }
 
-    /// [`Store::append`] without waiting: the receiver gets the outcome once
-    /// the batch is durable (or refused; closed if the store has stopped).
-    /// After a failed commit, later batches of the same sessions are refused,
-    /// so that the log never has a gap.
+    /// The store's writes as the owner of a session's lease `fence` makes
+    /// them (0: a session without a lease, as in a store of one server).
+    pub fn fenced(&self, fence: u64) -> Fenced<'_> {
+        Fenced { store: self, fence }
+    }
+
+    /// [`Fenced::append`] of a session without a lease.
+    pub async fn append(&self, id: &str, seq: u64, batch: Vec<u8>) -> Result<(), StoreError> {
+        self.fenced(0).append(id, seq, batch).await
+    }
+
+    /// [`Fenced::append_later`] of a session without a lease.
     pub fn append_later(
         &self,
         id: &str,
         seq: u64,
         batch: Vec<u8>,
     ) -> oneshot::Receiver<Result<(), StoreError>> {
-        let (ack, done) = oneshot::channel();
-        // Dropped unsent if the store is closed: the receiver then says so.
-        self.send(
-            Cmd::Append {
-                id: id.to_string(),
-                seq,
-                batch,
-            },
-            Some(ack),
-        );
-        done
+        self.fenced(0).append_later(id, seq, batch)
     }
 
-    /// Stores a snapshot covering the log up to `seq` and deletes those log
-    /// entries, in one transaction; without waiting.
+    /// [`Fenced::snapshot_later`] of a session without a lease.
     pub fn snapshot_later(&self, id: &str, seq: u64, snapshot: Vec<u8>) {
-        self.send(
-            Cmd::Snapshot {
-                id: id.to_string(),
-                seq,
-                snapshot,
-            },
-            None,
-        );
+        self.fenced(0).snapshot_later(id, seq, snapshot)
     }
 
-    /// [`Store::snapshot_later`], resolving once durable.
+    /// [`Fenced::snapshot`] of a session without a lease.
     pub async fn snapshot(&self, id: &str, seq: u64, snapshot: Vec<u8>) -> Result<(), StoreError> {
-        self.call(Cmd::Snapshot {
-            id: id.to_string(),
-            seq,
-            snapshot,
-        })
-        .await
+        self.fenced(0).snapshot(id, seq, snapshot).await
     }
 
-    /// Deletes every record of session `id`; resolves once durable.
+    /// [`Fenced::delete`] of a session without a lease.
     pub async fn delete(&self, id: &str) -> Result<(), StoreError> {
-        self.call(Cmd::Delete { id: id.to_string() }).await
+        self.fenced(0).delete(id).await
     }
 
-    /// Deletes every record of session `id`, without waiting.
+    /// [`Fenced::delete_later`] of a session without a lease.
     pub fn delete_later(&self, id: &str) {
-        self.send(Cmd::Delete { id: id.to_string() }, None);
+        self.fenced(0).delete_later(id)
     }
 
     /// Resolves once everything sent before is durable.
@@ -280,156 +282,82 @@ impl Store {
     }
 }
 
-/// The writer thread: group commit until stopped.
-/// `live`: the sessions with a record (kept in memory, so that an append
-/// needs no look-up in the database). `health`: each commit's outcome.
-fn writer(
-    mut backend: Box<dyn Backend>,
-    rx: mpsc::Receiver<Msg>,
-    interval: Duration,
-    mut live: HashSet<String>,
-    health: Arc<Health>,
-) {
-    // Sessions with a batch that failed to commit.
-    let mut failed = HashSet::new();
-    let mut stop = false;
-    while !stop {
-        let first = match rx.recv() {
-            Ok(Msg::Cmd(c, a)) => (c, a),
-            Ok(Msg::Stop) | Err(_) => break,
-        };
-        let group;
-        (group, stop) = gather(&rx, first, interval);
-        // Batches of a session whose earlier batch failed are refused, not
-        // logged: the log must not have a gap.
-        let refused: Vec<bool> = group
-            .iter()
-            .map(|(c, _)| c.session().is_some_and(|id| failed.contains(id)))
-            .collect();
-        let result = commit_checked(&mut *backend, &group, &refused, &mut live, &health);
-        for (c, _) in &group {
-            match c {
-                Cmd::Delete { id } => {
-                    failed.remove(id);
-                }
-                Cmd::Append { id, .. } | Cmd::Snapshot { id, .. } if result.is_err() => {
-                    failed.insert(id.clone());
-                }
-                _ => {}
-            }
-        }
-        for ((_, ack), refused) in group.into_iter().zip(refused) {
-            if let Some(ack) = ack {
-                let _ = ack.send(if refused {
-                    Err(StoreError::EarlierBatchFailed)
-                } else {
-                    result.clone()
-                });
-            }
-        }
-    }
-    tracing::info!("store closed");
+/// The store's writes of one session's owner: each carries the fence of
+/// the lease it holds, and a backend with leases refuses it
+/// ([`StoreError::Fenced`]) once another node has taken the session over.
+#[derive(Clone, Copy)]
+pub struct Fenced<'a> {
+    store: &'a Store,
+    fence: u64,
 }
 
-/// `first` and the commands that arrive within `interval` after it (up to
-/// the group limits); and whether the store is to stop after them.
-fn gather(
-    rx: &mpsc::Receiver<Msg>,
-    first: (Cmd, Option<Ack>),
-    interval: Duration,
-) -> (Vec<(Cmd, Option<Ack>)>, bool) {
-    let mut bytes = first.0.size();
-    let mut group = vec![first];
-    let deadline = Instant::now() + interval;
-    while group.len() < MAX_GROUP && bytes < MAX_GROUP_BYTES {
-        let next = match rx.try_recv() {
-            Ok(m) => Ok(m),
-            Err(TryRecvError::Disconnected) => Err(true),
-            Err(TryRecvError::Empty) => {
-                let now = Instant::now();
-                if now >= deadline {
-                    break;
-                }
-                rx.recv_timeout(deadline - now)
-                    .map_err(|e| e == RecvTimeoutError::Disconnected)
-            }
-        };
-        match next {
-            Ok(Msg::Cmd(c, a)) => {
-                bytes += c.size();
-                group.push((c, a));
-            }
-            Ok(Msg::Stop) | Err(true) => return (group, true),
-            Err(false) => break,
-        }
+impl Fenced<'_> {
+    /// Appends batch `seq` of session `id` to the log; resolves once durable.
+    /// Batches of a session whose record is gone (deleted) are dropped.
+    pub async fn append(&self, id: &str, seq: u64, batch: Vec<u8>) -> Result<(), StoreError> {
+        self.append_later(id, seq, batch)
+            .await
+            .unwrap_or_else(|_| Err(StoreError::WriterStopped))
     }
-    (group, false)
-}
 
-/// The writes of `group` (those not `refused`, and no log write for a
-/// session without a record), `live` updated as they go.
-fn ops<'a>(
-    group: &'a [(Cmd, Option<Ack>)],
-    refused: &[bool],
-    live: &mut HashSet<String>,
-) -> Vec<Op<'a>> {
-    let mut ops = Vec::with_capacity(group.len());
-    for ((cmd, _), &refused) in group.iter().zip(refused) {
-        if refused {
-            continue;
-        }
-        match cmd {
-            Cmd::Create { id, record } => {
-                live.insert(id.clone());
-                ops.push(Op::Create { id, record });
-            }
-            Cmd::Append { id, seq, batch } if live.contains(id) => {
-                ops.push(Op::Append {
-                    id,
-                    seq: *seq,
-                    batch,
-                });
-            }
-            Cmd::Snapshot { id, seq, snapshot } if live.contains(id) => {
-                ops.push(Op::Snapshot {
-                    id,
-                    seq: *seq,
-                    snapshot,
-                });
-            }
-            Cmd::Delete { id } => {
-                live.remove(id);
-                ops.push(Op::Delete { id });
-            }
-            Cmd::Append { .. } | Cmd::Snapshot { .. } | Cmd::Barrier => {}
-        }
+    /// [`Fenced::append`] without waiting: the receiver gets the outcome
+    /// once the batch is durable (or refused; closed if the store has
+    /// stopped). After a failed commit, later batches of the same sessions
+    /// are refused, so that the log never has a gap.
+    pub fn append_later(
+        &self,
+        id: &str,
+        seq: u64,
+        batch: Vec<u8>,
+    ) -> oneshot::Receiver<Result<(), StoreError>> {
+        let (ack, done) = oneshot::channel();
+        // Dropped unsent if the store is closed: the receiver then says so.
+        self.store.send(
+            Cmd::Append {
+                id: id.to_string(),
+                fence: self.fence,
+                seq,
+                batch,
+            },
+            Some(ack),
+        );
+        done
     }
-    ops
-}
 
-/// Commits the writes of `group` in one transaction, its outcome recorded
-/// in `health`.
-fn commit_checked(
-    backend: &mut dyn Backend,
-    group: &[(Cmd, Option<Ack>)],
-    refused: &[bool],
-    live: &mut HashSet<String>,
-    health: &Health,
-) -> Result<(), StoreError> {
-    let ops = ops(group, refused, live);
-    let error = match backend.commit(&ops) {
-        Ok(()) => {
-            health.committed();
-            return Ok(());
+    fn snapshot_cmd(&self, id: &str, seq: u64, snapshot: Vec<u8>) -> Cmd {
+        Cmd::Snapshot {
+            id: id.to_string(),
+            fence: self.fence,
+            seq,
+            snapshot,
         }
-        Err(e) => StoreError::Commit(Arc::new(e)),
-    };
-    // What the failed transaction did to `live` is undone from the database.
-    if let Ok(ids) = backend.live_ids() {
-        *live = ids;
     }
-    let reason = crate::service::report::chain(&error);
-    tracing::error!(error = %reason, commands = group.len(), "store commit failed");
-    health.failed(reason.strip_prefix("store commit: ").unwrap_or(&reason));
-    Err(error)
+
+    /// Stores a snapshot covering the log up to `seq` and deletes those log
+    /// entries, in one transaction; without waiting.
+    pub fn snapshot_later(&self, id: &str, seq: u64, snapshot: Vec<u8>) {
+        self.store.send(self.snapshot_cmd(id, seq, snapshot), None);
+    }
+
+    /// [`Fenced::snapshot_later`], resolving once durable.
+    pub async fn snapshot(&self, id: &str, seq: u64, snapshot: Vec<u8>) -> Result<(), StoreError> {
+        self.store.call(self.snapshot_cmd(id, seq, snapshot)).await
+    }
+
+    fn delete_cmd(&self, id: &str) -> Cmd {
+        Cmd::Delete {
+            id: id.to_string(),
+            fence: self.fence,
+        }
+    }
+
+    /// Deletes every record of session `id`; resolves once durable.
+    pub async fn delete(&self, id: &str) -> Result<(), StoreError> {
+        self.store.call(self.delete_cmd(id)).await
+    }
+
+    /// Deletes every record of session `id`, without waiting.
+    pub fn delete_later(&self, id: &str) {
+        self.store.send(self.delete_cmd(id), None);
+    }
 }

@@ -7,10 +7,12 @@ use std::time::Duration;
 
 use super::backend::{Backend, StoredSession};
 use super::error::OpenError;
-use super::postgres::Postgres;
+use super::postgres::leases::Leases;
+use super::postgres::{Node, Postgres};
 use super::quarantine::Quarantined;
 use super::redb::Redb;
-use super::{Msg, Store, writer};
+use super::writer::writer;
+use super::{Msg, Store};
 
 /// A store opened and read, its writer not started yet: sessions are
 /// restored (with a [`Store`] handle whose commands wait for the writer),
@@ -33,26 +35,40 @@ impl Opened {
     }
 
     /// Connects to the PostgreSQL database at `url` (creating or migrating
-    /// its schema) and reads every session. Called on a runtime's thread
-    /// (the driver's connections run on that runtime).
-    pub fn postgres(url: &str) -> Result<Self, OpenError> {
-        Self::with(Box::new(Postgres::connect(url)?))
+    /// its schema) and reads every session; as a cluster's `node`, none:
+    /// a node restores a session when it takes its lease. Called on a
+    /// runtime's thread (the driver's connections run on that runtime).
+    pub fn postgres(url: &str, node: Option<Node>) -> Result<Self, OpenError> {
+        let pg = Postgres::connect(url, node)?;
+        match pg.leases() {
+            None => Self::with(Box::new(pg)),
+            Some(leases) => {
+                let mut opened = Self::unread(Box::new(pg), Some(leases));
+                opened.entries = opened.backend.quarantine_entries()?;
+                Ok(opened)
+            }
+        }
     }
 
     /// Reads every session of `backend`.
-    pub fn with(mut backend: Box<dyn Backend>) -> Result<Self, OpenError> {
-        let sessions = backend.load(false)?;
-        let quarantined = backend.load(true)?;
-        let entries = backend.quarantine_entries()?;
+    pub fn with(backend: Box<dyn Backend>) -> Result<Self, OpenError> {
+        let mut opened = Self::unread(backend, None);
+        opened.sessions = opened.backend.load(false)?;
+        opened.quarantined = opened.backend.load(true)?;
+        opened.entries = opened.backend.quarantine_entries()?;
+        Ok(opened)
+    }
+
+    fn unread(backend: Box<dyn Backend>, leases: Option<Leases>) -> Self {
         let (tx, rx) = mpsc::channel();
-        Ok(Self {
+        Self {
             backend,
             rx,
-            store: Store::unstarted(tx),
-            sessions,
-            quarantined,
-            entries,
-        })
+            store: Store::unstarted(tx, leases),
+            sessions: Vec::new(),
+            quarantined: Vec::new(),
+            entries: Vec::new(),
+        }
     }
 
     /// The handle sessions are restored with.

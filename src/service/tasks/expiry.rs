@@ -25,7 +25,7 @@ pub async fn run(app: App) {
         for s in app.registry.list() {
             if s.idle_longer_than(timeout) && app.registry.remove(&s.id).is_some() {
                 if let Some(store) = &app.store {
-                    store.delete_later(&s.id);
+                    store.fenced(s.fence()).delete_later(&s.id);
                 }
                 tracing::info!(session = %s.id, "idle session expired");
             }

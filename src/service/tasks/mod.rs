@@ -1,5 +1,7 @@
 //! The server's own tasks: the simulator that drives a simulation session
-//! ([`simulation`]) and the expiry of idle sessions ([`expiry`]).
+//! ([`simulation`]), the expiry of idle sessions ([`expiry`]), and a
+//! cluster node's leases ([`leases`]).
 
 pub mod expiry;
+pub mod leases;
 pub mod simulation;

@@ -144,6 +144,7 @@ impl End {
         match self {
             End::Deleted => (CLOSE_NORMAL, "session deleted"),
             End::Stopping => (CLOSE_AWAY, "server shutting down"),
+            End::Moved => (CLOSE_AWAY, "session moved to another node"),
         }
     }
 }

@@ -38,7 +38,7 @@ pub async fn stream(
     uri: Uri,
     ws: Result<Upgrade, ApiError>,
 ) -> Result<Response, ApiError> {
-    let session = app.registry.get(&id)?;
+    let session = app.session(&id).await?;
     authorize(session.token(), &headers, &uri)?;
     if session.kind == Kind::Simulation {
         return Err(ApiError::ReadOnlySession(id));

@@ -47,7 +47,7 @@ pub async fn subscribe(
     uri: Uri,
     ws: Result<Upgrade, ApiError>,
 ) -> Result<Response, ApiError> {
-    let session = app.registry.get(&id)?;
+    let session = app.session(&id).await?;
     authorize_read_of(&app, &session, &headers, &uri)?;
     let resume = Resume {
         since_seq: parsed(&uri, "since_seq")?,

@@ -3,8 +3,11 @@
 //!
 //! - [`contract`]: the store's handle and its opening, in this process;
 //! - [`postgres`]: the binary on PostgreSQL: bad configuration at start, a
-//!   database that goes away while it runs.
+//!   database that goes away while it runs;
+//! - [`cluster`]: nodes on one database: a node's death, and a paused node
+//!   fenced off.
 
+mod cluster;
 mod contract;
 mod postgres;
 
@@ -57,7 +60,7 @@ impl Backing {
             "--data-dir" => {
                 Opened::new(&PathBuf::from(&at[1]).join(crate::support::store::FILE_NAME))
             }
-            _ => Opened::postgres(&at[1]),
+            _ => Opened::postgres(&at[1], None),
         })
         .await
         .expect("open task")
@@ -71,7 +74,7 @@ impl Backing {
                 let file = PathBuf::from(&at[1]).join(crate::support::store::FILE_NAME);
                 crate::support::store::stats(&file).expect("stats")
             }
-            _ => Postgres::connect(&at[1])
+            _ => Postgres::connect(&at[1], None)
                 .expect("connect")
                 .stats()
                 .expect("stats"),

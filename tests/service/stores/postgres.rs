@@ -82,11 +82,32 @@ async fn the_schema_is_made_at_first_start_and_a_newer_one_is_refused() {
     let mut server = Sved::start_on(&b, &[]).await;
     server.terminate();
     let pg = postgres::shared();
-    assert_eq!(pg.psql(&db, "SELECT version FROM sved_schema"), "1");
+    assert_eq!(pg.psql(&db, "SELECT version FROM sved_schema"), "2");
     // A second start finds it current and changes nothing.
-    server.spawn().await;
+    let (id, token) = server_with_a_session(&mut server).await;
     server.terminate();
     assert_eq!(pg.psql(&db, "SELECT count(*) FROM sved_schema"), "1");
+    // A database at version 1 (before the leases) is migrated, its
+    // sessions kept.
+    pg.psql(
+        &db,
+        "DROP TABLE sved_leases; UPDATE sved_schema SET version = 1",
+    );
+    server.spawn().await;
+    server.terminate();
+    assert_eq!(pg.psql(&db, "SELECT version FROM sved_schema"), "2");
+    assert_eq!(pg.psql(&db, "SELECT count(*) FROM sved_leases"), "0");
+    server.spawn().await;
+    let (status, view) = server.get(&format!("/v1/sessions/{id}")).await;
+    assert_eq!((status, &view["samples"]), (200, &json!(10)));
+    assert_eq!(
+        server
+            .post_samples(&id, &token, &crate::support::samples(11, 1)[10..])
+            .await
+            .0,
+        200
+    );
+    server.terminate();
     pg.psql(&db, "UPDATE sved_schema SET version = 99");
     let url = url.clone();
     let (status, err) = tokio::task::spawn_blocking(move || exits(&url))
@@ -94,9 +115,18 @@ async fn the_schema_is_made_at_first_start_and_a_newer_one_is_refused() {
         .unwrap();
     assert!(!status.success());
     assert!(
-        err.contains("has schema version 99; this sved knows versions up to 1"),
+        err.contains("has schema version 99; this sved knows versions up to 2"),
         "{err}"
     );
+}
+
+/// Starts `server` and makes a session of 10 samples in it: (id, token).
+async fn server_with_a_session(server: &mut Sved) -> (String, String) {
+    server.spawn().await;
+    let (id, token) = server.create(&crate::support::hts_model()).await;
+    let s = crate::support::samples(10, 1);
+    assert_eq!(server.post_samples(&id, &token, &s).await.0, 200);
+    (id, token)
 }
 
 /// `/healthz`: its status and `store` field.

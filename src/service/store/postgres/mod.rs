@@ -5,7 +5,8 @@
 //! ([`Handle::block_on`]), so the connections live there.
 //!
 //! - [`schema`]: the tables, created and migrated at start (versioned);
-//!   [`error`]: what goes wrong.
+//!   [`leases`]: a cluster node's leases on its sessions; `write`: a
+//!   group's writes, fenced; [`error`]: what goes wrong.
 //!
 //! A commit is one transaction (`synchronous_commit` as the database sets
 //! it: on by default, the WAL flushed before COMMIT returns). The appends
@@ -14,7 +15,9 @@
 //! so the store commits again once the database is back.
 
 pub mod error;
+pub mod leases;
 pub mod schema;
+mod write;
 
 use std::collections::{HashMap, HashSet};
 use std::time::Duration;
@@ -23,7 +26,7 @@ use deadpool_postgres::{Manager, ManagerConfig, Pool, RecyclingMethod, Runtime, 
 use tokio::runtime::Handle;
 use tokio_postgres::{Config, IsolationLevel, NoTls};
 
-use super::backend::{Backend, Op, StoreStats, StoredSession};
+use super::backend::{Backend, Fenced, Op, StoreStats, StoredSession};
 use super::error::{CommitError, OpenError};
 use super::quarantine::Quarantined;
 pub use error::{PgError, PostgresOpenError};
@@ -34,17 +37,29 @@ const TIMEOUT: Duration = Duration::from_secs(10);
 /// Connections in the pool.
 const POOL_SIZE: usize = 4;
 
+/// A cluster's node: its name in the leases, and how long a lease lasts
+/// unless renewed.
+#[derive(Clone, Debug)]
+pub struct Node {
+    /// The node's name (`--node`), unique in the cluster.
+    pub name: String,
+    /// The lease period (`--lease-ms`).
+    pub lease: Duration,
+}
+
 /// A PostgreSQL database as the store's backend.
 pub struct Postgres {
     pool: Pool,
     runtime: Handle,
     target: String,
+    node: Option<Node>,
 }
 
 impl Postgres {
-    /// Connects to `url` and brings its schema to [`schema::VERSION`].
+    /// Connects to `url` and brings its schema to [`schema::VERSION`]; as a
+    /// cluster's `node` if one is given (its writes fenced by its leases).
     /// Called from a thread of a tokio runtime, not from inside a task.
-    pub fn connect(url: &str) -> Result<Self, PostgresOpenError> {
+    pub fn connect(url: &str, node: Option<Node>) -> Result<Self, PostgresOpenError> {
         let mut config: Config = url.parse().map_err(PostgresOpenError::Url)?;
         if config.get_connect_timeout().is_none() {
             config.connect_timeout(TIMEOUT);
@@ -76,6 +91,7 @@ impl Postgres {
             pool,
             runtime,
             target,
+            node,
         };
         let migrated = pg
             .run(async |pool: &Pool| {
@@ -96,6 +112,12 @@ impl Postgres {
             }
             Migrated::Current => Ok(pg),
         }
+    }
+
+    /// The node's leases, if this is a cluster's node.
+    pub fn leases(&self) -> Option<leases::Leases> {
+        let node = self.node.clone()?;
+        Some(leases::Leases::new(self.pool.clone(), node))
     }
 
     /// Runs `f` on the runtime to completion, within [`TIMEOUT`].
@@ -148,13 +170,14 @@ impl Backend for Postgres {
         self.target.clone()
     }
 
-    fn commit(&mut self, ops: &[Op<'_>]) -> Result<(), CommitError> {
+    fn commit(&mut self, ops: &[Op<'_>]) -> Result<Fenced, CommitError> {
+        let node = self.node.as_ref();
         self.run(async |pool: &Pool| {
             let mut client = pool.get().await?;
             let txn = client.transaction().await?;
-            write(&txn, ops).await?;
+            let fenced = write::write(&txn, node, ops).await?;
             txn.commit().await?;
-            Ok(())
+            Ok(fenced)
         })
         .map_err(CommitError::Postgres)
     }
@@ -248,80 +271,6 @@ impl Backend for Postgres {
             })
         })
     }
-}
-
-/// The appends gathered since the last other write: one statement.
-#[derive(Default)]
-struct Appends<'a> {
-    ids: Vec<&'a str>,
-    seqs: Vec<i64>,
-    batches: Vec<&'a [u8]>,
-}
-
-impl<'a> Appends<'a> {
-    async fn flush(&mut self, txn: &Transaction<'_>) -> Result<(), PgError> {
-        if self.ids.is_empty() {
-            return Ok(());
-        }
-        let insert = txn
-            .prepare_cached(
-                "INSERT INTO sved_log (id, seq, batch)
-                 SELECT * FROM unnest($1::text[], $2::bigint[], $3::bytea[])",
-            )
-            .await?;
-        txn.execute(&insert, &[&self.ids, &self.seqs, &self.batches])
-            .await?;
-        self.ids.clear();
-        self.seqs.clear();
-        self.batches.clear();
-        Ok(())
-    }
-}
-
-/// The writes of `ops`, in order, inside `txn`.
-async fn write(txn: &Transaction<'_>, ops: &[Op<'_>]) -> Result<(), PgError> {
-    let mut appends = Appends::default();
-    for op in ops {
-        if let Op::Append { id, seq: s, batch } = *op {
-            appends.ids.push(id);
-            appends.seqs.push(seq(s)?);
-            appends.batches.push(batch);
-            continue;
-        }
-        appends.flush(txn).await?;
-        match *op {
-            Op::Create { id, record } => {
-                txn.execute(
-                    "INSERT INTO sved_sessions (id, record) VALUES ($1, $2)",
-                    &[&id, &record],
-                )
-                .await?;
-            }
-            Op::Snapshot {
-                id,
-                seq: s,
-                snapshot,
-            } => {
-                txn.execute(
-                    "INSERT INTO sved_snapshots (id, snapshot) VALUES ($1, $2)
-                     ON CONFLICT (id) DO UPDATE SET snapshot = EXCLUDED.snapshot",
-                    &[&id, &snapshot],
-                )
-                .await?;
-                txn.execute(
-                    "DELETE FROM sved_log WHERE id = $1 AND seq <= $2",
-                    &[&id, &seq(s)?],
-                )
-                .await?;
-            }
-            Op::Delete { id } => {
-                txn.execute("DELETE FROM sved_sessions WHERE id = $1", &[&id])
-                    .await?;
-            }
-            Op::Append { .. } => unreachable!("appends are gathered above"),
-        }
-    }
-    appends.flush(txn).await
 }
 
 /// Every live (or quarantined) session with its snapshot and log.

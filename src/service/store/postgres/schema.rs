@@ -29,6 +29,18 @@ const MIGRATIONS: &[&str] = &[
          id text PRIMARY KEY REFERENCES sved_sessions (id) ON DELETE CASCADE,
          snapshot bytea NOT NULL
      );",
+    // 2: who serves each session (a cluster's nodes): its owner, the fence
+    // that grows at every takeover (never reset: a row is kept, expired, on
+    // release), when the lease expires unless renewed (the database's
+    // clock), and the node that asked for it, if one did.
+    "CREATE TABLE sved_leases (
+         id text PRIMARY KEY REFERENCES sved_sessions (id) ON DELETE CASCADE,
+         owner text NOT NULL,
+         fence bigint NOT NULL,
+         expires_at timestamptz NOT NULL,
+         wanted_by text
+     );
+     CREATE INDEX sved_leases_owner ON sved_leases (owner);",
 ];
 
 /// The schema version this server writes.

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 use redb::{Database, Durability, ReadableTable, ReadableTableMetadata};
 
-use super::backend::{Backend, Op, StoreStats, StoredSession};
+use super::backend::{Backend, Fenced, Op, StoreStats, StoredSession};
 use super::error::{CommitError, Damage, OpenError, StoreError};
 use super::quarantine::Quarantined;
 use tables::{LIVE, QUARANTINED, Tables};
@@ -59,9 +59,12 @@ impl Backend for Redb {
         self.path.display().to_string()
     }
 
-    fn commit(&mut self, ops: &[Op<'_>]) -> Result<(), CommitError> {
+    fn commit(&mut self, ops: &[Op<'_>]) -> Result<Fenced, CommitError> {
+        // One server holds the file: there are no leases to lose.
         match catch(|| commit(&self.db, ops)) {
-            Ok(r) => r.map_err(|e| CommitError::Redb(Box::new(e))),
+            Ok(r) => r
+                .map(|()| Fenced::new())
+                .map_err(|e| CommitError::Redb(Box::new(e))),
             Err(p) => Err(CommitError::RedbPanicked(p)),
         }
     }
@@ -104,14 +107,16 @@ fn commit(db: &Database, ops: &[Op<'_>]) -> Result<(), redb::Error> {
                 Op::Create { id, record } => {
                     sessions.insert(id, record)?;
                 }
-                Op::Append { id, seq, batch } => {
+                Op::Append { id, seq, batch, .. } => {
                     log.insert((id, seq), batch)?;
                 }
-                Op::Snapshot { id, seq, snapshot } => {
+                Op::Snapshot {
+                    id, seq, snapshot, ..
+                } => {
                     snapshots.insert(id, snapshot)?;
                     log.retain_in((id, 0u64)..=(id, seq), |_, _| false)?;
                 }
-                Op::Delete { id } => {
+                Op::Delete { id, .. } => {
                     sessions.remove(id)?;
                     snapshots.remove(id)?;
                     log.retain_in((id, 0u64)..=(id, u64::MAX), |_, _| false)?;
