@@ -83,6 +83,12 @@ async fn created(app: &App, session: &Session, token: String) -> Result<Response
     app.confirm(session).await?;
     let mut v = session.view(View::Summary).await;
     v["token"] = Value::String(token);
+    if app.leases().is_some() && session.kind != Kind::Simulation {
+        // A cluster's node lets a new session go at once: the node the
+        // proxy routes its id to takes it at its first request. (A
+        // simulation runs where it was made.)
+        app.let_go(session).await;
+    }
     let location = format!("/v1/sessions/{}", session.id);
     Ok((StatusCode::CREATED, [(header::LOCATION, location)], Json(v)).into_response())
 }

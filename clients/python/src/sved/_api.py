@@ -80,6 +80,28 @@ class Call(Generic[T]):
         return self.parse(body)
 
 
+# A cluster's node answers ``503 session_moved`` while a session's lease
+# moves to it (another node is letting the session go, in well under a
+# second): nothing was applied, so the request is sent again, after these
+# delays, for at most ``MOVED_DEADLINE`` seconds.
+MOVED_DELAYS = (0.05, 0.1, 0.2, 0.4, 0.8)
+MOVED_DEADLINE = 15.0
+
+
+def moved(status: int, body: bytes) -> bool:
+    """Whether an answer is ``503 session_moved`` (sent again)."""
+    return status == 503 and b'"session_moved"' in body
+
+
+def moved_delays() -> Iterable[float]:
+    """The waits before each resend of a ``session_moved`` request."""
+    waited, k = 0.0, 0
+    while waited < MOVED_DEADLINE:
+        d = MOVED_DELAYS[min(k, len(MOVED_DELAYS) - 1)]
+        yield d
+        waited, k = waited + d, k + 1
+
+
 def _object(what: str) -> Callable[[bytes], dict[str, Any]]:
     def parse(body: bytes) -> dict[str, Any]:
         value = loads(body, what)

@@ -116,10 +116,26 @@ class AsyncClient:
         return f"AsyncClient({self.url!r})"
 
     async def _call(self, call: Call[T]) -> T:
-        resp = await self._http.request(
-            call.method, call.path, content=call.content, headers=call.headers, params=call.params
-        )
+        resp = await self._request(call.method, call.path, call.content, call.headers, call.params)
         return call.result(resp.status_code, resp.content)
+
+    async def _request(
+        self,
+        method: str,
+        path: str,
+        content: str | None,
+        headers: dict[str, str],
+        params: dict[str, Any] | None,
+    ) -> httpx.Response:
+        """One request, sent again while a cluster answers ``session_moved``."""
+        send = self._http.request
+        resp = await send(method, path, content=content, headers=headers, params=params)
+        for delay in _api.moved_delays():
+            if not _api.moved(resp.status_code, resp.content):
+                break
+            await asyncio.sleep(delay)
+            resp = await send(method, path, content=content, headers=headers, params=params)
+        return resp
 
     async def _ws_connect(
         self, path: str, token: str | None, query: Mapping[str, str] | None = None
@@ -259,7 +275,7 @@ class AsyncClient:
         out: list[dict[str, Any]] = []
         path, params = call.path, call.params
         while True:
-            resp = await self._http.request("GET", path, headers=call.headers, params=params)
+            resp = await self._request("GET", path, None, call.headers, params)
             out.extend(call.result(resp.status_code, resp.content))
             next_page = resp.links.get("next", {}).get("url")
             if not next_page:

@@ -109,10 +109,25 @@ class Client:
     # -- plumbing ---------------------------------------------------------
 
     def _call(self, call: Call[T]) -> T:
-        resp = self._http.request(
-            call.method, call.path, content=call.content, headers=call.headers, params=call.params
-        )
+        resp = self._request(call.method, call.path, call.content, call.headers, call.params)
         return call.result(resp.status_code, resp.content)
+
+    def _request(
+        self,
+        method: str,
+        path: str,
+        content: str | None,
+        headers: dict[str, str],
+        params: dict[str, Any] | None,
+    ) -> httpx.Response:
+        """One request, sent again while a cluster answers ``session_moved``."""
+        resp = self._http.request(method, path, content=content, headers=headers, params=params)
+        for delay in _api.moved_delays():
+            if not _api.moved(resp.status_code, resp.content):
+                break
+            time.sleep(delay)
+            resp = self._http.request(method, path, content=content, headers=headers, params=params)
+        return resp
 
     def _ws_connect(
         self, path: str, token: str | None, query: Mapping[str, str] | None = None
@@ -359,7 +374,7 @@ class Client:
         out: list[dict[str, Any]] = []
         path, params = call.path, call.params
         while True:
-            resp = self._http.request("GET", path, headers=call.headers, params=params)
+            resp = self._request("GET", path, None, call.headers, params)
             out.extend(call.result(resp.status_code, resp.content))
             next_page = resp.links.get("next", {}).get("url")
             if not next_page:
