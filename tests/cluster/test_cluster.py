@@ -1,7 +1,8 @@
 """A cluster through HAProxy (scripts/cluster, run by scripts/test-cluster):
 the Python client's resumable streams survive a node killed with SIGKILL
-mid-stream and a rolling restart of every node, each session ending with
-exactly the estimates of an uninterrupted ``sved replay``.
+mid-stream, a rolling restart of every node and a node added to the
+proxy, each session ending with exactly the estimates of an uninterrupted
+``sved replay``; the node added takes a share of the sessions.
 
 Needs ``SVED_CLUSTER_DIR``: a cluster started by ``scripts/cluster start``.
 """
@@ -167,3 +168,31 @@ def _wait_gone(p: int) -> None:
             return
         time.sleep(0.02)
     raise AssertionError(f"node {p} did not stop")
+
+
+def test_a_node_added_takes_a_share_and_loses_no_session() -> None:
+    data = samples(600)
+    expected = replay(sved.hts_model(), data)
+
+    async def add_d(progress: list[int], total: int) -> None:
+        while progress[0] < total * 0.3:
+            await asyncio.sleep(0.01)
+        cluster = [str(ROOT / "scripts" / "cluster"), "add", str(DIR), "d"]
+        await asyncio.to_thread(subprocess.run, cluster, check=True)
+
+    got, events, infos = asyncio.run(stream_all(60, data, 0.05, add_d))
+    for k, (g, info) in enumerate(zip(got, infos)):
+        assert g == expected, f"session {k}: not a replay"
+        assert info["samples"] == len(data)
+    # New sessions: d serves its share of them (about a quarter).
+    with sved.Client(URL, timeout=30) as client:
+        fresh = [client.create_session(sved.hts_model()) for _ in range(40)]
+        for s in fresh:
+            assert len(s.post_samples(data[:10])) == 10
+    port = (DIR / "nodes" / "d.port").read_text().strip()
+    on_d = httpx.get(f"http://127.0.0.1:{port}/v1/sessions", timeout=10).json()
+    ids = {s.id for s in fresh}
+    share = sum(1 for v in on_d if v["id"] in ids)
+    print(f"\nnode d added under 60 streams: {len(events)} resumptions; "
+          f"it serves {share} of 40 new sessions")
+    assert 0 < share < 40

@@ -76,7 +76,11 @@ impl Sved {
             .arg(format!("127.0.0.1:{}", self.port))
             .args(&self.store)
             .args(&self.extra)
-            .env("RUST_LOG", "warn");
+            // SVED_TEST_LOG=info: the servers' logs say more (debugging).
+            .env(
+                "RUST_LOG",
+                std::env::var("SVED_TEST_LOG").unwrap_or("warn".into()),
+            );
         c
     }
 

@@ -17,6 +17,8 @@ pub struct Lease {
     until_ms: AtomicU64,
     /// Another node has it: a lost lease stays lost.
     lost: AtomicBool,
+    /// A batch failed to commit: the estimator is ahead of its log.
+    broken: AtomicBool,
 }
 
 /// What of a lease's period this node counts on (clock rates differ).
@@ -48,6 +50,17 @@ impl Lease {
     /// Another node has it (a write was fenced off, a renewal lost it).
     pub fn lost(&self) {
         self.lost.store(true, Ordering::Relaxed);
+    }
+
+    /// A batch of the session failed to commit (the store went away).
+    pub fn broke(&self) {
+        self.broken.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether a batch failed to commit: what the store holds is behind
+    /// the estimator, which serves no more samples.
+    pub fn is_broken(&self) -> bool {
+        self.broken.load(Ordering::Relaxed)
     }
 
     /// Whether it may be served now: no lease, or one not run out nor lost.

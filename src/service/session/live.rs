@@ -267,6 +267,13 @@ impl Session {
         self.lease.lost();
     }
 
+    /// Whether a batch failed to commit: its estimator is ahead of its log
+    /// and takes no more samples (a cluster's node restores it from the
+    /// store, through its lease).
+    pub fn log_broken(&self) -> bool {
+        self.lease.is_broken()
+    }
+
     /// Whether this node may serve it now (see [`Lease`]).
     pub fn lease_valid(&self) -> bool {
         self.lease.valid(self.clock)

@@ -249,6 +249,8 @@ impl Session {
                 if matches!(result, Err(SessionError::NotLogged(StoreError::Fenced))) {
                     // Another node has it: this one serves it no more.
                     session.lease_lost();
+                } else {
+                    session.lease.broke();
                 }
                 // Later batches of this session are refused by the log too.
                 state.failed = true;

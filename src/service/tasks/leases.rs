@@ -2,7 +2,9 @@
 //! leases of the sessions it serves are renewed in one statement. A session
 //! whose lease another node holds now is let go at once (its sockets told
 //! so); one another node asked for, or idle past `--release-idle`, is let
-//! go after its last snapshot, so that the proxy's routing moves it.
+//! go after its last snapshot, so that the proxy's routing moves it. One
+//! whose batch failed to commit (the database went away) is let go without
+//! a snapshot: the next request restores it from what the store holds.
 
 use std::collections::HashSet;
 use std::time::Instant;
@@ -50,6 +52,13 @@ pub async fn run(app: App) {
                 s.lease_lost();
                 app.registry.let_go(&s.id);
                 tracing::warn!(session = %s.id, "lease lost: another node serves the session");
+            } else if s.log_broken() {
+                app.registry.let_go(&s.id);
+                match leases.release(&s.id, s.fence()).await {
+                    Ok(()) => tracing::warn!(session = %s.id,
+                        "a batch failed to commit: let go, to be restored from the store"),
+                    Err(e) => tracing::warn!(session = %s.id, error = %e, "lease release failed"),
+                }
             } else if renewal.wanted.contains(&s.id) || s.idle_longer_than(app.config.release_idle)
             {
                 s.renewed(from, period);

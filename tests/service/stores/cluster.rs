@@ -163,8 +163,57 @@ async fn a_paused_node_never_writes_a_session_taken_over() {
         &db,
         &format!("SELECT owner || ' ' || fence FROM sved_leases WHERE id = '{id}'"),
     );
-    assert_eq!(
-        fence, "c 4",
-        "created by a (1), taken by b (2), a (3), then c (4)"
+    // Created by a (1) and let go, taken by a (2), b (3), a (4), then c
+    // (5): every takeover a new fence.
+    assert_eq!(fence, "c 5");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_database_that_comes_back_lets_a_node_serve_its_sessions_again() {
+    let mut pg = tokio::task::spawn_blocking(postgres::Postgres::start)
+        .await
+        .unwrap();
+    let url = pg.url("postgres");
+    let (a, _da) = node(&url, "a").await;
+    let model = hts_model();
+    let data = samples(300, 31);
+    let expected = replay(&model, &data);
+    let (id, token) = a.create(&model).await;
+    assert_eq!(a.post_samples(&id, &token, &data[..100]).await.0, 200);
+    let mut pg = tokio::task::spawn_blocking(move || {
+        pg.stop();
+        pg
+    })
+    .await
+    .unwrap();
+    let (status, body) = a.post_samples(&id, &token, &data[100..150]).await;
+    assert_eq!(status, 503, "{body}");
+    let pg = tokio::task::spawn_blocking(move || {
+        pg.launch();
+        pg
+    })
+    .await
+    .unwrap();
+    // No restart: once the database is back, the node lets the session go
+    // and takes it again from what the store holds (100 samples), so the
+    // batch that was refused is taken now and the run is a replay.
+    let start = Instant::now();
+    let rest = loop {
+        let (status, body) = a.post_samples(&id, &token, &data[100..]).await;
+        if status == 200 {
+            break body;
+        }
+        assert_eq!(status, 503, "{body}");
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "never served again: {body}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    eprintln!(
+        "served again {:?} after the database came back",
+        start.elapsed()
     );
+    assert_eq!(rest.as_array().unwrap()[..], expected[100..]);
+    drop(pg);
 }
