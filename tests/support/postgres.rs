@@ -130,7 +130,11 @@ impl Postgres {
     }
 
     fn command(&self, program: &str) -> Command {
-        let mut c = Command::new(self.bin.join(program));
+        self.as_owner(Command::new(self.bin.join(program)))
+    }
+
+    /// `c`, run as the cluster's owner (the `postgres` user, as root).
+    fn as_owner(&self, mut c: Command) -> Command {
         if let Some((uid, gid)) = self.owner {
             std::os::unix::process::CommandExt::uid(&mut c, uid);
             std::os::unix::process::CommandExt::gid(&mut c, gid);
@@ -151,11 +155,7 @@ impl Postgres {
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .stderr(Stdio::null());
-        if let Some((uid, gid)) = self.owner {
-            std::os::unix::process::CommandExt::uid(&mut child, uid);
-            std::os::unix::process::CommandExt::gid(&mut child, gid);
-        }
-        let mut child = child.spawn().expect("start postgres");
+        let mut child = self.as_owner(child).spawn().expect("start postgres");
         let stdin = child.stdin.take().expect("piped");
         self.watcher = Some((child, stdin));
         let deadline = Instant::now() + Duration::from_secs(60);

@@ -266,27 +266,25 @@ impl Session {
     /// Writes a snapshot now (shutdown, end of a simulation) and waits until
     /// it is durable. Nothing to do for a session that is not durable.
     pub async fn persist(&self) -> Result<(), StoreError> {
-        let Some(store) = self.log_store() else {
-            return Ok(());
-        };
-        let mut st = self.state.lock().await;
-        let data = self.snapshot_of(&st);
-        st.since_snapshot = 0;
-        store
-            .snapshot(&self.id, data.seq, records::snapshot_json(&data))
-            .await
+        self.snapshot_now(false).await
     }
 
     /// Takes no more writes, and writes its last snapshot (a cluster's node
     /// letting it go to another): the log the next owner restores is whole.
     pub async fn retire(&self) -> Result<(), StoreError> {
+        self.snapshot_now(true).await
+    }
+
+    /// Writes a snapshot now, after which the session takes no more
+    /// writes if `last`; waits until it is durable.
+    async fn snapshot_now(&self, last: bool) -> Result<(), StoreError> {
         let Some(store) = self.log_store() else {
             return Ok(());
         };
         let mut st = self.state.lock().await;
-        st.failed = true;
+        st.failed |= last;
         let data = self.snapshot_of(&st);
-        drop(st);
+        st.since_snapshot = 0;
         store
             .snapshot(&self.id, data.seq, records::snapshot_json(&data))
             .await

@@ -39,8 +39,10 @@ pub(super) fn writer(
         let refused: Vec<bool> = group
             .iter()
             .map(|(c, _)| {
-                c.session()
-                    .is_some_and(|(id, f)| failed.contains(&(id.to_string(), f)))
+                // Nothing failed is the common case: no key made for nothing.
+                !failed.is_empty()
+                    && c.session()
+                        .is_some_and(|(id, f)| failed.contains(&(id.to_string(), f)))
             })
             .collect();
         let (result, fenced) =
@@ -52,11 +54,10 @@ pub(super) fn writer(
             let Some((id, fence)) = c.session() else {
                 continue;
             };
-            let key = (id.to_string(), fence);
             if result.is_err() || fenced.contains(id) {
-                failed.insert(key);
-            } else if matches!(c, Cmd::Delete { .. }) {
-                failed.remove(&key);
+                failed.insert((id.to_string(), fence));
+            } else if matches!(c, Cmd::Delete { .. }) && !failed.is_empty() {
+                failed.remove(&(id.to_string(), fence));
             }
         }
         for ((cmd, ack), refused) in group.into_iter().zip(refused) {

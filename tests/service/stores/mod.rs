@@ -53,14 +53,20 @@ impl Backing {
         }
     }
 
+    /// The store's file or URL, owned (for a blocking task).
+    fn at(&self) -> At {
+        match self {
+            Backing::Redb(d) => At::File(d.path().join(crate::support::store::FILE_NAME)),
+            Backing::Postgres(url, _) => At::Url(url.clone()),
+        }
+    }
+
     /// Opens the store (as a server would, off the runtime's workers).
     pub(crate) async fn open(&self) -> Result<Opened, OpenError> {
-        let at = self.args();
-        tokio::task::spawn_blocking(move || match at[0].as_str() {
-            "--data-dir" => {
-                Opened::new(&PathBuf::from(&at[1]).join(crate::support::store::FILE_NAME))
-            }
-            _ => Opened::postgres(&at[1], None),
+        let at = self.at();
+        tokio::task::spawn_blocking(move || match at {
+            At::File(file) => Opened::new(&file),
+            At::Url(url) => Opened::postgres(&url, None),
         })
         .await
         .expect("open task")
@@ -68,13 +74,10 @@ impl Backing {
 
     /// The store's entries (no server may hold a redb file open).
     pub(crate) async fn stats(&self) -> StoreStats {
-        let at = self.args();
-        tokio::task::spawn_blocking(move || match at[0].as_str() {
-            "--data-dir" => {
-                let file = PathBuf::from(&at[1]).join(crate::support::store::FILE_NAME);
-                crate::support::store::stats(&file).expect("stats")
-            }
-            _ => Postgres::connect(&at[1], None)
+        let at = self.at();
+        tokio::task::spawn_blocking(move || match at {
+            At::File(file) => crate::support::store::stats(&file).expect("stats"),
+            At::Url(url) => Postgres::connect(&url, None)
                 .expect("connect")
                 .stats()
                 .expect("stats"),
@@ -82,6 +85,12 @@ impl Backing {
         .await
         .expect("stats task")
     }
+}
+
+/// Where a [`Backing`]'s store is.
+enum At {
+    File(PathBuf),
+    Url(String),
 }
 
 /// A test of the store's contract run on both backends: `on_both!(name)`
