@@ -110,9 +110,10 @@ pub struct Config {
     /// request or answer moves no byte this long, is closed; zero: never.
     /// Upgraded connections (WebSockets) live by their own keep-alive.
     pub connection_idle_timeout: Duration,
-    /// Most connections open at once (WebSockets included); the next ones
-    /// wait in the listen backlog, after the longest-idle connection has
-    /// been closed to make room. Zero: derived from the descriptor limit
+    /// Most connections open at once (WebSockets included). A connection
+    /// beyond it closes the longest-idle HTTP connection to make room; if
+    /// none is idle, it waits unserved (the next ones in the listen backlog)
+    /// until one closes. Zero: derived from the descriptor limit
     /// (see `limits::descriptors`).
     pub max_connections: usize,
     /// Host names (`name` or `name:port`) requests may be addressed to

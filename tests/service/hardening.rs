@@ -175,7 +175,8 @@ async fn idle_keep_alive_connections_are_closed_but_websockets_are_not() {
 }
 
 /// Fills every connection slot with silent connections: a fresh one still
-/// gets `/healthz` answered (the longest-idle is closed to make room). Slots
+/// gets `/healthz` answered (the longest-idle, and only it, is closed to
+/// make room; CI once saw the wrong one go, and one go too early). Slots
 /// held by WebSockets are never taken: a new connection then waits in the
 /// backlog until one closes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -199,8 +200,13 @@ async fn the_connection_limit_holds_and_idle_connections_make_room() {
         .unwrap();
     let answered = tokio::time::timeout(secs(5.0), read_answer(&mut tcp)).await;
     assert_eq!(answered.expect("answered").0, 200, "{:?}", t0.elapsed());
-    // The first silent connection made room.
+    // The first silent connection made room, and only it: nothing is
+    // evicted before a connection beyond the limit is there.
     assert!(until_closed(&mut silent[0], secs(5.0)).await.is_some());
+    for (i, c) in silent.iter_mut().enumerate().skip(1) {
+        let closed = until_closed(c, secs(0.1)).await;
+        assert!(closed.is_none(), "silent connection {i} was closed too");
+    }
     drop(silent);
     drop(tcp);
 

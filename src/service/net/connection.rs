@@ -23,7 +23,7 @@ use tower::ServiceExt;
 
 use crate::service::net::activity::{Activity, Watched};
 use crate::service::net::deadline;
-use crate::service::net::slots::{Slot, Slots};
+use crate::service::net::slots::{Serving, Slot, Slots};
 use crate::service::net::watchdog::{self, Limits};
 
 /// What every connection's task shares.
@@ -32,8 +32,6 @@ pub struct Shared {
     pub router: Router,
     /// The deadlines.
     pub limits: Limits,
-    /// The connection limit.
-    pub slots: Arc<Slots>,
     /// Changes to `true` when the server shuts down.
     pub stop: watch::Receiver<bool>,
 }
@@ -90,14 +88,40 @@ async fn answer(
     Ok(response.map(|body| Answer { body, activity }))
 }
 
+/// A connection as the acceptor takes it: its slot, and its activity,
+/// already an eviction candidate. Made in the acceptor, so that "idle the
+/// longest" follows the order of acceptance, whatever order the
+/// connections' tasks first run in.
+pub struct Accepted {
+    slot: Slot,
+    activity: Arc<Activity>,
+    serving: Serving,
+}
+
+impl Accepted {
+    /// A connection just accepted into `slot`.
+    pub fn new(slot: Slot, slots: &Arc<Slots>) -> Self {
+        let activity = Arc::new(Activity::new());
+        let serving = slots.serving(activity.clone());
+        Self {
+            slot,
+            activity,
+            serving,
+        }
+    }
+}
+
 /// Serves one connection until it ends, overstays or (shutdown) finishes
 /// its request; `_open` tells the serve loop it is still open.
-pub async fn serve<I>(io: I, slot: Slot, shared: Arc<Shared>, _open: watch::Receiver<()>)
+pub async fn serve<I>(io: I, accepted: Accepted, shared: Arc<Shared>, _open: watch::Receiver<()>)
 where
     I: AsyncRead + AsyncWrite + Unpin + Send + 'static,
 {
-    let activity = Arc::new(Activity::new());
-    let _serving = shared.slots.serving(activity.clone());
+    let Accepted {
+        slot,
+        activity,
+        serving: _serving,
+    } = accepted;
     let io = TokioIo::new(Watched::new(io, activity.clone(), slot));
     let (router, body_limit, on_request) =
         (shared.router.clone(), shared.limits.body, activity.clone());

@@ -14,7 +14,7 @@ use tokio::sync::watch;
 
 use crate::service::app::App;
 use crate::service::limits::descriptors;
-use crate::service::net::connection::{self, Shared};
+use crate::service::net::connection::{self, Accepted, Shared};
 use crate::service::net::slots::Slots;
 use crate::service::net::watchdog::Limits;
 
@@ -46,22 +46,30 @@ pub async fn serve<L>(
     let shared = Arc::new(Shared {
         router,
         limits: Limits::of(&app.config),
-        slots: slots.clone(),
         stop: app.shutdown_signal(),
     });
     let (open_tx, open_rx) = watch::channel(());
     let mut stop = app.shutdown_signal();
     listening(slots.max());
     loop {
-        let slot = tokio::select! {
-            s = slots.acquire() => s,
-            () = stopped(&mut stop) => break,
-        };
+        // Accept first: a connection is evicted only to make room for one
+        // that is here (the one accepted waits for its slot, the next ones
+        // in the backlog; the descriptor reserve covers the one).
         let (io, _) = tokio::select! {
             c = listener.accept() => c,
             () = stopped(&mut stop) => break,
         };
-        tokio::spawn(connection::serve(io, slot, shared.clone(), open_rx.clone()));
+        let slot = tokio::select! {
+            s = slots.acquire() => s,
+            () = stopped(&mut stop) => break,
+        };
+        let accepted = Accepted::new(slot, &slots);
+        tokio::spawn(connection::serve(
+            io,
+            accepted,
+            shared.clone(),
+            open_rx.clone(),
+        ));
     }
     // No new connection from here on.
     drop(listener);

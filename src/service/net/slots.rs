@@ -1,8 +1,8 @@
 //! The connection limit: a slot per open connection (held by its I/O, so an
-//! upgraded WebSocket keeps its slot for as long as it lives). At the limit
-//! the acceptor closes the longest-idle evictable connection (between
-//! requests, or without a whole head yet) to make room, and otherwise waits,
-//! new connections queueing in the listen backlog meanwhile.
+//! upgraded WebSocket keeps its slot for as long as it lives). A connection
+//! accepted at the limit makes the acceptor close the longest-idle evictable
+//! connection (between requests, or without a whole head yet); if there is
+//! none it waits, the next connections queueing in the listen backlog.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
