@@ -159,7 +159,11 @@ fn cpu_use(
     let per_frame = |cpu: f64| cpu / frames as f64 * 1e6;
     let server_cpu = server.and_then(|s| s.cpu_seconds);
     let machine_busy = match (before.2, after.2) {
-        (Some((b0, t0)), Some((b1, t1))) if t1 > t0 => Some((b1 - b0) / (t1 - t0)),
+        // Clamped: the kernel's idle and iowait counters may step back (a
+        // machine all busy then reads a little over 1; CI saw it).
+        (Some((b0, t0)), Some((b1, t1))) if t1 > t0 => {
+            Some(((b1 - b0) / (t1 - t0)).clamp(0.0, 1.0))
+        }
         _ => None,
     };
     Some(CpuUse {
