@@ -315,7 +315,10 @@ paths:
         latest estimate) with `--read-access public`; only their
         `SessionSummary` with `--read-access token`. While more follow, the
         answer has a `Link: </v1/sessions?limit=N&cursor=C>; rel="next"`
-        header: follow it as it is (the cursor is opaque).
+        header: follow it as it is (the cursor is opaque). On a cluster's
+        node (`--node`), every session of the cluster: the node's own in
+        full, with `node`; the others as their creation records show them
+        (`StoredSession`).
       parameters:
         - name: limit
           in: query
@@ -339,8 +342,10 @@ paths:
                 items:
                   anyOf:
                     - $ref: "#/components/schemas/Session"
+                    - $ref: "#/components/schemas/StoredSession"
                     - $ref: "#/components/schemas/SessionSummary"
         "400": {$ref: "#/components/responses/BadRequest"}
+        "503": {$ref: "#/components/responses/Unavailable"}
         "401": {$ref: "#/components/responses/Unauthorized"}
         "403": {$ref: "#/components/responses/Forbidden"}
   /v1/simulations:
@@ -1852,19 +1857,42 @@ components:
         producers: {type: integer, minimum: 0, description: Open producer WebSockets.}
         subscribers: {type: integer, minimum: 0, description: Open subscriber WebSockets.}
         simulation: {$ref: "#/components/schemas/SimulationInfo"}
-        links:
-          type: object
-          required: [self, samples, estimates, stream, subscribe, reset, model, state, predict]
-          properties:
-            self: {type: string}
-            samples: {type: string}
-            estimates: {type: string}
-            stream: {type: string}
-            subscribe: {type: string}
-            reset: {type: string}
-            model: {type: string}
-            state: {type: string}
-            predict: {type: string}
+        node: {type: string, description: "The cluster's node serving it (in the session list of a cluster's node)."}
+        links: {$ref: "#/components/schemas/SessionLinks"}
+    StoredSession:
+      type: object
+      description: What the session list of a cluster's node shows of a session another node serves (or none does), as its creation record shows it; the counters live on its node.
+      required: [id, kind, label, created_at, status, model, diagnostics, reorder_window, epoch, node, links]
+      properties:
+        id: {type: string, pattern: "^[0-9a-f]{16}$"}
+        kind: {type: string, enum: [estimator, simulation]}
+        label: {type: [string, "null"]}
+        created_at: {type: string, format: date-time}
+        status:
+          type: string
+          enum: [running, finished, fallen, interrupted]
+          description: A simulation's is its latest snapshot's, and `interrupted` when no node runs it.
+        model: {$ref: "#/components/schemas/Model"}
+        diagnostics: {type: boolean}
+        reorder_window: {type: number, minimum: 0}
+        epoch: {type: string}
+        node: {type: [string, "null"], description: "The node whose lease on it runs; null: none (the next request for it takes it)."}
+        simulation: {$ref: "#/components/schemas/SimulationInfo"}
+        links: {$ref: "#/components/schemas/SessionLinks"}
+    SessionLinks:
+      type: object
+      description: Where a session's resources are.
+      required: [self, samples, estimates, stream, subscribe, reset, model, state, predict]
+      properties:
+        self: {type: string}
+        samples: {type: string}
+        estimates: {type: string}
+        stream: {type: string}
+        subscribe: {type: string}
+        reset: {type: string}
+        model: {type: string}
+        state: {type: string}
+        predict: {type: string}
     SessionSummary:
       type: object
       description: What `GET /v1/sessions` shows of a session with `--read-access token`.

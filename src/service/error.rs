@@ -8,6 +8,7 @@ use axum::response::{IntoResponse, Response};
 use crate::core::StepError;
 use crate::service::app::CreateError;
 use crate::service::app::cluster::LookupError;
+use crate::service::app::list::ListError;
 use crate::service::report::chain;
 use crate::service::session::view::Gap;
 use crate::service::session::{ControlError, RegistryError, SessionError};
@@ -83,6 +84,9 @@ pub enum ApiError {
     /// A simulation that could not be started.
     #[error(transparent)]
     Simulation(#[from] SimulationError),
+    /// The session list could not be read from the store (a cluster's node).
+    #[error(transparent)]
+    List(#[from] ListError),
     /// The store could not record a write (`storage_unavailable`).
     #[error("the store could not record this; nothing was applied")]
     Storage(#[from] StoreError),
@@ -173,7 +177,7 @@ impl ApiError {
             ApiError::Simulation(SimulationError::Request(_)) => ErrorCode::InvalidRequest,
             ApiError::Simulation(SimulationError::Model(_)) => ErrorCode::InvalidModel,
             ApiError::Simulation(SimulationError::Create(e)) => create_code(e),
-            ApiError::Storage(_) => ErrorCode::StorageUnavailable,
+            ApiError::Storage(_) | ApiError::List(_) => ErrorCode::StorageUnavailable,
             ApiError::InvalidJson(_) => ErrorCode::InvalidJson,
             ApiError::InvalidRequest(_) => ErrorCode::InvalidRequest,
             ApiError::PayloadTooLarge { .. } => ErrorCode::PayloadTooLarge,

@@ -189,10 +189,14 @@ def test_a_node_added_takes_a_share_and_loses_no_session() -> None:
         fresh = [client.create_session(sved.hts_model()) for _ in range(40)]
         for s in fresh:
             assert len(s.post_samples(data[:10])) == 10
-    port = (DIR / "nodes" / "d.port").read_text().strip()
-    on_d = httpx.get(f"http://127.0.0.1:{port}/v1/sessions", timeout=10).json()
-    ids = {s.id for s in fresh}
-    share = sum(1 for v in on_d if v["id"] in ids)
+        # The list, from whichever node the proxy picks, is the cluster's:
+        # every session once, each with the node serving it.
+        listed = client.sessions()
+    ids = [v["id"] for v in listed]
+    assert len(ids) == len(set(ids))
+    node_of = {v["id"]: v["node"] for v in listed}
+    assert {s.id for s in fresh} <= node_of.keys()
+    share = sum(1 for s in fresh if node_of[s.id] == "d")
     print(f"\nnode d added under 60 streams: {len(events)} resumptions; "
           f"it serves {share} of 40 new sessions")
     assert 0 < share < 40

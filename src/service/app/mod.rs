@@ -2,10 +2,12 @@
 //! registry, metrics, store, the shutdown signal and the count of open
 //! sockets and tasks. [`create`]: making and deleting sessions; [`open`]:
 //! the state restored from the store, and its snapshots at shutdown;
-//! [`cluster`]: sessions taken over and let go by a cluster's node.
+//! [`cluster`]: sessions taken over and let go by a cluster's node;
+//! [`list`]: the session list, a page at a time.
 
 pub mod cluster;
 pub mod create;
+pub mod list;
 pub mod open;
 
 pub use create::{CreateError, Durability};

@@ -8,6 +8,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::Value;
 
+use crate::service::app::list::Mark;
 use crate::service::app::{App, Durability};
 use crate::service::config::ReadAccess;
 use crate::service::error::ApiError;
@@ -132,7 +133,8 @@ pub async fn create_simulation(
 pub const SUMMARY_FIELDS: [&str; 5] = ["id", "kind", "created_at", "status", "links"];
 
 /// `GET /v1/sessions`: every session in full (`--read-access public`), or
-/// only its [`SUMMARY_FIELDS`] (`token`).
+/// only its [`SUMMARY_FIELDS`] (`token`); on a cluster's node, every
+/// session of the cluster ([`App::page`]).
 pub async fn list_sessions(State(app): State<App>, uri: Uri) -> Result<Response, ApiError> {
     let limit = parsed::<usize>(&uri, "limit")?.unwrap_or(DEFAULT_PAGE);
     if !(1..=MAX_PAGE).contains(&limit) {
@@ -141,27 +143,19 @@ pub async fn list_sessions(State(app): State<App>, uri: Uri) -> Result<Response,
         )));
     }
     let after = query_param(&uri, "cursor")
-        .map(|c| Cursor::parse(&c))
+        .map(|c| parse_cursor(&c))
         .transpose()?;
-    let all = app.registry.list();
-    let start = after.map_or(0, |c| all.partition_point(|s| Cursor::of(s) <= c));
-    let page = &all[start..all.len().min(start + limit)];
-    let mut out = Vec::with_capacity(page.len());
-    for s in page {
-        let mut v = s.view(View::Summary).await;
-        if app.config.read_access == ReadAccess::Token
-            && let Value::Object(map) = &mut v
-        {
-            map.retain(|k, _| SUMMARY_FIELDS.contains(&k.as_str()));
+    let mut page = app.page(after.as_ref(), limit).await?;
+    if app.config.read_access == ReadAccess::Token {
+        for v in &mut page.sessions {
+            if let Value::Object(map) = v {
+                map.retain(|k, _| SUMMARY_FIELDS.contains(&k.as_str()));
+            }
         }
-        out.push(v);
     }
-    let mut response = Json(out).into_response();
-    if let (Some(last), true) = (page.last(), start + limit < all.len()) {
-        let next = format!(
-            "</v1/sessions?limit={limit}&cursor={}>; rel=\"next\"",
-            Cursor::of(last)
-        );
+    let mut response = Json(page.sessions).into_response();
+    if let Some((ns, id)) = page.next {
+        let next = format!("</v1/sessions?limit={limit}&cursor={ns}.{id}>; rel=\"next\"");
         if let Ok(v) = header::HeaderValue::from_str(&next) {
             response.headers_mut().insert(header::LINK, v);
         }
@@ -174,42 +168,22 @@ pub const DEFAULT_PAGE: usize = 100;
 /// The most sessions one page may have.
 pub const MAX_PAGE: usize = 1000;
 
-/// Where a page of the session list ends: the last session's creation time
-/// (ns) and id, the order the list is in (oldest first). Opaque to clients,
-/// who follow the `Link: <...>; rel="next"` header.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
-struct Cursor(u128, String);
-
-impl Cursor {
-    fn of(s: &Session) -> Self {
-        let ns = s
-            .created_at
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos());
-        Self(ns, s.id.clone())
+/// Where a page of the session list ended, as the `Link` header wrote it:
+/// the last session's creation time (decimal ns) and id. Opaque to
+/// clients, who follow the header.
+fn parse_cursor(text: &str) -> Result<Mark, ApiError> {
+    let bad = || {
+        ApiError::InvalidRequest(format!(
+            "query parameter cursor={text:?}: not a cursor of this list"
+        ))
+    };
+    let (ns, id) = text.split_once('.').ok_or_else(bad)?;
+    let digits = !ns.is_empty() && ns.bytes().all(|b| b.is_ascii_digit());
+    let hex = id.len() == 16 && id.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'));
+    if !(digits && hex) {
+        return Err(bad());
     }
-
-    fn parse(text: &str) -> Result<Self, ApiError> {
-        let bad = || {
-            ApiError::InvalidRequest(format!(
-                "query parameter cursor={text:?}: not a cursor of this list"
-            ))
-        };
-        let (ns, id) = text.split_once('.').ok_or_else(bad)?;
-        // Exactly the form `of` writes: decimal nanoseconds, a session id.
-        let digits = !ns.is_empty() && ns.bytes().all(|b| b.is_ascii_digit());
-        let hex = id.len() == 16 && id.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'));
-        if !(digits && hex) {
-            return Err(bad());
-        }
-        Ok(Self(ns.parse().map_err(|_| bad())?, id.to_string()))
-    }
-}
-
-impl std::fmt::Display for Cursor {
-    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        write!(f, "{}.{}", self.0, self.1)
-    }
+    Ok((ns.parse().map_err(|_| bad())?, id.to_string()))
 }
 
 /// `GET /v1/sessions/{id}`.

@@ -266,8 +266,8 @@ impl SnapshotJson {
     }
 }
 
-/// Unix time of `t` in ns, as the store keeps it.
-fn unix_ns(t: SystemTime) -> u64 {
+/// Unix time of `t` in ns (0 before the epoch), as the store keeps it.
+pub fn unix_ns(t: SystemTime) -> u64 {
     t.duration_since(UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(0)

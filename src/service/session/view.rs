@@ -7,7 +7,9 @@ use serde_json::{Value, json};
 
 use crate::service::ops::time::rfc3339;
 use crate::service::session::live::Session;
+use crate::service::session::records::SessionRecord;
 use crate::service::session::shown::{Held, Shown};
+use crate::wire::session::{Kind, Status};
 
 /// How much a view of a session shows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -130,17 +132,7 @@ impl Session {
             "last_t": last_t,
             "producers": self.producers.load(Ordering::Relaxed),
             "subscribers": self.subscribers.load(Ordering::Relaxed),
-            "links": {
-                "self": format!("/v1/sessions/{id}"),
-                "samples": format!("/v1/sessions/{id}/samples"),
-                "estimates": format!("/v1/sessions/{id}/estimates"),
-                "stream": format!("/v1/sessions/{id}/stream"),
-                "subscribe": format!("/v1/sessions/{id}/subscribe"),
-                "reset": format!("/v1/sessions/{id}/reset"),
-                "model": format!("/v1/sessions/{id}/model"),
-                "state": format!("/v1/sessions/{id}/state"),
-                "predict": format!("/v1/sessions/{id}/predict"),
-            },
+            "links": links(id),
         });
         if let Some(sim) = &self.simulation {
             v["simulation"] = sim.clone();
@@ -149,6 +141,76 @@ impl Session {
             v["latest"] = latest
                 .and_then(|e| serde_json::from_str(e.as_str()).ok())
                 .unwrap_or(Value::Null);
+        }
+        v
+    }
+}
+
+/// A session's links, by id.
+fn links(id: &str) -> Value {
+    json!({
+        "self": format!("/v1/sessions/{id}"),
+        "samples": format!("/v1/sessions/{id}/samples"),
+        "estimates": format!("/v1/sessions/{id}/estimates"),
+        "stream": format!("/v1/sessions/{id}/stream"),
+        "subscribe": format!("/v1/sessions/{id}/subscribe"),
+        "reset": format!("/v1/sessions/{id}/reset"),
+        "model": format!("/v1/sessions/{id}/model"),
+        "state": format!("/v1/sessions/{id}/state"),
+        "predict": format!("/v1/sessions/{id}/predict"),
+    })
+}
+
+/// A session another node of a cluster serves (or none does), as its
+/// creation record shows it.
+pub struct Stored(SessionRecord);
+
+impl Stored {
+    /// The creation record `record`.
+    pub fn parse(record: &[u8]) -> Result<Self, serde_json::Error> {
+        serde_json::from_slice(record).map(Self)
+    }
+
+    /// Its id.
+    pub fn id(&self) -> &str {
+        &self.0.id
+    }
+
+    /// Whether it is a simulation (whose status only its snapshot knows).
+    pub fn is_simulation(&self) -> bool {
+        self.0.kind == Kind::Simulation.as_str()
+    }
+
+    /// What [`Session::view`] shows but the counters that live on its node
+    /// (seq, samples, last_t, sockets), with the `node` holding its lease.
+    /// A simulation's status is its latest snapshot's (`snapshot_status`),
+    /// and `interrupted` if no node runs it: a takeover restores it so
+    /// (simulations are not resumed).
+    pub fn view(self, snapshot_status: Option<&str>, node: Option<&str>) -> Value {
+        let r = self.0;
+        let created = std::time::UNIX_EPOCH + std::time::Duration::from_nanos(r.created_at_ns);
+        let running = Status::Running.as_str();
+        let status = match (r.kind == Kind::Simulation.as_str(), snapshot_status, node) {
+            (false, _, _) => running,
+            (true, None, None) => Status::Interrupted.as_str(),
+            (true, Some(s), None) if s == running => Status::Interrupted.as_str(),
+            (true, status, _) => status.unwrap_or(running),
+        };
+        let mut v = json!({
+            "id": r.id,
+            "kind": r.kind,
+            "label": r.label,
+            "created_at": rfc3339(created),
+            "status": status,
+            "model": r.model,
+            "diagnostics": r.diagnostics,
+            "reorder_window": r.reorder_window,
+            "epoch": r.epoch_of(),
+            "node": node,
+            "links": links(&r.id),
+        });
+        if let Some(sim) = r.simulation {
+            v["simulation"] = sim;
         }
         v
     }

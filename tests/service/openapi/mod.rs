@@ -14,7 +14,7 @@ mod responses;
 mod routes;
 mod simulations;
 
-fn spec() -> Value {
+pub(crate) fn spec() -> Value {
     serde_yaml_ng::from_str(crate::support::OPENAPI_YAML).expect("openapi.yaml parses")
 }
 
@@ -44,7 +44,7 @@ fn validator(spec: &Value, name: &str) -> jsonschema::Validator {
     jsonschema::draft202012::new(&schema).expect("schema compiles")
 }
 
-fn assert_valid(spec: &Value, name: &str, instance: &Value) {
+pub(crate) fn assert_valid(spec: &Value, name: &str, instance: &Value) {
     let v = validator(spec, name);
     let errors: Vec<String> = v
         .iter_errors(instance)

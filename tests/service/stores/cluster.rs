@@ -217,3 +217,120 @@ async fn a_database_that_comes_back_lets_a_node_serve_its_sessions_again() {
     assert_eq!(rest.as_array().unwrap()[..], expected[100..]);
     drop(pg);
 }
+
+/// Every page of `GET /v1/sessions` from `node`, `limit` a page, following
+/// its `Link` headers: the sessions and the number of pages.
+async fn list_all(node: &Sved, limit: usize) -> (Vec<Value>, usize) {
+    let mut url = node.url(&format!("/v1/sessions?limit={limit}"));
+    let (mut seen, mut pages) = (Vec::new(), 0);
+    loop {
+        let r = node.http.get(&url).send().await.unwrap();
+        assert_eq!(r.status(), 200);
+        let next = r
+            .headers()
+            .get("link")
+            .map(|v| v.to_str().unwrap().to_string());
+        let page: Vec<Value> = r.json().await.unwrap();
+        assert!(page.len() <= limit);
+        seen.extend(page);
+        pages += 1;
+        let Some(link) = next else { break };
+        url = node.url(link.trim_start_matches('<').split('>').next().unwrap());
+    }
+    (seen, pages)
+}
+
+/// The session list from any node is the cluster's: every session once, in
+/// creation order, page by page; the node's own in full, the others'
+/// without the counters that live on their node, and with that node (none
+/// for a session no node holds). A simulation whose node was killed shows
+/// as interrupted, as a takeover would restore it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_session_list_from_any_node_is_the_clusters() {
+    let url = database().await;
+    let (mut a, _da) = node(&url, "a").await;
+    let (b, _db) = node(&url, "b").await;
+    let model = hts_model();
+    let data = samples(20, 31);
+    let mut made = Vec::new();
+    for k in 0..7 {
+        made.push(if k % 2 == 0 { &a } else { &b }.create(&model).await);
+    }
+    // a serves the first three, b the next two, no node the last two.
+    for (k, (id, token)) in made.iter().enumerate().take(5) {
+        let (status, body) = if k < 3 { &a } else { &b }
+            .post_samples(id, token, &data)
+            .await;
+        assert_eq!(status, 200, "{body}");
+    }
+    let r = a
+        .http
+        .post(a.url("/v1/simulations"))
+        .json(&serde_json::json!({"mass": 70, "duration": 600.0}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let sim = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let mut ids: Vec<String> = made.iter().map(|(id, _)| id.clone()).collect();
+    ids.push(sim.clone());
+
+    let spec = crate::openapi::spec();
+    let mut lists = Vec::new();
+    for (from, me) in [(&b, "b"), (&a, "a")] {
+        let (listed, pages) = list_all(from, 3).await;
+        let got: Vec<&str> = listed.iter().map(|v| v["id"].as_str().unwrap()).collect();
+        assert_eq!((got, pages), (ids.iter().map(String::as_str).collect(), 3));
+        for (k, v) in listed.iter().enumerate() {
+            let node = match k {
+                0..3 | 7 => Some("a"),
+                3..5 => Some("b"),
+                _ => None,
+            };
+            assert_eq!(v["node"].as_str(), node, "from {me}: {v}");
+            let own = node == Some(me);
+            assert_eq!(v.get("samples").is_some(), own, "from {me}: {v}");
+            let schema = if own { "Session" } else { "StoredSession" };
+            crate::openapi::assert_valid(&spec, schema, v);
+            if own && k < 5 {
+                assert_eq!(v["samples"], 20, "from {me}: {v}");
+            }
+            let (kind, label) = match k {
+                7 => ("simulation", Value::Null),
+                _ => ("estimator", Value::from("durable")),
+            };
+            assert_eq!(
+                (&v["kind"], &v["label"]),
+                (&Value::from(kind), &label),
+                "{v}"
+            );
+            assert_eq!(v["status"], "running", "{v}");
+        }
+        lists.push(listed);
+    }
+    // What a node shows of another's session is what that node shows of it.
+    for (theirs, own) in lists[0].iter().zip(&lists[1]) {
+        for field in [
+            "created_at",
+            "model",
+            "epoch",
+            "links",
+            "diagnostics",
+            "reorder_window",
+        ] {
+            assert_eq!(theirs[field], own[field], "{field}: {theirs} and {own}");
+        }
+    }
+
+    a.kill9();
+    tokio::time::sleep(Duration::from_millis(2 * LEASE_MS + 200)).await;
+    let (listed, _) = list_all(&b, 100).await;
+    assert_eq!(listed.len(), 8);
+    for v in &listed[..3] {
+        assert_eq!(v["node"], Value::Null, "{v}");
+    }
+    assert_eq!(listed[7]["status"], "interrupted", "{}", listed[7]);
+}

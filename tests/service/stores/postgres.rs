@@ -82,21 +82,29 @@ async fn the_schema_is_made_at_first_start_and_a_newer_one_is_refused() {
     let mut server = Sved::start_on(&b, &[]).await;
     server.terminate();
     let pg = postgres::shared();
-    assert_eq!(pg.psql(&db, "SELECT version FROM sved_schema"), "2");
+    assert_eq!(pg.psql(&db, "SELECT version FROM sved_schema"), "3");
     // A second start finds it current and changes nothing.
     let (id, token) = server_with_a_session(&mut server).await;
     server.terminate();
     assert_eq!(pg.psql(&db, "SELECT count(*) FROM sved_schema"), "1");
-    // A database at version 1 (before the leases) is migrated, its
-    // sessions kept.
+    // A database at version 1 (before the leases and the list's order) is
+    // migrated, its sessions kept and put in the list's order.
     pg.psql(
         &db,
-        "DROP TABLE sved_leases; UPDATE sved_schema SET version = 1",
+        "DROP TABLE sved_leases; ALTER TABLE sved_sessions DROP COLUMN created_ns; \
+         DROP FUNCTION sved_created_ns; UPDATE sved_schema SET version = 1",
     );
     server.spawn().await;
     server.terminate();
-    assert_eq!(pg.psql(&db, "SELECT version FROM sved_schema"), "2");
+    assert_eq!(pg.psql(&db, "SELECT version FROM sved_schema"), "3");
     assert_eq!(pg.psql(&db, "SELECT count(*) FROM sved_leases"), "0");
+    let created = pg.psql(&db, "SELECT created_ns FROM sved_sessions");
+    let record = pg.psql(
+        &db,
+        "SELECT convert_from(record, 'UTF8') FROM sved_sessions",
+    );
+    let record: serde_json::Value = serde_json::from_str(&record).unwrap();
+    assert_eq!(created, record["created_at_ns"].to_string());
     server.spawn().await;
     let (status, view) = server.get(&format!("/v1/sessions/{id}")).await;
     assert_eq!((status, &view["samples"]), (200, &json!(10)));
@@ -115,7 +123,7 @@ async fn the_schema_is_made_at_first_start_and_a_newer_one_is_refused() {
         .unwrap();
     assert!(!status.success());
     assert!(
-        err.contains("has schema version 99; this sved knows versions up to 2"),
+        err.contains("has schema version 99; this sved knows versions up to 3"),
         "{err}"
     );
 }

@@ -369,7 +369,9 @@ class Client:
     def sessions(self) -> list[dict[str, Any]]:
         """``GET /v1/sessions``: every session's summary (id, kind, label,
         created_at, status, model, counters, links), oldest first (the
-        server's pages, followed by their ``Link: rel="next"`` headers)."""
+        server's pages, followed by their ``Link: rel="next"`` headers).
+        From a cluster's node, every session of the cluster, each with its
+        ``node``; the counters only for that node's own."""
         call = _api.list_sessions()
         out: list[dict[str, Any]] = []
         path, params = call.path, call.params

@@ -55,6 +55,10 @@ impl Leases {
         Self { pool, node }
     }
 
+    pub(super) fn pool(&self) -> &Pool {
+        &self.pool
+    }
+
     /// This node's name.
     pub fn node(&self) -> &str {
         &self.node.name

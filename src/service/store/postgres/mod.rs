@@ -5,8 +5,9 @@
 //! ([`Handle::block_on`]), so the connections live there.
 //!
 //! - [`schema`]: the tables, created and migrated at start (versioned);
-//!   [`leases`]: a cluster node's leases on its sessions; `write`: a
-//!   group's writes, fenced; [`error`]: what goes wrong.
+//!   [`leases`]: a cluster node's leases on its sessions; [`list`]: the
+//!   cluster's session list; `write`: a group's writes, fenced; [`error`]:
+//!   what goes wrong.
 //!
 //! A commit is one transaction (`synchronous_commit` as the database sets
 //! it: on by default, the WAL flushed before COMMIT returns). The appends
@@ -16,6 +17,7 @@
 
 pub mod error;
 pub mod leases;
+pub mod list;
 pub mod schema;
 mod write;
 

@@ -41,6 +41,22 @@ const MIGRATIONS: &[&str] = &[
          wanted_by text
      );
      CREATE INDEX sved_leases_owner ON sved_leases (owner);",
+    // 3: the session list's order (creation time, then id), read off the
+    // creation record's `created_at_ns` (the JSON `session::records`
+    // writes), kept by the database at every insert; indexed for its pages.
+    // Records stay opaque to the store: one that is not such JSON gets
+    // none, and is not listed.
+    "CREATE FUNCTION sved_created_ns(record bytea) RETURNS bigint
+         IMMUTABLE STRICT LANGUAGE plpgsql
+         AS $$ BEGIN
+             RETURN (convert_from(record, 'UTF8')::jsonb ->> 'created_at_ns')::bigint;
+         EXCEPTION WHEN others THEN
+             RETURN NULL;
+         END $$;
+     ALTER TABLE sved_sessions
+         ADD COLUMN created_ns bigint GENERATED ALWAYS AS (sved_created_ns(record)) STORED;
+     CREATE INDEX sved_sessions_listed ON sved_sessions (created_ns, id COLLATE \"C\")
+         WHERE quarantine IS NULL;",
 ];
 
 /// The schema version this server writes.
