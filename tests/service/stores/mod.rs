@@ -9,6 +9,7 @@
 
 mod cluster;
 mod contract;
+mod fencing;
 mod postgres;
 
 use std::path::PathBuf;

@@ -32,7 +32,7 @@ pub mod routes {
 /// backends, opened by the tests of its contract.
 pub mod store {
     pub use sved::service::store::health::{Failure, StoreState};
-    pub use sved::service::store::postgres::Postgres;
+    pub use sved::service::store::postgres::{Node, Postgres};
     pub use sved::service::store::{
         Backend, FILE_NAME, OpenError, Opened, Quarantined, Store, StoreError, StoreStats,
         StoredSession, stats,

@@ -176,6 +176,9 @@ impl Backend for Postgres {
         let node = self.node.as_ref();
         self.run(async |pool: &Pool| {
             let mut client = pool.get().await?;
+            if write::appends_only(ops) {
+                return write::write_appends(&client, node, ops).await;
+            }
             let txn = client.transaction().await?;
             let fenced = write::write(&txn, node, ops).await?;
             txn.commit().await?;

@@ -8,10 +8,16 @@
 
 use std::collections::HashMap;
 
+use deadpool_postgres::ClientWrapper as Client;
 use deadpool_postgres::Transaction;
+use tokio_postgres::Row;
 
 use super::{Node, PgError, seq};
 use crate::service::store::backend::{Fenced, Op};
+
+/// Log entries in one statement: ids, seqs and batches as arrays.
+const INSERT_LOG: &str = "INSERT INTO sved_log (id, seq, batch)
+     SELECT * FROM unnest($1::text[], $2::bigint[], $3::bytea[])";
 
 /// The appends gathered since the last other write: one statement.
 #[derive(Default)]
@@ -26,12 +32,7 @@ impl Appends<'_> {
         if self.ids.is_empty() {
             return Ok(());
         }
-        let insert = txn
-            .prepare_cached(
-                "INSERT INTO sved_log (id, seq, batch)
-                 SELECT * FROM unnest($1::text[], $2::bigint[], $3::bytea[])",
-            )
-            .await?;
+        let insert = txn.prepare_cached(INSERT_LOG).await?;
         txn.execute(&insert, &[&self.ids, &self.seqs, &self.batches])
             .await?;
         self.ids.clear();
@@ -68,18 +69,83 @@ async fn fences(txn: &Transaction<'_>, node: &Node, ops: &[Op<'_>]) -> Result<Fe
              ORDER BY id FOR SHARE",
         )
         .await?;
-    let held: HashMap<String, i64> = txn
-        .query(&check, &[&ids, &node.name])
-        .await?
-        .iter()
-        .map(|r| (r.get(0), r.get(1)))
-        .collect();
-    Ok(ops
-        .iter()
+    let held = txn.query(&check, &[&ids, &node.name]).await?;
+    Ok(fenced_of(ops, &held))
+}
+
+/// The sessions of `ops` whose fence is not the one in `held` (rows of id
+/// and fence: the leases the node holds).
+fn fenced_of(ops: &[Op<'_>], held: &[Row]) -> Fenced {
+    let held: HashMap<&str, i64> = held.iter().map(|r| (r.get(0), r.get(1))).collect();
+    ops.iter()
         .filter_map(fenced_write)
         .filter(|(id, fence)| held.get(*id).is_none_or(|&f| f as u64 != *fence))
         .map(|(id, _)| id.to_string())
-        .collect())
+        .collect()
+}
+
+/// Whether every write of `ops` is an append: the group that
+/// [`write_appends`] commits in one statement.
+pub(super) fn appends_only(ops: &[Op<'_>]) -> bool {
+    ops.iter().all(|op| matches!(op, Op::Append { .. }))
+}
+
+/// A group of appends only, committed as one statement outside any
+/// explicit transaction (one round trip: a statement is a transaction of
+/// its own, its WAL flushed before it returns). On a node, the statement
+/// locks the sessions' lease rows `FOR SHARE` in id order, as [`write`]'s
+/// check does, and inserts only the entries whose fence the node holds.
+pub(super) async fn write_appends(
+    client: &Client,
+    node: Option<&Node>,
+    ops: &[Op<'_>],
+) -> Result<Fenced, PgError> {
+    let mut appends = Appends::default();
+    let mut fences = Vec::with_capacity(ops.len());
+    for op in ops {
+        if let Op::Append {
+            id,
+            fence,
+            seq: s,
+            batch,
+        } = *op
+        {
+            appends.ids.push(id);
+            appends.seqs.push(seq(s)?);
+            appends.batches.push(batch);
+            fences.push(seq(fence)?);
+        }
+    }
+    let Some(node) = node else {
+        let insert = client.prepare_cached(INSERT_LOG).await?;
+        let a = &appends;
+        client
+            .execute(&insert, &[&a.ids, &a.seqs, &a.batches])
+            .await?;
+        return Ok(Fenced::new());
+    };
+    let insert = client
+        .prepare_cached(
+            "WITH w AS (
+                 SELECT * FROM unnest($1::text[], $2::bigint[], $3::bytea[], $4::bigint[])
+                     AS w(id, seq, batch, fence)),
+             held AS (
+                 SELECT l.id, l.fence FROM sved_leases l
+                  WHERE l.id IN (SELECT id FROM w) AND l.owner = $5
+                  ORDER BY l.id FOR SHARE),
+             ins AS (
+                 INSERT INTO sved_log (id, seq, batch)
+                 SELECT w.id, w.seq, w.batch FROM w JOIN held h ON h.id = w.id AND h.fence = w.fence
+                 ORDER BY w.id, w.seq
+                 RETURNING 1)
+             SELECT id, fence FROM held",
+        )
+        .await?;
+    let a = &appends;
+    let held = client
+        .query(&insert, &[&a.ids, &a.seqs, &a.batches, &fences, &node.name])
+        .await?;
+    Ok(fenced_of(ops, &held))
 }
 
 /// The writes of `ops`, in order, inside `txn`; on a node (`node`), those
