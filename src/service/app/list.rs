@@ -79,8 +79,8 @@ impl App {
             let own = self.registry.get(&l.id).ok();
             let own = own.filter(|s| l.owner.as_deref() == Some(me) && s.lease_valid());
             match (own, Stored::parse(&l.record)) {
-                (Some(s), _) => shown.push(Shown::Own(s)),
-                (None, Ok(stored)) => shown.push(Shown::Other(Box::new(stored), l.owner)),
+                (Some(s), _) => shown.push(Entry::Own(s)),
+                (None, Ok(stored)) => shown.push(Entry::Other(Box::new(stored), l.owner)),
                 (None, Err(e)) => {
                     tracing::warn!(id = %l.id, error = %e, "a creation record does not parse: left out of the list");
                 }
@@ -89,7 +89,7 @@ impl App {
         let simulations: Vec<&str> = shown
             .iter()
             .filter_map(|s| match s {
-                Shown::Other(stored, _) if stored.is_simulation() => Some(stored.id()),
+                Entry::Other(stored, _) if stored.is_simulation() => Some(stored.id()),
                 _ => None,
             })
             .collect();
@@ -100,12 +100,12 @@ impl App {
         let mut sessions = Vec::with_capacity(shown.len());
         for s in shown {
             sessions.push(match s {
-                Shown::Own(s) => {
+                Entry::Own(s) => {
                     let mut v = s.view(View::Summary).await;
                     v["node"] = Value::from(me);
                     v
                 }
-                Shown::Other(stored, owner) => {
+                Entry::Other(stored, owner) => {
                     let st = status.get(stored.id()).map(String::as_str);
                     stored.view(st, owner.as_deref())
                 }
@@ -116,7 +116,7 @@ impl App {
 }
 
 /// A session of a cluster's page: this node's, or another's (or none's).
-enum Shown {
+enum Entry {
     Own(Arc<Session>),
     Other(Box<Stored>, Option<String>),
 }
