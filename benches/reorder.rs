@@ -11,6 +11,10 @@
 //! session without a window: the machine's speed at the time, by which runs
 //! of different hours compare). The session is cloned for
 //! each iteration outside the timed part. The allocator is the server's.
+//! An estimate's JSON is written when a reader first needs it: the
+//! `, written` cases also write the whole JSON of every estimate the
+//! sample produced (its own and the revisions), as a full-JSON subscriber
+//! or a read of the history would have it.
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use sved::core::Estimator;
@@ -95,7 +99,7 @@ fn bench(c: &mut Criterion) {
     };
 
     let mut g = c.benchmark_group("reorder");
-    let mut case = |name: &str, track: &Track, sample: Sample| {
+    let mut case = |name: &str, track: &Track, sample: Sample, write: bool| {
         g.bench_function(name, |b| {
             b.iter_batched(
                 || track.clone(),
@@ -107,7 +111,11 @@ fn bench(c: &mut Criterion) {
                         &budget,
                     )
                     .unwrap();
-                    (tr, out)
+                    let bytes: usize = match write {
+                        true => out.held.iter().map(|h| h.json.as_str().len()).sum(),
+                        false => 0,
+                    };
+                    (tr, out, bytes)
                 },
                 BatchSize::PerIteration,
             )
@@ -118,10 +126,13 @@ fn bench(c: &mut Criterion) {
     eprintln!(
         "late samples: 0.995 s back re-applies {far_later} later samples, 0.095 s back {near_later}"
     );
-    case("late_0.995s", &track, far);
-    case("late_0.095s", &track, near);
-    case("in_order", &track, next[0].clone());
-    case("in_order_no_window", &plain, next[0].clone());
+    case("late_0.995s", &track, far.clone(), false);
+    case("late_0.995s, written", &track, far, true);
+    case("late_0.095s", &track, near.clone(), false);
+    case("late_0.095s, written", &track, near, true);
+    case("in_order", &track, next[0].clone(), false);
+    case("in_order, written", &track, next[0].clone(), true);
+    case("in_order_no_window", &plain, next[0].clone(), false);
     g.finish();
 }
 

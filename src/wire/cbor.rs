@@ -3,10 +3,6 @@
 //! built; definite lengths, every non-integer a float64); binary sample
 //! frames are decoded into [`Sample`](crate::wire::Sample)s ([`parse_cbor_frame`](crate::wire::cbor::parse_cbor_frame)).
 
-use std::cell::RefCell;
-
-use super::fields::{Fields, select};
-
 mod frame;
 mod string;
 #[cfg(test)]
@@ -46,25 +42,6 @@ pub fn json_to_cbor(json: &str, out: &mut Vec<u8>) -> Result<(), CborError> {
         out.truncate(start);
     }
     result
-}
-
-thread_local! {
-    static SCRATCH: RefCell<String> = const { RefCell::new(String::new()) };
-}
-
-/// Appends to `out` the CBOR of [`select`]`(json, fields)`: the selected
-/// fields of an Estimate's JSON text, in the binary encoding (through a
-/// per-thread scratch text: no allocation once warm). An error only for a
-/// `json` that is not JSON.
-pub fn select_cbor(json: &str, fields: Fields, out: &mut Vec<u8>) -> Result<(), CborError> {
-    if fields.is_all() {
-        return json_to_cbor(json, out);
-    }
-    SCRATCH.with_borrow_mut(|scratch| {
-        scratch.clear();
-        select(json, fields, scratch);
-        json_to_cbor(scratch, out)
-    })
 }
 
 /// Appends the head of an array of `n` items (each then appended).

@@ -6,18 +6,65 @@
 
 use crate::core::Estimator;
 use crate::core::ellipsoid;
-use crate::core::estimator::{Diagnostics, IdentificationView, IdentifiedBounds};
+use crate::core::estimator::{Diagnostics, IdentificationView, IdentifiedBounds, SveView};
+use crate::wire::fields::{Field, Fields, Members};
 
 /// A JSON writer for numbers in serde_json's format (shortest round-trip
-/// digits, `null` for NaN and infinities).
+/// digits, `null` for NaN and infinities) that notes where each top-level
+/// member of the Estimate lies.
 struct Json<'a> {
     out: &'a mut String,
     digits: zmij::Buffer,
+    /// The members written; the others are skipped.
+    fields: Fields,
+    /// Where the Estimate's text begins in `out`.
+    base: usize,
+    /// The member being written and its start, relative to `base`.
+    open: Option<(Field, usize)>,
+    members: Members,
 }
 
-impl Json<'_> {
+impl<'a> Json<'a> {
+    /// A writer appending to `out`.
+    fn new(out: &'a mut String, fields: Fields) -> Self {
+        Self {
+            base: out.len(),
+            out,
+            digits: zmij::Buffer::new(),
+            fields,
+            open: None,
+            members: Members::default(),
+        }
+    }
+
     fn raw(&mut self, s: &str) {
         self.out.push_str(s);
+    }
+
+    /// Begins top-level member `f` (its comma unless it is the first, its
+    /// key and colon), ending the one before; false, writing nothing, if
+    /// `f` is not selected (its value is then not to be written).
+    fn member(&mut self, f: Field) -> bool {
+        if !self.fields.has(f) {
+            return false;
+        }
+        let first = self.open.is_none();
+        self.end_member();
+        if !first {
+            self.out.push(',');
+        }
+        self.open = Some((f, self.out.len() - self.base));
+        self.out.push('"');
+        self.out.push_str(f.name());
+        self.out.push_str("\":");
+        true
+    }
+
+    /// Ends the member being written, if any.
+    fn end_member(&mut self) {
+        if let Some((f, start)) = self.open.take() {
+            self.members.set(f, start, self.out.len() - self.base);
+        }
     }
 
     fn num(&mut self, v: f64) {
@@ -57,12 +104,30 @@ impl Json<'_> {
         self.out.push(']');
     }
 
-    /// `key` (with its quotes, leading comma and colon), then `value` or null.
-    fn field(&mut self, key: &str, value: Option<impl FnOnce(&mut Self)>) {
-        self.raw(key);
+    /// Member `f`: `value`, or null.
+    fn field(&mut self, f: Field, value: Option<impl FnOnce(&mut Self)>) {
+        if !self.member(f) {
+            return;
+        }
         match value {
             Some(write) => write(self),
             None => self.raw("null"),
+        }
+    }
+
+    /// Members `fs`, each null.
+    fn nulls(&mut self, fs: &[Field]) {
+        for &f in fs {
+            if self.member(f) {
+                self.raw("null");
+            }
+        }
+    }
+
+    /// Member `f`: the literal `text`.
+    fn literal(&mut self, f: Field, text: &str) {
+        if self.member(f) {
+            self.raw(text);
         }
     }
 }
@@ -98,48 +163,129 @@ impl Stamp {
     }
 }
 
+/// What an Estimate is written from: an estimator's state as it stands, or
+/// a copy of it kept for later ([`Output`](super::output::Output)), and the
+/// estimate's stamp and true state.
+#[derive(Clone, Copy, Debug)]
+pub struct Parts<'a> {
+    /// Its seq and the seq it revises.
+    pub stamp: Stamp,
+    /// The sample's time.
+    pub t: f64,
+    /// The set.
+    pub sve: SveView<'a>,
+    /// Identification, if the model has it.
+    pub identification: Option<IdentificationView<'a>>,
+    /// Whether the gate set the sample aside, if the model has a gate.
+    pub gated: Option<bool>,
+    /// Diagnostics, if the session asked for them.
+    pub diagnostics: Option<&'a Diagnostics>,
+    /// The true state (a simulation's).
+    pub truth: Option<&'a [f64]>,
+}
+
+impl<'a> Parts<'a> {
+    /// The parts of `est`'s estimate as it stands.
+    pub fn of(est: &'a Estimator, stamp: Stamp, truth: Option<&'a [f64]>) -> Self {
+        Self {
+            stamp,
+            t: est.t(),
+            sve: est.sve_view(),
+            identification: est.identification(),
+            gated: est.has_gate().then(|| est.gated()),
+            diagnostics: est.diagnostics(),
+            truth,
+        }
+    }
+}
+
 /// [`write_estimate`] with the estimate's `seq` and `revises` first, as
-/// serde writes an [`Estimate`](super::Estimate) that has them.
-pub fn write_stamped(est: &Estimator, stamp: Stamp, truth: Option<&[f64]>, out: &mut String) {
-    let sve = est.sve_view();
+/// serde writes an [`Estimate`](super::Estimate) that has them; where each
+/// of its members lies in the text appended.
+pub fn write_stamped(
+    est: &Estimator,
+    stamp: Stamp,
+    truth: Option<&[f64]>,
+    out: &mut String,
+) -> Members {
+    write_parts(&Parts::of(est, stamp, truth), Fields::ALL, out)
+}
+
+/// Appends the members `fields` of the Estimate of `parts` to `out`, the
+/// others never written: the same bytes as [`select`](super::fields::select)
+/// of the whole Estimate, as serde writes that subset. Where each member
+/// lies in what was appended.
+pub fn write_parts(parts: &Parts, fields: Fields, out: &mut String) -> Members {
+    let sve = parts.sve;
     let n = sve.centre.len();
-    let mut w = Json {
-        out,
-        digits: zmij::Buffer::new(),
-    };
+    let mut w = Json::new(out, fields);
     w.raw("{");
-    if let Some(seq) = stamp.seq {
-        w.raw("\"seq\":");
+    if let Some(seq) = parts.stamp.seq
+        && w.member(Field::Seq)
+    {
         w.int(seq);
-        w.raw(",");
     }
-    if let Some(revises) = stamp.revises {
-        w.raw("\"revises\":");
+    if let Some(revises) = parts.stamp.revises
+        && w.member(Field::Revises)
+    {
         w.int(revises);
-        w.raw(",");
     }
-    w.raw("\"t\":");
-    w.num(est.t());
-    let bounded = sve.verifiable && finite(sve.centre) && finite(sve.p);
-    if bounded {
-        let (c, p) = (sve.centre, sve.p);
-        let scale = sve.d + sve.rho;
-        let half = scale.max(0.0);
-        w.raw(",\"centre\":");
+    if w.member(Field::T) {
+        w.num(parts.t);
+    }
+    if sve.verifiable && finite(sve.centre) && finite(sve.p) {
+        write_set(&mut w, &sve, n);
+    } else {
+        use Field::*;
+        w.nulls(&[Centre, P, Rho, Shape, Bounds, SemiAxes, Axes, Volume]);
+        w.literal(Realizable, "false");
+        w.literal(Verifiable, "false");
+    }
+    if let Some(id) = &parts.identification {
+        write_identification(&mut w, id, n);
+    }
+    if let Some(gated) = parts.gated {
+        w.literal(Field::Gated, if gated { "true" } else { "false" });
+    }
+    if let Some(d) = parts.diagnostics
+        && w.member(Field::Diagnostics)
+    {
+        write_diagnostics(&mut w, d);
+    }
+    if let Some(x) = parts.truth
+        && w.member(Field::Truth)
+    {
+        w.list(x.len(), |i| x[i]);
+    }
+    w.end_member();
+    w.raw("}");
+    w.members
+}
+
+/// The members of a bounded set, `centre` to `verifiable`.
+fn write_set(w: &mut Json, sve: &SveView, n: usize) {
+    let (c, p) = (sve.centre, sve.p);
+    let scale = sve.d + sve.rho;
+    let half = scale.max(0.0);
+    if w.member(Field::Centre) {
         w.list(n, |i| c[i]);
-        w.raw(",\"p\":");
+    }
+    if w.member(Field::P) {
         w.rows(n, |i, j| p[i + j * n]);
-        w.raw(",\"rho\":");
+    }
+    if w.member(Field::Rho) {
         w.num(sve.rho);
-        let shape_finite = p.iter().all(|v| (v * scale).is_finite());
-        w.field(
-            ",\"shape\":",
-            shape_finite.then_some(|w: &mut Json| w.rows(n, |i, j| p[i + j * n] * scale)),
-        );
+    }
+    let shape_finite = p.iter().all(|v| (v * scale).is_finite());
+    w.field(
+        Field::Shape,
+        shape_finite.then_some(|w: &mut Json| w.rows(n, |i, j| p[i + j * n] * scale)),
+    );
+    if w.fields.has(Field::Bounds) {
         let bound = |i: usize, side: f64| c[i] + side * (half * p[i * n + i]).sqrt();
         let bounds_finite = (0..n).all(|i| bound(i, -1.0).is_finite() && bound(i, 1.0).is_finite());
         w.field(
-            ",\"bounds\":",
+            Field::Bounds,
             bounds_finite.then_some(|w: &mut Json| {
                 w.raw("[");
                 for i in 0..n {
@@ -151,80 +297,63 @@ pub fn write_stamped(est: &Estimator, stamp: Stamp, truth: Option<&[f64]>, out: 
                 w.raw("]");
             }),
         );
-        write_axes(&mut w, p, scale, n, shape_finite);
-        w.raw(if sve.realizable() {
-            ",\"realizable\":true,\"verifiable\":true"
-        } else {
-            ",\"realizable\":false,\"verifiable\":true"
-        });
-    } else {
-        w.raw(
-            ",\"centre\":null,\"p\":null,\"rho\":null,\"shape\":null,\"bounds\":null,\
-             \"semi_axes\":null,\"axes\":null,\"volume\":null,\
-             \"realizable\":false,\"verifiable\":false",
-        );
     }
-    if let Some(id) = est.identification() {
-        write_identification(&mut w, &id, n);
+    if w.fields.has(Field::SemiAxes) || w.fields.has(Field::Axes) || w.fields.has(Field::Volume) {
+        write_axes(w, p, scale, n, shape_finite);
     }
-    if est.has_gate() {
-        w.raw(if est.gated() {
-            ",\"gated\":true"
-        } else {
-            ",\"gated\":false"
-        });
-    }
-    if let Some(d) = est.diagnostics() {
-        write_diagnostics(&mut w, d);
-    }
-    if let Some(x) = truth {
-        w.raw(",\"truth\":");
-        w.list(x.len(), |i| x[i]);
-    }
-    w.raw("}");
+    w.literal(
+        Field::Realizable,
+        if sve.realizable() { "true" } else { "false" },
+    );
+    w.literal(Field::Verifiable, "true");
 }
 
-/// `,"semi_axes":...,"axes":...,"volume":...` of the set with shape
-/// `scale * p` (n x n, column-major); all null when the shape overflowed.
+/// `semi_axes`, `axes` and `volume` of the set with shape `scale * p`
+/// (n x n, column-major); all null when the shape overflowed.
 fn write_axes(w: &mut Json, p: &[f64], scale: f64, n: usize, shape_finite: bool) {
     if !shape_finite {
-        w.raw(",\"semi_axes\":null,\"axes\":null,\"volume\":null");
+        w.nulls(&[Field::SemiAxes, Field::Axes, Field::Volume]);
     } else if n == 2 {
         let (semi, dirs, volume) =
             ellipsoid::axes2([p[0] * scale, p[1] * scale, p[2] * scale, p[3] * scale]);
         w.field(
-            ",\"semi_axes\":",
+            Field::SemiAxes,
             finite(&semi).then_some(|w: &mut Json| w.list(2, |i| semi[i])),
         );
         w.field(
-            ",\"axes\":",
+            Field::Axes,
             (finite(&dirs[0]) && finite(&dirs[1]))
                 .then_some(|w: &mut Json| w.rows(2, |i, j| dirs[i][j])),
         );
-        w.raw(",\"volume\":");
-        w.num(volume);
+        if w.member(Field::Volume) {
+            w.num(volume);
+        }
     } else {
         let shape: Vec<f64> = p.iter().map(|v| v * scale).collect();
         let (semi, dirs, volume) = ellipsoid::axes(n, &shape);
         w.field(
-            ",\"semi_axes\":",
+            Field::SemiAxes,
             finite(&semi).then_some(|w: &mut Json| w.list(semi.len(), |i| semi[i])),
         );
         w.field(
-            ",\"axes\":",
+            Field::Axes,
             (!dirs.is_empty() && dirs.iter().all(|d| finite(d))).then_some(|w: &mut Json| {
                 w.rows(dirs.len(), |i, j| dirs[i][j]);
             }),
         );
-        w.raw(",\"volume\":");
-        w.num(volume);
+        if w.member(Field::Volume) {
+            w.num(volume);
+        }
     }
 }
 
-/// `,"identification":{...}` of either kind, in the field order of
+/// Member `identification` of either kind, in the field order of
 /// [`IdentificationOut`](super::IdentificationOut)'s variants; left out
 /// rather than sent with nulls when anything overflowed.
 fn write_identification(w: &mut Json, id: &IdentificationView, n: usize) {
+    if !w.fields.has(Field::Identification) {
+        return;
+    }
     let iv = id.interval;
     let interval = [iv.interval.0, iv.interval.1];
     let bounds_finite = match id.bounds {
@@ -244,7 +373,10 @@ fn write_identification(w: &mut Json, id: &IdentificationView, n: usize) {
         return;
     }
     let probabilities = id.probabilities;
-    w.raw(",\"identification\":{\"probabilities\":");
+    if !w.member(Field::Identification) {
+        return;
+    }
+    w.raw("{\"probabilities\":");
     w.list(probabilities.len(), |i| probabilities[i]);
     match id.bounds {
         IdentifiedBounds::Hts(b) => {
@@ -288,10 +420,10 @@ fn write_identification(w: &mut Json, id: &IdentificationView, n: usize) {
     w.raw("}");
 }
 
-/// `,"diagnostics":{...}`, in the field order of
+/// The value of member `diagnostics`, in the field order of
 /// [`DiagnosticsOut`](super::DiagnosticsOut).
 fn write_diagnostics(w: &mut Json, d: &Diagnostics) {
-    w.raw(",\"diagnostics\":{\"innovation\":[");
+    w.raw("{\"innovation\":[");
     for (i, e) in d.innovation.iter().enumerate() {
         if i > 0 {
             w.raw(",");
@@ -304,18 +436,19 @@ fn write_diagnostics(w: &mut Json, d: &Diagnostics) {
     w.num(d.budget);
     w.raw(",\"budget_share\":");
     w.num(d.budget_share().unwrap_or(f64::NAN));
-    w.field(
-        ",\"log_likelihoods\":",
-        d.log_likelihoods()
-            .map(|ll| move |w: &mut Json| w.list(ll.len(), |i| ll[i])),
-    );
+    w.raw(",\"log_likelihoods\":");
+    match d.log_likelihoods() {
+        Some(ll) => w.list(ll.len(), |i| ll[i]),
+        None => w.raw("null"),
+    }
     w.raw("}");
 }
 
 #[cfg(test)]
 mod tests {
-    use super::write_estimate;
+    use super::{Stamp, write_stamped};
     use crate::core::{Estimator, Measurement};
+    use crate::wire::fields::{ESTIMATE_FIELDS, Fields, select};
     use crate::wire::{Estimate, ModelSpec};
 
     fn estimator(model: &str) -> Estimator {
@@ -329,8 +462,16 @@ mod tests {
             let mut e = Estimate::of(est);
             e.truth = t.map(<[f64]>::to_vec);
             let mut fast = String::new();
-            write_estimate(est, t, &mut fast);
+            let members = write_stamped(est, Stamp::default(), t, &mut fast);
             assert_eq!(fast, serde_json::to_string(&e).unwrap());
+            // Each member where the writer says it is: as a scan finds it.
+            for i in 0..ESTIMATE_FIELDS.len() {
+                let f = Fields::from_bits(1 << i | 1 << (i * 7 % ESTIMATE_FIELDS.len()));
+                let (mut by_members, mut by_scan) = (String::new(), String::new());
+                members.select(&fast, f, &mut by_members);
+                select(&fast, f, &mut by_scan);
+                assert_eq!(by_members, by_scan, "{f}");
+            }
         }
     }
 
@@ -369,10 +510,7 @@ mod tests {
 
     fn written(write: impl FnOnce(&mut super::Json)) -> String {
         let mut out = String::from("x");
-        let mut w = super::Json {
-            out: &mut out,
-            digits: zmij::Buffer::new(),
-        };
+        let mut w = super::Json::new(&mut out, crate::wire::fields::Fields::ALL);
         write(&mut w);
         out
     }

@@ -1,6 +1,8 @@
 //! Selecting top-level fields of an Estimate (`?fields=t,centre,bounds`),
 //! written straight from its JSON text: an estimate is written once and each
 //! consumer gets the members it asked for, copied without parsing the values.
+//! The writer notes where each member lies ([`Members`]), so a selection of
+//! a freshly written estimate is a few copies; any other text is scanned.
 
 use std::fmt;
 
@@ -30,6 +32,77 @@ pub const ESTIMATE_FIELDS: [&str; 17] = [
     "diagnostics",
     "truth",
 ];
+
+/// A top-level field of an Estimate, by its position in [`ESTIMATE_FIELDS`].
+#[allow(missing_docs)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Field {
+    Seq,
+    Revises,
+    T,
+    Centre,
+    P,
+    Rho,
+    Shape,
+    Bounds,
+    SemiAxes,
+    Axes,
+    Volume,
+    Realizable,
+    Verifiable,
+    Identification,
+    Gated,
+    Diagnostics,
+    Truth,
+}
+
+impl Field {
+    /// Its name on the wire.
+    pub const fn name(self) -> &'static str {
+        ESTIMATE_FIELDS[self as usize]
+    }
+}
+
+/// Where each top-level member of one written Estimate lies in its text:
+/// the byte range of `"key":value` (empty for a member left out), as the
+/// writer recorded it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Members([(u32, u32); ESTIMATE_FIELDS.len()]);
+
+impl Members {
+    /// Records that member `f` spans bytes `start..end` of the text.
+    pub fn set(&mut self, f: Field, start: usize, end: usize) {
+        // An Estimate's text is bounded by its model's size, far below 4 GiB.
+        self.0[f as usize] = (start as u32, end as u32);
+    }
+
+    /// Appends to `out` what [`select`]`(json, fields, out)` appends, for
+    /// the `json` these members were recorded from: the selected members
+    /// copied by their ranges, no scan. Ranges that do not fit `json` are
+    /// skipped.
+    pub fn select(&self, json: &str, fields: Fields, out: &mut String) {
+        if fields.is_all() {
+            out.push_str(json);
+            return;
+        }
+        out.push('{');
+        let mut first = true;
+        for (i, &(start, end)) in self.0.iter().enumerate() {
+            if start == end || fields.0 & 1 << i == 0 {
+                continue;
+            }
+            let Some(member) = json.get(start as usize..end as usize) else {
+                continue;
+            };
+            if !first {
+                out.push(',');
+            }
+            first = false;
+            out.push_str(member);
+        }
+        out.push('}');
+    }
+}
 
 /// A set of top-level Estimate fields: bit `i` is `ESTIMATE_FIELDS[i]`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -104,6 +177,11 @@ impl Fields {
     /// The set as bits (bit `i` for `ESTIMATE_FIELDS[i]`).
     pub const fn bits(self) -> u32 {
         self.0
+    }
+
+    /// Whether `f` is selected.
+    pub const fn has(self, f: Field) -> bool {
+        self.0 & 1 << f as usize != 0
     }
 
     /// Whether every field is selected.

@@ -2,7 +2,8 @@
 //! section 6): [`model::ModelSpec`], [`sample::Sample`], [`estimate::Estimate`],
 //! the simulator's [`Truth`], a simulated plant's input ([`simulation::InputSpec`])
 //! and an estimator's exported state ([`state::StateExport`]); the selection
-//! of an Estimate's fields from its JSON text ([`fields`]) and the binary
+//! of an Estimate's fields from its JSON text ([`fields`]), an estimator's
+//! output copied to be written later ([`output`]), and the binary
 //! encoding, CBOR, of estimates and samples ([`cbor`]).
 
 pub mod batch;
@@ -16,6 +17,7 @@ pub mod examples;
 pub mod fields;
 pub mod handshake;
 pub mod model;
+pub mod output;
 pub mod sample;
 pub mod session;
 pub mod simulation;

@@ -10,6 +10,8 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::core::Model;
+use crate::wire::fields::Members;
+use crate::wire::output::Output;
 
 /// Default of `--max-answer-bytes`.
 pub const DEFAULT_MAX_ANSWER_BYTES: usize = 32 << 20;
@@ -20,8 +22,11 @@ pub const DEFAULT_MAX_SESSIONS_MEMORY_MB: u64 = 2048;
 
 /// Longest a number is written (`-1.2345678901234567e-308`) and its comma.
 const NUMBER_BYTES: usize = 25;
-/// The keys, brackets and flags of an Estimate, and a simulation's truth key.
-const ESTIMATE_FIXED_BYTES: usize = 512;
+/// The keys, brackets and flags of an Estimate, a simulation's truth key,
+/// where its members lie ([`Members`], kept beside the text), and the
+/// estimator's output it is written from ([`Output`], kept with it).
+const ESTIMATE_FIXED_BYTES: usize =
+    512 + std::mem::size_of::<Members>() + std::mem::size_of::<Output>();
 /// What a session holds besides its estimator and history (its maps,
 /// locks, channel, counters): measured about 100 KiB per HTS session with
 /// identification in all (`tests/service/abuse/memory.rs`).
@@ -30,7 +35,8 @@ const SESSION_FIXED_BYTES: u64 = 32 << 10;
 /// The sizes that follow from a session's model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Footprint {
-    /// The most bytes one Estimate of the model takes as JSON.
+    /// The most bytes one Estimate of the model takes, as JSON and as the
+    /// output it is written from.
     pub estimate_bytes: usize,
     /// The estimator's own state, bytes (about).
     pub estimator_bytes: u64,
@@ -56,11 +62,23 @@ impl Footprint {
         } else {
             0
         };
+        // The output's copy: centre, p, truth; probabilities, grid, terms,
+        // the mixture.
+        let copied = n
+            + n * n
+            + n
+            + if hypotheses > 0 {
+                2 * hypotheses + terms + n + n * n
+            } else {
+                0
+            };
         // The SVE and its scratch space (about 16 n x n matrices), and per
         // filter its state, its cached discretisations (8 intervals of 3 n x n).
         let matrices = 16 + hypotheses * (2 + 24);
         Self {
-            estimate_bytes: (numbers + identified) * NUMBER_BYTES + ESTIMATE_FIXED_BYTES,
+            estimate_bytes: (numbers + identified) * NUMBER_BYTES
+                + copied * std::mem::size_of::<f64>()
+                + ESTIMATE_FIXED_BYTES,
             estimator_bytes: (matrices * n * n * 8) as u64,
         }
     }

@@ -1,74 +1,137 @@
-//! One serialized Estimate (or the text of a frame made of them), shared by
-//! the answer, the history and every subscriber: written once,
-//! reference-counted, never copied again; a client's selection of its
-//! fields is cut from that text.
+//! One Estimate (or the text of a frame made of them), shared by the
+//! answer, the history and every subscriber: reference-counted, never
+//! copied. An estimate a session produces is held as the estimator's output
+//! ([`Output`]) and written as JSON once, when a reader first needs the
+//! whole of it; a client's selection of its fields is written straight
+//! from the output, or cut from the text once there is one.
 
-use std::sync::Arc;
+use std::cell::RefCell;
+use std::sync::{Arc, OnceLock};
 
-use crate::wire::fields::{Fields, select};
+use crate::wire::estimate_json::write_parts;
+use crate::wire::fields::{Fields, Members, select};
+use crate::wire::output::Output;
 
-/// A JSON text sent to clients as it is: an Estimate, an array of them, or
-/// an error frame.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct EstimateJson(Arc<str>);
+thread_local! {
+    /// Where an estimate's text is written before its exact-size copy is
+    /// made: a buffer that stays in cache. Written straight into a new
+    /// allocation, the estimate's small writes land on memory freed from
+    /// some session's history long ago (cold); profiles of 1,000 sessions
+    /// put that at a quarter of the writer's time.
+    static SCRATCH: RefCell<String> = RefCell::new(String::with_capacity(4096));
+}
+
+/// An Estimate, an array of them, or an error frame, sent to clients as
+/// JSON.
+#[derive(Clone, Debug)]
+pub struct EstimateJson(Arc<Inner>);
+
+// Behind an Arc, made once: the small variant (frames, restored estimates)
+// is the rare one.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug)]
+enum Inner {
+    /// A text as it came: a frame, or an estimate read back from the store.
+    Text(Box<str>),
+    /// An estimator's output, and its text once written.
+    Output {
+        output: Output,
+        text: OnceLock<(Box<str>, Members)>,
+    },
+}
 
 impl EstimateJson {
-    /// The JSON text.
+    /// The estimate of `output`, its text not written yet.
+    pub fn of(output: Output) -> Self {
+        Self(Arc::new(Inner::Output {
+            output,
+            text: OnceLock::new(),
+        }))
+    }
+
+    /// The JSON text (for an estimator's output, written now if it was not).
     pub fn as_str(&self) -> &str {
-        &self.0
+        match &*self.0 {
+            Inner::Text(json) => json,
+            Inner::Output { output, text } => &text.get_or_init(|| write_whole(output)).0,
+        }
     }
 
-    /// Its length, bytes.
-    pub fn len(&self) -> usize {
-        self.0.len()
-    }
-
-    /// Whether it is empty (never, for a written estimate).
-    pub fn is_empty(&self) -> bool {
-        self.0.is_empty()
+    /// Appends its `fields` to `out` (the text as it is unless it is an
+    /// Estimate's object): from the estimator's output, or cut from the
+    /// text; the same bytes either way.
+    pub fn select_into(&self, fields: Fields, out: &mut String) {
+        match &*self.0 {
+            Inner::Text(json) => select(json, fields, out),
+            Inner::Output { output, text } => match text.get() {
+                Some((json, members)) => members.select(json, fields, out),
+                None if fields.is_all() => out.push_str(self.as_str()),
+                None => {
+                    write_parts(&output.parts(), fields, out);
+                }
+            },
+        }
     }
 }
 
+/// The whole text of `output` and where its members lie.
+fn write_whole(output: &Output) -> (Box<str>, Members) {
+    SCRATCH.with_borrow_mut(|buf| {
+        buf.clear();
+        let members = write_parts(&output.parts(), Fields::ALL, buf);
+        (Box::from(buf.as_str()), members)
+    })
+}
+
+/// Equal texts are equal estimates, whichever way they were made.
+impl PartialEq for EstimateJson {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_str() == other.as_str()
+    }
+}
+
+impl Eq for EstimateJson {}
+
 impl From<&str> for EstimateJson {
     fn from(s: &str) -> Self {
-        Self(Arc::from(s))
+        Self(Arc::new(Inner::Text(s.into())))
     }
 }
 
 impl From<String> for EstimateJson {
     fn from(s: String) -> Self {
-        Self(Arc::from(s))
+        Self(Arc::new(Inner::Text(s.into_boxed_str())))
     }
 }
 
 impl AsRef<[u8]> for EstimateJson {
     fn as_ref(&self) -> &[u8] {
-        self.0.as_bytes()
+        self.as_str().as_bytes()
     }
 }
 
-/// A JSON array of the `fields` of pre-serialized estimates (all of them:
-/// each as it is).
+/// A JSON array of the `fields` of estimates (all of them: each as it is).
 pub fn json_array(items: &[EstimateJson], fields: Fields) -> String {
-    let len = items.iter().map(|e| e.len() + 1).sum::<usize>() + 2;
-    let mut s = String::with_capacity(len);
+    let mut s = String::with_capacity(256 * items.len() + 2);
     s.push('[');
     for (i, e) in items.iter().enumerate() {
         if i > 0 {
             s.push(',');
         }
-        select(e.as_str(), fields, &mut s);
+        e.select_into(fields, &mut s);
     }
     s.push(']');
     s
 }
 
-/// The `fields` of one pre-serialized estimate.
+/// The `fields` of one estimate.
 pub fn selected(e: &EstimateJson, fields: Fields) -> EstimateJson {
     if fields.is_all() {
         return e.clone();
     }
-    let mut s = String::with_capacity(e.len());
-    select(e.as_str(), fields, &mut s);
-    s.into()
+    SCRATCH.with_borrow_mut(|buf| {
+        buf.clear();
+        e.select_into(fields, buf);
+        EstimateJson::from(buf.as_str())
+    })
 }

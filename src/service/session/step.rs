@@ -14,16 +14,8 @@ use crate::service::session::estimate::EstimateJson;
 use crate::service::session::reorder::{HeldSample, Place, Reorder};
 use crate::service::session::shown::Held;
 use crate::wire::batch::Shape;
-use crate::wire::{Sample, Stamp, write_stamped};
-
-thread_local! {
-    /// Where each estimate is written before its exact-size copy is made:
-    /// a buffer that stays in cache. Written straight into a new allocation,
-    /// the estimate's small writes land on memory freed from some session's
-    /// history long ago (cold); profiles of 1,000 sessions put that at a
-    /// quarter of the writer's time.
-    static SCRATCH: std::cell::RefCell<String> = std::cell::RefCell::new(String::with_capacity(4096));
-}
+use crate::wire::output::Output;
+use crate::wire::{Sample, Stamp};
 
 /// What a batch steps: the estimator, the seq of its latest estimate
 /// (none: estimates without one, a prediction's), and the samples a late
@@ -118,13 +110,10 @@ fn step_error(e: StepError, at: At, budget: &Budget) -> SessionError {
     }
 }
 
-/// `est`'s estimate written with `stamp` (and a true state).
+/// `est`'s estimate with `stamp` (and a true state), its text written
+/// when a reader needs it.
 fn written(est: &Estimator, stamp: Stamp, truth: Option<&[f64]>) -> EstimateJson {
-    SCRATCH.with_borrow_mut(|buf| {
-        buf.clear();
-        write_stamped(est, stamp, truth, buf);
-        EstimateJson::from(buf.as_str())
-    })
+    EstimateJson::of(Output::of(est, stamp, truth))
 }
 
 /// The Estimate of `est` as it stands, no sample applied (after a reset, a

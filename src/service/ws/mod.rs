@@ -22,7 +22,7 @@ use crate::service::net::hosts::AllowedHosts;
 use crate::service::ops::metrics::Metrics;
 use crate::service::session::end::End;
 use crate::service::session::{EstimateJson, Session};
-use crate::service::ws::socket::Limits;
+use crate::service::ws::socket::{Limits, ServerSocket};
 use crate::wire::websocket::{CLOSE_AWAY, CLOSE_NORMAL};
 
 /// Whether a request asks for a WebSocket upgrade (`Upgrade: websocket`).
@@ -135,6 +135,18 @@ impl KeepAlive {
     /// Whether the peer, last heard at `heard`, has been silent too long.
     pub fn expired(&self, heard: Instant) -> bool {
         heard.elapsed() > self.period.saturating_mul(3)
+    }
+
+    /// At a tick: pings the peer of `socket`, unless it has been silent too
+    /// long (`Err(Some(close))`) or is gone (`Err(None)`).
+    pub async fn beat(&self, socket: &mut ServerSocket) -> Result<(), Option<(u16, &'static str)>> {
+        if self.expired(socket.heard()) {
+            return Err(Some((CLOSE_AWAY, "keep-alive timeout")));
+        }
+        match socket.ping().await {
+            true => Ok(()),
+            false => Err(None),
+        }
     }
 }
 

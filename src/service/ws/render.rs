@@ -14,8 +14,8 @@ use crate::service::session::EstimateJson;
 use crate::service::session::estimate::{json_array, selected};
 use crate::service::ws::socket::ServerSocket;
 use crate::wire::batch::Shape;
-use crate::wire::cbor::{json_to_cbor, push_array_head, select_cbor};
-use crate::wire::fields::{Fields, select};
+use crate::wire::cbor::{json_to_cbor, push_array_head};
+use crate::wire::fields::Fields;
 
 thread_local! {
     /// Where a selection or a CBOR item is written before it is queued.
@@ -77,22 +77,32 @@ impl Render {
         })
     }
 
-    /// Queues the JSON frame `json` on `socket`: an estimate when
-    /// `estimate` (its fields selected), else an event, an error or a
-    /// notice (as it is).
-    pub fn queue(&self, socket: &mut ServerSocket, json: &str, estimate: bool) {
-        let fields = if estimate { self.fields } else { Fields::ALL };
+    /// Queues estimate `e` on `socket`, its fields selected.
+    pub fn queue_estimate(&self, socket: &mut ServerSocket, e: &EstimateJson) {
         match self.encoding {
-            Encoding::Json if fields.is_all() => socket.queue_text(json),
+            Encoding::Json if self.fields.is_all() => socket.queue_text(e.as_str()),
             Encoding::Json => TEXT.with_borrow_mut(|text| {
                 text.clear();
-                select(json, fields, text);
+                e.select_into(self.fields, text);
                 socket.queue_text(text);
             }),
             Encoding::Cbor => BYTES.with_borrow_mut(|bytes| {
                 bytes.clear();
+                push_cbor(e, self.fields, bytes);
+                socket.queue_binary(bytes);
+            }),
+        }
+    }
+
+    /// Queues the JSON frame `json` on `socket` as it is: an event, an
+    /// error or a notice.
+    pub fn queue_notice(&self, socket: &mut ServerSocket, json: &str) {
+        match self.encoding {
+            Encoding::Json => socket.queue_text(json),
+            Encoding::Cbor => BYTES.with_borrow_mut(|bytes| {
+                bytes.clear();
                 // The server's own JSON: it transcodes.
-                let _ = select_cbor(json, fields, bytes);
+                let _ = json_to_cbor(json, bytes);
                 socket.queue_binary(bytes);
             }),
         }
@@ -112,7 +122,7 @@ impl Render {
                     push_array_head(&mut bytes, out.len());
                 }
                 for e in out {
-                    let _ = select_cbor(e.as_str(), self.fields, &mut bytes);
+                    push_cbor(e, self.fields, &mut bytes);
                 }
                 Wire::Binary(bytes)
             }
@@ -124,10 +134,20 @@ impl Render {
         match self.encoding {
             Encoding::Json => Wire::Text(json.clone()),
             Encoding::Cbor => {
-                let mut bytes = Vec::with_capacity(json.len());
+                let mut bytes = Vec::with_capacity(json.as_str().len());
                 let _ = json_to_cbor(json.as_str(), &mut bytes);
                 Wire::Binary(bytes)
             }
         }
     }
+}
+
+/// Appends the CBOR of `e`'s `fields` to `bytes` (the server's own JSON:
+/// it transcodes).
+fn push_cbor(e: &EstimateJson, fields: Fields, bytes: &mut Vec<u8>) {
+    TEXT.with_borrow_mut(|text| {
+        text.clear();
+        e.select_into(fields, text);
+        let _ = json_to_cbor(text, bytes);
+    });
 }

@@ -12,7 +12,6 @@ use axum::http::{HeaderMap, Uri};
 use axum::response::Response;
 use futures_util::StreamExt;
 use futures_util::stream::FuturesOrdered;
-use tracing::Instrument;
 
 use crate::service::app::App;
 use crate::service::error::ApiError;
@@ -221,89 +220,85 @@ async fn run(
     slot: Slot,
     render: Render,
 ) {
-    let span = tracing::info_span!("producer", session = %session.id);
-    async move {
-        let _slot = slot;
-        let _task = app.task();
-        let _conn = app.metrics.connection(Role::Producer);
-        tracing::debug!("producer connected");
-        // Made once, not per frame: it registers with the session's end signal.
-        let end = session_end(&app, &session);
-        tokio::pin!(end);
-        let mut keep = KeepAlive::new(app.config.ping_interval);
-        // Answers waiting for their batches to be logged, in frame order.
-        let mut inflight = FuturesOrdered::new();
-        let (code, reason) = loop {
-            tokio::select! {
-                biased;
-                // Checked first: frames in flight are answered, then the socket closes.
-                why = &mut end => {
-                    if why == End::Stopping {
-                        let metrics = &app.metrics;
-                        let push =
-                            |o, r| inflight.push_back(resolve(metrics.clone(), render, o, r));
-                        answer_arrived(&app, &session, &mut socket, render, push).await;
-                    }
-                    drain(&mut socket, &mut inflight).await;
-                    break why.close_frame();
+    // No span around the loop: entering one at every poll of every frame
+    // cost 3 % of the server's time at 100,000 frames/s. Each event names
+    // its session instead.
+    let id = &session.id;
+    let _slot = slot;
+    let _task = app.task();
+    let _conn = app.metrics.connection(Role::Producer);
+    tracing::debug!(session = %id, "producer connected");
+    // Made once, not per frame: it registers with the session's end signal.
+    let end = session_end(&app, &session);
+    tokio::pin!(end);
+    let mut keep = KeepAlive::new(app.config.ping_interval);
+    // Answers waiting for their batches to be logged, in frame order.
+    let mut inflight = FuturesOrdered::new();
+    let (code, reason) = loop {
+        tokio::select! {
+            biased;
+            // Checked first: frames in flight are answered, then the socket closes.
+            why = &mut end => {
+                if why == End::Stopping {
+                    let metrics = &app.metrics;
+                    let push =
+                        |o, r| inflight.push_back(resolve(metrics.clone(), render, o, r));
+                    answer_arrived(&app, &session, &mut socket, render, push).await;
                 }
-                Some((wire, received)) = inflight.next(), if !inflight.is_empty() => {
-                    let (wire, received): (Wire, Instant) = (wire, received);
+                drain(&mut socket, &mut inflight).await;
+                break why.close_frame();
+            }
+            Some((wire, received)) = inflight.next(), if !inflight.is_empty() => {
+                let (wire, received): (Wire, Instant) = (wire, received);
+                if !send(&mut socket, wire).await {
+                    tracing::debug!(session = %id, "producer not reading its answers: dropped");
+                    return;
+                }
+                app.metrics.latency_ws.observe(received.elapsed());
+            }
+            msg = socket.recv(), if inflight.len() < PIPELINE => {
+                let received = Instant::now();
+                let answer: Outcome = match msg {
+                    Ok(Some(msg)) => match incoming(&msg, render) {
+                        Ok(Ok(frame)) => answer(&app, &session, frame).await,
+                        Ok(Err(e)) => Outcome::refused(e),
+                        // A close: the reader has queued the echo of the peer's.
+                        Err(close) => {
+                            drain(&mut socket, &mut inflight).await;
+                            break close.unwrap_or((CLOSE_AWAY, ""));
+                        }
+                    },
+                    Ok(None) | Err(RecvError::Io(_)) => {
+                        tracing::debug!(session = %id, "producer gone");
+                        return;
+                    }
+                    Err(e) => {
+                        tracing::debug!(session = %id, error = %e, "producer's socket refused");
+                        drain(&mut socket, &mut inflight).await;
+                        break e.close_frame().unwrap_or((CLOSE_AWAY, ""));
+                    }
+                };
+                let answer_ready = answer.is_ready();
+                let answer = resolve(app.metrics.clone(), render, answer, received);
+                if answer_ready && inflight.is_empty() {
+                    // Nothing ahead of it: answered at once.
+                    let (wire, _) = answer.await;
                     if !send(&mut socket, wire).await {
-                        tracing::debug!("producer not reading its answers: dropped");
+                        tracing::debug!(session = %id, "producer not reading its answers: dropped");
                         return;
                     }
                     app.metrics.latency_ws.observe(received.elapsed());
-                }
-                msg = socket.recv(), if inflight.len() < PIPELINE => {
-                    let received = Instant::now();
-                    let answer: Outcome = match msg {
-                        Ok(Some(msg)) => match incoming(&msg, render) {
-                            Ok(Ok(frame)) => answer(&app, &session, frame).await,
-                            Ok(Err(e)) => Outcome::refused(e),
-                            // A close: the reader has queued the echo of the peer's.
-                            Err(close) => {
-                                drain(&mut socket, &mut inflight).await;
-                                break close.unwrap_or((CLOSE_AWAY, ""));
-                            }
-                        },
-                        Ok(None) | Err(RecvError::Io(_)) => {
-                            tracing::debug!("producer gone");
-                            return;
-                        }
-                        Err(e) => {
-                            tracing::debug!(error = %e, "producer's socket refused");
-                            drain(&mut socket, &mut inflight).await;
-                            break e.close_frame().unwrap_or((CLOSE_AWAY, ""));
-                        }
-                    };
-                    let answer_ready = answer.is_ready();
-                    let answer = resolve(app.metrics.clone(), render, answer, received);
-                    if answer_ready && inflight.is_empty() {
-                        // Nothing ahead of it: answered at once.
-                        let (wire, _) = answer.await;
-                        if !send(&mut socket, wire).await {
-                            tracing::debug!("producer not reading its answers: dropped");
-                            return;
-                        }
-                        app.metrics.latency_ws.observe(received.elapsed());
-                    } else {
-                        inflight.push_back(answer);
-                    }
-                }
-                _ = keep.tick() => {
-                    if keep.expired(socket.heard()) {
-                        break (CLOSE_AWAY, "keep-alive timeout");
-                    }
-                    if !socket.ping().await {
-                        return;
-                    }
+                } else {
+                    inflight.push_back(answer);
                 }
             }
-        };
-        socket.close(code, reason).await;
-        tracing::debug!("producer disconnected");
-    }
-    .instrument(span)
-    .await
+            _ = keep.tick() => match keep.beat(&mut socket).await {
+                Ok(()) => {}
+                Err(Some(close)) => break close,
+                Err(None) => return,
+            },
+        }
+    };
+    socket.close(code, reason).await;
+    tracing::debug!(session = %id, "producer disconnected");
 }

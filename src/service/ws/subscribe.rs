@@ -82,16 +82,16 @@ impl Subscriber {
     /// Queues `h` unless it was sent already.
     fn queue(&mut self, socket: &mut ServerSocket, h: &Held) {
         if h.seq == 0 {
-            self.render.queue(socket, h.json.as_str(), false);
+            self.render.queue_notice(socket, h.json.as_str());
         } else if h.seq > self.last {
             self.last = h.seq;
-            self.render.queue(socket, h.json.as_str(), true);
+            self.render.queue_estimate(socket, &h.json);
         }
     }
 
     /// Queues a notice: `{"lagged": n}` or a gap.
     fn notice(&self, socket: &mut ServerSocket, text: &str) {
-        self.render.queue(socket, text, false);
+        self.render.queue_notice(socket, text);
     }
 
     /// Sends what the history holds after `after` (the gap first, if it
@@ -232,14 +232,11 @@ async fn run(
                     Ok(None) | Err(SocketError::Io(_)) => return,
                     Err(e) => break e.close_frame().unwrap_or((CLOSE_AWAY, "")),
                 },
-                _ = keep.tick() => {
-                    if keep.expired(socket.heard()) {
-                        break (CLOSE_AWAY, "keep-alive timeout");
-                    }
-                    if !socket.ping().await {
-                        return;
-                    }
-                }
+                _ = keep.tick() => match keep.beat(&mut socket).await {
+                    Ok(()) => {}
+                    Err(Some(close)) => break close,
+                    Err(None) => return,
+                },
             }
         };
         socket.close(code, reason).await;

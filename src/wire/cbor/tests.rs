@@ -5,7 +5,7 @@
 use proptest::prelude::*;
 use serde_json::Value;
 
-use super::{json_to_cbor, select_cbor};
+use super::json_to_cbor;
 use crate::wire::fields::tests::{estimates, estimator_outputs, fields};
 use crate::wire::fields::{ESTIMATE_FIELDS, Fields, select};
 
@@ -73,9 +73,12 @@ fn walk(b: &[u8], i: usize) -> usize {
     }
 }
 
+/// The CBOR of the selection `f` of `json`, as the server sends it.
 fn selected_cbor(json: &str, f: Fields) -> Vec<u8> {
     let mut out = vec![0x42];
-    select_cbor(json, f, &mut out).expect("transcodes");
+    let mut text = String::new();
+    select(json, f, &mut text);
+    json_to_cbor(&text, &mut out).expect("transcodes");
     assert_eq!(walk(&out, 1), out.len());
     out.split_off(1)
 }
@@ -210,7 +213,8 @@ fn estimator_output_transcodes_to_its_values() {
         Fields::parse("t,centre,bounds,realizable,verifiable").expect("parses"),
         Fields::parse("identification,diagnostics").expect("parses"),
     ];
-    for (text, _) in estimator_outputs() {
+    for out in estimator_outputs() {
+        let text = out.json;
         assert_eq!(decoded(&cbor(&text)), json(&text));
         assert_eq!(selected_cbor(&text, Fields::ALL), cbor(&text));
         for f in some {
@@ -221,7 +225,7 @@ fn estimator_output_transcodes_to_its_values() {
 
 #[test]
 fn select_cbor_of_each_field() {
-    let (text, _) = &estimator_outputs()[5];
+    let text = &estimator_outputs()[5].json;
     for name in ESTIMATE_FIELDS {
         let f = Fields::parse(name).expect("parses");
         assert_eq!(decoded(&selected_cbor(text, f)), json(&selected(text, f)));

@@ -10,7 +10,7 @@ use crate::wire::Estimate;
 
 mod inputs;
 
-pub(crate) use inputs::{estimates, estimator_outputs, fields};
+pub(crate) use inputs::{estimates, estimator_outputs, estimator_runs, fields};
 
 /// serde_json's text of field `name` of `e`, None where serde skips it.
 fn member(e: &Estimate, name: &str) -> Option<String> {
@@ -96,19 +96,39 @@ fn select_matches_serde_on_estimator_output() {
         some.push(Fields::from_bits(bits));
     }
     let outputs = estimator_outputs();
-    assert!(
-        outputs
-            .iter()
-            .any(|(j, _)| j.contains("\"parameter_mean\""))
-    );
-    assert!(outputs.iter().any(|(j, _)| j.contains("\"mass_mean\"")));
-    assert!(outputs.iter().any(|(j, _)| j.contains("\"gated\"")));
-    for (json, e) in &outputs {
+    for key in [
+        "parameter_mean",
+        "mass_mean",
+        "gated",
+        "seq",
+        "revises",
+        "truth",
+    ] {
+        let key = format!("\"{key}\":");
+        assert!(outputs.iter().any(|o| o.json.contains(&key)), "{key}");
+    }
+    for o in &outputs {
+        let (json, e) = (&o.json, &o.estimate);
         assert_eq!(json, &serde_json::to_string(e).expect("serializes"));
         for &f in &some {
+            let by_members = {
+                let mut out = String::from("x");
+                o.members.select(json, f, &mut out);
+                out.split_off(1)
+            };
             assert_eq!(selected(json, f), reference(e, f), "{f}");
+            assert_eq!(by_members, reference(e, f), "{f}: by the recorded members");
         }
     }
+}
+
+#[test]
+fn recorded_members_are_skipped_when_they_do_not_fit_the_text() {
+    let o = &estimator_outputs()[0];
+    let f = Fields::parse("t,truth").expect("parses");
+    let mut out = String::new();
+    o.members.select(&o.json[..10], f, &mut out);
+    assert_eq!(out, "{}");
 }
 
 #[test]

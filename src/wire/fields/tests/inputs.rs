@@ -7,10 +7,10 @@ use proptest::prelude::*;
 
 use crate::core::{Estimator, Measurement};
 use crate::wire::examples::example;
-use crate::wire::fields::{ESTIMATE_FIELDS, Fields};
+use crate::wire::fields::{ESTIMATE_FIELDS, Fields, Members};
 use crate::wire::{
     DiagnosticsOut, Estimate, HtsIdentificationOut, IdentificationOut, ModelSpec,
-    ParametricIdentificationOut, write_estimate,
+    ParametricIdentificationOut, Stamp, write_stamped,
 };
 
 /// Any number: NaN and infinities (serde_json writes null) as well as
@@ -135,30 +135,61 @@ pub(crate) fn fields() -> impl Strategy<Value = Fields> {
         2 => (0..ESTIMATE_FIELDS.len()).prop_map(|i| Fields::from_bits(1 << i)),
     ]
 }
-/// What the estimator writes (`write_estimate`) and its reference Estimate,
-/// over a few runs: HTS and parametric identification, a gate, diagnostics.
-pub(crate) fn estimator_outputs() -> Vec<(String, Estimate)> {
+/// One estimate as the estimator writes it (`write_stamped`), where its
+/// members lie, and its reference Estimate.
+pub(crate) struct Output {
+    pub(crate) json: String,
+    pub(crate) members: Members,
+    pub(crate) estimate: Estimate,
+}
+
+/// Runs the estimator over a few models (HTS and parametric
+/// identification, a gate, diagnostics) and gives `each` every state it
+/// reaches, with a stamp and a true state that vary: with and without a
+/// seq, a revised seq and a true state.
+pub(crate) fn estimator_runs(mut each: impl FnMut(&Estimator, Stamp, Option<&[f64]>)) {
     let hts_gated = r#"{"kind":"hts","identification":{},"gate":{"budget_share":0.01}}"#;
     let models = [
         (example("hts_paper").expect("example"), false),
         (example("mass_spring_damper").expect("example"), true),
         (hts_gated, true),
     ];
-    let mut outputs = Vec::new();
     for (model, diagnostics) in models {
         let spec = ModelSpec::parse(model).expect("model parses");
         let mut est = Estimator::new(&spec.validate().expect("model is valid"));
         est.set_diagnostics(diagnostics);
-        for k in 1..=40 {
+        for k in 1..=40u64 {
             let t = 0.01 * k as f64;
             let y: Vec<Option<f64>> = (0..est.outputs())
                 .map(|i| (k % 7 != 3).then(|| 0.1 * (t + i as f64).sin()))
                 .collect();
             est.step(&Measurement { t, y: &y, u: None }).expect("step");
-            let mut json = String::new();
-            write_estimate(&est, None, &mut json);
-            outputs.push((json, Estimate::of(&est)));
+            let stamp = Stamp {
+                seq: (k % 3 != 0).then_some(k),
+                revises: (k % 4 == 1).then_some(k / 2),
+            };
+            let truth = (k % 5 == 2).then(|| vec![t; est.sve_view().centre.len()]);
+            each(&est, stamp, truth.as_deref());
         }
     }
+}
+
+/// What the estimator writes over [`estimator_runs`] and the reference
+/// Estimates.
+pub(crate) fn estimator_outputs() -> Vec<Output> {
+    let mut outputs = Vec::new();
+    estimator_runs(|est, stamp, truth| {
+        // Written after other text: the members are the estimate's own.
+        let mut json = String::from("[1,");
+        let members = write_stamped(est, stamp, truth, &mut json);
+        let mut estimate = Estimate::of(est);
+        (estimate.seq, estimate.revises) = (stamp.seq, stamp.revises);
+        estimate.truth = truth.map(<[f64]>::to_vec);
+        outputs.push(Output {
+            json: json.split_off(3),
+            members,
+            estimate,
+        });
+    });
     outputs
 }
