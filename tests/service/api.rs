@@ -450,25 +450,11 @@ async fn the_session_list_is_paged_with_a_cursor() {
     for _ in 0..5 {
         ids.push(s.create(&crate::support::linear_model()).await.0);
     }
-    let mut url = s.url("/v1/sessions?limit=2");
-    let mut seen = Vec::new();
-    let mut pages = 0;
-    loop {
-        let r = s.http.get(&url).send().await.unwrap();
-        assert_eq!(r.status(), 200);
-        let next = r
-            .headers()
-            .get("link")
-            .map(|v| v.to_str().unwrap().to_string());
-        let page: Vec<serde_json::Value> = r.json().await.unwrap();
-        assert!(page.len() <= 2);
-        seen.extend(page.iter().map(|v| v["id"].as_str().unwrap().to_string()));
-        pages += 1;
-        let Some(link) = next else { break };
-        assert!(link.ends_with("rel=\"next\""), "{link}");
-        let path = link.trim_start_matches('<').split('>').next().unwrap();
-        url = s.url(path);
-    }
+    let (listed, pages) = s.list_all(2).await;
+    let seen: Vec<String> = listed
+        .iter()
+        .map(|v| v["id"].as_str().unwrap().to_string())
+        .collect();
     assert_eq!((pages, seen), (3, ids));
     let (st, v) = s.get_json("/v1/sessions?limit=0").await;
     assert_eq!(

@@ -50,6 +50,38 @@ impl Api {
         get_json(&self.http, &self.url(path)).await
     }
 
+    /// Every entry of `GET /v1/sessions`, `limit` per page, following each
+    /// page's `Link: <...>; rel="next"`; and how many pages there were.
+    pub async fn list_all(&self, limit: usize) -> (Vec<Value>, usize) {
+        let mut url = self.url(&format!("/v1/sessions?limit={limit}"));
+        let (mut seen, mut pages) = (Vec::new(), 0);
+        loop {
+            let r = self.http.get(&url).send().await.expect("list");
+            assert_eq!(r.status(), 200);
+            let next = r
+                .headers()
+                .get("link")
+                .map(|v| v.to_str().expect("ascii").to_string());
+            let page: Vec<Value> = r.json().await.expect("json");
+            assert!(
+                page.len() <= limit,
+                "{} entries on a page of {limit}",
+                page.len()
+            );
+            seen.extend(page);
+            pages += 1;
+            let Some(link) = next else { break };
+            assert!(link.ends_with("rel=\"next\""), "{link}");
+            url = self.url(
+                link.trim_start_matches('<')
+                    .split('>')
+                    .next()
+                    .expect("<path>"),
+            );
+        }
+        (seen, pages)
+    }
+
     /// POSTs `body` to /v1/sessions, expecting 201; returns (id, token).
     pub async fn create_with(&self, body: &Value) -> (String, String) {
         let r = self

@@ -43,6 +43,14 @@ pub struct Postgres {
 
 static SHARED: OnceLock<Postgres> = OnceLock::new();
 
+/// A new, empty database of the [`shared`] cluster, from async code (the
+/// cluster starts on first use, and psql blocks: off the runtime); its URL.
+pub async fn fresh_database() -> String {
+    tokio::task::spawn_blocking(|| shared().database())
+        .await
+        .expect("database")
+}
+
 /// The test binary's server (started on first use).
 pub fn shared() -> &'static Postgres {
     SHARED.get_or_init(Postgres::start)
@@ -183,6 +191,29 @@ impl Postgres {
             drop(stdin);
             let _ = child.wait();
         }
+    }
+
+    /// A cluster of its own started off the async runtime (its start and
+    /// its waits block).
+    pub async fn start_off_runtime() -> Postgres {
+        tokio::task::spawn_blocking(Postgres::start)
+            .await
+            .expect("start postgres")
+    }
+
+    /// [`stop`](Self::stop) (`running` false) or [`launch`](Self::launch)
+    /// (true), off the async runtime: servers of the same test keep
+    /// running meanwhile.
+    pub async fn set_running(mut self, running: bool) -> Postgres {
+        tokio::task::spawn_blocking(move || {
+            match running {
+                true => self.launch(),
+                false => self.stop(),
+            }
+            self
+        })
+        .await
+        .expect("stop or launch postgres")
     }
 
     /// The URL of database `name`.

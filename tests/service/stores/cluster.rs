@@ -31,24 +31,13 @@ async fn node(url: &str, name: &str) -> (Sved, tempfile::TempDir) {
     (s, dir)
 }
 
-async fn database() -> String {
-    tokio::task::spawn_blocking(|| postgres::shared().database())
-        .await
-        .unwrap()
-}
-
-/// Posts `batch` to `node` until it is taken (a session held by a dead or
-/// paused node is `session_moved` until its lease runs out): the answer
-/// and how long it took.
-async fn post_until_taken(
-    node: &Sved,
-    id: &str,
-    token: &str,
-    batch: &[Sample],
-) -> (Value, Duration) {
+/// Asks `ask` until the session is taken (one held by a dead or paused
+/// node is `session_moved` until its lease runs out): the answer and how
+/// long it took.
+async fn until_taken(mut ask: impl AsyncFnMut() -> (u16, Value)) -> (Value, Duration) {
     let start = Instant::now();
     loop {
-        let (status, body) = node.post_samples(id, token, batch).await;
+        let (status, body) = ask().await;
         if status == 200 {
             return (body, start.elapsed());
         }
@@ -61,9 +50,20 @@ async fn post_until_taken(
     }
 }
 
+/// Posts `batch` to `node` until it is taken: the answer and how long it
+/// took.
+async fn post_until_taken(
+    node: &Sved,
+    id: &str,
+    token: &str,
+    batch: &[Sample],
+) -> (Value, Duration) {
+    until_taken(async || node.post_samples(id, token, batch).await).await
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_node_hands_every_session_to_another_exactly() {
-    let url = database().await;
+    let url = postgres::fresh_database().await;
     let (mut a, _da) = node(&url, "a").await;
     let (b, _db) = node(&url, "b").await;
     let model = hts_model();
@@ -122,7 +122,7 @@ fn signal(pid: u32, sig: &str) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_paused_node_never_writes_a_session_taken_over() {
-    let url = database().await;
+    let url = postgres::fresh_database().await;
     let (mut a, _da) = node(&url, "a").await;
     let (mut b, _db) = node(&url, "b").await;
     let model = hts_model();
@@ -153,8 +153,9 @@ async fn a_paused_node_never_writes_a_session_taken_over() {
     a.terminate();
     b.terminate();
     let (c, _dc) = node(&url, "c").await;
-    let (status, view) = c.get(&format!("/v1/sessions/{id}")).await;
-    assert_eq!(status, 200, "{view}");
+    // a's lease runs out after it stops, if c came up before that.
+    let path = format!("/v1/sessions/{id}");
+    let (view, _) = until_taken(async || c.get(&path).await).await;
     assert_eq!(view["samples"], 300);
     assert_eq!(view["latest"], expected[299]);
     let db = url.rsplit('/').next().unwrap().to_string();
@@ -170,9 +171,7 @@ async fn a_paused_node_never_writes_a_session_taken_over() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_database_that_comes_back_lets_a_node_serve_its_sessions_again() {
-    let mut pg = tokio::task::spawn_blocking(postgres::Postgres::start)
-        .await
-        .unwrap();
+    let pg = postgres::Postgres::start_off_runtime().await;
     let url = pg.url("postgres");
     let (a, _da) = node(&url, "a").await;
     let model = hts_model();
@@ -180,20 +179,10 @@ async fn a_database_that_comes_back_lets_a_node_serve_its_sessions_again() {
     let expected = replay(&model, &data);
     let (id, token) = a.create(&model).await;
     assert_eq!(a.post_samples(&id, &token, &data[..100]).await.0, 200);
-    let mut pg = tokio::task::spawn_blocking(move || {
-        pg.stop();
-        pg
-    })
-    .await
-    .unwrap();
+    let pg = pg.set_running(false).await;
     let (status, body) = a.post_samples(&id, &token, &data[100..150]).await;
     assert_eq!(status, 503, "{body}");
-    let pg = tokio::task::spawn_blocking(move || {
-        pg.launch();
-        pg
-    })
-    .await
-    .unwrap();
+    let pg = pg.set_running(true).await;
     // No restart: once the database is back, the node lets the session go
     // and takes it again from what the store holds (100 samples), so the
     // batch that was refused is taken now and the run is a replay.
@@ -218,28 +207,6 @@ async fn a_database_that_comes_back_lets_a_node_serve_its_sessions_again() {
     drop(pg);
 }
 
-/// Every page of `GET /v1/sessions` from `node`, `limit` a page, following
-/// its `Link` headers: the sessions and the number of pages.
-async fn list_all(node: &Sved, limit: usize) -> (Vec<Value>, usize) {
-    let mut url = node.url(&format!("/v1/sessions?limit={limit}"));
-    let (mut seen, mut pages) = (Vec::new(), 0);
-    loop {
-        let r = node.http.get(&url).send().await.unwrap();
-        assert_eq!(r.status(), 200);
-        let next = r
-            .headers()
-            .get("link")
-            .map(|v| v.to_str().unwrap().to_string());
-        let page: Vec<Value> = r.json().await.unwrap();
-        assert!(page.len() <= limit);
-        seen.extend(page);
-        pages += 1;
-        let Some(link) = next else { break };
-        url = node.url(link.trim_start_matches('<').split('>').next().unwrap());
-    }
-    (seen, pages)
-}
-
 /// The session list from any node is the cluster's: every session once, in
 /// creation order, page by page; the node's own in full, the others'
 /// without the counters that live on their node, and with that node (none
@@ -247,7 +214,7 @@ async fn list_all(node: &Sved, limit: usize) -> (Vec<Value>, usize) {
 /// as interrupted, as a takeover would restore it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_session_list_from_any_node_is_the_clusters() {
-    let url = database().await;
+    let url = postgres::fresh_database().await;
     let (mut a, _da) = node(&url, "a").await;
     let (b, _db) = node(&url, "b").await;
     let model = hts_model();
@@ -281,7 +248,7 @@ async fn the_session_list_from_any_node_is_the_clusters() {
     let spec = crate::openapi::spec();
     let mut lists = Vec::new();
     for (from, me) in [(&b, "b"), (&a, "a")] {
-        let (listed, pages) = list_all(from, 3).await;
+        let (listed, pages) = from.list_all(3).await;
         let got: Vec<&str> = listed.iter().map(|v| v["id"].as_str().unwrap()).collect();
         assert_eq!((got, pages), (ids.iter().map(String::as_str).collect(), 3));
         for (k, v) in listed.iter().enumerate() {
@@ -327,7 +294,7 @@ async fn the_session_list_from_any_node_is_the_clusters() {
 
     a.kill9();
     tokio::time::sleep(Duration::from_millis(2 * LEASE_MS + 200)).await;
-    let (listed, _) = list_all(&b, 100).await;
+    let (listed, _) = b.list_all(100).await;
     assert_eq!(listed.len(), 8);
     for v in &listed[..3] {
         assert_eq!(v["node"], Value::Null, "{v}");

@@ -40,9 +40,7 @@ fn psql(db: &str, sql: &str) -> String {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_taken_over_gets_no_write_of_the_old_owner() {
-    let url = tokio::task::spawn_blocking(|| postgres::shared().database())
-        .await
-        .unwrap();
+    let url = postgres::fresh_database().await;
     let db = url.rsplit('/').next().unwrap().to_string();
     let store = open(&url, "a", Duration::from_millis(100)).await;
     for id in [A, B, C] {

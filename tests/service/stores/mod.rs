@@ -32,9 +32,7 @@ impl Backing {
 
     /// A fresh database (the server starts on first use: off the runtime).
     pub(crate) async fn postgres() -> Self {
-        let url = tokio::task::spawn_blocking(|| crate::support::postgres::shared().database())
-            .await
-            .expect("database");
+        let url = crate::support::postgres::fresh_database().await;
         Backing::Postgres(url, tempfile::tempdir().expect("tempdir"))
     }
 

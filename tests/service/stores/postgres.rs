@@ -145,7 +145,7 @@ async fn health(server: &Sved) -> (u16, Value) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_database_that_goes_away_answers_503_and_loses_no_acknowledged_sample() {
-    let mut pg = tokio::task::spawn_blocking(Postgres::start).await.unwrap();
+    let pg = Postgres::start_off_runtime().await;
     let url = pg.url("postgres");
     let dir = tempfile::tempdir().unwrap();
     let b = Backing::Postgres(url, dir);
@@ -157,12 +157,7 @@ async fn a_database_that_goes_away_answers_503_and_loses_no_acknowledged_sample(
     for chunk in samples[..100].chunks(20) {
         assert_eq!(server.post_samples(&id, &token, chunk).await.0, 200);
     }
-    let mut pg = tokio::task::spawn_blocking(move || {
-        pg.stop();
-        pg
-    })
-    .await
-    .unwrap();
+    let pg = pg.set_running(false).await;
     // Not acknowledged: 503 storage_unavailable, and it is not applied.
     let (status, body) = server.post_samples(&id, &token, &samples[100..120]).await;
     assert_eq!(status, 503, "{body}");
@@ -180,12 +175,7 @@ async fn a_database_that_goes_away_answers_503_and_loses_no_acknowledged_sample(
         .unwrap();
     assert_eq!(r.status(), 503, "no session is created without the store");
     // Back: the next commit succeeds (the pool makes a new connection).
-    let pg = tokio::task::spawn_blocking(move || {
-        pg.launch();
-        pg
-    })
-    .await
-    .unwrap();
+    let pg = pg.set_running(true).await;
     let (other, other_token) = server.create(&model).await;
     assert_eq!(
         server

@@ -27,7 +27,15 @@ struct Appends<'a> {
     batches: Vec<&'a [u8]>,
 }
 
-impl Appends<'_> {
+impl<'a> Appends<'a> {
+    /// Gathers the append of `batch` as seq `s` of session `id`.
+    fn push(&mut self, id: &'a str, s: u64, batch: &'a [u8]) -> Result<(), PgError> {
+        self.ids.push(id);
+        self.seqs.push(seq(s)?);
+        self.batches.push(batch);
+        Ok(())
+    }
+
     async fn flush(&mut self, txn: &Transaction<'_>) -> Result<(), PgError> {
         if self.ids.is_empty() {
             return Ok(());
@@ -110,9 +118,7 @@ pub(super) async fn write_appends(
             batch,
         } = *op
         {
-            appends.ids.push(id);
-            appends.seqs.push(seq(s)?);
-            appends.batches.push(batch);
+            appends.push(id, s, batch)?;
             fences.push(seq(fence)?);
         }
     }
@@ -168,9 +174,7 @@ pub(super) async fn write(
             id, seq: s, batch, ..
         } = *op
         {
-            appends.ids.push(id);
-            appends.seqs.push(seq(s)?);
-            appends.batches.push(batch);
+            appends.push(id, s, batch)?;
             continue;
         }
         appends.flush(txn).await?;
