@@ -2,7 +2,9 @@
 //! an [`Estimate`](super::Estimate): the per-sample path of the server and of
 //! `sved replay`. The output is byte for byte what serde_json writes for
 //! `Estimate::of` (the readable reference, kept for the tests and the
-//! simulator); `tests` below holds the two together.
+//! simulator); `tests` below holds the two together. It writes from
+//! [`Parts`], borrowed from the estimator or from a copy of its output, any
+//! subset of the top-level members (`?fields=`) and notes where each lies.
 
 use crate::core::Estimator;
 use crate::core::ellipsoid;

@@ -1,8 +1,8 @@
-//! Selecting top-level fields of an Estimate (`?fields=t,centre,bounds`),
-//! written straight from its JSON text: an estimate is written once and each
-//! consumer gets the members it asked for, copied without parsing the values.
-//! The writer notes where each member lies ([`Members`]), so a selection of
-//! a freshly written estimate is a few copies; any other text is scanned.
+//! Selecting top-level fields of an Estimate (`?fields=t,centre,bounds`):
+//! their names, and the members cut from a JSON text. A text the server
+//! wrote comes with where each member lies
+//! ([`Members`](crate::wire::fields::Members)), so its selection is a few
+//! copies; any other text is scanned, its values copied without parsing.
 
 use std::fmt;
 

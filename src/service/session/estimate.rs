@@ -74,12 +74,17 @@ impl EstimateJson {
     }
 }
 
-/// The whole text of `output` and where its members lie.
+/// The whole text of `output` and where its members lie (in a buffer of
+/// its own if the scratch one is in use further up the stack).
 fn write_whole(output: &Output) -> (Box<str>, Members) {
-    SCRATCH.with_borrow_mut(|buf| {
+    let write = |buf: &mut String| {
         buf.clear();
         let members = write_parts(&output.parts(), Fields::ALL, buf);
         (Box::from(buf.as_str()), members)
+    };
+    SCRATCH.with(|scratch| match scratch.try_borrow_mut() {
+        Ok(mut buf) => write(&mut buf),
+        Err(_) => write(&mut String::with_capacity(4096)),
     })
 }
 
