@@ -45,39 +45,36 @@ impl Output {
     pub fn of(est: &Estimator, stamp: Stamp, truth: Option<&[f64]>) -> Self {
         let parts = Parts::of(est, stamp, truth);
         let sve = parts.sve;
-        let id = parts.identification;
-        let len = sve.centre.len()
-            + sve.p.len()
-            + id.map_or(0, |id| {
-                let (c, h) = terms(&id);
-                2 * id.probabilities.len()
-                    + c.len()
-                    + h.len()
-                    + id.mmae_centre.len()
-                    + id.mmae_p.len()
-            })
-            + truth.map_or(0, <[f64]>::len);
-        let mut numbers = Vec::with_capacity(len);
-        numbers.extend_from_slice(sve.centre);
-        numbers.extend_from_slice(sve.p);
-        let identified = id.map(|id| {
-            let (c, h) = terms(&id);
-            for part in [id.probabilities, id.grid, c, h, id.mmae_centre, id.mmae_p] {
-                numbers.extend_from_slice(part);
-            }
-            Identified {
-                interval: *id.interval,
-                hts: match id.bounds {
-                    IdentifiedBounds::Hts(b) => Some(*b),
-                    IdentifiedBounds::Parametric { .. } => None,
-                },
-                filters: id.probabilities.len(),
-                terms: c.len(),
-            }
+        let id = parts.identification.as_ref();
+        let none: &[f64] = &[];
+        let (c, h) = id.map_or((none, none), terms);
+        let (probabilities, grid, mmae_centre, mmae_p) = id
+            .map_or((none, none, none, none), |id| {
+                (id.probabilities, id.grid, id.mmae_centre, id.mmae_p)
+            });
+        // In the order `parts` takes them back; `concat` sizes the one
+        // allocation from the slices it copies.
+        let numbers = [
+            sve.centre,
+            sve.p,
+            probabilities,
+            grid,
+            c,
+            h,
+            mmae_centre,
+            mmae_p,
+            truth.unwrap_or(none),
+        ]
+        .concat();
+        let identified = id.map(|id| Identified {
+            interval: *id.interval,
+            hts: match id.bounds {
+                IdentifiedBounds::Hts(b) => Some(*b),
+                IdentifiedBounds::Parametric { .. } => None,
+            },
+            filters: id.probabilities.len(),
+            terms: c.len(),
         });
-        if let Some(x) = truth {
-            numbers.extend_from_slice(x);
-        }
         Self {
             stamp,
             t: parts.t,
@@ -91,6 +88,18 @@ impl Output {
             diagnostics: parts.diagnostics.map(|d| Box::new(d.clone())),
             truth: truth.map(<[f64]>::len),
         }
+    }
+
+    /// How many numbers the copy holds for a state of dimension `n`,
+    /// `filters` MMAE filters (0: no identification), `coefficients`
+    /// identified coefficients (0 for the HTS) and a true state or not.
+    pub const fn count(n: usize, filters: usize, coefficients: usize, truth: bool) -> usize {
+        let identified = if filters > 0 {
+            2 * filters + 2 * coefficients + n + n * n
+        } else {
+            0
+        };
+        n + n * n + identified + if truth { n } else { 0 }
     }
 
     /// Its stamp.
@@ -175,6 +184,10 @@ mod tests {
         estimator_runs(|est, stamp, truth| {
             let copy = Output::of(est, stamp, truth);
             assert_eq!(copy.stamp(), stamp);
+            let (filters, coefficients) =
+                (copy.identified.as_ref()).map_or((0, 0), |id| (id.filters, id.terms));
+            let held = Output::count(copy.n, filters, coefficients, truth.is_some());
+            assert_eq!(copy.numbers.len(), held);
             let mut whole = String::new();
             write_stamped(est, stamp, truth, &mut whole);
             for &f in &some {

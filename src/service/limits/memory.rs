@@ -46,13 +46,24 @@ impl Footprint {
     /// The footprint of `model`'s session.
     pub fn of(model: &Model) -> Self {
         let n = model.states();
-        let (hypotheses, terms) = match model {
-            Model::Hts(h) => (h.identification.as_ref().map_or(0, |i| i.masses.len()), 4),
-            Model::Linear(_) => (0, 0),
-            Model::Parametric(p) => (
-                p.identification.as_ref().map_or(0, |_| p.grid.len()),
-                2 * (p.a_terms.len() + p.b2_terms.len()),
+        // Identification's filters, the numbers its bounds are written
+        // with (the HTS's four, or a parametric model's coefficients and
+        // their half-widths) and the coefficients among them.
+        let (hypotheses, terms, coefficients) = match model {
+            Model::Hts(h) => (
+                h.identification.as_ref().map_or(0, |i| i.masses.len()),
+                4,
+                0,
             ),
+            Model::Linear(_) => (0, 0, 0),
+            Model::Parametric(p) => {
+                let c = p.a_terms.len() + p.b2_terms.len();
+                (
+                    p.identification.as_ref().map_or(0, |_| p.grid.len()),
+                    2 * c,
+                    c,
+                )
+            }
         };
         // centre, p, shape, bounds, semi-axes, axes, rho, volume, t, truth;
         // identification: probabilities, summary, terms, the mixture.
@@ -62,16 +73,7 @@ impl Footprint {
         } else {
             0
         };
-        // The output's copy: centre, p, truth; probabilities, grid, terms,
-        // the mixture.
-        let copied = n
-            + n * n
-            + n
-            + if hypotheses > 0 {
-                2 * hypotheses + terms + n + n * n
-            } else {
-                0
-            };
+        let copied = Output::count(n, hypotheses, coefficients, true);
         // The SVE and its scratch space (about 16 n x n matrices), and per
         // filter its state, its cached discretisations (8 intervals of 3 n x n).
         let matrices = 16 + hypotheses * (2 + 24);
