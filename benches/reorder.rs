@@ -31,6 +31,10 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 /// Samples before the timed one.
 const SAMPLES: usize = 300;
 
+/// In-order samples timed one after the other (a frame each): what a
+/// session pays per sample for its window, checkpoints included.
+const STREAK: usize = 100;
+
 fn samples(n: usize) -> Vec<Sample> {
     Simulation::new(SimulationConfig {
         duration: (n as f64 + 1.0) * 0.01,
@@ -57,7 +61,7 @@ fn bench(c: &mut Criterion) {
     let budget = Budget::new(&model, DEFAULT_MAX_REQUEST);
     let metrics = Metrics::default();
 
-    let data = samples(SAMPLES + 1);
+    let data = samples(SAMPLES + STREAK);
     let (fed, next) = data.split_at(SAMPLES);
     let est = Estimator::new(&model);
     let t0 = est.t();
@@ -99,23 +103,27 @@ fn bench(c: &mut Criterion) {
     };
 
     let mut g = c.benchmark_group("reorder");
-    let mut case = |name: &str, track: &Track, sample: Sample, write: bool| {
+    let mut case = |name: &str, track: &Track, frames: &[Sample], write: bool| {
         g.bench_function(name, |b| {
             b.iter_batched(
                 || track.clone(),
                 |mut tr| {
-                    let out = run(
-                        &mut tr,
-                        Batch::of(std::slice::from_ref(&sample), Shape::One),
-                        &metrics,
-                        &budget,
-                    )
-                    .unwrap();
-                    let bytes: usize = match write {
-                        true => out.held.iter().map(|h| h.json.as_str().len()).sum(),
-                        false => 0,
-                    };
-                    (tr, out, bytes)
+                    let mut bytes = 0;
+                    let outs: Vec<_> = (frames.iter())
+                        .map(|sample| {
+                            let frame = Batch::of(std::slice::from_ref(sample), Shape::One);
+                            let out = run(&mut tr, frame, &metrics, &budget).unwrap();
+                            if write {
+                                bytes += out
+                                    .held
+                                    .iter()
+                                    .map(|h| h.json.as_str().len())
+                                    .sum::<usize>();
+                            }
+                            out
+                        })
+                        .collect();
+                    (tr, outs, bytes)
                 },
                 BatchSize::PerIteration,
             )
@@ -126,13 +134,17 @@ fn bench(c: &mut Criterion) {
     eprintln!(
         "late samples: 0.995 s back re-applies {far_later} later samples, 0.095 s back {near_later}"
     );
-    case("late_0.995s", &track, far.clone(), false);
+    let (far, near, next) = (&[far][..], &[near][..], &next[..1]);
+    case("late_0.995s", &track, far, false);
     case("late_0.995s, written", &track, far, true);
-    case("late_0.095s", &track, near.clone(), false);
+    case("late_0.095s", &track, near, false);
     case("late_0.095s, written", &track, near, true);
-    case("in_order", &track, next[0].clone(), false);
-    case("in_order, written", &track, next[0].clone(), true);
-    case("in_order_no_window", &plain, next[0].clone(), false);
+    case("in_order", &track, next, false);
+    case("in_order, written", &track, next, true);
+    case("in_order_no_window", &plain, next, false);
+    let streak = &data[SAMPLES..];
+    case("in_order_x100", &track, streak, false);
+    case("in_order_x100_no_window", &plain, streak, false);
     g.finish();
 }
 
