@@ -1,13 +1,20 @@
-//! CBOR (RFC 8949), the binary encoding of the wire formats. Estimates are
-//! transcoded from the JSON text they are written as (one pass, no value
-//! built; definite lengths, every non-integer a float64); binary sample
-//! frames are decoded into [`Sample`](crate::wire::Sample)s ([`parse_cbor_frame`](crate::wire::cbor::parse_cbor_frame)).
+//! CBOR (RFC 8949), the binary encoding of the wire formats. An Estimate is
+//! written straight from the estimator's output
+//! ([`write_cbor`](crate::wire::cbor::write_cbor)), any other JSON the
+//! server sends is transcoded from its text
+//! ([`json_to_cbor`](crate::wire::cbor::json_to_cbor): one pass, no value
+//! built), the same bytes either way: definite lengths, every non-integer
+//! a float64. Binary sample frames are decoded into
+//! [`Sample`](crate::wire::Sample)s
+//! ([`parse_cbor_frame`](crate::wire::cbor::parse_cbor_frame)).
 
+mod estimate;
 mod frame;
 mod string;
 #[cfg(test)]
 mod tests;
 
+pub use estimate::write_cbor;
 pub use frame::parse_cbor_frame;
 
 /// How many arrays and objects may nest in one another: 127, serde_json's

@@ -5,134 +5,17 @@
 //! simulator); `tests` below holds the two together. It writes from
 //! [`Parts`], borrowed from the estimator or from a copy of its output, any
 //! subset of the top-level members (`?fields=`) and notes where each lies.
+//! The same code writes CBOR ([`Sink`]: `wire::cbor::estimate`).
 
 use crate::core::Estimator;
 use crate::core::ellipsoid;
 use crate::core::estimator::{Diagnostics, IdentificationView, IdentifiedBounds, SveView};
 use crate::wire::fields::{Field, Fields, Members};
 
-/// A JSON writer for numbers in serde_json's format (shortest round-trip
-/// digits, `null` for NaN and infinities) that notes where each top-level
-/// member of the Estimate lies.
-struct Json<'a> {
-    out: &'a mut String,
-    digits: zmij::Buffer,
-    /// The members written; the others are skipped.
-    fields: Fields,
-    /// Where the Estimate's text begins in `out`.
-    base: usize,
-    /// The member being written and its start, relative to `base`.
-    open: Option<(Field, usize)>,
-    members: Members,
-}
+mod sink;
 
-impl<'a> Json<'a> {
-    /// A writer appending to `out`.
-    fn new(out: &'a mut String, fields: Fields) -> Self {
-        Self {
-            base: out.len(),
-            out,
-            digits: zmij::Buffer::new(),
-            fields,
-            open: None,
-            members: Members::default(),
-        }
-    }
-
-    fn raw(&mut self, s: &str) {
-        self.out.push_str(s);
-    }
-
-    /// Begins top-level member `f` (its comma unless it is the first, its
-    /// key and colon), ending the one before; false, writing nothing, if
-    /// `f` is not selected (its value is then not to be written).
-    fn member(&mut self, f: Field) -> bool {
-        if !self.fields.has(f) {
-            return false;
-        }
-        let first = self.open.is_none();
-        self.end_member();
-        if !first {
-            self.out.push(',');
-        }
-        self.open = Some((f, self.out.len() - self.base));
-        self.out.push('"');
-        self.out.push_str(f.name());
-        self.out.push_str("\":");
-        true
-    }
-
-    /// Ends the member being written, if any.
-    fn end_member(&mut self) {
-        if let Some((f, start)) = self.open.take() {
-            self.members.set(f, start, self.out.len() - self.base);
-        }
-    }
-
-    fn num(&mut self, v: f64) {
-        if v.is_finite() {
-            self.out.push_str(self.digits.format_finite(v));
-        } else {
-            self.out.push_str("null");
-        }
-    }
-
-    fn int(&mut self, v: u64) {
-        use std::fmt::Write;
-        let _ = write!(self.out, "{v}");
-    }
-
-    /// `[v0,v1,...]`, each element given by `at(i)`.
-    fn list(&mut self, len: usize, mut at: impl FnMut(usize) -> f64) {
-        self.out.push('[');
-        for i in 0..len {
-            if i > 0 {
-                self.out.push(',');
-            }
-            self.num(at(i));
-        }
-        self.out.push(']');
-    }
-
-    /// An n x n matrix as rows, element (i, j) given by `at(i, j)`.
-    fn rows(&mut self, n: usize, mut at: impl FnMut(usize, usize) -> f64) {
-        self.out.push('[');
-        for i in 0..n {
-            if i > 0 {
-                self.out.push(',');
-            }
-            self.list(n, |j| at(i, j));
-        }
-        self.out.push(']');
-    }
-
-    /// Member `f`: `value`, or null.
-    fn field(&mut self, f: Field, value: Option<impl FnOnce(&mut Self)>) {
-        if !self.member(f) {
-            return;
-        }
-        match value {
-            Some(write) => write(self),
-            None => self.raw("null"),
-        }
-    }
-
-    /// Members `fs`, each null.
-    fn nulls(&mut self, fs: &[Field]) {
-        for &f in fs {
-            if self.member(f) {
-                self.raw("null");
-            }
-        }
-    }
-
-    /// Member `f`: the literal `text`.
-    fn literal(&mut self, f: Field, text: &str) {
-        if self.member(f) {
-            self.raw(text);
-        }
-    }
-}
+use sink::Json;
+pub use sink::Sink;
 
 fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
@@ -218,10 +101,16 @@ pub fn write_stamped(
 /// of the whole Estimate, as serde writes that subset. Where each member
 /// lies in what was appended.
 pub fn write_parts(parts: &Parts, fields: Fields, out: &mut String) -> Members {
+    let mut w = Json::new(out, fields);
+    write_to(&mut w, parts);
+    w.members
+}
+
+/// Writes the Estimate of `parts` to `w`, the members `w.fields()` only.
+pub fn write_to<S: Sink>(w: &mut S, parts: &Parts) {
     let sve = parts.sve;
     let n = sve.centre.len();
-    let mut w = Json::new(out, fields);
-    w.raw("{");
+    w.begin();
     if let Some(seq) = parts.stamp.seq
         && w.member(Field::Seq)
     {
@@ -236,36 +125,34 @@ pub fn write_parts(parts: &Parts, fields: Fields, out: &mut String) -> Members {
         w.num(parts.t);
     }
     if sve.verifiable && finite(sve.centre) && finite(sve.p) {
-        write_set(&mut w, &sve, n);
+        write_set(w, &sve, n);
     } else {
         use Field::*;
         w.nulls(&[Centre, P, Rho, Shape, Bounds, SemiAxes, Axes, Volume]);
-        w.literal(Realizable, "false");
-        w.literal(Verifiable, "false");
+        w.literal(Realizable, false);
+        w.literal(Verifiable, false);
     }
     if let Some(id) = &parts.identification {
-        write_identification(&mut w, id, n);
+        write_identification(w, id, n);
     }
     if let Some(gated) = parts.gated {
-        w.literal(Field::Gated, if gated { "true" } else { "false" });
+        w.literal(Field::Gated, gated);
     }
     if let Some(d) = parts.diagnostics
         && w.member(Field::Diagnostics)
     {
-        write_diagnostics(&mut w, d);
+        write_diagnostics(w, d);
     }
     if let Some(x) = parts.truth
         && w.member(Field::Truth)
     {
         w.list(x.len(), |i| x[i]);
     }
-    w.end_member();
-    w.raw("}");
-    w.members
+    w.end();
 }
 
 /// The members of a bounded set, `centre` to `verifiable`.
-fn write_set(w: &mut Json, sve: &SveView, n: usize) {
+fn write_set<S: Sink>(w: &mut S, sve: &SveView, n: usize) {
     let (c, p) = (sve.centre, sve.p);
     let scale = sve.d + sve.rho;
     let half = scale.max(0.0);
@@ -281,38 +168,34 @@ fn write_set(w: &mut Json, sve: &SveView, n: usize) {
     let shape_finite = p.iter().all(|v| (v * scale).is_finite());
     w.field(
         Field::Shape,
-        shape_finite.then_some(|w: &mut Json| w.rows(n, |i, j| p[i + j * n] * scale)),
+        shape_finite.then_some(|w: &mut S| w.rows(n, |i, j| p[i + j * n] * scale)),
     );
-    if w.fields.has(Field::Bounds) {
+    if w.fields().has(Field::Bounds) {
         let bound = |i: usize, side: f64| c[i] + side * (half * p[i * n + i]).sqrt();
         let bounds_finite = (0..n).all(|i| bound(i, -1.0).is_finite() && bound(i, 1.0).is_finite());
         w.field(
             Field::Bounds,
-            bounds_finite.then_some(|w: &mut Json| {
-                w.raw("[");
+            bounds_finite.then_some(|w: &mut S| {
+                w.array(n);
                 for i in 0..n {
-                    if i > 0 {
-                        w.raw(",");
-                    }
+                    w.item(i);
                     w.list(2, |k| bound(i, if k == 0 { -1.0 } else { 1.0 }));
                 }
-                w.raw("]");
+                w.end_array();
             }),
         );
     }
-    if w.fields.has(Field::SemiAxes) || w.fields.has(Field::Axes) || w.fields.has(Field::Volume) {
+    let fields = w.fields();
+    if fields.has(Field::SemiAxes) || fields.has(Field::Axes) || fields.has(Field::Volume) {
         write_axes(w, p, scale, n, shape_finite);
     }
-    w.literal(
-        Field::Realizable,
-        if sve.realizable() { "true" } else { "false" },
-    );
-    w.literal(Field::Verifiable, "true");
+    w.literal(Field::Realizable, sve.realizable());
+    w.literal(Field::Verifiable, true);
 }
 
 /// `semi_axes`, `axes` and `volume` of the set with shape `scale * p`
 /// (n x n, column-major); all null when the shape overflowed.
-fn write_axes(w: &mut Json, p: &[f64], scale: f64, n: usize, shape_finite: bool) {
+fn write_axes<S: Sink>(w: &mut S, p: &[f64], scale: f64, n: usize, shape_finite: bool) {
     if !shape_finite {
         w.nulls(&[Field::SemiAxes, Field::Axes, Field::Volume]);
     } else if n == 2 {
@@ -320,12 +203,12 @@ fn write_axes(w: &mut Json, p: &[f64], scale: f64, n: usize, shape_finite: bool)
             ellipsoid::axes2([p[0] * scale, p[1] * scale, p[2] * scale, p[3] * scale]);
         w.field(
             Field::SemiAxes,
-            finite(&semi).then_some(|w: &mut Json| w.list(2, |i| semi[i])),
+            finite(&semi).then_some(|w: &mut S| w.list(2, |i| semi[i])),
         );
         w.field(
             Field::Axes,
             (finite(&dirs[0]) && finite(&dirs[1]))
-                .then_some(|w: &mut Json| w.rows(2, |i, j| dirs[i][j])),
+                .then_some(|w: &mut S| w.rows(2, |i, j| dirs[i][j])),
         );
         if w.member(Field::Volume) {
             w.num(volume);
@@ -335,11 +218,11 @@ fn write_axes(w: &mut Json, p: &[f64], scale: f64, n: usize, shape_finite: bool)
         let (semi, dirs, volume) = ellipsoid::axes(n, &shape);
         w.field(
             Field::SemiAxes,
-            finite(&semi).then_some(|w: &mut Json| w.list(semi.len(), |i| semi[i])),
+            finite(&semi).then_some(|w: &mut S| w.list(semi.len(), |i| semi[i])),
         );
         w.field(
             Field::Axes,
-            (!dirs.is_empty() && dirs.iter().all(|d| finite(d))).then_some(|w: &mut Json| {
+            (!dirs.is_empty() && dirs.iter().all(|d| finite(d))).then_some(|w: &mut S| {
                 w.rows(dirs.len(), |i, j| dirs[i][j]);
             }),
         );
@@ -352,8 +235,8 @@ fn write_axes(w: &mut Json, p: &[f64], scale: f64, n: usize, shape_finite: bool)
 /// Member `identification` of either kind, in the field order of
 /// [`IdentificationOut`](super::IdentificationOut)'s variants; left out
 /// rather than sent with nulls when anything overflowed.
-fn write_identification(w: &mut Json, id: &IdentificationView, n: usize) {
-    if !w.fields.has(Field::Identification) {
+fn write_identification<S: Sink>(w: &mut S, id: &IdentificationView, n: usize) {
+    if !w.fields().has(Field::Identification) {
         return;
     }
     let iv = id.interval;
@@ -378,23 +261,31 @@ fn write_identification(w: &mut Json, id: &IdentificationView, n: usize) {
     if !w.member(Field::Identification) {
         return;
     }
-    w.raw("{\"probabilities\":");
+    let (names, entries) = match id.bounds {
+        IdentifiedBounds::Hts(_) => (["mass_mean", "mass_std", "mass_interval"], 10),
+        IdentifiedBounds::Parametric { .. } => {
+            (["parameter_mean", "parameter_std", "parameter_interval"], 8)
+        }
+    };
+    w.object(entries);
+    w.key(0, "probabilities");
     w.list(probabilities.len(), |i| probabilities[i]);
+    w.key(1, names[0]);
+    w.num(iv.mean);
+    w.key(2, names[1]);
+    w.num(iv.std);
+    w.key(3, names[2]);
+    w.list(2, |i| interval[i]);
     match id.bounds {
         IdentifiedBounds::Hts(b) => {
-            w.raw(",\"mass_mean\":");
-            w.num(iv.mean);
-            w.raw(",\"mass_std\":");
-            w.num(iv.std);
-            w.raw(",\"mass_interval\":");
-            w.list(2, |i| interval[i]);
-            for (key, v) in [
-                (",\"alpha\":", b.alpha),
-                (",\"beta\":", b.beta),
-                (",\"k_alpha\":", b.k_alpha),
-                (",\"k_beta\":", b.k_beta),
-            ] {
-                w.raw(key);
+            let named = [
+                ("alpha", b.alpha),
+                ("beta", b.beta),
+                ("k_alpha", b.k_alpha),
+                ("k_beta", b.k_beta),
+            ];
+            for (i, (name, v)) in named.into_iter().enumerate() {
+                w.key(4 + i, name);
                 w.num(v);
             }
         }
@@ -402,56 +293,65 @@ fn write_identification(w: &mut Json, id: &IdentificationView, n: usize) {
             coefficients,
             half_widths,
         } => {
-            w.raw(",\"parameter_mean\":");
-            w.num(iv.mean);
-            w.raw(",\"parameter_std\":");
-            w.num(iv.std);
-            w.raw(",\"parameter_interval\":");
-            w.list(2, |i| interval[i]);
-            w.raw(",\"coefficients\":");
+            w.key(4, "coefficients");
             w.list(coefficients.len(), |i| coefficients[i]);
-            w.raw(",\"half_widths\":");
+            w.key(5, "half_widths");
             w.list(half_widths.len(), |i| half_widths[i]);
         }
     }
     let (mc, mp) = (id.mmae_centre, id.mmae_p);
-    w.raw(",\"mmae_centre\":");
+    w.key(entries - 2, "mmae_centre");
     w.list(mc.len(), |i| mc[i]);
-    w.raw(",\"mmae_p\":");
+    w.key(entries - 1, "mmae_p");
     w.rows(n, |i, j| mp[i + j * n]);
-    w.raw("}");
+    w.end_object();
 }
 
 /// The value of member `diagnostics`, in the field order of
 /// [`DiagnosticsOut`](super::DiagnosticsOut).
-fn write_diagnostics(w: &mut Json, d: &Diagnostics) {
-    w.raw("{\"innovation\":[");
-    for (i, e) in d.innovation.iter().enumerate() {
-        if i > 0 {
-            w.raw(",");
-        }
-        w.num(e.unwrap_or(f64::NAN));
-    }
-    w.raw("],\"energy\":");
+fn write_diagnostics<S: Sink>(w: &mut S, d: &Diagnostics) {
+    w.object(5);
+    w.key(0, "innovation");
+    w.list(d.innovation.len(), |i| d.innovation[i].unwrap_or(f64::NAN));
+    w.key(1, "energy");
     w.num(d.energy.unwrap_or(f64::NAN));
-    w.raw(",\"budget\":");
+    w.key(2, "budget");
     w.num(d.budget);
-    w.raw(",\"budget_share\":");
+    w.key(3, "budget_share");
     w.num(d.budget_share().unwrap_or(f64::NAN));
-    w.raw(",\"log_likelihoods\":");
+    w.key(4, "log_likelihoods");
     match d.log_likelihoods() {
         Some(ll) => w.list(ll.len(), |i| ll[i]),
-        None => w.raw("null"),
+        None => w.null(),
     }
-    w.raw("}");
+    w.end_object();
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::{Stamp, write_stamped};
     use crate::core::{Estimator, Measurement};
     use crate::wire::fields::{ESTIMATE_FIELDS, Fields, select};
     use crate::wire::{Estimate, ModelSpec};
+
+    /// Numbers at the edges of their formats: zeros, subnormals, extremes,
+    /// the longest digits, and what JSON writes as null.
+    pub(crate) const EDGE_NUMBERS: [f64; 14] = [
+        0.0,
+        -0.0,
+        1.0,
+        -1.5,
+        5e-324,
+        f64::MIN_POSITIVE,
+        f64::MAX,
+        f64::MIN,
+        -1.2345678901234567e-308,
+        123456789012345680.0,
+        0.1 + 0.2,
+        f64::NAN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    ];
 
     fn estimator(model: &str) -> Estimator {
         Estimator::new(&ModelSpec::from_json(model).expect("model"))
@@ -510,6 +410,8 @@ mod tests {
         }
     }
 
+    use super::Sink;
+
     fn written(write: impl FnOnce(&mut super::Json)) -> String {
         let mut out = String::from("x");
         let mut w = super::Json::new(&mut out, crate::wire::fields::Fields::ALL);
@@ -519,22 +421,7 @@ mod tests {
 
     #[test]
     fn numbers_of_every_length_as_serde_writes_them() {
-        let edge = [
-            0.0,
-            -0.0,
-            1.0,
-            -1.5,
-            5e-324,
-            f64::MIN_POSITIVE,
-            f64::MAX,
-            f64::MIN,
-            -1.2345678901234567e-308,
-            123456789012345680.0,
-            0.1 + 0.2,
-            f64::NAN,
-            f64::INFINITY,
-        ];
-        for v in edge {
+        for v in EDGE_NUMBERS {
             let expected = format!("x{}", serde_json::to_string(&v).unwrap());
             assert_eq!(written(|w| w.num(v)), expected, "{v:e}");
         }

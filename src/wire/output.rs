@@ -170,12 +170,13 @@ fn terms<'a>(id: &IdentificationView<'a>) -> (&'a [f64], &'a [f64]) {
 #[cfg(test)]
 mod tests {
     use super::Output;
+    use crate::wire::cbor::{json_to_cbor, write_cbor};
     use crate::wire::estimate_json::{Parts, write_parts, write_stamped};
     use crate::wire::fields::tests::estimator_runs;
     use crate::wire::fields::{Fields, select};
 
     #[test]
-    fn a_copy_writes_what_the_estimator_writes_for_every_selection() {
+    fn a_copy_writes_what_the_estimator_writes_for_every_selection_in_either_encoding() {
         let mut some = vec![Fields::ALL, Fields::NONE];
         some.extend((0..17).map(|i| Fields::from_bits(1 << i)));
         some.push(Fields::parse("t,centre,bounds,realizable,verifiable").expect("parses"));
@@ -201,6 +202,13 @@ mod tests {
                 assert_eq!(direct, cut, "{f}");
                 assert_eq!(copied, direct, "{f}");
                 assert_eq!(a, b);
+                // Its CBOR, written from either, is the transcoded JSON's.
+                let (mut transcoded, mut from_est, mut from_copy) = (vec![], vec![], vec![]);
+                json_to_cbor(&direct, &mut transcoded).expect("the writer's JSON");
+                write_cbor(&Parts::of(est, stamp, truth), f, &mut from_est);
+                write_cbor(&copy.parts(), f, &mut from_copy);
+                assert_eq!(from_est, transcoded, "{f}");
+                assert_eq!(from_copy, transcoded, "{f}");
             }
             count += 1;
         });

@@ -8,6 +8,7 @@
 use std::cell::RefCell;
 use std::sync::{Arc, OnceLock};
 
+use crate::wire::cbor::{json_to_cbor, write_cbor};
 use crate::wire::estimate_json::write_parts;
 use crate::wire::fields::{Fields, Members, select};
 use crate::wire::output::Output;
@@ -72,18 +73,38 @@ impl EstimateJson {
             },
         }
     }
+
+    /// Appends the CBOR of its `fields` to `out`: straight from the
+    /// estimator's output (raw doubles, no digits), or transcoded from the
+    /// text's selection; the same bytes either way.
+    pub fn cbor_into(&self, fields: Fields, out: &mut Vec<u8>) {
+        match &*self.0 {
+            Inner::Output { output, .. } => write_cbor(&output.parts(), fields, out),
+            Inner::Text(json) => with_scratch(|text| {
+                select(json, fields, text);
+                // The server's own JSON: it transcodes.
+                let _ = json_to_cbor(text, out);
+            }),
+        }
+    }
 }
 
-/// The whole text of `output` and where its members lie (in a buffer of
-/// its own if the scratch one is in use further up the stack).
+/// The whole text of `output` and where its members lie.
 fn write_whole(output: &Output) -> (Box<str>, Members) {
-    let write = |buf: &mut String| {
-        buf.clear();
+    with_scratch(|buf| {
         let members = write_parts(&output.parts(), Fields::ALL, buf);
         (Box::from(buf.as_str()), members)
-    };
+    })
+}
+
+/// Runs `write` on the scratch buffer, emptied (on a buffer of its own if
+/// the scratch one is in use further up the stack).
+fn with_scratch<R>(write: impl FnOnce(&mut String) -> R) -> R {
     SCRATCH.with(|scratch| match scratch.try_borrow_mut() {
-        Ok(mut buf) => write(&mut buf),
+        Ok(mut buf) => {
+            buf.clear();
+            write(&mut buf)
+        }
         Err(_) => write(&mut String::with_capacity(4096)),
     })
 }

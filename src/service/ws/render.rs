@@ -1,8 +1,9 @@
 //! How estimates go out: the fields a client asked for (`?fields=`), in the
-//! encoding a socket asked for (`?encoding=json|cbor`). An estimate is
-//! written once, as JSON; a selection is cut from that text and its CBOR
-//! transcoded from it as it goes out, so a full-JSON client costs nothing
-//! more than before.
+//! encoding a socket asked for (`?encoding=json|cbor`), each written as it
+//! goes out from the estimate as the session holds it
+//! ([`EstimateJson`]: its whole text is written once, when a full-JSON
+//! reader needs it; a selection and CBOR straight from the estimator's
+//! output).
 
 use std::cell::RefCell;
 
@@ -88,7 +89,7 @@ impl Render {
             }),
             Encoding::Cbor => BYTES.with_borrow_mut(|bytes| {
                 bytes.clear();
-                push_cbor(e, self.fields, bytes);
+                e.cbor_into(self.fields, bytes);
                 socket.queue_binary(bytes);
             }),
         }
@@ -122,7 +123,7 @@ impl Render {
                     push_array_head(&mut bytes, out.len());
                 }
                 for e in out {
-                    push_cbor(e, self.fields, &mut bytes);
+                    e.cbor_into(self.fields, &mut bytes);
                 }
                 Wire::Binary(bytes)
             }
@@ -140,14 +141,4 @@ impl Render {
             }
         }
     }
-}
-
-/// Appends the CBOR of `e`'s `fields` to `bytes` (the server's own JSON:
-/// it transcodes).
-fn push_cbor(e: &EstimateJson, fields: Fields, bytes: &mut Vec<u8>) {
-    TEXT.with_borrow_mut(|text| {
-        text.clear();
-        e.select_into(fields, text);
-        let _ = json_to_cbor(text, bytes);
-    });
 }
