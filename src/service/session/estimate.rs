@@ -139,25 +139,18 @@ impl AsRef<[u8]> for EstimateJson {
 /// A JSON array of the `fields` of estimates (all of them: each as it is).
 pub fn json_array(items: &[EstimateJson], fields: Fields) -> String {
     let mut s = String::with_capacity(256 * items.len() + 2);
-    s.push('[');
-    for (i, e) in items.iter().enumerate() {
-        if i > 0 {
-            s.push(',');
-        }
-        e.select_into(fields, &mut s);
-    }
-    s.push(']');
+    json_array_into(items, fields, &mut s);
     s
 }
 
-/// The `fields` of one estimate.
-pub fn selected(e: &EstimateJson, fields: Fields) -> EstimateJson {
-    if fields.is_all() {
-        return e.clone();
+/// Appends [`json_array`] of `items` to `out`.
+pub fn json_array_into(items: &[EstimateJson], fields: Fields, out: &mut String) {
+    out.push('[');
+    for (i, e) in items.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        e.select_into(fields, out);
     }
-    SCRATCH.with_borrow_mut(|buf| {
-        buf.clear();
-        e.select_into(fields, buf);
-        EstimateJson::from(buf.as_str())
-    })
+    out.push(']');
 }

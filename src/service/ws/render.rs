@@ -12,7 +12,7 @@ use axum::http::Uri;
 use crate::service::error::ApiError;
 use crate::service::http::query::{fields_of, query_param};
 use crate::service::session::EstimateJson;
-use crate::service::session::estimate::{json_array, selected};
+use crate::service::session::estimate::json_array_into;
 use crate::service::ws::socket::ServerSocket;
 use crate::wire::batch::Shape;
 use crate::wire::cbor::{json_to_cbor, push_array_head};
@@ -34,12 +34,13 @@ pub enum Encoding {
     Cbor,
 }
 
-/// A frame ready to send.
+/// An answer to send, written in the socket's fields and encoding as it
+/// is queued: no copy of an estimate is made for it.
 pub enum Wire {
-    /// A text frame (JSON), shared with the history when it is one estimate.
-    Text(EstimateJson),
-    /// A binary frame (CBOR).
-    Binary(Vec<u8>),
+    /// Estimates, in the frame's shape (one, or an array).
+    Estimates(Vec<EstimateJson>, Shape),
+    /// A frame that is not an estimate: an error, or null (nothing to answer).
+    Notice(EstimateJson),
 }
 
 /// What a client gets of each estimate, and how.
@@ -109,36 +110,33 @@ impl Render {
         }
     }
 
-    /// The answer to a producer's frame: its estimates in the frame's
-    /// shape (one, or an array).
-    pub fn answer(&self, out: &[EstimateJson], shape: Shape) -> Wire {
-        let one = shape == Shape::One && out.len() == 1;
-        match self.encoding {
-            Encoding::Json if one && self.fields.is_all() => Wire::Text(out[0].clone()),
-            Encoding::Json if one => Wire::Text(selected(&out[0], self.fields)),
-            Encoding::Json => Wire::Text(json_array(out, self.fields).into()),
-            Encoding::Cbor => {
-                let mut bytes = Vec::with_capacity(if one { 256 } else { 256 * out.len() });
-                if !one {
-                    push_array_head(&mut bytes, out.len());
-                }
-                for e in out {
-                    e.cbor_into(self.fields, &mut bytes);
-                }
-                Wire::Binary(bytes)
+    /// Queues the answer `wire` on `socket`.
+    pub fn queue(&self, socket: &mut ServerSocket, wire: &Wire) {
+        match wire {
+            Wire::Estimates(out, Shape::One) if out.len() == 1 => {
+                self.queue_estimate(socket, &out[0]);
             }
+            Wire::Estimates(out, _) => self.queue_array(socket, out),
+            Wire::Notice(json) => self.queue_notice(socket, json.as_str()),
         }
     }
 
-    /// A frame that is not an estimate (an error), in the socket's encoding.
-    pub fn notice(&self, json: &EstimateJson) -> Wire {
+    /// Queues estimates `out` on `socket` as one array.
+    fn queue_array(&self, socket: &mut ServerSocket, out: &[EstimateJson]) {
         match self.encoding {
-            Encoding::Json => Wire::Text(json.clone()),
-            Encoding::Cbor => {
-                let mut bytes = Vec::with_capacity(json.as_str().len());
-                let _ = json_to_cbor(json.as_str(), &mut bytes);
-                Wire::Binary(bytes)
-            }
+            Encoding::Json => TEXT.with_borrow_mut(|text| {
+                text.clear();
+                json_array_into(out, self.fields, text);
+                socket.queue_text(text);
+            }),
+            Encoding::Cbor => BYTES.with_borrow_mut(|bytes| {
+                bytes.clear();
+                push_array_head(bytes, out.len());
+                for e in out {
+                    e.cbor_into(self.fields, bytes);
+                }
+                socket.queue_binary(bytes);
+            }),
         }
     }
 }

@@ -337,20 +337,10 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Socket<S> {
         Ok(())
     }
 
-    /// Sends a text message; false if the peer is gone or not reading.
-    pub async fn send_text(&mut self, text: &str) -> bool {
-        self.send(TEXT, text.as_bytes()).await
-    }
-
     /// Queues a text message for the next [`Socket::flush`]: several
     /// messages then go out in one write.
     pub fn queue_text(&mut self, text: &str) {
         self.queue(TEXT, text.as_bytes());
-    }
-
-    /// Sends a binary message; false if the peer is gone or not reading.
-    pub async fn send_binary(&mut self, data: &[u8]) -> bool {
-        self.send(BINARY, data).await
     }
 
     /// Queues a binary message for the next [`Socket::flush`].
@@ -506,7 +496,8 @@ mod tests {
         wire.extend(client_frame(TEXT, b"{\"t\":1}"));
         peer.write_all(&wire).await.unwrap();
         assert_eq!(s.recv().await.unwrap(), Some(Message::Text(b"{\"t\":1}")));
-        assert!(s.send_text("{\"t\":1,\"rho\":2}").await);
+        s.queue_text("{\"t\":1,\"rho\":2}");
+        assert!(s.flush().await);
         // The pong, then the answer, in the same write: the ping came first.
         let answer = "{\"t\":1,\"rho\":2}";
         let mut raw = vec![0u8; 3 + 2 + answer.len()];
@@ -517,7 +508,8 @@ mod tests {
             client.next_message().unwrap(),
             Some(Message::Text(answer.as_bytes()))
         );
-        assert!(s.send_text("second").await);
+        s.queue_text("second");
+        assert!(s.flush().await);
         assert_eq!(client_text(&mut peer, &mut client).await, "second");
         assert!(s.ping().await);
         peer.write_all(&client_frame(websocket::PONG, b""))
@@ -650,7 +642,8 @@ mod tests {
         wire.extend(client_frame(websocket::CONTINUATION, b"frag2"));
         peer.write_all(&wire).await.unwrap();
         assert_eq!(s.recv().await.unwrap(), Some(Message::Text(b"frag1frag2")));
-        assert!(s.send_text("answer").await);
+        s.queue_text("answer");
+        assert!(s.flush().await);
         let mut raw = vec![0u8; 2 + 6 + 2 + 6];
         peer.read_exact(&mut raw).await.unwrap();
         assert_eq!(&raw[..8], b"\x8a\x06inside", "the pong first");
@@ -761,6 +754,7 @@ mod tests {
         let (a, _peer) = duplex(1024);
         let mut s = Socket::new(a, Limits::new(1 << 20, Duration::from_millis(50)));
         let big = "x".repeat(4096);
-        assert!(!s.send_text(&big).await);
+        s.queue_text(&big);
+        assert!(!s.flush().await);
     }
 }

@@ -78,12 +78,10 @@ impl Outcome {
     }
 }
 
-/// The answer frame of `outcome`, once its batch is acknowledged: estimates
-/// in the frame's shape (an array for an array, else one), or an error, as
-/// `render` writes them.
+/// The answer to `outcome`, once its batch is acknowledged: estimates in
+/// the frame's shape (an array for an array, else one), or an error.
 async fn resolve(
     metrics: Arc<Metrics>,
-    render: Render,
     outcome: Outcome,
     received: Instant,
 ) -> (Wire, Instant) {
@@ -93,10 +91,10 @@ async fn resolve(
     };
     let wire = match acknowledged {
         Ok(out) if out.is_empty() && outcome.shape == Shape::One => {
-            render.notice(&EstimateJson::from("null"))
+            Wire::Notice(EstimateJson::from("null"))
         }
-        Ok(out) => render.answer(&out, outcome.shape),
-        Err(e) => render.notice(&error_frame(&metrics, &e)),
+        Ok(out) => Wire::Estimates(out, outcome.shape),
+        Err(e) => Wire::Notice(error_frame(&metrics, &e)),
     };
     (wire, received)
 }
@@ -140,12 +138,11 @@ async fn answer(app: &App, session: &Arc<Session>, frame: Incoming<'_>) -> Outco
     }
 }
 
-/// Sends a frame; false if the peer is gone or not reading.
-async fn send(socket: &mut ServerSocket, wire: Wire) -> bool {
-    match wire {
-        Wire::Text(text) => socket.send_text(text.as_str()).await,
-        Wire::Binary(bytes) => socket.send_binary(&bytes).await,
-    }
+/// Sends an answer as `render` writes it; false if the peer is gone or
+/// not reading.
+async fn send(socket: &mut ServerSocket, render: Render, wire: Wire) -> bool {
+    render.queue(socket, &wire);
+    socket.flush().await
 }
 
 /// What a message is to the producer's socket: a frame to answer, or what
@@ -170,10 +167,11 @@ fn incoming<'a>(
 /// Sends the answers still in flight, in order.
 async fn drain<F: Future<Output = (Wire, Instant)>>(
     socket: &mut ServerSocket,
+    render: Render,
     inflight: &mut FuturesOrdered<F>,
 ) {
     while let Some((wire, _)) = inflight.next().await {
-        if !send(socket, wire).await {
+        if !send(socket, render, wire).await {
             return;
         }
     }
@@ -242,15 +240,15 @@ async fn run(
                 if why == End::Stopping {
                     let metrics = &app.metrics;
                     let push =
-                        |o, r| inflight.push_back(resolve(metrics.clone(), render, o, r));
+                        |o, r| inflight.push_back(resolve(metrics.clone(), o, r));
                     answer_arrived(&app, &session, &mut socket, render, push).await;
                 }
-                drain(&mut socket, &mut inflight).await;
+                drain(&mut socket, render, &mut inflight).await;
                 break why.close_frame();
             }
             Some((wire, received)) = inflight.next(), if !inflight.is_empty() => {
                 let (wire, received): (Wire, Instant) = (wire, received);
-                if !send(&mut socket, wire).await {
+                if !send(&mut socket, render, wire).await {
                     tracing::debug!(session = %id, "producer not reading its answers: dropped");
                     return;
                 }
@@ -264,7 +262,7 @@ async fn run(
                         Ok(Err(e)) => Outcome::refused(e),
                         // A close: the reader has queued the echo of the peer's.
                         Err(close) => {
-                            drain(&mut socket, &mut inflight).await;
+                            drain(&mut socket, render, &mut inflight).await;
                             break close.unwrap_or((CLOSE_AWAY, ""));
                         }
                     },
@@ -274,16 +272,16 @@ async fn run(
                     }
                     Err(e) => {
                         tracing::debug!(session = %id, error = %e, "producer's socket refused");
-                        drain(&mut socket, &mut inflight).await;
+                        drain(&mut socket, render, &mut inflight).await;
                         break e.close_frame().unwrap_or((CLOSE_AWAY, ""));
                     }
                 };
                 let answer_ready = answer.is_ready();
-                let answer = resolve(app.metrics.clone(), render, answer, received);
+                let answer = resolve(app.metrics.clone(), answer, received);
                 if answer_ready && inflight.is_empty() {
                     // Nothing ahead of it: answered at once.
                     let (wire, _) = answer.await;
-                    if !send(&mut socket, wire).await {
+                    if !send(&mut socket, render, wire).await {
                         tracing::debug!(session = %id, "producer not reading its answers: dropped");
                         return;
                     }
