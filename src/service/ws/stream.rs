@@ -80,11 +80,7 @@ impl Outcome {
 
 /// The answer to `outcome`, once its batch is acknowledged: estimates in
 /// the frame's shape (an array for an array, else one), or an error.
-async fn resolve(
-    metrics: Arc<Metrics>,
-    outcome: Outcome,
-    received: Instant,
-) -> (Wire, Instant) {
+async fn resolve(metrics: Arc<Metrics>, outcome: Outcome, received: Instant) -> (Wire, Instant) {
     let acknowledged = match outcome.applied {
         Ok(applied) => applied.acknowledged().await.map_err(ApiError::from),
         Err(e) => Err(e),
